@@ -74,15 +74,20 @@ const PRIMITIVES: &[(&str, &str)] = &[
 ];
 
 fn primitive(base: &str) -> Option<&'static str> {
-    let base = if base.starts_with("string<=") { "string" } else { base };
+    let base = if base.starts_with("string<=") {
+        "string"
+    } else {
+        base
+    };
     PRIMITIVES.iter().find(|(r, _)| *r == base).map(|(_, t)| *t)
 }
 
 fn rust_keyword_safe(name: &str) -> String {
     const KEYWORDS: &[&str] = &[
-        "type", "match", "loop", "move", "ref", "self", "static", "struct", "trait", "use", "where",
-        "fn", "impl", "mod", "in", "for", "as", "box", "const", "crate", "dyn", "enum", "extern",
-        "let", "mut", "pub", "return", "super", "unsafe", "while", "async", "await", "override",
+        "type", "match", "loop", "move", "ref", "self", "static", "struct", "trait", "use",
+        "where", "fn", "impl", "mod", "in", "for", "as", "box", "const", "crate", "dyn", "enum",
+        "extern", "let", "mut", "pub", "return", "super", "unsafe", "while", "async", "await",
+        "override",
     ];
     if KEYWORDS.contains(&name) {
         format!("r#{name}")
@@ -243,7 +248,12 @@ fn collect(root: &Path) -> Vec<Struct> {
                     "msg" => out.push(parse_part(&package, kind, &stem, &stem, &text)),
                     "srv" => {
                         let parts = split_parts(&text);
-                        assert_eq!(parts.len(), 2, "{}: a service has two parts", file.display());
+                        assert_eq!(
+                            parts.len(),
+                            2,
+                            "{}: a service has two parts",
+                            file.display()
+                        );
                         for (part, suffix) in parts.iter().zip(["Request", "Response"]) {
                             out.push(parse_part(
                                 &package,
@@ -256,7 +266,12 @@ fn collect(root: &Path) -> Vec<Struct> {
                     }
                     _ => {
                         let parts = split_parts(&text);
-                        assert_eq!(parts.len(), 3, "{}: an action has three parts", file.display());
+                        assert_eq!(
+                            parts.len(),
+                            3,
+                            "{}: an action has three parts",
+                            file.display()
+                        );
                         for (part, suffix) in parts.iter().zip(["Goal", "Result", "Feedback"]) {
                             out.push(parse_part(
                                 &package,
@@ -350,7 +365,11 @@ fn generate(structs: &[Struct]) -> String {
         for line in doc {
             writeln!(code, "/// {line}").unwrap();
         }
-        writeln!(code, "#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]").unwrap();
+        writeln!(
+            code,
+            "#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]"
+        )
+        .unwrap();
         writeln!(code, "#[serde(default, deny_unknown_fields)]").unwrap();
         writeln!(code, "pub struct {} {{", s.rust_name).unwrap();
         for f in &s.fields {
@@ -364,7 +383,13 @@ fn generate(structs: &[Struct]) -> String {
             } else if matches!(f.container, Container::Fixed(_)) {
                 writeln!(code, "    #[serde(with = \"crate::support::array\")]").unwrap();
             }
-            writeln!(code, "    pub {}: {},", rust_keyword_safe(&f.name), field_type(f, &by_name)).unwrap();
+            writeln!(
+                code,
+                "    pub {}: {},",
+                rust_keyword_safe(&f.name),
+                field_type(f, &by_name)
+            )
+            .unwrap();
         }
         writeln!(code, "}}\n").unwrap();
         if !s.constants.is_empty() {
@@ -374,8 +399,19 @@ fn generate(structs: &[Struct]) -> String {
                     writeln!(code, "    /// {d}").unwrap();
                 }
                 let t = primitive(&c.base).unwrap();
-                let t = if t == "::std::string::String" { "&'static str" } else { t };
-                writeln!(code, "    pub const {}: {} = {};", c.name, t, literal(&c.base, &c.value)).unwrap();
+                let t = if t == "::std::string::String" {
+                    "&'static str"
+                } else {
+                    t
+                };
+                writeln!(
+                    code,
+                    "    pub const {}: {} = {};",
+                    c.name,
+                    t,
+                    literal(&c.base, &c.value)
+                )
+                .unwrap();
             }
             writeln!(code, "}}\n").unwrap();
         }
@@ -392,7 +428,9 @@ fn generate(structs: &[Struct]) -> String {
                         l
                     }
                 }
-                (Container::Fixed(_), _) => "std::array::from_fn(|_| Default::default())".to_string(),
+                (Container::Fixed(_), _) => {
+                    "std::array::from_fn(|_| Default::default())".to_string()
+                }
                 _ => "Default::default()".to_string(),
             };
             writeln!(code, "            {}: {value},", rust_keyword_safe(&f.name)).unwrap();
@@ -408,7 +446,12 @@ fn generate(structs: &[Struct]) -> String {
             s.package, s.kind, s.ros_name
         )
         .unwrap();
-        writeln!(code, "    const DEFINITION: &'static str = {:?};", full_definition(s, &by_name)).unwrap();
+        writeln!(
+            code,
+            "    const DEFINITION: &'static str = {:?};",
+            full_definition(s, &by_name)
+        )
+        .unwrap();
         writeln!(code, "}}\n").unwrap();
         modules
             .entry((s.package.clone(), s.kind.clone()))
@@ -422,7 +465,11 @@ fn generate(structs: &[Struct]) -> String {
         by_package.entry(pkg).or_default().push((kind, code));
     }
     for (pkg, kinds) in by_package {
-        writeln!(out, "/// Interfaces of the ROS 2 package `{pkg}`.\npub mod {pkg} {{").unwrap();
+        writeln!(
+            out,
+            "/// Interfaces of the ROS 2 package `{pkg}`.\npub mod {pkg} {{"
+        )
+        .unwrap();
         for (kind, code) in kinds {
             writeln!(out, "/// `{pkg}/{kind}/*`\npub mod {kind} {{\n{code}}}").unwrap();
         }
@@ -430,7 +477,11 @@ fn generate(structs: &[Struct]) -> String {
     }
 
     // The registry: every type by its ROS name, for tools that pick a type at run time.
-    writeln!(out, "/// Every interface type of this crate, by ROS name (`pkg/msg/Name`).").unwrap();
+    writeln!(
+        out,
+        "/// Every interface type of this crate, by ROS name (`pkg/msg/Name`)."
+    )
+    .unwrap();
     writeln!(out, "pub const ALL_TYPE_NAMES: &[&str] = &[").unwrap();
     for s in structs {
         writeln!(out, "    \"{}/{}/{}\",", s.package, s.kind, s.ros_name).unwrap();
@@ -458,7 +509,10 @@ fn generate(structs: &[Struct]) -> String {
 
 fn main() {
     let root = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").unwrap());
-    println!("cargo:rerun-if-changed={}", root.join("interfaces").display());
+    println!(
+        "cargo:rerun-if-changed={}",
+        root.join("interfaces").display()
+    );
     for p in PACKAGES_IN_CRATE_ROOT {
         println!("cargo:rerun-if-changed={}", root.join(p).display());
     }

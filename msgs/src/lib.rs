@@ -14,6 +14,8 @@
 //! ```
 
 pub mod cdr;
+#[cfg(feature = "nalgebra")]
+pub mod geometry;
 pub mod support;
 pub mod time;
 pub mod unitree;
@@ -92,7 +94,10 @@ mod tests {
             "geometry_msgs/Pose",
             "geometry_msgs::msg::dds_::Pose_",
         ] {
-            assert_eq!(canonical_type_name(spelled).as_deref(), Some("geometry_msgs/msg/Pose"));
+            assert_eq!(
+                canonical_type_name(spelled).as_deref(),
+                Some("geometry_msgs/msg/Pose")
+            );
         }
         assert_eq!(canonical_type_name("geometry_msgs/msg/Nope"), None);
         assert_eq!(
@@ -119,7 +124,8 @@ mod tests {
 
     #[test]
     fn yaml_names_the_wrong_field() {
-        let err = serde_yaml::from_str::<geometry_msgs::msg::Point>("{x: 1.0, q: 2.0}").unwrap_err();
+        let err =
+            serde_yaml::from_str::<geometry_msgs::msg::Point>("{x: 1.0, q: 2.0}").unwrap_err();
         assert!(err.to_string().contains("unknown field `q`"), "{err}");
         let p: geometry_msgs::msg::Point = serde_yaml::from_str("{y: 2}").unwrap();
         assert_eq!((p.x, p.y), (0.0, 2.0));

@@ -25,7 +25,10 @@ pub mod array {
     use serde::ser::{Serialize, SerializeTuple, Serializer};
     use std::marker::PhantomData;
 
-    pub fn serialize<S: Serializer, T: Serialize, const N: usize>(v: &[T; N], s: S) -> Result<S::Ok, S::Error> {
+    pub fn serialize<S: Serializer, T: Serialize, const N: usize>(
+        v: &[T; N],
+        s: S,
+    ) -> Result<S::Ok, S::Error> {
         let mut t = s.serialize_tuple(N)?;
         for e in v {
             t.serialize_element(e)?;
@@ -57,7 +60,9 @@ pub mod array {
         }
     }
 
-    pub fn deserialize<'de, D: Deserializer<'de>, T: Deserialize<'de>, const N: usize>(d: D) -> Result<[T; N], D::Error> {
+    pub fn deserialize<'de, D: Deserializer<'de>, T: Deserialize<'de>, const N: usize>(
+        d: D,
+    ) -> Result<[T; N], D::Error> {
         d.deserialize_tuple(N, ArrayVisitor::<T, N>(PhantomData))
     }
 }

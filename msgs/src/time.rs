@@ -66,6 +66,9 @@ mod tests {
             assert!(t.nanosec < 1_000_000_000);
             assert!((t.as_secs_f64() - s).abs() < 2e-9, "{s} -> {t:?}");
         }
-        assert_eq!(Time::from_nanos(Time { sec: 3, nanosec: 7 }.as_nanos()), Time { sec: 3, nanosec: 7 });
+        assert_eq!(
+            Time::from_nanos(Time { sec: 3, nanosec: 7 }.as_nanos()),
+            Time { sec: 3, nanosec: 7 }
+        );
     }
 }

@@ -38,7 +38,9 @@ struct Packer {
 
 impl Packer {
     fn with_capacity(n: usize) -> Self {
-        Packer { buf: Vec::with_capacity(n) }
+        Packer {
+            buf: Vec::with_capacity(n),
+        }
     }
     fn align(&mut self, a: usize) {
         while self.buf.len() % a != 0 {
@@ -76,7 +78,13 @@ fn pack_motor_cmd(p: &mut Packer, m: &MotorCmd) {
 }
 
 fn pack_imu(p: &mut Packer, imu: &IMUState) {
-    for v in imu.quaternion.iter().chain(&imu.gyroscope).chain(&imu.accelerometer).chain(&imu.rpy) {
+    for v in imu
+        .quaternion
+        .iter()
+        .chain(&imu.gyroscope)
+        .chain(&imu.accelerometer)
+        .chain(&imu.rpy)
+    {
         p.f32(*v);
     }
     p.i16(imu.temperature);
@@ -262,7 +270,10 @@ mod tests {
         // it when the bytes are fed as big-endian words, which the first two words here are; one more
         // byte cannot be expressed as a word, so check 8 bytes against the byte-wise crate instead.
         let bytes = b"12345678";
-        let ws: Vec<u32> = bytes.chunks_exact(4).map(|c| u32::from_be_bytes([c[0], c[1], c[2], c[3]])).collect();
+        let ws: Vec<u32> = bytes
+            .chunks_exact(4)
+            .map(|c| u32::from_be_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
         assert_eq!(reference_crc(&ws), UNITREE_CRC.checksum(bytes));
         assert_eq!(UNITREE_CRC.checksum(b"123456789"), 0x0376_E6E7);
     }

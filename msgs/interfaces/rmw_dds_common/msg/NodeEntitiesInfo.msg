@@ -1,0 +1,5 @@
+# One ROS node of a DDS participant and the DDS readers and writers it owns.
+string<=256 node_namespace
+string<=256 node_name
+Gid[] reader_gid_seq
+Gid[] writer_gid_seq
