@@ -1,0 +1,401 @@
+//! Pyramidal Lucas–Kanade backend with forward–backward consistency, a template appearance check
+//! and template-matching re-detection.
+//!
+//! Per new frame: LK moves the point from the previous frame (forward) and back again (backward);
+//! the step is accepted when both converge, the round trip ends within `fb_threshold_px` of the
+//! start, and the patch at the new position matches the query template (or the last confidently
+//! accepted patch) by normalised cross-correlation (NCC) at least `ncc_threshold`, never dropping
+//! below `ncc_query_floor` against the query template itself (that bounds drift). Otherwise the
+//! point is reported `visible = false` and the tracker searches for the templates in a window around
+//! the motion-predicted position on every following frame, re-acquiring when the best match scores
+//! at least `redetect_threshold`.
+
+use opencv::core::{no_array, Mat, Point, Point2f, Rect, Size, TermCriteria, TermCriteria_Type, Vector, CV_32F};
+use opencv::imgproc;
+use opencv::prelude::*;
+use opencv::video;
+
+use crate::{Backend, Estimate, Frame, History, PixelPoint, TrackError};
+
+/// Tunables of the LK backend (all exposed as node parameters).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LkConfig {
+    /// LK integration window edge, pixels (odd).
+    pub window_px: i32,
+    /// Pyramid levels above the full image.
+    pub pyramid_levels: i32,
+    /// Largest accepted forward–backward round-trip error, pixels.
+    pub fb_threshold_px: f64,
+    /// Template patch edge, pixels (odd).
+    pub template_px: i32,
+    /// Smallest NCC (against the query or the recent template) for a step to be accepted.
+    pub ncc_threshold: f64,
+    /// Smallest NCC against the query template itself for a step to be accepted.
+    pub ncc_query_floor: f64,
+    /// NCC against the query template above which the recent template is refreshed.
+    pub template_update_threshold: f64,
+    /// Half-size of the re-detection search window, pixels.
+    pub search_radius_px: i32,
+    /// Smallest template-match score to re-acquire a lost point.
+    pub redetect_threshold: f64,
+    /// LK iteration limit and convergence epsilon (pixels).
+    pub max_iterations: i32,
+    pub epsilon_px: f64,
+    /// Velocity smoothing factor for the motion prediction while lost (0 = no prediction).
+    pub velocity_smoothing: f64,
+}
+
+impl Default for LkConfig {
+    fn default() -> Self {
+        Self {
+            window_px: 21,
+            pyramid_levels: 3,
+            fb_threshold_px: 1.0,
+            template_px: 21,
+            ncc_threshold: 0.7,
+            ncc_query_floor: 0.4,
+            template_update_threshold: 0.8,
+            search_radius_px: 48,
+            redetect_threshold: 0.8,
+            max_iterations: 30,
+            epsilon_px: 0.01,
+            velocity_smoothing: 0.5,
+        }
+    }
+}
+
+impl LkConfig {
+    /// Checks ranges; the error names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let odd_at_least = |v: i32, min: i32| v >= min && v % 2 == 1;
+        if !odd_at_least(self.window_px, 5) {
+            return Err(format!("window_px must be odd and >= 5, got {}", self.window_px));
+        }
+        if !(0..=6).contains(&self.pyramid_levels) {
+            return Err(format!("pyramid_levels must be in 0..=6, got {}", self.pyramid_levels));
+        }
+        if !(self.fb_threshold_px.is_finite() && self.fb_threshold_px > 0.0) {
+            return Err(format!("fb_threshold_px must be > 0, got {}", self.fb_threshold_px));
+        }
+        if !odd_at_least(self.template_px, 5) {
+            return Err(format!("template_px must be odd and >= 5, got {}", self.template_px));
+        }
+        for (name, v) in [
+            ("ncc_threshold", self.ncc_threshold),
+            ("ncc_query_floor", self.ncc_query_floor),
+            ("template_update_threshold", self.template_update_threshold),
+            ("redetect_threshold", self.redetect_threshold),
+        ] {
+            if !(-1.0..=1.0).contains(&v) {
+                return Err(format!("{name} must be in [-1, 1], got {v}"));
+            }
+        }
+        if self.search_radius_px < 1 {
+            return Err(format!("search_radius_px must be >= 1, got {}", self.search_radius_px));
+        }
+        if self.max_iterations < 1 || !(self.epsilon_px > 0.0) {
+            return Err("max_iterations must be >= 1 and epsilon_px > 0".into());
+        }
+        if !(0.0..=1.0).contains(&self.velocity_smoothing) {
+            return Err(format!("velocity_smoothing must be in [0, 1], got {}", self.velocity_smoothing));
+        }
+        Ok(())
+    }
+}
+
+struct Track {
+    /// Query template and the most recent confidently accepted patch (CV_32F).
+    query_template: Mat,
+    recent_template: Mat,
+    /// Position in the last processed frame (measured when visible, predicted when lost).
+    position: PixelPoint,
+    visible: bool,
+    velocity: (f64, f64),
+    last_seq: u64,
+}
+
+/// The pyramidal LK backend.
+pub struct LkBackend {
+    config: LkConfig,
+    track: Option<Track>,
+    /// Pyramid (with derivatives) of the frame `last_seq`, reused as the next step's start.
+    cached_pyramid: Option<(u64, Vector<Mat>)>,
+}
+
+impl LkBackend {
+    pub fn new(config: LkConfig) -> Result<Self, TrackError> {
+        config.validate().map_err(TrackError::BadImage)?;
+        Ok(Self { config, track: None, cached_pyramid: None })
+    }
+
+    fn pyramid(&self, frame: &Frame) -> Result<Vector<Mat>, TrackError> {
+        let mut pyr = Vector::<Mat>::new();
+        video::build_optical_flow_pyramid(
+            &frame.gray,
+            &mut pyr,
+            Size::new(self.config.window_px, self.config.window_px),
+            self.config.pyramid_levels,
+            true,
+            opencv::core::BORDER_REFLECT_101,
+            opencv::core::BORDER_CONSTANT,
+            true,
+        )?;
+        Ok(pyr)
+    }
+
+    fn lk(&self, from: &Vector<Mat>, to: &Vector<Mat>, p: Point2f, guess: Point2f) -> Result<Option<Point2f>, TrackError> {
+        let prev = Vector::<Point2f>::from_iter([p]);
+        let mut next = Vector::<Point2f>::from_iter([guess]);
+        let mut status = Vector::<u8>::new();
+        let mut err = Vector::<f32>::new();
+        let criteria = TermCriteria::new(
+            TermCriteria_Type::COUNT as i32 + TermCriteria_Type::EPS as i32,
+            self.config.max_iterations,
+            self.config.epsilon_px,
+        )?;
+        video::calc_optical_flow_pyr_lk(
+            from,
+            to,
+            &prev,
+            &mut next,
+            &mut status,
+            &mut err,
+            Size::new(self.config.window_px, self.config.window_px),
+            self.config.pyramid_levels,
+            criteria,
+            video::OPTFLOW_USE_INITIAL_FLOW,
+            1e-4,
+        )?;
+        if status.get(0)? == 0 {
+            return Ok(None);
+        }
+        let q = next.get(0)?;
+        Ok((q.x.is_finite() && q.y.is_finite()).then_some(q))
+    }
+
+    fn patch(&self, gray: &Mat, p: PixelPoint) -> Result<Mat, TrackError> {
+        let mut patch = Mat::default();
+        imgproc::get_rect_sub_pix(
+            gray,
+            Size::new(self.config.template_px, self.config.template_px),
+            Point2f::new(p.x as f32, p.y as f32),
+            &mut patch,
+            CV_32F,
+        )?;
+        Ok(patch)
+    }
+
+    /// One tracking step from the previous frame (pyramid `prev`) onto `frame`.
+    fn step(&mut self, prev_pyr: &Vector<Mat>, next_pyr: &Vector<Mat>, frame: &Frame) -> Result<Estimate, TrackError> {
+        let cfg = self.config.clone();
+        let track = self.track.as_ref().expect("step needs a track");
+        let p = track.position;
+        let prediction = PixelPoint::new(p.x + track.velocity.0, p.y + track.velocity.1);
+        let mut accepted: Option<(PixelPoint, f64, f64)> = None; // (position, ncc vs query, confidence)
+
+        if track.visible {
+            let p32 = Point2f::new(p.x as f32, p.y as f32);
+            let guess = Point2f::new(prediction.x as f32, prediction.y as f32);
+            if let Some(q) = self.lk(prev_pyr, next_pyr, p32, guess)? {
+                if let Some(back) = self.lk(next_pyr, prev_pyr, q, p32)? {
+                    let fb_err = f64::from(((back.x - p32.x).powi(2) + (back.y - p32.y).powi(2)).sqrt());
+                    let qp = PixelPoint::new(f64::from(q.x), f64::from(q.y));
+                    if fb_err <= cfg.fb_threshold_px && frame.contains(&qp) {
+                        let patch = self.patch(&frame.gray, qp)?;
+                        let track = self.track.as_ref().expect("track");
+                        let ncc_query = ncc(&patch, &track.query_template)?;
+                        let ncc_recent = ncc(&patch, &track.recent_template)?;
+                        let score = ncc_query.max(ncc_recent);
+                        if score >= cfg.ncc_threshold && ncc_query >= cfg.ncc_query_floor {
+                            let confidence = score.clamp(0.0, 1.0) * (1.0 - 0.5 * fb_err / cfg.fb_threshold_px);
+                            accepted = Some((qp, ncc_query, confidence));
+                        }
+                    }
+                }
+            }
+        }
+        if accepted.is_none() {
+            accepted = self.redetect(&frame.gray, prediction)?;
+        }
+
+        let track = self.track.as_mut().expect("track");
+        let estimate = match accepted {
+            Some((q, ncc_query, confidence)) => {
+                let v = (q.x - p.x, q.y - p.y);
+                let a = cfg.velocity_smoothing;
+                track.velocity = if track.visible {
+                    (a * v.0 + (1.0 - a) * track.velocity.0, a * v.1 + (1.0 - a) * track.velocity.1)
+                } else {
+                    (0.0, 0.0)
+                };
+                track.position = q;
+                track.visible = true;
+                if ncc_query >= cfg.template_update_threshold {
+                    let mut patch = Mat::default();
+                    imgproc::get_rect_sub_pix(
+                        &frame.gray,
+                        Size::new(cfg.template_px, cfg.template_px),
+                        Point2f::new(q.x as f32, q.y as f32),
+                        &mut patch,
+                        CV_32F,
+                    )?;
+                    track.recent_template = patch;
+                }
+                Estimate { point: q, visible: true, confidence: confidence as f32 }
+            }
+            None => {
+                // Coast on the damped velocity so the search window follows the motion.
+                track.position = prediction;
+                track.velocity = (track.velocity.0 * (1.0 - cfg.velocity_smoothing), track.velocity.1 * (1.0 - cfg.velocity_smoothing));
+                track.visible = false;
+                Estimate { point: prediction, visible: false, confidence: 0.0 }
+            }
+        };
+        track.last_seq = frame.seq;
+        Ok(estimate)
+    }
+
+    /// Searches both templates around `center`; returns the best location when it scores enough.
+    fn redetect(&self, gray: &Mat, center: PixelPoint) -> Result<Option<(PixelPoint, f64, f64)>, TrackError> {
+        let track = self.track.as_ref().expect("track");
+        let half_t = self.config.template_px / 2;
+        let r = self.config.search_radius_px + half_t;
+        let cx = center.x.round() as i32;
+        let cy = center.y.round() as i32;
+        let x0 = (cx - r).max(0);
+        let y0 = (cy - r).max(0);
+        let x1 = (cx + r + 1).min(gray.cols());
+        let y1 = (cy + r + 1).min(gray.rows());
+        if x1 - x0 < self.config.template_px || y1 - y0 < self.config.template_px {
+            return Ok(None);
+        }
+        let region = Mat::roi(gray, Rect::new(x0, y0, x1 - x0, y1 - y0))?;
+        let mut region_f = Mat::default();
+        region.convert_to(&mut region_f, CV_32F, 1.0, 0.0)?;
+        let mut best: Option<(PixelPoint, f64)> = None;
+        for template in [&track.query_template, &track.recent_template] {
+            let mut result = Mat::default();
+            imgproc::match_template(&region_f, template, &mut result, imgproc::TM_CCOEFF_NORMED, &no_array())?;
+            let mut max_val = 0.0;
+            let mut max_loc = Point::default();
+            opencv::core::min_max_loc(&result, None, Some(&mut max_val), None, Some(&mut max_loc), &no_array())?;
+            if !max_val.is_finite() {
+                continue;
+            }
+            let (dx, dy) = subpixel_peak(&result, max_loc)?;
+            let p = PixelPoint::new(
+                f64::from(x0 + max_loc.x + half_t) + dx,
+                f64::from(y0 + max_loc.y + half_t) + dy,
+            );
+            if best.is_none_or(|(_, s)| max_val > s) {
+                best = Some((p, max_val));
+            }
+        }
+        Ok(best.filter(|(_, s)| *s >= self.config.redetect_threshold).map(|(p, s)| {
+            // Only the query template's own score may refresh the recent template.
+            (p, 0.0, s.clamp(0.0, 1.0))
+        }))
+    }
+}
+
+/// Parabolic sub-pixel offset of a correlation peak (zero at the border of the map).
+fn subpixel_peak(result: &Mat, at: Point) -> Result<(f64, f64), TrackError> {
+    let v = |x: i32, y: i32| -> Result<f64, TrackError> { Ok(f64::from(*result.at_2d::<f32>(y, x)?)) };
+    let offset = |a: f64, b: f64, c: f64| {
+        let denom = a - 2.0 * b + c;
+        if denom.abs() > 1e-9 { (0.5 * (a - c) / denom).clamp(-0.5, 0.5) } else { 0.0 }
+    };
+    let dx = if at.x > 0 && at.x + 1 < result.cols() {
+        offset(v(at.x - 1, at.y)?, v(at.x, at.y)?, v(at.x + 1, at.y)?)
+    } else {
+        0.0
+    };
+    let dy = if at.y > 0 && at.y + 1 < result.rows() {
+        offset(v(at.x, at.y - 1)?, v(at.x, at.y)?, v(at.x, at.y + 1)?)
+    } else {
+        0.0
+    };
+    Ok((dx, dy))
+}
+
+/// Zero-mean normalised cross-correlation of two equal-size CV_32F patches (0 for a flat patch).
+pub fn ncc(a: &Mat, b: &Mat) -> Result<f64, TrackError> {
+    let a = a.data_typed::<f32>()?;
+    let b = b.data_typed::<f32>()?;
+    if a.len() != b.len() || a.is_empty() {
+        return Ok(0.0);
+    }
+    let n = a.len() as f64;
+    let (sa, sb) = a.iter().zip(b).fold((0.0f64, 0.0f64), |(sa, sb), (x, y)| (sa + f64::from(*x), sb + f64::from(*y)));
+    let (ma, mb) = (sa / n, sb / n);
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (x, y) in a.iter().zip(b) {
+        let (dx, dy) = (f64::from(*x) - ma, f64::from(*y) - mb);
+        sab += dx * dy;
+        saa += dx * dx;
+        sbb += dy * dy;
+    }
+    // A flat patch (std below a tenth of a grey level) carries no appearance information.
+    let flat = 0.01 * n;
+    if saa < flat || sbb < flat {
+        return Ok(0.0);
+    }
+    Ok(sab / (saa * sbb).sqrt())
+}
+
+impl Backend for LkBackend {
+    fn name(&self) -> &'static str {
+        "lk"
+    }
+
+    fn start(&mut self, history: &History, query_index: usize, point: PixelPoint) -> Result<Vec<Estimate>, TrackError> {
+        let frame = history.get(query_index).ok_or_else(|| TrackError::BadImage("query frame not in history".into()))?;
+        let template = self.patch(&frame.gray, point)?;
+        self.track = Some(Track {
+            recent_template: template.clone(),
+            query_template: template,
+            position: point,
+            visible: true,
+            velocity: (0.0, 0.0),
+            last_seq: frame.seq,
+        });
+        let mut prev_pyr = self.pyramid(frame)?;
+        let mut out = Vec::new();
+        for i in query_index + 1..history.len() {
+            let next = history.get(i).expect("index in range");
+            let next_pyr = self.pyramid(next)?;
+            out.push(self.step(&prev_pyr, &next_pyr, next)?);
+            prev_pyr = next_pyr;
+        }
+        let last_seq = history.get(history.len() - 1).map(|f| f.seq).unwrap_or(frame.seq);
+        self.cached_pyramid = Some((last_seq, prev_pyr));
+        Ok(out)
+    }
+
+    fn advance(&mut self, history: &History) -> Result<Estimate, TrackError> {
+        let newest = history.newest().ok_or_else(|| TrackError::BadImage("empty history".into()))?;
+        let Some(track) = &self.track else {
+            return Err(TrackError::BadImage("no active track".into()));
+        };
+        // The previous frame is the one the track last saw; when it is no longer kept (a gap),
+        // fall back to the frame before the newest.
+        let prev_index = history
+            .index_of_seq(track.last_seq)
+            .or_else(|| history.len().checked_sub(2))
+            .ok_or_else(|| TrackError::BadImage("need two frames".into()))?;
+        let prev = history.get(prev_index).expect("index in range");
+        let prev_pyr = match self.cached_pyramid.take() {
+            Some((seq, pyr)) if seq == prev.seq => pyr,
+            _ => self.pyramid(prev)?,
+        };
+        let next_pyr = self.pyramid(newest)?;
+        let estimate = self.step(&prev_pyr, &next_pyr, newest)?;
+        self.cached_pyramid = Some((newest.seq, next_pyr));
+        Ok(estimate)
+    }
+
+    fn reset(&mut self) {
+        self.track = None;
+        self.cached_pyramid = None;
+    }
+}
