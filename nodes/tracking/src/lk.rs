@@ -32,17 +32,23 @@ pub struct LkConfig {
     pub ncc_threshold: f64,
     /// Smallest NCC against the query template itself for a step to be accepted.
     pub ncc_query_floor: f64,
-    /// NCC against the query template above which the recent template is refreshed.
+    /// Appearance score of an LK step above which the recent template is refreshed.
     pub template_update_threshold: f64,
     /// Half-size of the re-detection search window, pixels.
     pub search_radius_px: i32,
     /// Smallest template-match score to re-acquire a lost point.
     pub redetect_threshold: f64,
+    /// How much the best match must beat the best one elsewhere in the window (outside one
+    /// template of the peak): smooth or repetitive regions match well in many places.
+    pub redetect_margin: f64,
     /// LK iteration limit and convergence epsilon (pixels).
     pub max_iterations: i32,
     pub epsilon_px: f64,
     /// Velocity smoothing factor for the motion prediction while lost (0 = no prediction).
     pub velocity_smoothing: f64,
+    /// Normalise every frame's global mean and contrast before LK (exposure changes break the
+    /// brightness-constancy assumption of LK; NCC and template matching are invariant already).
+    pub normalize_brightness: bool,
 }
 
 impl Default for LkConfig {
@@ -57,9 +63,11 @@ impl Default for LkConfig {
             template_update_threshold: 0.8,
             search_radius_px: 48,
             redetect_threshold: 0.8,
+            redetect_margin: 0.1,
             max_iterations: 30,
             epsilon_px: 0.01,
             velocity_smoothing: 0.5,
+            normalize_brightness: true,
         }
     }
 }
@@ -85,6 +93,7 @@ impl LkConfig {
             ("ncc_query_floor", self.ncc_query_floor),
             ("template_update_threshold", self.template_update_threshold),
             ("redetect_threshold", self.redetect_threshold),
+            ("redetect_margin", self.redetect_margin),
         ] {
             if !(-1.0..=1.0).contains(&v) {
                 return Err(format!("{name} must be in [-1, 1], got {v}"));
@@ -102,6 +111,10 @@ impl LkConfig {
         Ok(())
     }
 }
+
+/// Grey level mean and standard deviation frames are normalised to (leaves headroom both ways).
+const NORMALIZED_MEAN: f64 = 128.0;
+const NORMALIZED_STD: f64 = 48.0;
 
 struct Track {
     /// Query template and the most recent confidently accepted patch (CV_32F).
@@ -129,9 +142,20 @@ impl LkBackend {
     }
 
     fn pyramid(&self, frame: &Frame) -> Result<Vector<Mat>, TrackError> {
+        let mut normalized = Mat::default();
+        let source = if self.config.normalize_brightness {
+            let mut mean = opencv::core::Scalar::default();
+            let mut std = opencv::core::Scalar::default();
+            opencv::core::mean_std_dev(&frame.gray, &mut mean, &mut std, &no_array())?;
+            let alpha = if std[0] > 1.0 { NORMALIZED_STD / std[0] } else { 1.0 };
+            frame.gray.convert_to(&mut normalized, -1, alpha, NORMALIZED_MEAN - alpha * mean[0])?;
+            &normalized
+        } else {
+            &frame.gray
+        };
         let mut pyr = Vector::<Mat>::new();
         video::build_optical_flow_pyramid(
-            &frame.gray,
+            source,
             &mut pyr,
             Size::new(self.config.window_px, self.config.window_px),
             self.config.pyramid_levels,
@@ -191,7 +215,7 @@ impl LkBackend {
         let track = self.track.as_ref().expect("step needs a track");
         let p = track.position;
         let prediction = PixelPoint::new(p.x + track.velocity.0, p.y + track.velocity.1);
-        let mut accepted: Option<(PixelPoint, f64, f64)> = None; // (position, ncc vs query, confidence)
+        let mut accepted: Option<(PixelPoint, f64, f64)> = None; // (position, appearance score, confidence)
 
         if track.visible {
             let p32 = Point2f::new(p.x as f32, p.y as f32);
@@ -208,7 +232,7 @@ impl LkBackend {
                         let score = ncc_query.max(ncc_recent);
                         if score >= cfg.ncc_threshold && ncc_query >= cfg.ncc_query_floor {
                             let confidence = score.clamp(0.0, 1.0) * (1.0 - 0.5 * fb_err / cfg.fb_threshold_px);
-                            accepted = Some((qp, ncc_query, confidence));
+                            accepted = Some((qp, score, confidence));
                         }
                     }
                 }
@@ -220,7 +244,7 @@ impl LkBackend {
 
         let track = self.track.as_mut().expect("track");
         let estimate = match accepted {
-            Some((q, ncc_query, confidence)) => {
+            Some((q, score, confidence)) => {
                 let v = (q.x - p.x, q.y - p.y);
                 let a = cfg.velocity_smoothing;
                 track.velocity = if track.visible {
@@ -230,7 +254,7 @@ impl LkBackend {
                 };
                 track.position = q;
                 track.visible = true;
-                if ncc_query >= cfg.template_update_threshold {
+                if score >= cfg.template_update_threshold {
                     let mut patch = Mat::default();
                     imgproc::get_rect_sub_pix(
                         &frame.gray,
@@ -279,10 +303,21 @@ impl LkBackend {
             let mut max_val = 0.0;
             let mut max_loc = Point::default();
             opencv::core::min_max_loc(&result, None, Some(&mut max_val), None, Some(&mut max_loc), &no_array())?;
-            if !max_val.is_finite() {
+            if !max_val.is_finite() || max_val < self.config.redetect_threshold {
                 continue;
             }
             let (dx, dy) = subpixel_peak(&result, max_loc)?;
+            // Distinctiveness: blank the peak's neighbourhood and look for a rival.
+            let mut rivals = result.clone();
+            let t = self.config.template_px;
+            let blank = Rect::new(max_loc.x - t / 2, max_loc.y - t / 2, t, t)
+                & Rect::new(0, 0, rivals.cols(), rivals.rows());
+            Mat::roi_mut(&mut rivals, blank)?.set_to(&opencv::core::Scalar::all(-1.0), &no_array())?;
+            let mut rival = -1.0;
+            opencv::core::min_max_loc(&rivals, None, Some(&mut rival), None, None, &no_array())?;
+            if max_val - rival < self.config.redetect_margin {
+                continue;
+            }
             let p = PixelPoint::new(
                 f64::from(x0 + max_loc.x + half_t) + dx,
                 f64::from(y0 + max_loc.y + half_t) + dy,

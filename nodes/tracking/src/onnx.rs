@@ -181,10 +181,10 @@ impl OnnxBackend {
         imgproc::resize(rgb, &mut small, Size::new(self.model_w, self.model_h), 0.0, 0.0, imgproc::INTER_AREA)?;
         let mut small_f = Mat::default();
         small.convert_to(&mut small_f, CV_32F, 1.0, 0.0)?;
-        let hwc = small_f.data_typed::<f32>()?;
+        let hwc = small_f.data_typed::<opencv::core::Vec3f>()?;
         let plane = (self.model_w * self.model_h) as usize;
         let mut chw = vec![0.0f32; 3 * plane];
-        for (i, px) in hwc.chunks_exact(3).enumerate() {
+        for (i, px) in hwc.iter().enumerate() {
             chw[i] = px[0];
             chw[plane + i] = px[1];
             chw[2 * plane + i] = px[2];
