@@ -14,7 +14,12 @@ pub mod bytes {
     }
 
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<u8>, D::Error> {
-        serde_bytes::deserialize::<serde_bytes::ByteBuf, D>(d).map(|b| b.into_vec())
+        // Mirror of `serialize`: serde_yaml has no byte strings at all, so text formats read a list of ints.
+        if d.is_human_readable() {
+            <Vec<u8> as serde::Deserialize>::deserialize(d)
+        } else {
+            serde_bytes::deserialize::<serde_bytes::ByteBuf, D>(d).map(|b| b.into_vec())
+        }
     }
 }
 

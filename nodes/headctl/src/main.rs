@@ -1,0 +1,46 @@
+//! `headctl`: the operator's command line for HEAD on ROS 2, with `ros2` CLI habits and no ROS 2 install.
+//!
+//! Each verb lives in its own module with its own clap subcommand enum; adding a verb is one module and
+//! one line in [`Verb`] and [`main`].
+
+use clap::{Parser, Subcommand};
+
+mod interface;
+mod msg;
+mod types;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "headctl",
+    version,
+    about = "HEAD on ROS 2 command line (msg, interface, launch, topic)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    verb: Verb,
+}
+
+#[derive(Debug, Subcommand)]
+enum Verb {
+    /// Encode and decode messages as CDR bytes.
+    #[command(subcommand)]
+    Msg(msg::MsgCommand),
+    /// List and show interface definitions.
+    #[command(subcommand)]
+    Interface(interface::InterfaceCommand),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.verb {
+        Verb::Msg(cmd) => msg::run(cmd),
+        Verb::Interface(cmd) => interface::run(cmd),
+    };
+    match result {
+        Ok(code) => std::process::exit(code),
+        Err(e) => {
+            eprintln!("headctl: {e:#}");
+            std::process::exit(1);
+        }
+    }
+}
