@@ -164,7 +164,11 @@ def _value_from(f: Field, value: Any, path: str) -> Any:
         raise TypeError(f"{path}: expected a list, got {type(value).__name__}")
     if hasattr(value, "tolist"):
         value = value.tolist()
-    items = [_scalar_from(f.base, v, f"{path}[{i}]") for i, v in enumerate(value)]
+    if f.base in ("uint8", "byte", "char") and isinstance(value, (bytes, bytearray)):
+        # Images: no per-element checks for what is already bytes.
+        items = list(value)
+    else:
+        items = [_scalar_from(f.base, v, f"{path}[{i}]") for i, v in enumerate(value)]
     if f.container == "array":
         if len(items) != f.size:
             raise ValueError(f"{path}: expected {f.size} elements, got {len(items)}")

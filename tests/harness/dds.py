@@ -1,0 +1,392 @@
+"""A small ROS 2 client over Cyclone DDS (the ``cyclonedds`` wheel), no ROS install needed.
+
+It speaks what ROS 2 puts on DDS: topic ``/x`` is the DDS topic ``rt/x`` with the type
+``pkg::msg::dds_::Name_``; a service ``/s`` is the pair ``rq/sRequest`` / ``rr/sReply`` carrying
+``pkg::srv::dds_::Name_Request_`` / ``Name_Response_`` preceded by rmw_cyclonedds' request header
+``{uint64 guid; int64 seq}`` (the client's id and a sequence number the server echoes back).
+
+    from harness.dds import Client
+    with Client(domain_id=42) as c:
+        sub = c.subscribe("/chatter", "std_msgs/msg/String")
+        pub = c.publisher("/chatter", "std_msgs/msg/String")
+        pub.wait_for_subscribers(1, timeout=5)
+        pub.publish({"data": "hi"})
+        msg = sub.wait_for(lambda m: m.data == "hi", timeout=5)
+
+Every wait is bounded and raises :class:`TimeoutError` with what was waited for.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import random
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, Dict, List, Mapping, Optional, Union
+
+from cyclonedds.core import Listener, Policy, Qos
+from cyclonedds.domain import Domain, DomainParticipant
+from cyclonedds.idl import IdlMeta, IdlStruct
+from cyclonedds.idl import types as idl_types
+from cyclonedds.pub import DataWriter
+from cyclonedds.sub import DataReader
+from cyclonedds.topic import Topic
+from cyclonedds.util import duration
+
+from . import msgs
+from .qos import QosProfile, resolve
+
+#: Poll period of the bounded waits, seconds.
+POLL_PERIOD_S = 0.01
+#: Default upper bound of waits, seconds.
+DEFAULT_TIMEOUT_S = 10.0
+
+
+def ros_topic_to_dds(name: str, prefix: str = "rt") -> str:
+    """``/a/b`` or ``a/b`` (relative to the root namespace) → ``rt/a/b``."""
+    if not name or name == "/":
+        raise ValueError(f"invalid ROS topic name {name!r}")
+    return f"{prefix}/{name.lstrip('/')}"
+
+
+def _dds_qos(p: QosProfile) -> Qos:
+    reliability = (
+        Policy.Reliability.Reliable(duration(seconds=1))
+        if p.reliability == "reliable"
+        else Policy.Reliability.BestEffort
+    )
+    durability = (
+        Policy.Durability.TransientLocal if p.durability == "transient_local" else Policy.Durability.Volatile
+    )
+    # ROS 2 writes XCDR1 (plain CDR); ask for it so XCDR2-capable peers and this wheel agree.
+    return Qos(
+        reliability,
+        durability,
+        Policy.History.KeepLast(p.depth),
+        Policy.DataRepresentation(use_cdrv0_representation=True),
+    )
+
+
+def _localhost_only() -> bool:
+    return os.environ.get("ROS_LOCALHOST_ONLY") == "1" or os.environ.get(
+        "ROS_AUTOMATIC_DISCOVERY_RANGE", ""
+    ).upper() == "LOCALHOST"
+
+
+#: Cyclone configuration for localhost-only discovery, as rmw_cyclonedds does for ROS_LOCALHOST_ONLY=1.
+_LOCALHOST_CONFIG = (
+    "<CycloneDDS><Domain id=\"any\"><General><Interfaces>"
+    "<NetworkInterface name=\"lo\" multicast=\"true\"/>"
+    "</Interfaces></General></Domain></CycloneDDS>"
+)
+
+
+#: Domains created with the localhost configuration, one per id and process (Cyclone allows one).
+_DOMAINS: Dict[int, Domain] = {}
+_DOMAINS_LOCK = threading.Lock()
+
+
+def _configured_domain(domain_id: int) -> Domain:
+    # The Domain object carries the configuration; it must outlive every participant on it.
+    with _DOMAINS_LOCK:
+        if domain_id not in _DOMAINS:
+            _DOMAINS[domain_id] = Domain(domain_id, _LOCALHOST_CONFIG)
+        return _DOMAINS[domain_id]
+
+
+@dataclass
+class Received:
+    """One received sample and when it arrived (``time.monotonic()``)."""
+
+    message: Any
+    received_at: float
+
+
+class Subscription:
+    """Collects every sample of one topic; thread-safe, filled by Cyclone's listener thread."""
+
+    def __init__(self, client: "Client", topic: str, type_name: str, qos: QosProfile, dds_topic: str):
+        self.topic = topic
+        self.type_name = msgs.canonical_type_name(type_name)
+        self.qos = qos
+        self._cond = threading.Condition()
+        self._received: List[Received] = []
+        cls = msgs.get(type_name)
+        self._topic = client._topic(dds_topic, cls)
+        listener = Listener(on_data_available=self._on_data)
+        self.reader = DataReader(client.participant, self._topic, qos=_dds_qos(qos), listener=listener)
+        # Samples that arrive while the reader is being created (transient local history) reach a
+        # listener that cannot see the reader yet: take them now.
+        self._on_data(self.reader)
+
+    def _on_data(self, reader: Optional[DataReader]) -> None:
+        reader = reader or getattr(self, "reader", None)
+        if reader is None:
+            return
+        samples = reader.take(N=256)
+        now = time.monotonic()
+        with self._cond:
+            for s in samples:
+                # Samples without valid data (disposals) are not messages.
+                info = getattr(s, "sample_info", None)
+                if info is not None and not info.valid_data:
+                    continue
+                self._received.append(Received(s, now))
+            self._cond.notify_all()
+
+    @property
+    def messages(self) -> List[Any]:
+        """Every message received so far, oldest first (a copy)."""
+        with self._cond:
+            return [r.message for r in self._received]
+
+    @property
+    def received(self) -> List[Received]:
+        with self._cond:
+            return list(self._received)
+
+    def clear(self) -> None:
+        with self._cond:
+            self._received.clear()
+
+    def wait_for(
+        self, predicate: Callable[[Any], bool] = lambda m: True, timeout: float = DEFAULT_TIMEOUT_S,
+        start: int = 0,
+    ) -> Any:
+        """The first message (from index ``start`` on) for which ``predicate`` holds.
+
+        Raises TimeoutError after ``timeout`` seconds.
+        """
+        deadline = time.monotonic() + timeout
+        checked = start
+        with self._cond:
+            while True:
+                while checked < len(self._received):
+                    m = self._received[checked].message
+                    checked += 1
+                    if predicate(m):
+                        return m
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(
+                        f"no matching {self.type_name} on {self.topic} within {timeout} s "
+                        f"({len(self._received)} received)"
+                    )
+                self._cond.wait(min(left, 0.1))
+
+    def wait_for_count(self, n: int, timeout: float = DEFAULT_TIMEOUT_S) -> List[Any]:
+        """Waits until at least ``n`` messages have arrived; returns them all."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while len(self._received) < n:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(
+                        f"{len(self._received)}/{n} {self.type_name} on {self.topic} within {timeout} s"
+                    )
+                self._cond.wait(min(left, 0.1))
+            return [r.message for r in self._received]
+
+    def matched_count(self) -> int:
+        return len(self.reader.get_matched_publications())
+
+    def wait_for_publishers(self, n: int = 1, timeout: float = DEFAULT_TIMEOUT_S) -> None:
+        _wait_until(lambda: self.matched_count() >= n, timeout, f"{n} publisher(s) on {self.topic}")
+
+
+class Publisher:
+    def __init__(self, client: "Client", topic: str, type_name: str, qos: QosProfile, dds_topic: str):
+        self.topic = topic
+        self.type_name = msgs.canonical_type_name(type_name)
+        self.qos = qos
+        self._cls = msgs.get(type_name)
+        self._topic = client._topic(dds_topic, self._cls)
+        self.writer = DataWriter(client.participant, self._topic, qos=_dds_qos(qos))
+
+    def publish(self, message: Union[IdlStruct, Mapping[str, Any], None] = None) -> Any:
+        """Publishes a message (an instance of the generated class or a dict); returns it."""
+        if message is None or isinstance(message, Mapping):
+            message = msgs.from_dict(self.type_name, message or {})
+        elif not isinstance(message, self._cls):
+            raise TypeError(f"{self.topic}: expected {self.type_name}, got {type(message).__name__}")
+        self.writer.write(message)
+        return message
+
+    def matched_count(self) -> int:
+        return len(self.writer.get_matched_subscriptions())
+
+    def wait_for_subscribers(self, n: int = 1, timeout: float = DEFAULT_TIMEOUT_S) -> None:
+        _wait_until(lambda: self.matched_count() >= n, timeout, f"{n} subscriber(s) on {self.topic}")
+
+
+def _wait_until(cond: Callable[[], bool], timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(POLL_PERIOD_S)
+
+
+def _wrapper_class(inner: type, typename: str, class_name: str) -> type:
+    """``struct { uint64 guid; int64 seq; Inner request; }`` under the service's DDS type name.
+
+    In XCDR1 a nested final struct serializes exactly as its members inlined, and the header is
+    16 bytes, so this is byte for byte what rmw_cyclonedds writes.
+    """
+    ns = IdlMeta.__prepare__(class_name, (IdlStruct,), typename=typename)
+    ns["__annotations__"].update({"guid": idl_types.uint64, "seq": idl_types.int64, "payload": inner})
+    ns["__module__"] = __name__
+    import dataclasses
+
+    return dataclasses.dataclass(IdlMeta(class_name, (IdlStruct,), ns))
+
+
+class ServiceClient:
+    """Calls one ROS 2 service with rmw_cyclonedds' request/reply mapping."""
+
+    _counter = itertools.count(1)
+
+    def __init__(self, client: "Client", name: str, srv_type: str, qos: QosProfile):
+        srv = srv_type.strip()
+        if srv.count("/") == 1:
+            pkg, n = srv.split("/")
+            srv = f"{pkg}/srv/{n}"
+        self.name = name
+        self.srv_type = srv
+        req_name = msgs.canonical_type_name(f"{srv}_Request")
+        resp_name = msgs.canonical_type_name(f"{srv}_Response")
+        req_def, resp_def = msgs.definition(req_name), msgs.definition(resp_name)
+        self._req_cls = _wrapper_class(msgs.get(req_name), req_def.dds_type_name, f"{req_def.name}_wire")
+        self._resp_cls = _wrapper_class(msgs.get(resp_name), resp_def.dds_type_name, f"{resp_def.name}_wire")
+        self.request_type, self.response_type = req_name, resp_name
+        base = name.lstrip("/")
+        self._guid = random.getrandbits(64)
+        self._seq = itertools.count(1)
+        self._lock = threading.Condition()
+        self._replies: Dict[int, Any] = {}
+        dq = _dds_qos(qos)
+        self._req_topic = client._topic(f"rq/{base}Request", self._req_cls)
+        self._resp_topic = client._topic(f"rr/{base}Reply", self._resp_cls)
+        self.writer = DataWriter(client.participant, self._req_topic, qos=dq)
+        self.reader = DataReader(
+            client.participant, self._resp_topic, qos=dq, listener=Listener(on_data_available=self._on_reply)
+        )
+
+    def _on_reply(self, reader: Optional[DataReader]) -> None:
+        reader = reader or getattr(self, "reader", None)
+        if reader is None:
+            return
+        with self._lock:
+            for s in reader.take(N=64):
+                # Replies to every client of this service arrive here; keep ours.
+                if getattr(s, "guid", None) == self._guid:
+                    self._replies[s.seq] = s.payload
+            self._lock.notify_all()
+
+    def wait_for_service(self, timeout: float = DEFAULT_TIMEOUT_S) -> None:
+        _wait_until(
+            lambda: self.writer.get_matched_subscriptions() and self.reader.get_matched_publications(),
+            timeout,
+            f"service {self.name}",
+        )
+
+    def call(self, request: Union[IdlStruct, Mapping[str, Any], None] = None, timeout: float = DEFAULT_TIMEOUT_S):
+        """Sends the request and returns the response (an instance of the generated class)."""
+        deadline = time.monotonic() + timeout
+        self.wait_for_service(timeout)
+        if request is None or isinstance(request, Mapping):
+            request = msgs.from_dict(self.request_type, request or {})
+        seq = next(self._seq)
+        self.writer.write(self._req_cls(guid=self._guid, seq=seq, payload=request))
+        with self._lock:
+            while seq not in self._replies:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f"no reply from service {self.name} within {timeout} s")
+                self._lock.wait(min(left, 0.1))
+            return self._replies.pop(seq)
+
+
+class Client:
+    """One DDS participant on ``domain_id`` (default: ``ROS_DOMAIN_ID`` or 0)."""
+
+    def __init__(self, domain_id: Optional[int] = None, localhost_only: Optional[bool] = None):
+        if domain_id is None:
+            domain_id = int(os.environ.get("ROS_DOMAIN_ID", "0"))
+        if not 0 <= domain_id <= 232:
+            raise ValueError(f"domain_id {domain_id} is outside ROS 2's range [0, 232]")
+        self.domain_id = domain_id
+        if localhost_only is None:
+            localhost_only = _localhost_only()
+        self._domain = _configured_domain(domain_id) if localhost_only else None
+        self.participant = DomainParticipant(domain_id)
+        self._topics: Dict[str, Topic] = {}
+        self._services: Dict[str, ServiceClient] = {}
+        self.subscriptions: List[Subscription] = []
+        self.publishers: List[Publisher] = []
+
+    def _topic(self, dds_name: str, cls: type) -> Topic:
+        key = f"{dds_name}|{cls.__idl_typename__}|{id(cls)}"
+        if key not in self._topics:
+            self._topics[key] = Topic(self.participant, dds_name, cls)
+        return self._topics[key]
+
+    def publisher(self, topic: str, type_name: str, qos: Union[QosProfile, str, None] = None,
+                  raw_dds_name: bool = False) -> Publisher:
+        """A publisher on the ROS topic ``topic`` (or the DDS topic itself with ``raw_dds_name``)."""
+        p = resolve(qos)
+        dds = topic if raw_dds_name else ros_topic_to_dds(topic)
+        pub = Publisher(self, topic, type_name, p, dds)
+        self.publishers.append(pub)
+        return pub
+
+    def subscribe(self, topic: str, type_name: str, qos: Union[QosProfile, str, None] = None,
+                  raw_dds_name: bool = False) -> Subscription:
+        """A subscription collecting every message of ``topic``; see :class:`Subscription`."""
+        p = resolve(qos)
+        dds = topic if raw_dds_name else ros_topic_to_dds(topic)
+        sub = Subscription(self, topic, type_name, p, dds)
+        self.subscriptions.append(sub)
+        return sub
+
+    def service_client(self, name: str, srv_type: str, qos: Union[QosProfile, str, None] = None) -> ServiceClient:
+        key = f"{name}|{srv_type}"
+        if key not in self._services:
+            self._services[key] = ServiceClient(self, name, srv_type, resolve(qos))
+        return self._services[key]
+
+    def service_call(self, name: str, srv_type: str, request=None, timeout: float = DEFAULT_TIMEOUT_S):
+        """Calls service ``name`` of type ``pkg/srv/Name`` (or ``pkg/Name``) and returns the response."""
+        return self.service_client(name, srv_type).call(request, timeout)
+
+    def discovery_info(self) -> Subscription:
+        """A subscription to ``ros_discovery_info`` (the nodes of every ROS 2 participant)."""
+        return self.subscribe(
+            "ros_discovery_info", "rmw_dds_common/msg/ParticipantEntitiesInfo",
+            QosProfile("reliable", "transient_local", 1), raw_dds_name=True,
+        )
+
+    def close(self) -> None:
+        # Deleting the participant deletes every entity it owns.
+        if self.participant is not None:
+            self.participant = None
+            self.subscriptions.clear()
+            self.publishers.clear()
+            self._services.clear()
+            self._topics.clear()
+
+    def __enter__(self) -> "Client":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def node_names(infos: List[Any]) -> List[tuple]:
+    """``(namespace, name)`` of every node in a list of ParticipantEntitiesInfo (latest per participant)."""
+    latest: Dict[bytes, Any] = {}
+    for info in infos:
+        latest[bytes(info.gid.data)] = info
+    return sorted((n.node_namespace, n.node_name) for i in latest.values() for n in i.node_entities_info_seq)
