@@ -25,9 +25,12 @@ MODEL_DIR_ENV = "HEADSIM_MODEL_DIR"
 DEFAULT_MODEL_DIR = REPO_ROOT / ".cache" / "g1_model"
 
 # Geom groups: 0 room, 1 furniture, 2 robot visuals (as in the G1 file), 3 robot collision (hidden),
-# 4 targets, 5 the head shell. Cameras render 0, 1, 2, 4: both cameras sit inside the head shell (the D435
-# looks through a window in it), so the shell is left out of camera images.
-GROUP_ROOM, GROUP_FURNITURE, GROUP_ROBOT_VISUAL, GROUP_ROBOT_COLLISION, GROUP_TARGET, GROUP_HEAD_SHELL = range(6)
+# 4 targets, 5 robot visuals the cameras never see. Cameras render 0, 1, 2, 4. Both cameras sit inside the head
+# shell (the D435 looks through a window in it), so the shell is left out of their images; so are the legs, pelvis,
+# waist and torso, which lie outside both fields of view in any posture the controllers use (the camera looks
+# forward/down from above them) but cost half of the CPU render time. Only the arms stay in group 2.
+GROUP_ROOM, GROUP_FURNITURE, GROUP_ROBOT_VISUAL, GROUP_ROBOT_COLLISION, GROUP_TARGET, GROUP_ROBOT_UNSEEN = range(6)
+CAMERA_VISIBLE_LINKS = ("shoulder", "elbow", "wrist")
 RENDERED_GROUPS = (GROUP_ROOM, GROUP_FURNITURE, GROUP_ROBOT_VISUAL, GROUP_TARGET)
 
 FURNITURE_PREFIX = "furniture/"
@@ -158,7 +161,7 @@ def _legs(body, name, sx, sy, top_z, rgba):
 
 FURNITURE_RGBA = {
     "table": [0.55, 0.38, 0.22, 1], "stool": [0.25, 0.25, 0.3, 1], "chair": [0.3, 0.45, 0.6, 1],
-    "shelf": [0.7, 0.6, 0.45, 1], "cabinet": [0.85, 0.85, 0.88, 1], "counter": [0.92, 0.92, 0.9, 1],
+    "shelf": [0.7, 0.6, 0.45, 1], "cabinet": [0.85, 0.85, 0.88, 1], "counter": [0.62, 0.62, 0.66, 1],
     "wall": [0.75, 0.72, 0.66, 1],
 }
 
@@ -192,7 +195,11 @@ def add_furniture(spec: mujoco.MjSpec, item: dict) -> Furniture:
     elif f.kind == "counter":
         # Cabinet body plus a polished top: the kitchen's reflective surfaces.
         _box(body, f"{name}/body", (0, 0, (h - 2 * t) / 2), (sx / 2, sy / 2, (h - 2 * t) / 2), [0.35, 0.3, 0.28, 1])
-        _box(body, f"{name}/top", (0, 0, h - t), (sx / 2 + 0.01, sy / 2 + 0.01, t), rgba, material="polished")
+        _box(body, f"{name}/top", (0, 0, h - t), (sx / 2 + 0.01, sy / 2 + 0.01, t), rgba)
+        # MuJoCo renders mirror reflections on planes only: a visual plane a hair above the top gives the shine.
+        body.add_geom(name=f"{name}/polish", type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[0, 0, h + 0.0005],
+                      size=[sx / 2 + 0.01, sy / 2 + 0.01, 0.01], material="polished", group=GROUP_FURNITURE,
+                      contype=0, conaffinity=0)
     return f
 
 
@@ -205,7 +212,7 @@ def add_room(spec: mujoco.MjSpec, room: Room) -> None:
     spec.add_texture(name="wall_tex", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
                      rgb1=room.wall_rgba[:3], rgb2=[c * 0.8 for c in room.wall_rgba[:3]], width=64, height=64)
     spec.add_material(name="wall_mat", textures=["", "wall_tex"], texrepeat=[2, 2])
-    spec.add_material(name="polished", reflectance=0.35, shininess=0.9, specular=0.8)
+    spec.add_material(name="polished", rgba=[0.62, 0.62, 0.66, 1], reflectance=0.3, shininess=0.6, specular=0.5)
     sx, sy = room.size_m
     spec.worldbody.add_geom(name="room/floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[sx / 2, sy / 2, 0.05],
                             material="floor_mat", group=GROUP_ROOM, friction=[1.5, 0.005, 0.0001], condim=3)
@@ -245,9 +252,11 @@ def fovy_deg(fy: float, height: int) -> float:
 def add_robot_extras(spec: mujoco.MjSpec) -> None:
     """Tracking sites, head_link frame, cameras, one torque motor per joint, and the deployment joint dynamics."""
     torso = spec.body("torso_link")
-    for geom in torso.geoms:
-        if geom.meshname in ("head_link", "logo_link"):
-            geom.group = GROUP_HEAD_SHELL
+    for body in spec.bodies:
+        if not any(k in body.name for k in CAMERA_VISIBLE_LINKS):
+            for geom in body.geoms:
+                if geom.group == GROUP_ROBOT_VISUAL:
+                    geom.group = GROUP_ROBOT_UNSEEN
     torso.add_site(name="head_track", pos=list(C.HEAD_TRACK_IN_TORSO), size=[0.01, 0, 0], group=5)
     torso.add_site(name="head_link", pos=list(C.HEAD_LINK_IN_TORSO), size=[0.01, 0, 0], group=5)
     spec.body("left_wrist_yaw_link").add_site(name="left_hand_track", pos=list(C.LEFT_HAND_TRACK_IN_WRIST_YAW),

@@ -1,0 +1,439 @@
+"""The simulator as a DDS node: the G1's rt/lowcmd / rt/lowstate protocol plus the ROS 2 topics of DESIGN.md.
+
+Run: python -m headsim [--mode physics|kinematic] [--scenario NAME] [...] [--ros-args -p name:=value ...]
+(every --flag is also a ROS parameter of the same name with underscores). See tests/sim/README.md.
+
+High-rate messages (LowState, images, TF, poses, clock) are packed by headsim.cdr and handed to Cyclone as
+prepared bytes; LowCmd is read as raw bytes and unpacked with struct (the generic Python serialiser is 100× slower).
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import signal
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import cdr
+from . import constants as C
+from . import render as R
+from . import scenario as S
+from . import unitree
+from .sim import MODES, MotorCommand, Simulator
+
+log = logging.getLogger("headsim")
+
+try:  # the harness lives in tests/harness (tests/ must be on sys.path: python -m headsim does that)
+    from harness import msgs
+    from harness import qos as Q
+    from harness.dds import Client, _dds_qos
+    from cyclonedds._clayer import ddspy_take
+    from cyclonedds.core import InstanceState, SampleState, ViewState
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.sub import DataReader
+
+    from .service import ServiceServer
+except ImportError as exc:  # pragma: no cover - reported at start
+    msgs = None
+    _IMPORT_ERROR = exc
+
+ANY_STATE = None  # set in _Raw readers (needs cyclonedds)
+BAD_INPUT_LOG_PERIOD_S = 1.0
+# Reliable, keep last 1: serves best-effort and reliable readers alike (the bridge may use either).
+STATE_QOS = None
+
+
+@dataclass
+class Params:
+    mode: str = "physics"
+    scenario: str = "lab_l1_stool_low"
+    support_band: bool = False
+    lowstate_rate_hz: float = 500.0
+    clock_rate_hz: float = 500.0
+    head_pose_rate_hz: float = 100.0
+    ground_truth_rate_hz: float = 30.0
+    nav_camera_rate_hz: float = 10.0
+    reach_camera_rate_hz: float = 10.0
+    max_real_time_factor: float = 0.0  # 0: as fast as possible
+    duration_s: float = 0.0  # sim seconds to run, 0: until SIGINT/SIGTERM
+    timestep_s: float = C.PHYSICS_TIMESTEP_S
+    domain_id: int = -1  # −1: ROS_DOMAIN_ID
+
+    def validate(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode: must be one of {MODES}, got {self.mode!r}")
+        for name in ("lowstate_rate_hz", "clock_rate_hz", "head_pose_rate_hz", "ground_truth_rate_hz",
+                     "nav_camera_rate_hz", "reach_camera_rate_hz"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0.0 <= v <= 1.0 / self.timestep_s):
+                raise ValueError(f"{name}: must be in [0, {1.0 / self.timestep_s:g}] (0 = off), got {v}")
+        if not (math.isfinite(self.timestep_s) and 1e-4 <= self.timestep_s <= 0.01):
+            raise ValueError(f"timestep_s: must be in [0.0001, 0.01], got {self.timestep_s}")
+        if not (self.max_real_time_factor >= 0 and math.isfinite(self.max_real_time_factor)):
+            raise ValueError(f"max_real_time_factor: must be ≥ 0, got {self.max_real_time_factor}")
+        if not self.duration_s >= 0:
+            raise ValueError(f"duration_s: must be ≥ 0, got {self.duration_s}")
+        try:
+            S.load(self.scenario)
+        except S.ScenarioError as exc:
+            raise ValueError(f"scenario: {exc}") from exc
+
+
+def _bool(text: str) -> bool:
+    if text.lower() in ("true", "1", "yes"):
+        return True
+    if text.lower() in ("false", "0", "no"):
+        return False
+    raise ValueError(f"not a bool: {text!r}")
+
+
+def parse_params(argv: list[str]) -> Params:
+    """--flags, then ROS-style `--ros-args -p name:=value` overrides. ValueError names the bad parameter."""
+    ros = []
+    if "--ros-args" in argv:
+        i = argv.index("--ros-args")
+        argv, ros = argv[:i], argv[i + 1:]
+    defaults = Params()
+    parser = argparse.ArgumentParser(prog="headsim", description="MuJoCo G1 simulator speaking the G1 DDS protocol")
+    for name, value in vars(defaults).items():
+        flag = "--" + name.replace("_", "-")
+        if isinstance(value, bool):
+            parser.add_argument(flag, type=_bool, nargs="?", const=True, default=value)
+        else:
+            parser.add_argument(flag, type=type(value), default=value)
+    ns = vars(parser.parse_args(argv))
+    k = 0
+    while k < len(ros):
+        if ros[k] == "-p" and k + 1 < len(ros) and ":=" in ros[k + 1]:
+            key, text = ros[k + 1].split(":=", 1)
+            if key not in ns:
+                raise ValueError(f"{key}: unknown parameter (known: {', '.join(sorted(ns))})")
+            try:
+                ns[key] = _bool(text) if isinstance(ns[key], bool) else type(ns[key])(text)
+            except ValueError as exc:
+                raise ValueError(f"{key}: {exc}") from exc
+            k += 2
+        else:
+            k += 1  # remapping and other ROS arguments are accepted and ignored
+    p = Params(**ns)
+    p.validate()
+    return p
+
+
+class _Prepared:
+    """Hands pre-serialised CDR bytes to a Cyclone DataWriter (whose write() calls sample.serialize())."""
+
+    def __init__(self, writer, cls):
+        self.writer = writer
+        self.sample = msgs.from_dict(msgs.canonical_type_name(_type_name(cls)), {})
+        self._payload = b""
+        self.sample.serialize = lambda *a, **kw: self._payload
+
+    def write(self, payload: bytes) -> None:
+        self._payload = payload
+        self.writer.write(self.sample)
+
+
+def _type_name(cls) -> str:
+    # "pkg::msg::dds_::Name_" → "pkg/msg/Name"
+    pkg, kind, _, name = cls.__idl_typename__.split("::")
+    return f"{pkg}/{kind}/{name[:-1]}"
+
+
+class RateLimitedLog:
+    def __init__(self, period_s: float = BAD_INPUT_LOG_PERIOD_S):
+        self.period_s, self.last, self.count = period_s, -math.inf, 0
+
+    def warn(self, text: str) -> None:
+        self.count += 1
+        now = time.monotonic()
+        if now - self.last >= self.period_s:
+            self.last = now
+            log.warning("%s (%d so far)", text, self.count)
+
+
+class SimNode:
+    def __init__(self, p: Params):
+        self.p = p
+        self.sim = Simulator(S.load(p.scenario), mode=p.mode, support_band=p.support_band, timestep_s=p.timestep_s)
+        self.renderer = R.Renderer(self.sim.model)
+        self.client = Client(domain_id=None if p.domain_id < 0 else p.domain_id)
+        self._any = SampleState.Any | ViewState.Any | InstanceState.Any
+        self.bad_crc = RateLimitedLog()
+        self.bad_lowcmd = RateLimitedLog()
+        self.bad_pose = RateLimitedLog()
+        self.lowcmd_accepted = 0
+        self.tick = 0
+        self.stop_requested = False
+        state_qos = Q.QosProfile("reliable", "volatile", 1)
+        self._pub = {}
+        for key, topic, type_name, qos in (
+            ("lowstate", "rt/lowstate", "unitree_hg/msg/LowState", state_qos),
+            ("clock", "rt/clock", "rosgraph_msgs/msg/Clock", state_qos),
+            ("head_pose", "rt/localization/head_pose", "geometry_msgs/msg/PoseStamped", Q.SENSOR),
+            ("gt_links", "rt/sim/ground_truth/links", "tf2_msgs/msg/TFMessage", Q.SENSOR),
+            ("gt_targets", "rt/sim/ground_truth/targets", "tf2_msgs/msg/TFMessage", Q.SENSOR),
+            ("nav_image", "rt/nav_camera/image_raw", "sensor_msgs/msg/Image", Q.SENSOR),
+            ("reach_color", "rt/reach_camera/color/image_raw", "sensor_msgs/msg/Image", Q.SENSOR),
+            ("reach_depth", "rt/reach_camera/depth/image_raw", "sensor_msgs/msg/Image", Q.SENSOR),
+        ):
+            cls = msgs.get(type_name)
+            self._pub[key] = _Prepared(DataWriter(self.client.participant, self.client._topic(topic, cls),
+                                                  qos=_dds_qos(qos)), cls)
+        # Low-rate messages go through the harness publishers (generic serialisation is fine there).
+        self.pub_info = {name: self.client.publisher(topic, "sensor_msgs/msg/CameraInfo", Q.SENSOR)
+                         for name, topic in (("nav", "/nav_camera/camera_info"),
+                                             ("reach", "/reach_camera/camera_info"),
+                                             ("reach_color", "/reach_camera/color/camera_info"),
+                                             ("reach_depth", "/reach_camera/depth/camera_info"))}
+        self.pub_contacts = self.client.publisher("/sim/ground_truth/contacts", "diagnostic_msgs/msg/DiagnosticArray",
+                                                  Q.SENSOR)
+        self.pub_trial = self.client.publisher("/sim/trial", "std_msgs/msg/String", Q.LATCHED)
+        self.readers = {
+            "lowcmd": self._reader("rt/lowcmd", "unitree_hg/msg/LowCmd", Q.SENSOR),
+            "base_pose": self._reader("rt/sim/base_pose_command", "geometry_msgs/msg/PoseStamped", Q.SENSOR),
+            "scenario": self._reader("rt/sim/scenario", "std_msgs/msg/String", Q.RELIABLE),
+        }
+        self._init_reset_service()
+        self.collisions_total = 0
+        self._publish_trial()
+
+    # ------------------------------------------------------------------ DDS plumbing
+    def _reader(self, topic: str, type_name: str, qos):
+        cls = msgs.get(type_name)
+        return DataReader(self.client.participant, self.client._topic(topic, cls), qos=_dds_qos(qos))
+
+    def _take_raw(self, reader, n: int = 64) -> list[bytes]:
+        ret = ddspy_take(reader._ref, self._any, n)
+        if isinstance(ret, int):
+            return []
+        return [data for data, info in ret if info.valid_data]
+
+    def _init_reset_service(self) -> None:
+        self.reset_service = ServiceServer(self.client, "/sim/reset", "std_srvs/srv/Trigger")
+
+    # ------------------------------------------------------------------ inputs
+    def _poll_lowcmd(self) -> None:
+        latest = None
+        for raw in self._take_raw(self.readers["lowcmd"]):
+            if len(raw) < 4 + cdr.LOWCMD_CDR.size:
+                self.bad_lowcmd.warn(f"rt/lowcmd: dropped a {len(raw)}-byte sample (expected {4 + cdr.LOWCMD_CDR.size})")
+                continue
+            values = cdr.LOWCMD_CDR.unpack_from(raw, 4)
+            if unitree.unitree_crc(cdr.LOWCMD_C.pack(*values)) != values[-1]:
+                self.bad_crc.warn("rt/lowcmd: dropped a command with a bad CRC, like the robot does")
+                continue
+            motors = np.asarray(values[2:2 + 7 * unitree.MOTOR_SLOTS], dtype=float).reshape(unitree.MOTOR_SLOTS, 7)
+            body = motors[:C.NUM_BODY_MOTORS]
+            if not np.all(np.isfinite(body[:, 1:6])):
+                self.bad_lowcmd.warn("rt/lowcmd: dropped a command with non-finite values")
+                continue
+            latest = body
+        if latest is not None:
+            # Columns: mode, q, dq, tau, kp, kd, reserve. A motor in mode 0 (disabled) produces no torque.
+            enabled = latest[:, 0] != 0
+            cmd = MotorCommand(q=latest[:, 1].copy(), dq=latest[:, 2].copy(), tau=latest[:, 3] * enabled,
+                               kp=latest[:, 4] * enabled, kd=latest[:, 5] * enabled)
+            self.sim.set_motor_command(cmd)
+            self.lowcmd_accepted += 1
+
+    def _poll_base_pose(self) -> None:
+        cls = msgs.get("geometry_msgs/msg/PoseStamped")
+        for raw in self._take_raw(self.readers["base_pose"], 8):
+            try:
+                m = cls.deserialize(raw)
+            except Exception as exc:  # malformed bytes: drop, count, say so
+                self.bad_pose.warn(f"sim/base_pose_command: undecodable sample ({exc})")
+                continue
+            p, o = m.pose.position, m.pose.orientation
+            pos = np.array([p.x, p.y, p.z])
+            quat = np.array([o.w, o.x, o.y, o.z])
+            norm = np.linalg.norm(quat)
+            if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat)) and abs(norm - 1.0) < 1e-3):
+                self.bad_pose.warn("sim/base_pose_command: dropped a non-finite pose or non-unit quaternion")
+                continue
+            if m.header.frame_id not in ("", "world"):
+                self.bad_pose.warn(f"sim/base_pose_command: dropped a pose in frame {m.header.frame_id!r} (need world)")
+                continue
+            self.sim.set_base_pose(pos, quat)
+
+    def _poll_scenario(self) -> None:
+        cls = msgs.get("std_msgs/msg/String")
+        for raw in self._take_raw(self.readers["scenario"], 4):
+            name = cls.deserialize(raw).data
+            try:
+                trial = S.load(name)
+            except S.ScenarioError as exc:
+                log.error("sim/scenario: %s", exc)
+                continue
+            self._load(trial)
+
+    def _load(self, trial: S.Scenario) -> None:
+        same_scene = (trial.room, trial.layout) == (self.sim.scenario.room, self.sim.scenario.layout)
+        if same_scene:
+            self.sim.scenario = trial
+            self.sim.reset()
+        else:
+            self.renderer.close()
+            self.sim.load(trial)
+            self.renderer = R.Renderer(self.sim.model)
+        log.info("loaded trial %s", trial.name)
+        self._publish_trial()
+        self._next = {k: self.sim.sim_time_s for k in self._next}
+
+    def _poll_reset(self) -> None:
+        def handle(_request) -> dict:
+            self._load(self.sim.scenario)
+            return {"success": True, "message": f"reset to trial {self.sim.scenario.name}"}
+
+        self.reset_service.poll(handle)
+
+    # ------------------------------------------------------------------ outputs
+    def _publish_trial(self) -> None:
+        self.pub_trial.publish({"data": self.sim.scenario.name})
+
+    def publish_lowstate(self) -> None:
+        q, dq, tau = self.sim.joint_state()
+        quat, gyro, acc = self.sim.imu()
+        w, x, y, z = quat
+        rpy = (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+               math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
+               math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+        self.tick += 1
+        values = [0, 0, 0, C.MODE_MACHINE_G1_29DOF, self.tick & 0xFFFFFFFF,
+                  *map(float, quat), *map(float, gyro), *map(float, acc), *rpy, 0]
+        for i in range(unitree.MOTOR_SLOTS):
+            if i < C.NUM_BODY_MOTORS:
+                values += [1, float(q[i]), float(dq[i]), 0.0, float(tau[i]), 0, 0, 0.0, 0, 0, 0, 0, 0, 0, 0]
+            else:
+                values += [0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0, 0, 0, 0, 0, 0, 0, 0]
+        values += [0] * 40 + [0, 0, 0, 0, 0]
+        values[-1] = unitree.unitree_crc(cdr.LOWSTATE_C.pack(*values))
+        self._pub["lowstate"].write(cdr.ENCAPSULATION_CDR_LE + cdr.LOWSTATE_CDR.pack(*values))
+
+    def publish_head_pose(self) -> None:
+        pos, q = self.sim.site_pose("head_link")
+        self._pub["head_pose"].write(cdr.pose_stamped(self.sim.sim_time_s, "world", pos, [q[1], q[2], q[3], q[0]]))
+
+    def publish_ground_truth(self) -> None:
+        t = self.sim.sim_time_s
+        frames = [(n, p, [q[1], q[2], q[3], q[0]]) for n, p, q in self.sim.body_poses()]
+        for site in ("head_link", "head_track", "left_hand_track", "right_hand_track"):
+            p, q = self.sim.site_pose(site)
+            frames.append((site, p, [q[1], q[2], q[3], q[0]]))
+        for cam in (R.NAV_CAMERA, R.REACH_CAMERA):
+            p, rot = R.optical_pose(self.sim.model, self.sim.data, cam)
+            q = np.zeros(4)
+            import mujoco
+            mujoco.mju_mat2Quat(q, rot.flatten())
+            frames.append((cam.frame_id, p, [q[1], q[2], q[3], q[0]]))
+        self._pub["gt_links"].write(cdr.tf_message(t, "world", frames))
+        targets = [("target/" + n, p, [0.0, 0.0, 0.0, 1.0]) for n, p in self.sim.target_positions().items()]
+        self._pub["gt_targets"].write(cdr.tf_message(t, "world", targets))
+        contacts = self.sim.furniture_contacts()
+        if contacts:
+            self.collisions_total += 1
+        status = [{"level": 2, "name": link, "message": f"contact with {furniture}", "hardware_id": furniture,
+                   "values": [{"key": k, "value": f"{v:.4f}"} for k, v in zip("xyz", point)]}
+                  for link, furniture, point in contacts]
+        self.pub_contacts.publish({"header": self._header(t, "world"), "status": status})
+
+    @staticmethod
+    def _header(t: float, frame: str) -> dict:
+        sec = math.floor(t)
+        return {"stamp": {"sec": sec, "nanosec": min(int(round((t - sec) * 1e9)), 999_999_999)}, "frame_id": frame}
+
+    def _info(self, cam: R.CameraSpec, t: float) -> dict:
+        info = R.camera_info(self.sim.model, cam)
+        frame = info.pop("frame_id")
+        return {"header": self._header(t, frame), **info}
+
+    def publish_nav_camera(self) -> None:
+        t = self.sim.sim_time_s
+        rgb, _ = self.renderer.render(self.sim.data, R.NAV_CAMERA)
+        cam = R.NAV_CAMERA
+        self._pub["nav_image"].write(cdr.image(t, cam.frame_id, cam.height, cam.width, "rgb8", cam.width * 3,
+                                               rgb.tobytes()))
+        self.pub_info["nav"].publish(self._info(cam, t))
+
+    def publish_reach_camera(self) -> None:
+        t = self.sim.sim_time_s
+        cam = R.REACH_CAMERA
+        rgb, depth = self.renderer.render(self.sim.data, cam)
+        self._pub["reach_color"].write(cdr.image(t, cam.frame_id, cam.height, cam.width, "rgb8", cam.width * 3,
+                                                 rgb.tobytes()))
+        self._pub["reach_depth"].write(cdr.image(t, cam.frame_id, cam.height, cam.width, "32FC1", cam.width * 4,
+                                                 depth.astype("<f4").tobytes()))
+        info = self._info(cam, t)
+        for key in ("reach", "reach_color", "reach_depth"):
+            self.pub_info[key].publish(info)
+
+    # ------------------------------------------------------------------ main loop
+    def run(self) -> None:
+        p = self.p
+        outputs = {
+            "lowstate": (p.lowstate_rate_hz, self.publish_lowstate),
+            "clock": (p.clock_rate_hz, lambda: self._pub["clock"].write(cdr.clock(self.sim.sim_time_s))),
+            "head_pose": (p.head_pose_rate_hz, self.publish_head_pose),
+            "ground_truth": (p.ground_truth_rate_hz, self.publish_ground_truth),
+            "nav_camera": (p.nav_camera_rate_hz, self.publish_nav_camera),
+            "reach_camera": (p.reach_camera_rate_hz, self.publish_reach_camera),
+        }
+        outputs = {k: v for k, v in outputs.items() if v[0] > 0}
+        self._next = {k: self.sim.sim_time_s for k in outputs}
+        wall0, sim0 = time.monotonic(), self.sim.sim_time_s
+        eps = 1e-9
+        log.info("running trial %s in %s mode", self.sim.scenario.name, p.mode)
+        while not self.stop_requested:
+            self._poll_lowcmd()
+            if p.mode == "kinematic":
+                self._poll_base_pose()
+            self._poll_scenario()
+            self._poll_reset()
+            self.sim.step()
+            now = self.sim.sim_time_s
+            for key, (rate, publish) in outputs.items():
+                if now + eps >= self._next[key]:
+                    publish()
+                    self._next[key] = max(self._next[key] + 1.0 / rate, now)
+            if p.max_real_time_factor > 0:
+                ahead = (now - sim0) / p.max_real_time_factor - (time.monotonic() - wall0)
+                if ahead > 0:
+                    time.sleep(ahead)
+            if p.duration_s and now - sim0 >= p.duration_s:
+                break
+        log.info("stopped at sim time %.3f s: %d commands accepted, %d bad CRC, %d bad commands",
+                 self.sim.sim_time_s, self.lowcmd_accepted, self.bad_crc.count, self.bad_lowcmd.count)
+
+    def close(self) -> None:
+        self.renderer.close()
+        self.client.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="[headsim] %(levelname)s %(message)s", stream=sys.stderr)
+    if msgs is None:
+        print(f"headsim: cannot import the DDS harness ({_IMPORT_ERROR}); run from the repository with "
+              "tests/ on PYTHONPATH", file=sys.stderr)
+        return 1
+    try:
+        params = parse_params(list(sys.argv[1:] if argv is None else argv))
+    except ValueError as exc:
+        print(f"headsim: bad parameter {exc}", file=sys.stderr)
+        return 2
+    node = SimNode(params)
+
+    def stop(signum, frame):
+        node.stop_requested = True
+
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    try:
+        node.run()
+    finally:
+        node.close()
+    return 0

@@ -1,0 +1,11 @@
+name: lab_l3_table_mid
+room: lab
+layout: layout_3
+target: table_mid
+seed: 2967050628
+start_pose:
+  x: -1.6184
+  y: -2.4035
+  yaw_deg: 83.42
+time_budget_s: 90.0
+success_radius_m: 0.1
