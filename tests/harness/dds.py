@@ -229,18 +229,39 @@ def _wait_until(cond: Callable[[], bool], timeout: float, what: str) -> None:
         time.sleep(POLL_PERIOD_S)
 
 
-def _wrapper_class(inner: type, typename: str, class_name: str) -> type:
-    """``struct { uint64 guid; int64 seq; Inner request; }`` under the service's DDS type name.
+def _wrap(cls: type, guid: int, seq: int, payload: IdlStruct) -> IdlStruct:
+    """A service wire sample (see :func:`_wrapper_class`) from its header and request/response."""
+    values = {f: getattr(payload, f) for f in cls.__payload_fields__}
+    return cls(rmw_guid=guid, rmw_seq=seq, **values)
 
-    In XCDR1 a nested final struct serializes exactly as its members inlined, and the header is
-    16 bytes, so this is byte for byte what rmw_cyclonedds writes.
+
+def _payload(sample: IdlStruct) -> IdlStruct:
+    """The request/response inside a service wire sample."""
+    cls = type(sample)
+    return cls.__payload_class__(**{f: getattr(sample, f) for f in cls.__payload_fields__})
+
+
+def _wrapper_class(inner: type, typename: str, class_name: str) -> type:
+    """``struct { uint64 guid; int64 seq; <the members of inner> }`` under the service's DDS type name.
+
+    In XCDR1 the 16-byte header keeps the request's alignment, so this is byte for byte what
+    rmw_cyclonedds writes. (The members are inlined rather than nested because a nested class with
+    the same DDS type name as its container confuses Cyclone's type registry.)
     """
-    ns = IdlMeta.__prepare__(class_name, (IdlStruct,), typename=typename)
-    ns["__annotations__"].update({"guid": idl_types.uint64, "seq": idl_types.int64, "payload": inner})
-    ns["__module__"] = __name__
     import dataclasses
 
-    return dataclasses.dataclass(IdlMeta(class_name, (IdlStruct,), ns))
+    inner_fields = list(inner.__annotations__)
+    clash = {"rmw_guid", "rmw_seq"} & set(inner_fields)
+    if clash:
+        raise ValueError(f"{typename}: member names {sorted(clash)} are reserved for the request header")
+    ns = IdlMeta.__prepare__(class_name, (IdlStruct,), typename=typename)
+    ns["__annotations__"].update({"rmw_guid": idl_types.uint64, "rmw_seq": idl_types.int64})
+    ns["__annotations__"].update(inner.__annotations__)
+    ns["__module__"] = __name__
+    cls = dataclasses.dataclass(IdlMeta(class_name, (IdlStruct,), ns))
+    cls.__payload_class__ = inner
+    cls.__payload_fields__ = inner_fields
+    return cls
 
 
 class ServiceClient:
@@ -249,14 +270,9 @@ class ServiceClient:
     _counter = itertools.count(1)
 
     def __init__(self, client: "Client", name: str, srv_type: str, qos: QosProfile):
-        srv = srv_type.strip()
-        if srv.count("/") == 1:
-            pkg, n = srv.split("/")
-            srv = f"{pkg}/srv/{n}"
         self.name = name
-        self.srv_type = srv
-        req_name = msgs.canonical_type_name(f"{srv}_Request")
-        resp_name = msgs.canonical_type_name(f"{srv}_Response")
+        self.srv_type = srv_type
+        req_name, resp_name = _service_part_names(srv_type)
         req_def, resp_def = msgs.definition(req_name), msgs.definition(resp_name)
         self._req_cls = _wrapper_class(msgs.get(req_name), req_def.dds_type_name, f"{req_def.name}_wire")
         self._resp_cls = _wrapper_class(msgs.get(resp_name), resp_def.dds_type_name, f"{resp_def.name}_wire")
@@ -281,8 +297,8 @@ class ServiceClient:
         with self._lock:
             for s in reader.take(N=64):
                 # Replies to every client of this service arrive here; keep ours.
-                if getattr(s, "guid", None) == self._guid:
-                    self._replies[s.seq] = s.payload
+                if isinstance(s, self._resp_cls) and s.rmw_guid == self._guid:
+                    self._replies[s.rmw_seq] = _payload(s)
             self._lock.notify_all()
 
     def wait_for_service(self, timeout: float = DEFAULT_TIMEOUT_S) -> None:
@@ -299,7 +315,7 @@ class ServiceClient:
         if request is None or isinstance(request, Mapping):
             request = msgs.from_dict(self.request_type, request or {})
         seq = next(self._seq)
-        self.writer.write(self._req_cls(guid=self._guid, seq=seq, payload=request))
+        self.writer.write(_wrap(self._req_cls, self._guid, seq, request))
         with self._lock:
             while seq not in self._replies:
                 left = deadline - time.monotonic()
@@ -307,6 +323,96 @@ class ServiceClient:
                     raise TimeoutError(f"no reply from service {self.name} within {timeout} s")
                 self._lock.wait(min(left, 0.1))
             return self._replies.pop(seq)
+
+
+class ServiceServer:
+    """Answers one ROS 2 service (rmw_cyclonedds mapping) with ``handler(request) -> response``.
+
+    The handler gets an instance of the generated request class and returns a response instance or
+    dict; it runs on Cyclone's listener thread, so it must be quick. A handler that raises gets no
+    reply sent (the client times out) and the error is kept in :attr:`errors`.
+    """
+
+    def __init__(self, client: "Client", name: str, srv_type: str, handler: Callable[[Any], Any], qos: QosProfile):
+        self.name = name
+        self.request_type, self.response_type = _service_part_names(srv_type)
+        req_def, resp_def = msgs.definition(self.request_type), msgs.definition(self.response_type)
+        self._req_cls = _wrapper_class(msgs.get(self.request_type), req_def.dds_type_name, f"{req_def.name}_wire")
+        self._resp_cls = _wrapper_class(msgs.get(self.response_type), resp_def.dds_type_name, f"{resp_def.name}_wire")
+        self.handler = handler
+        self.requests: List[Any] = []
+        self.errors: List[BaseException] = []
+        base = name.lstrip("/")
+        dq = _dds_qos(qos)
+        self.writer = DataWriter(client.participant, client._topic(f"rr/{base}Reply", self._resp_cls), qos=dq)
+        self.reader = DataReader(client.participant, client._topic(f"rq/{base}Request", self._req_cls), qos=dq,
+                                 listener=Listener(on_data_available=self._on_request))
+        self._on_request(self.reader)
+
+    def _on_request(self, reader: Optional[DataReader]) -> None:
+        reader = reader or getattr(self, "reader", None)
+        if reader is None or not hasattr(self, "writer"):
+            return
+        for s in reader.take(N=64):
+            if not isinstance(s, self._req_cls):
+                continue
+            request = _payload(s)
+            self.requests.append(request)
+            try:
+                resp = self.handler(request)
+                if resp is None or isinstance(resp, Mapping):
+                    resp = msgs.from_dict(self.response_type, resp or {})
+                self.writer.write(_wrap(self._resp_cls, s.rmw_guid, s.rmw_seq, resp))
+            except BaseException as e:  # kept for the test to inspect; the client sees no reply
+                self.errors.append(e)
+
+
+def _service_part_names(srv_type: str) -> tuple:
+    """(request, response) type names of ``pkg/srv/Name``, ``pkg/Name`` or ``pkg/action/Name_SendGoal``."""
+    srv = srv_type.strip()
+    if srv.count("/") == 1:
+        pkg, n = srv.split("/")
+        srv = f"{pkg}/srv/{n}"
+    return msgs.canonical_type_name(f"{srv}_Request"), msgs.canonical_type_name(f"{srv}_Response")
+
+
+class ActionClient:
+    """A ROS 2 action client over plain DDS: the ``_action/send_goal``, ``get_result`` and
+    ``cancel_goal`` services and the ``_action/feedback`` and ``_action/status`` topics."""
+
+    def __init__(self, client: "Client", name: str, action_type: str):
+        parts = action_type.strip().split("/")
+        pkg, act = parts[0], parts[-1]
+        self.name = name.rstrip("/")
+        self.type_prefix = f"{pkg}/action/{act}"
+        base = f"{self.name}/_action"
+        self._client = client
+        self.send_goal_service = client.service_client(f"{base}/send_goal", f"{self.type_prefix}_SendGoal")
+        self.get_result_service = client.service_client(f"{base}/get_result", f"{self.type_prefix}_GetResult")
+        self.cancel_service = client.service_client(f"{base}/cancel_goal", "action_msgs/srv/CancelGoal")
+        self.feedback = client.subscribe(f"{base}/feedback", f"{self.type_prefix}_FeedbackMessage", "default")
+        self.status = client.subscribe(f"{base}/status", "action_msgs/msg/GoalStatusArray", "latched")
+
+    def send_goal(self, goal: Union[IdlStruct, Mapping[str, Any], None] = None,
+                  timeout: float = DEFAULT_TIMEOUT_S) -> tuple:
+        """Sends a goal; returns (accepted, goal_id bytes)."""
+        goal_id = random.getrandbits(128).to_bytes(16, "little")
+        if goal is None or isinstance(goal, Mapping):
+            goal = msgs.from_dict(f"{self.type_prefix}_Goal", goal or {})
+        req = msgs.from_dict(f"{self.type_prefix}_SendGoal_Request", {"goal_id": {"uuid": list(goal_id)}})
+        req.goal = goal
+        resp = self.send_goal_service.call(req, timeout)
+        return resp.accepted, goal_id
+
+    def get_result(self, goal_id: bytes, timeout: float = DEFAULT_TIMEOUT_S):
+        """Blocks until the goal ends (bounded by ``timeout``); returns the GetResult response (status, result)."""
+        return self.get_result_service.call({"goal_id": {"uuid": list(goal_id)}}, timeout)
+
+    def cancel(self, goal_id: bytes, timeout: float = DEFAULT_TIMEOUT_S):
+        return self.cancel_service.call({"goal_info": {"goal_id": {"uuid": list(goal_id)}}}, timeout)
+
+    def feedback_of(self, goal_id: bytes) -> List[Any]:
+        return [m.feedback for m in self.feedback.messages if bytes(m.goal_id.uuid) == goal_id]
 
 
 class Client:
@@ -326,6 +432,7 @@ class Client:
         self._services: Dict[str, ServiceClient] = {}
         self.subscriptions: List[Subscription] = []
         self.publishers: List[Publisher] = []
+        self.servers: List[ServiceServer] = []
 
     def _topic(self, dds_name: str, cls: type) -> Topic:
         key = f"{dds_name}|{cls.__idl_typename__}|{id(cls)}"
@@ -361,6 +468,17 @@ class Client:
         """Calls service ``name`` of type ``pkg/srv/Name`` (or ``pkg/Name``) and returns the response."""
         return self.service_client(name, srv_type).call(request, timeout)
 
+    def service_server(self, name: str, srv_type: str, handler: Callable[[Any], Any],
+                       qos: Union[QosProfile, str, None] = None) -> ServiceServer:
+        """Serves ``name``; see :class:`ServiceServer`."""
+        server = ServiceServer(self, name, srv_type, handler, resolve(qos))
+        self.servers.append(server)
+        return server
+
+    def action_client(self, name: str, action_type: str) -> ActionClient:
+        """A client of the action ``name`` of type ``pkg/action/Name``; see :class:`ActionClient`."""
+        return ActionClient(self, name, action_type)
+
     def discovery_info(self) -> Subscription:
         """A subscription to ``ros_discovery_info`` (the nodes of every ROS 2 participant)."""
         return self.subscribe(
@@ -369,13 +487,25 @@ class Client:
         )
 
     def close(self) -> None:
-        # Deleting the participant deletes every entity it owns.
-        if self.participant is not None:
-            self.participant = None
-            self.subscriptions.clear()
-            self.publishers.clear()
-            self._services.clear()
-            self._topics.clear()
+        """Deletes every DDS entity of this client (cyclonedds keeps them alive until deleted)."""
+        if self.participant is None:
+            return
+        endpoints = []
+        for sub in self.subscriptions:
+            endpoints.append(sub.reader)
+        for pub in self.publishers:
+            endpoints.append(pub.writer)
+        for svc in list(self._services.values()) + self.servers:
+            endpoints += [svc.reader, svc.writer]
+        for e in endpoints + list(self._topics.values()) + [self.participant]:
+            # Entity.__del__ is cyclonedds' explicit delete (it also drops its registry entry).
+            e.__del__()
+        self.participant = None
+        self.subscriptions.clear()
+        self.publishers.clear()
+        self._services.clear()
+        self.servers.clear()
+        self._topics.clear()
 
     def __enter__(self) -> "Client":
         return self
