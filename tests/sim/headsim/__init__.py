@@ -5,3 +5,8 @@ from the fetched G1 model, a room, a furniture layout and the targets), `scenari
 `render` (offscreen RGB / depth / segmentation cameras and their camera_info), `sim` (the physics and
 kinematic simulator core, no DDS), `unitree` (LowCmd/LowState packing and CRC), `node` (the DDS node).
 """
+
+import os as _os
+
+# Offscreen CPU rendering by default; MuJoCo picks its GL backend when it is first imported.
+_os.environ.setdefault("MUJOCO_GL", "egl")

@@ -117,6 +117,15 @@ def parse_furniture(item: dict) -> Furniture:
     return f
 
 
+def footprint_distance(f: Furniture, xy) -> float:
+    """Distance on the floor from a point to a furniture footprint (0 inside it)."""
+    c, s = math.cos(f.yaw_rad), math.sin(f.yaw_rad)
+    d = np.asarray(xy, dtype=float) - f.pos
+    local = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
+    gap = np.maximum(np.abs(local) - f.size[:2] / 2, 0.0)
+    return float(np.hypot(*gap))
+
+
 def support_height(item: dict, level: int | None) -> float:
     """Height of the surface a target rests on."""
     kind = item["type"]

@@ -9,7 +9,6 @@ ROS convention where pixel (0, 0) has its centre at (0, 0).
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 
 import mujoco
@@ -18,7 +17,6 @@ import numpy as np
 from . import constants as C
 from .model import RENDERED_GROUPS
 
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 # MuJoCo camera frame (x right, y up, z back) → optical frame (x right, y down, z forward): rotate π about x.
 MJ_CAM_TO_OPTICAL = np.diag([1.0, -1.0, -1.0])
@@ -79,6 +77,9 @@ class Renderer:
         self._gl.make_current()
         self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+        # Read depth as 1 at the near plane and 0 at the far plane ("reversed Z"): float precision is then spent
+        # where the distances are small (millimetres at a few metres).
+        self._ctx.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
         self._scene = mujoco.MjvScene(model, maxgeom=max_geom)
         self._opt = mujoco.MjvOption()
         self._opt.geomgroup[:] = 0
@@ -123,7 +124,7 @@ class Renderer:
         return np.flipud(rgb), np.flipud(self._linear_depth(buf))
 
     def _linear_depth(self, buf: np.ndarray) -> np.ndarray:
-        # MuJoCo renders with reversed Z: window depth d = 1 at the near plane and 0 at the far plane; invert the
+        # Reversed Z (readDepthMap above): window depth d = 1 at the near plane and 0 at the far plane; invert the
         # projection in float64 (float32 loses millimetres at a few metres).
         n, f = self._near, self._far
         c = -(f + n) / (f - n)

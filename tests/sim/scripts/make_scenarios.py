@@ -32,19 +32,11 @@ MIN_VISIBLE_FRACTION = 0.9
 MAX_ATTEMPTS = 400
 
 
-def footprint_distance(f: M.Furniture, xy: np.ndarray) -> float:
-    c, s = math.cos(f.yaw_rad), math.sin(f.yaw_rad)
-    d = xy - f.pos
-    local = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
-    gap = np.maximum(np.abs(local) - f.size[:2] / 2, 0.0)
-    return float(np.hypot(*gap))
-
-
 def clear(scene: M.BuiltScene, xy: np.ndarray) -> bool:
     half = np.asarray(scene.room.size_m) / 2 - WALL_CLEARANCE_M
     if np.any(np.abs(xy) > half):
         return False
-    return all(footprint_distance(f, xy) >= FURNITURE_CLEARANCE_M for f in scene.furniture)
+    return all(M.footprint_distance(f, xy) >= FURNITURE_CLEARANCE_M for f in scene.furniture)
 
 
 def find_start(sim: Simulator, renderer: R.Renderer, name: str, target: M.Target) -> tuple[int, S.StartPose]:

@@ -1,0 +1,58 @@
+"""The composed G1 model: motor order, limits and frames agree with the fact sheet and urdf/."""
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from headsim import constants as C
+from headsim import render as R
+from headsim import scenario as S
+from headsim.sim import Simulator
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return Simulator(S.for_layout("lab", "layout_1"), mode="kinematic")
+
+
+def test_motors_in_unitree_order_with_torque_limits(sim):
+    m = sim.model
+    assert m.nu == 29
+    for i, (name, limit) in enumerate(zip(C.JOINT_NAMES, C.TORQUE_LIMIT_NM)):
+        assert m.joint(m.actuator_trnid[i, 0]).name == name
+        assert tuple(m.actuator_forcerange[i]) == (-limit, limit)
+    # The motor joints are qpos[7:36] in motor order (what the policy and the bridge assume).
+    assert list(sim.joint_qpos) == list(range(7, 36))
+
+
+def test_sites_and_cameras_at_the_fact_sheet_positions(sim):
+    d = sim.data
+    d.qpos[:] = 0
+    d.qpos[2], d.qpos[3] = C.STANDING_PELVIS_HEIGHT_M, 1.0
+    mujoco.mj_forward(sim.model, d)
+    site = lambda n: sim.site_pose(n)[0]  # noqa: E731
+    np.testing.assert_allclose(site("head_track"), [0, 0, 1.237], atol=2e-4)
+    np.testing.assert_allclose(site("left_hand_track"), [0.319, 0.1532, 0.8882], atol=2e-4)
+    np.testing.assert_allclose(site("right_hand_track"), [0.319, -0.1532, 0.8882], atol=2e-4)
+    np.testing.assert_allclose(site("head_track") - site("head_link"), [0, 0, 0.444], atol=1e-9)
+    pos, rot = R.optical_pose(sim.model, d, R.REACH_CAMERA)
+    np.testing.assert_allclose(pos, [0.05366, 0.01753, 1.26687], atol=2e-5)
+    pitch = C.REACH_CAMERA_PITCH_DOWN_RAD
+    np.testing.assert_allclose(rot[:, 2], [math.cos(pitch), 0, -math.sin(pitch)], atol=1e-6)  # optical z: view
+    np.testing.assert_allclose(rot[:, 0], [0, -1, 0], atol=1e-6)  # optical x: image right = robot's right
+    pos, rot = R.optical_pose(sim.model, d, R.NAV_CAMERA)
+    np.testing.assert_allclose(rot, [[0, 0, 1], [-1, 0, 0], [0, -1, 0]], atol=1e-9)  # looks forward, level
+
+
+def test_camera_info_has_square_pixels_and_the_specified_fields_of_view(sim):
+    nav = R.camera_info(sim.model, R.NAV_CAMERA)
+    fx, fy = nav["k"][0], nav["k"][4]
+    assert fx == pytest.approx(320.0) and fy == pytest.approx(fx)
+    assert math.degrees(2 * math.atan(320 / fx)) == pytest.approx(90.0)
+    assert math.degrees(2 * math.atan(240 / fy)) == pytest.approx(73.74, abs=0.01)
+    reach = R.camera_info(sim.model, R.REACH_CAMERA)
+    assert reach["k"][0] == pytest.approx(C.REACH_FX) and reach["k"][4] == pytest.approx(C.REACH_FY)
+    assert (reach["width"], reach["height"]) == (640, 480)
