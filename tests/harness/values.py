@@ -125,3 +125,28 @@ class ValueGenerator:
 
     def value(self, type_name: str) -> Dict[str, Any]:
         return self.message(self.definitions[type_name])
+
+
+def _f32(x: float) -> float:
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+def round_float32(definitions: Dict[str, Struct], type_name: str, value: Dict[str, Any]) -> Dict[str, Any]:
+    """``value`` with every float32 field rounded to float32 (a text form may print them shorter)."""
+    by_key = {s.key: s for s in definitions.values()}
+
+    def walk(s: Struct, v: Dict[str, Any]) -> Dict[str, Any]:
+        out = {}
+        for f in s.fields:
+            x = v[f.name]
+            if f.base == "float32":
+                out[f.name] = [_f32(e) for e in x] if f.container != "scalar" else _f32(x)
+            elif interfaces.is_primitive(f.base):
+                out[f.name] = x
+            elif f.container == "scalar":
+                out[f.name] = walk(by_key[f.base], x)
+            else:
+                out[f.name] = [walk(by_key[f.base], e) for e in x]
+        return out
+
+    return walk(definitions[type_name], value)
