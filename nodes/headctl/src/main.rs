@@ -6,6 +6,7 @@
 use clap::{Parser, Subcommand};
 
 mod interface;
+mod launch;
 mod msg;
 mod types;
 
@@ -28,6 +29,8 @@ enum Verb {
     /// List and show interface definitions.
     #[command(subcommand)]
     Interface(interface::InterfaceCommand),
+    /// Run a ROS 2 YAML launch file: `headctl launch FILE [name:=value ...]`.
+    Launch(launch::LaunchArgs),
 }
 
 fn main() {
@@ -35,6 +38,7 @@ fn main() {
     let result = match cli.verb {
         Verb::Msg(cmd) => msg::run(cmd),
         Verb::Interface(cmd) => interface::run(cmd),
+        Verb::Launch(args) => launch::run(args),
     };
     match result {
         Ok(code) => std::process::exit(code),

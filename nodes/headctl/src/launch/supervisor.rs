@@ -1,0 +1,477 @@
+//! Runs the nodes of a launch description as child processes and supervises them.
+//!
+//! Policy (documented in the README):
+//! - every node is its own process, in its own process group, so a terminal's Ctrl-C reaches only the
+//!   launcher, which forwards it once to every node (ros2 launch delivers it twice: once from the
+//!   terminal, once forwarded); a child also gets SIGTERM if the launcher itself dies (PR_SET_PDEATHSIG);
+//! - SIGINT or SIGTERM to the launcher is forwarded to every node; nodes still running after the grace
+//!   period get SIGKILL; a second signal sends SIGKILL at once. The launcher then exits 0;
+//! - a `respawn: true` node is started again `respawn_delay` seconds after it exits, whatever its status;
+//! - a node without respawn that exits 0 is done, the others keep running;
+//! - a node without respawn that fails (non-zero status or killed by a signal) ends the launch: the
+//!   others are stopped as on SIGINT and the launcher exits 1;
+//! - when every node has exited (none waiting to respawn) the launcher exits 0.
+
+use std::fs::File;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use nix::sys::signal::{killpg, Signal};
+use nix::unistd::Pid;
+
+use super::file::{NodeSpec, Output};
+
+/// How often the supervisor looks at its children and at pending signals: the bound on how late it
+/// reacts to a signal or an exit.
+const POLL_INTERVAL: Duration = Duration::from_millis(20);
+/// Floor between two starts of a respawning node, so one that dies at once does not spin a core.
+const MIN_RESPAWN_INTERVAL: Duration = Duration::from_millis(100);
+/// How long the launcher waits, after the last node exited, for the rest of their output.
+const OUTPUT_DRAIN_TIMEOUT: Duration = Duration::from_millis(500);
+
+pub struct Options {
+    /// Between forwarding SIGINT/SIGTERM and SIGKILL.
+    pub shutdown_grace: Duration,
+    /// Where `output: log|both` nodes write `<tag>.log`.
+    pub log_dir: PathBuf,
+}
+
+struct Process {
+    spec: NodeSpec,
+    /// `talker-1`: name (else exec) and the 1-based position in the launch file; kept across respawns.
+    tag: String,
+    program: PathBuf,
+    child: Option<Child>,
+    restart_at: Option<Instant>,
+    last_start: Instant,
+    log_file: Option<Arc<Mutex<File>>>,
+    /// The threads copying output of this and earlier runs of the process.
+    forwarders: Vec<std::thread::JoinHandle<()>>,
+}
+
+/// Finds `exec`: a path is used as given; a bare name is looked up in the directory of the running
+/// headctl (the cargo target dir, where the project's node binaries are built), then on PATH.
+pub fn find_executable(exec: &str) -> Result<PathBuf> {
+    if exec.contains('/') {
+        let p = PathBuf::from(exec);
+        if is_executable(&p) {
+            return Ok(p);
+        }
+        bail!("executable '{exec}' does not exist or is not executable");
+    }
+    let own_dir = std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(Path::to_path_buf));
+    let path_dirs = std::env::var_os("PATH")
+        .map(|p| std::env::split_paths(&p).collect::<Vec<_>>())
+        .unwrap_or_default();
+    own_dir
+        .iter()
+        .chain(path_dirs.iter())
+        .map(|d| d.join(exec))
+        .find(|p| is_executable(p))
+        .with_context(|| {
+            format!(
+                "executable '{exec}' not found next to headctl ({}) nor on PATH",
+                own_dir.as_deref().unwrap_or(Path::new("?")).display()
+            )
+        })
+}
+
+fn is_executable(p: &Path) -> bool {
+    use std::os::unix::fs::PermissionsExt;
+    p.metadata()
+        .map(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
+        .unwrap_or(false)
+}
+
+/// Writes launcher messages as ros2 launch does: `[INFO] [launch]: ...` on stderr.
+fn say(level: &str, who: &str, msg: &str) {
+    let _ = writeln!(std::io::stderr().lock(), "[{level}] [{who}]: {msg}");
+}
+
+pub fn run(nodes: Vec<NodeSpec>, options: Options) -> Result<i32> {
+    let mut processes = Vec::with_capacity(nodes.len());
+    for (i, spec) in nodes.into_iter().enumerate() {
+        let program = find_executable(&spec.exec).with_context(|| format!("node {}", i + 1))?;
+        let base = spec.name.clone().unwrap_or_else(|| {
+            Path::new(&spec.exec)
+                .file_name()
+                .map(|f| f.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        });
+        let tag = format!("{base}-{}", i + 1);
+        let log_file = match spec.output {
+            Output::Screen => None,
+            Output::Log | Output::Both => {
+                std::fs::create_dir_all(&options.log_dir).with_context(|| {
+                    format!("creating log directory {}", options.log_dir.display())
+                })?;
+                let path = options.log_dir.join(format!("{tag}.log"));
+                let f =
+                    File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+                Some(Arc::new(Mutex::new(f)))
+            }
+        };
+        processes.push(Process {
+            spec,
+            tag,
+            program,
+            child: None,
+            restart_at: None,
+            last_start: Instant::now(),
+            log_file,
+            forwarders: Vec::new(),
+        });
+    }
+    if processes.is_empty() {
+        say("WARNING", "launch", "the launch file starts no node");
+        return Ok(0);
+    }
+    if processes.iter().any(|p| p.log_file.is_some()) {
+        say(
+            "INFO",
+            "launch",
+            &format!("node log files in {}", options.log_dir.display()),
+        );
+    }
+
+    // The last signal received (0: none), stored by the handler, read by the loop below.
+    let signal_received = Arc::new(AtomicUsize::new(0));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register_usize(sig, Arc::clone(&signal_received), sig as usize)
+            .context("installing the signal handler")?;
+    }
+
+    for p in processes.iter_mut() {
+        start(p);
+    }
+
+    let mut failed = false;
+    let mut shutdown_deadline: Option<Instant> = None;
+    let mut killed = false;
+    loop {
+        let sig = signal_received.swap(0, Ordering::SeqCst);
+        if sig != 0 {
+            let signal = Signal::try_from(sig as i32).unwrap_or(Signal::SIGINT);
+            if shutdown_deadline.is_none() {
+                say(
+                    "WARNING",
+                    "launch",
+                    &format!("{signal} received, stopping every node"),
+                );
+                shutdown_deadline = Some(begin_shutdown(
+                    &mut processes,
+                    signal,
+                    options.shutdown_grace,
+                ));
+            } else if !killed {
+                say(
+                    "WARNING",
+                    "launch",
+                    &format!("second {signal}: killing every node now"),
+                );
+                kill_all(&mut processes);
+                killed = true;
+            }
+        }
+
+        for p in processes.iter_mut() {
+            let Some(child) = p.child.as_mut() else {
+                continue;
+            };
+            let status = match child.try_wait() {
+                Ok(Some(s)) => s,
+                Ok(None) => continue,
+                Err(e) => {
+                    say(
+                        "ERROR",
+                        &p.tag,
+                        &format!("cannot wait for the process: {e}"),
+                    );
+                    continue;
+                }
+            };
+            let pid = child.id();
+            p.child = None;
+            report_exit(p, pid, status);
+            if shutdown_deadline.is_some() {
+                continue;
+            }
+            if p.spec.respawn {
+                let delay = Duration::from_secs_f64(p.spec.respawn_delay_s);
+                let earliest = p.last_start + MIN_RESPAWN_INTERVAL;
+                p.restart_at = Some((Instant::now() + delay).max(earliest));
+            } else if !status.success() {
+                failed = true;
+                say(
+                    "ERROR",
+                    "launch",
+                    &format!("{} failed and does not respawn: stopping the launch", p.tag),
+                );
+                shutdown_deadline = Some(begin_shutdown(
+                    &mut processes,
+                    Signal::SIGINT,
+                    options.shutdown_grace,
+                ));
+                break;
+            }
+        }
+
+        if shutdown_deadline.is_none() {
+            let now = Instant::now();
+            for p in processes.iter_mut() {
+                if p.restart_at.is_some_and(|t| t <= now) {
+                    p.restart_at = None;
+                    say("INFO", &p.tag, "respawning");
+                    start(p);
+                }
+            }
+        }
+
+        let running = processes
+            .iter()
+            .any(|p| p.child.is_some() || p.restart_at.is_some());
+        if !running {
+            break;
+        }
+        if let Some(deadline) = shutdown_deadline {
+            if !killed && Instant::now() >= deadline {
+                say(
+                    "WARNING",
+                    "launch",
+                    &format!(
+                        "grace period of {:?} over: sending SIGKILL",
+                        options.shutdown_grace
+                    ),
+                );
+                kill_all(&mut processes);
+                killed = true;
+            }
+        }
+        std::thread::sleep(POLL_INTERVAL);
+    }
+    // Let the last lines of every node out. A grandchild that inherited a pipe may hold it open
+    // forever, hence the bound.
+    let drain_deadline = Instant::now() + OUTPUT_DRAIN_TIMEOUT;
+    while processes
+        .iter()
+        .flat_map(|p| &p.forwarders)
+        .any(|h| !h.is_finished())
+        && Instant::now() < drain_deadline
+    {
+        std::thread::sleep(POLL_INTERVAL);
+    }
+    Ok(i32::from(failed))
+}
+
+fn begin_shutdown(processes: &mut [Process], signal: Signal, grace: Duration) -> Instant {
+    for p in processes.iter_mut() {
+        p.restart_at = None;
+        if let Some(child) = &p.child {
+            signal_group(child, signal, &p.tag);
+        }
+    }
+    Instant::now() + grace
+}
+
+fn kill_all(processes: &mut [Process]) {
+    for p in processes.iter_mut() {
+        if let Some(child) = &p.child {
+            signal_group(child, Signal::SIGKILL, &p.tag);
+        }
+    }
+}
+
+/// Signals the child's whole process group (a node started through a wrapper script stops too).
+fn signal_group(child: &Child, signal: Signal, tag: &str) {
+    // The child is not reaped yet (try_wait said so), so its pid, and the group it leads, are still its own.
+    let pgid = Pid::from_raw(child.id() as i32);
+    if let Err(e) = killpg(pgid, signal) {
+        say("WARNING", tag, &format!("cannot send {signal}: {e}"));
+    }
+}
+
+fn report_exit(p: &Process, pid: u32, status: ExitStatus) {
+    let cmd = command_line(p);
+    if status.success() {
+        say(
+            "INFO",
+            &p.tag,
+            &format!("process has finished cleanly [pid {pid}]"),
+        );
+    } else if let Some(code) = status.code() {
+        say(
+            "ERROR",
+            &p.tag,
+            &format!("process has died [pid {pid}, exit code {code}, cmd '{cmd}']"),
+        );
+    } else {
+        let sig = status
+            .signal()
+            .and_then(|s| Signal::try_from(s).ok())
+            .map(|s| s.to_string())
+            .unwrap_or_else(|| "?".into());
+        say(
+            "ERROR",
+            &p.tag,
+            &format!("process has died [pid {pid}, signal {sig}, cmd '{cmd}']"),
+        );
+    }
+}
+
+fn command_line(p: &Process) -> String {
+    std::iter::once(p.program.display().to_string())
+        .chain(p.spec.command_args())
+        .map(|a| shell_word(&a))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// `a` as a shell would need it: unchanged when it has only safe characters, else single-quoted.
+pub fn shell_word(a: &str) -> String {
+    let safe = |c: char| c.is_ascii_alphanumeric() || "-_./:=,+@%".contains(c);
+    if !a.is_empty() && a.chars().all(safe) {
+        a.to_string()
+    } else {
+        format!("'{}'", a.replace('\'', "'\\''"))
+    }
+}
+
+fn start(p: &mut Process) {
+    p.last_start = Instant::now();
+    let mut cmd = Command::new(&p.program);
+    cmd.args(p.spec.command_args())
+        .envs(p.spec.env.iter().map(|(k, v)| (k.as_str(), v.as_str())))
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .process_group(0);
+    // SAFETY: prctl is async-signal-safe and touches no memory of the parent. The supervisor starts
+    // every child from the main thread, which lives as long as the launcher, so "parent died" means
+    // the launcher died.
+    unsafe {
+        cmd.pre_exec(|| {
+            nix::sys::prctl::set_pdeathsig(Signal::SIGTERM).map_err(std::io::Error::from)?;
+            Ok(())
+        });
+    }
+    match cmd.spawn() {
+        Ok(mut child) => {
+            say(
+                "INFO",
+                &p.tag,
+                &format!("process started with pid [{}]", child.id()),
+            );
+            let to_screen = p.spec.output != Output::Log;
+            p.forwarders.retain(|h| !h.is_finished());
+            if let Some(out) = child.stdout.take() {
+                p.forwarders.push(forward_lines(
+                    out,
+                    p.tag.clone(),
+                    false,
+                    to_screen,
+                    p.log_file.clone(),
+                ));
+            }
+            if let Some(err) = child.stderr.take() {
+                p.forwarders.push(forward_lines(
+                    err,
+                    p.tag.clone(),
+                    true,
+                    to_screen,
+                    p.log_file.clone(),
+                ));
+            }
+            p.child = Some(child);
+        }
+        Err(e) => {
+            say(
+                "ERROR",
+                &p.tag,
+                &format!("cannot start {}: {e}", p.program.display()),
+            );
+            if p.spec.respawn {
+                p.restart_at = Some(
+                    Instant::now()
+                        + Duration::from_secs_f64(p.spec.respawn_delay_s).max(MIN_RESPAWN_INTERVAL),
+                );
+            }
+        }
+    }
+}
+
+/// Copies a child's stream line by line, each line prefixed with `[tag] `, to the launcher's stream of
+/// the same kind and/or the node's log file. Bytes that are not UTF-8 are replaced, never dropped.
+fn forward_lines(
+    stream: impl Read + Send + 'static,
+    tag: String,
+    is_stderr: bool,
+    to_screen: bool,
+    log: Option<Arc<Mutex<File>>>,
+) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        let mut reader = BufReader::new(stream);
+        let mut buf = Vec::new();
+        loop {
+            buf.clear();
+            match reader.read_until(b'\n', &mut buf) {
+                Ok(0) | Err(_) => break,
+                Ok(_) => {}
+            }
+            let text = String::from_utf8_lossy(&buf);
+            let line = format!("[{tag}] {}\n", text.trim_end_matches(['\n', '\r']));
+            if to_screen {
+                // One write per line under the stream's lock, so lines of different nodes never interleave.
+                let _ = if is_stderr {
+                    std::io::stderr().lock().write_all(line.as_bytes())
+                } else {
+                    let mut out = std::io::stdout().lock();
+                    out.write_all(line.as_bytes()).and_then(|_| out.flush())
+                };
+            }
+            if let Some(f) = &log {
+                if let Ok(mut f) = f.lock() {
+                    let _ = f.write_all(line.as_bytes());
+                }
+            }
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shell_words_are_quoted_only_when_needed() {
+        assert_eq!(shell_word("__node:=talker"), "__node:=talker");
+        assert_eq!(shell_word("a b"), "'a b'");
+        assert_eq!(shell_word("it's"), "'it'\\''s'");
+        assert_eq!(shell_word("p:=[1]"), "'p:=[1]'");
+        assert_eq!(shell_word(""), "''");
+    }
+
+    #[test]
+    fn executables_resolve_by_path_or_name() {
+        assert_eq!(
+            find_executable("/bin/sh").unwrap(),
+            PathBuf::from("/bin/sh")
+        );
+        assert!(find_executable("sh").unwrap().ends_with("sh"));
+        let err = find_executable("headctl_no_such_node")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("'headctl_no_such_node' not found next to headctl"),
+            "{err}"
+        );
+        assert!(find_executable("/nonexistent/x").is_err());
+    }
+}
