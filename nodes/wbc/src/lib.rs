@@ -1,6 +1,7 @@
 //! Whole-body control logic of HEAD, free of DDS: the learned three-point tracking policy's exact
 //! observation and action (fact sheet §2), its ONNX backend, and target interpolation.
 
+pub mod fk;
 pub mod g1;
 pub mod observation;
 #[cfg(feature = "onnx")]
