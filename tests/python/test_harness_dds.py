@@ -80,3 +80,29 @@ def test_waits_are_bounded(ros_domain_id):
         with pytest.raises(TimeoutError, match="service /nobody"):
             c.service_call("/nobody", "std_srvs/srv/Trigger", timeout=0.3)
         assert time.monotonic() - t0 < 3
+
+
+@pytest.mark.dds
+def test_action_client_speaks_the_action_wire_types(ros_domain_id):
+    """Against a stand-in server made of the harness's own pieces: names and types of the ROS 2 action
+    protocol (send_goal / get_result services, feedback topic) line up."""
+    with Client(ros_domain_id) as server_side, Client(ros_domain_id) as c:
+        send = server_side.service_server("/deliver/_action/send_goal", "head_msgs/action/Deliver_SendGoal",
+                                          lambda req: {"accepted": True, "stamp": {"sec": 12}})
+        server_side.service_server(
+            "/deliver/_action/get_result", "head_msgs/action/Deliver_GetResult",
+            lambda req: {"status": 4, "result": {"success": True, "reason": "touched", "hand_error_m": 0.05}})
+        feedback = server_side.publisher("/deliver/_action/feedback", "head_msgs/action/Deliver_FeedbackMessage")
+        action = c.action_client("/deliver", "head_msgs/action/Deliver")
+        accepted, goal_id = action.send_goal({"pixel": {"point": {"x": 320.0, "y": 240.0}}, "timeout_s": 60.0},
+                                             timeout=10)
+        assert accepted
+        request = send.requests[0]
+        assert bytes(request.goal_id.uuid) == goal_id
+        assert (request.goal.pixel.point.x, request.goal.timeout_s) == (320.0, 60.0)
+        feedback.wait_for_subscribers(1, timeout=10)
+        feedback.publish({"goal_id": {"uuid": list(goal_id)}, "feedback": {"phase": 1, "distance_m": 2.5}})
+        action.feedback.wait_for(lambda m: bytes(m.goal_id.uuid) == goal_id, timeout=10)
+        assert [f.phase for f in action.feedback_of(goal_id)] == [1]
+        result = action.get_result(goal_id, timeout=10)
+        assert (result.status, result.result.success, result.result.reason) == (4, True, "touched")
