@@ -2,7 +2,10 @@
 //!
 //! See README.md for the API, the argument forms, the QoS table and how to write a node.
 
+pub mod args;
 pub mod context;
+pub mod names;
+pub mod params;
 pub mod qos;
 
 pub use context::{context_from_env, NetworkConfig};
