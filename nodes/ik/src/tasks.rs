@@ -1,0 +1,322 @@
+//! Tasks: each gives an error e (k) and its Jacobian J (k×nv); the QP minimises
+//! ‖W (J Δq + gain·e)‖² (W = diag(cost)), plus Levenberg–Marquardt damping as mink does.
+
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, UnitQuaternion, Vector3};
+
+use kinematics::ReferenceFrame;
+
+use crate::{Configuration, IkError};
+
+/// A term of the IK objective.
+pub trait Task {
+    /// Error at the configuration (k entries); the task drives it to zero.
+    fn error(&self, configuration: &Configuration) -> Result<DVector<f64>, IkError>;
+    /// d(error)/d(Δq), k×nv.
+    fn jacobian(&self, configuration: &Configuration) -> Result<DMatrix<f64>, IkError>;
+    /// Cost of each error entry (k).
+    fn cost(&self) -> DVector<f64>;
+    /// Fraction of the error removed per step (1 = dead-beat).
+    fn gain(&self) -> f64 {
+        1.0
+    }
+    /// Levenberg–Marquardt damping: adds lm·‖W e‖²·I to the Hessian, so large errors take shorter steps.
+    fn lm_damping(&self) -> f64 {
+        0.0
+    }
+
+    /// Hessian H (nv×nv) and linear term c (nv) of this task's share of the objective ½ΔqᵀHΔq + cᵀΔq.
+    fn qp_objective(
+        &self,
+        configuration: &Configuration,
+    ) -> Result<(DMatrix<f64>, DVector<f64>), IkError> {
+        let jacobian = self.jacobian(configuration)?;
+        let error = self.error(configuration)?;
+        let cost = self.cost();
+        let weighted_jacobian = DMatrix::from_diagonal(&cost) * jacobian;
+        let weighted_error = cost.component_mul(&error) * self.gain();
+        let mu = self.lm_damping() * weighted_error.norm_squared();
+        let mut hessian = weighted_jacobian.tr_mul(&weighted_jacobian);
+        for i in 0..hessian.nrows() {
+            hessian[(i, i)] += mu;
+        }
+        let linear = weighted_jacobian.tr_mul(&weighted_error);
+        Ok((hessian, linear))
+    }
+}
+
+/// Inverse of the left Jacobian of SO(3) at `phi`: d(log(R·R_target⁻¹))/dt = J_l⁻¹(φ)·ω_world.
+fn so3_left_jacobian_inverse(phi: &Vector3<f64>) -> Matrix3<f64> {
+    let theta = phi.norm();
+    let skew = phi.cross_matrix();
+    // Below this angle the series coefficient 1/12 is exact to double precision.
+    const SMALL_ANGLE_RAD: f64 = 1e-4;
+    let coefficient = if theta < SMALL_ANGLE_RAD {
+        1.0 / 12.0
+    } else {
+        1.0 / (theta * theta) - (1.0 + theta.cos()) / (2.0 * theta * theta.sin())
+    };
+    Matrix3::identity() - 0.5 * skew + coefficient * skew * skew
+}
+
+/// Orientation error of `current` relative to `target`, world axes: log(R·R_target⁻¹).
+pub fn orientation_error(
+    current: &UnitQuaternion<f64>,
+    target: &UnitQuaternion<f64>,
+) -> Vector3<f64> {
+    (current * target.inverse()).scaled_axis()
+}
+
+/// Pose of a frame towards a target, with separate position and orientation costs.
+/// Error rows: position (world, m) then orientation (world axes, rad).
+#[derive(Debug, Clone)]
+pub struct FrameTask {
+    pub frame: usize,
+    pub target: Isometry3<f64>,
+    pub position_cost: f64,
+    pub orientation_cost: f64,
+    pub gain: f64,
+    pub lm_damping: f64,
+}
+
+impl FrameTask {
+    pub fn new(
+        frame: usize,
+        target: Isometry3<f64>,
+        position_cost: f64,
+        orientation_cost: f64,
+    ) -> Self {
+        FrameTask {
+            frame,
+            target,
+            position_cost,
+            orientation_cost,
+            gain: 1.0,
+            lm_damping: 0.0,
+        }
+    }
+
+    pub fn with_lm_damping(mut self, lm_damping: f64) -> Self {
+        self.lm_damping = lm_damping;
+        self
+    }
+
+    pub fn with_gain(mut self, gain: f64) -> Self {
+        self.gain = gain;
+        self
+    }
+
+    /// Position error (m) and orientation error (rad) of the frame at `configuration`.
+    pub fn residuals(&self, configuration: &Configuration) -> (f64, f64) {
+        let pose = configuration.frame_pose(self.frame);
+        let position = (pose.translation.vector - self.target.translation.vector).norm();
+        let orientation = orientation_error(&pose.rotation, &self.target.rotation).norm();
+        (position, orientation)
+    }
+}
+
+impl Task for FrameTask {
+    fn error(&self, configuration: &Configuration) -> Result<DVector<f64>, IkError> {
+        let pose = configuration.frame_pose(self.frame);
+        let position = pose.translation.vector - self.target.translation.vector;
+        let orientation = orientation_error(&pose.rotation, &self.target.rotation);
+        Ok(DVector::from_iterator(
+            6,
+            position.iter().chain(orientation.iter()).copied(),
+        ))
+    }
+
+    fn jacobian(&self, configuration: &Configuration) -> Result<DMatrix<f64>, IkError> {
+        let mut jacobian =
+            configuration.frame_jacobian(self.frame, ReferenceFrame::WorldAligned)?;
+        let pose = configuration.frame_pose(self.frame);
+        let phi = orientation_error(&pose.rotation, &self.target.rotation);
+        let angular = so3_left_jacobian_inverse(&phi) * jacobian.rows(3, 3);
+        jacobian.rows_mut(3, 3).copy_from(&angular);
+        Ok(jacobian)
+    }
+
+    fn cost(&self) -> DVector<f64> {
+        let (p, o) = (self.position_cost, self.orientation_cost);
+        DVector::from_row_slice(&[p, p, p, o, o, o])
+    }
+
+    fn gain(&self) -> f64 {
+        self.gain
+    }
+
+    fn lm_damping(&self) -> f64 {
+        self.lm_damping
+    }
+}
+
+/// Orientation of a frame only (3 rows, world axes, rad), e.g. keep the pelvis upright.
+#[derive(Debug, Clone)]
+pub struct OrientationTask {
+    pub frame: usize,
+    pub target: UnitQuaternion<f64>,
+    pub cost: f64,
+    pub gain: f64,
+    pub lm_damping: f64,
+}
+
+impl OrientationTask {
+    pub fn new(frame: usize, target: UnitQuaternion<f64>, cost: f64) -> Self {
+        OrientationTask {
+            frame,
+            target,
+            cost,
+            gain: 1.0,
+            lm_damping: 0.0,
+        }
+    }
+}
+
+impl Task for OrientationTask {
+    fn error(&self, configuration: &Configuration) -> Result<DVector<f64>, IkError> {
+        let e = orientation_error(&configuration.frame_pose(self.frame).rotation, &self.target);
+        Ok(DVector::from_column_slice(e.as_slice()))
+    }
+
+    fn jacobian(&self, configuration: &Configuration) -> Result<DMatrix<f64>, IkError> {
+        let jacobian = configuration.frame_jacobian(self.frame, ReferenceFrame::WorldAligned)?;
+        let phi = orientation_error(&configuration.frame_pose(self.frame).rotation, &self.target);
+        let angular = so3_left_jacobian_inverse(&phi) * jacobian.rows(3, 3);
+        Ok(DMatrix::from_iterator(
+            3,
+            angular.ncols(),
+            angular.iter().copied(),
+        ))
+    }
+
+    fn cost(&self) -> DVector<f64> {
+        DVector::from_element(3, self.cost)
+    }
+
+    fn gain(&self) -> f64 {
+        self.gain
+    }
+
+    fn lm_damping(&self) -> f64 {
+        self.lm_damping
+    }
+}
+
+/// Joint positions towards a reference posture (rows: joints; the floating base is free).
+#[derive(Debug, Clone)]
+pub struct PostureTask {
+    pub target: DVector<f64>,
+    /// One cost per joint.
+    pub cost: DVector<f64>,
+    pub gain: f64,
+}
+
+impl PostureTask {
+    pub fn new(target: DVector<f64>, cost: f64) -> Self {
+        let n = target.len();
+        PostureTask {
+            target,
+            cost: DVector::from_element(n, cost),
+            gain: 1.0,
+        }
+    }
+}
+
+impl Task for PostureTask {
+    fn error(&self, configuration: &Configuration) -> Result<DVector<f64>, IkError> {
+        if self.target.len() != configuration.q().len() {
+            return Err(IkError::Input(format!(
+                "posture target has {} joints, the model has {}",
+                self.target.len(),
+                configuration.q().len()
+            )));
+        }
+        Ok(configuration.q() - &self.target)
+    }
+
+    fn jacobian(&self, configuration: &Configuration) -> Result<DMatrix<f64>, IkError> {
+        let n = configuration.q().len();
+        let mut jacobian = DMatrix::zeros(n, configuration.nv());
+        jacobian
+            .view_mut((0, configuration.nv() - n), (n, n))
+            .fill_with_identity();
+        Ok(jacobian)
+    }
+
+    fn cost(&self) -> DVector<f64> {
+        self.cost.clone()
+    }
+
+    fn gain(&self) -> f64 {
+        self.gain
+    }
+}
+
+/// Centre of mass towards a world point (3 rows, m).
+#[derive(Debug, Clone)]
+pub struct ComTask {
+    pub target: Vector3<f64>,
+    /// Per axis (x, y, z); e.g. zero z cost to constrain only the ground projection.
+    pub cost: Vector3<f64>,
+    pub gain: f64,
+}
+
+impl ComTask {
+    pub fn new(target: Vector3<f64>, cost: f64) -> Self {
+        ComTask {
+            target,
+            cost: Vector3::from_element(cost),
+            gain: 1.0,
+        }
+    }
+}
+
+impl Task for ComTask {
+    fn error(&self, configuration: &Configuration) -> Result<DVector<f64>, IkError> {
+        let e = configuration.com() - self.target;
+        Ok(DVector::from_column_slice(e.as_slice()))
+    }
+
+    fn jacobian(&self, configuration: &Configuration) -> Result<DMatrix<f64>, IkError> {
+        configuration.com_jacobian()
+    }
+
+    fn cost(&self) -> DVector<f64> {
+        DVector::from_column_slice(self.cost.as_slice())
+    }
+
+    fn gain(&self) -> f64 {
+        self.gain
+    }
+}
+
+/// Penalises the step itself, cost·‖Δq‖² (rows: every velocity entry, base included).
+#[derive(Debug, Clone)]
+pub struct DampingTask {
+    pub cost: f64,
+}
+
+impl Task for DampingTask {
+    fn error(&self, configuration: &Configuration) -> Result<DVector<f64>, IkError> {
+        Ok(DVector::zeros(configuration.nv()))
+    }
+
+    fn jacobian(&self, configuration: &Configuration) -> Result<DMatrix<f64>, IkError> {
+        Ok(DMatrix::identity(configuration.nv(), configuration.nv()))
+    }
+
+    fn cost(&self) -> DVector<f64> {
+        // The cost vector's length must match the rows; nv is unknown here, so qp_objective is overridden.
+        DVector::from_element(1, self.cost)
+    }
+
+    fn qp_objective(
+        &self,
+        configuration: &Configuration,
+    ) -> Result<(DMatrix<f64>, DVector<f64>), IkError> {
+        let nv = configuration.nv();
+        Ok((
+            DMatrix::identity(nv, nv) * (self.cost * self.cost),
+            DVector::zeros(nv),
+        ))
+    }
+}
