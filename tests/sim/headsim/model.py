@@ -202,13 +202,15 @@ def add_furniture(spec: mujoco.MjSpec, item: dict) -> Furniture:
     elif f.kind in ("cabinet", "wall"):
         _box(body, f"{name}/body", (0, 0, h / 2), (sx / 2, sy / 2, h / 2), rgba)
     elif f.kind == "counter":
-        # Cabinet body plus a polished top: the kitchen's reflective surfaces.
+        # Cabinet body plus a top; a `polished: true` top mirrors the room (the kitchen's reflective surfaces).
+        # MuJoCo renders mirror reflections on planes only, each one an extra pass of the whole scene (CPU time),
+        # so a visual plane a hair above the top gives the shine, on one counter per layout.
         _box(body, f"{name}/body", (0, 0, (h - 2 * t) / 2), (sx / 2, sy / 2, (h - 2 * t) / 2), [0.35, 0.3, 0.28, 1])
         _box(body, f"{name}/top", (0, 0, h - t), (sx / 2 + 0.01, sy / 2 + 0.01, t), rgba)
-        # MuJoCo renders mirror reflections on planes only: a visual plane a hair above the top gives the shine.
-        body.add_geom(name=f"{name}/polish", type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[0, 0, h + 0.0005],
-                      size=[sx / 2 + 0.01, sy / 2 + 0.01, 0.01], material="polished", group=GROUP_FURNITURE,
-                      contype=0, conaffinity=0)
+        if item.get("polished", False):
+            body.add_geom(name=f"{name}/polish", type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[0, 0, h + 0.0005],
+                          size=[sx / 2 + 0.01, sy / 2 + 0.01, 0.01], material="polished", group=GROUP_FURNITURE,
+                          contype=0, conaffinity=0)
     return f
 
 
@@ -218,9 +220,7 @@ def add_room(spec: mujoco.MjSpec, room: Room) -> None:
                      rgb1=fl["rgb1"], rgb2=fl["rgb2"], width=256, height=256)
     spec.add_material(name="floor_mat", textures=["", "floor_tex"], texrepeat=[1.0 / fl["checker_m"] / 2] * 2,
                       texuniform=True)
-    spec.add_texture(name="wall_tex", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
-                     rgb1=room.wall_rgba[:3], rgb2=[c * 0.8 for c in room.wall_rgba[:3]], width=64, height=64)
-    spec.add_material(name="wall_mat", textures=["", "wall_tex"], texrepeat=[2, 2])
+    spec.add_material(name="wall_mat", rgba=room.wall_rgba)  # flat walls: texture sampling is CPU render time
     spec.add_material(name="polished", rgba=[0.62, 0.62, 0.66, 1], reflectance=0.3, shininess=0.6, specular=0.5)
     sx, sy = room.size_m
     spec.worldbody.add_geom(name="room/floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[sx / 2, sy / 2, 0.05],
@@ -232,14 +232,12 @@ def add_room(spec: mujoco.MjSpec, room: Room) -> None:
              "room/wall_south": ((0, -sy / 2 - w, h / 2), (sx / 2, w, h / 2))}
     walls["room/ceiling"] = ((0, 0, h + w), (sx / 2 + 2 * w, sy / 2 + 2 * w, w))
     for name, (center, half) in walls.items():
-        _box(spec.worldbody, name, center, half, [1, 1, 1, 1], group=GROUP_ROOM, material="wall_mat")
-    # Fixed lights (no shadows: shadow maps cost most of the CPU render time).
+        _box(spec.worldbody, name, center, half, room.wall_rgba, group=GROUP_ROOM, material="wall_mat")
+    # One fixed light plus the headlight (no shadows: shadow maps and each extra light cost CPU render time).
     spec.worldbody.add_light(name="room/sun", pos=[0, 0, h - 0.1], dir=[0.3, 0.2, -1],
                              type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, castshadow=False,
-                             diffuse=[0.5, 0.5, 0.5], specular=[0.2, 0.2, 0.2])
-    spec.worldbody.add_light(name="room/fill", pos=[0, 0, h - 0.1], dir=[-0.3, -0.2, -1],
-                             type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, castshadow=False,
-                             diffuse=[0.3, 0.3, 0.3], specular=[0.0, 0.0, 0.0])
+                             diffuse=[0.6, 0.6, 0.6], specular=[0.2, 0.2, 0.2])
+
 
 
 def _camera_quat(pitch_down: float) -> list:

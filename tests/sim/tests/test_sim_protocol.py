@@ -1,0 +1,166 @@
+"""Protocol tests with the harness as the controller: the simulator node is started as its own process and driven
+over DDS exactly like the G1 (rt/lowcmd in, rt/lowstate out), in a private network namespace (marker `dds`)."""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from harness import msgs
+from harness.dds import Client
+from headsim import constants as C
+from headsim import unitree
+from headsim.model import SIM_DIR
+from headsim.service import ServiceCaller
+
+pytestmark = pytest.mark.dds
+
+START_TIMEOUT_S = 60.0
+STAND_S = 10.0
+STANDING_MIN_PELVIS_M = 0.6
+COLLAPSED_MAX_PELVIS_M = 0.4
+KINEMATIC_TOLERANCE = 1e-6
+TRIAL = "lab_l1_stool_low"
+
+
+def start_sim(procs, *args: str):
+    """The node with cameras off (these tests do not need images) and its first lowstate awaited."""
+    argv = [sys.executable, str(SIM_DIR / "headsim" / "__main__.py"), "--scenario", TRIAL,
+            "--nav-camera-rate-hz", "0", "--reach-camera-rate-hz", "0", *args]
+    proc = procs.start(argv, name="headsim")
+    proc.wait_for_output(r"running trial", timeout=START_TIMEOUT_S)
+    return proc
+
+
+def lowcmd(q, kp, kd, mode_machine=5, corrupt_crc=False):
+    cmd = msgs.from_dict("unitree_hg/msg/LowCmd", {"mode_machine": mode_machine, "motor_cmd": [
+        {"mode": 1, "q": float(q[i]), "kp": float(kp[i]), "kd": float(kd[i])} if i < 29 else {"mode": 1}
+        for i in range(35)]})
+    unitree.seal_lowcmd(cmd)
+    if corrupt_crc:
+        cmd.crc ^= 0x1
+    return cmd
+
+
+class Controller:
+    """The harness side: publishes LowCmd, reads LowState and the ground truth of the pelvis."""
+
+    def __init__(self, domain_id: int):
+        self.client = Client(domain_id=domain_id, localhost_only=True)
+        self.cmd = self.client.publisher("/lowcmd", "unitree_hg/msg/LowCmd", "sensor")
+        self.base = self.client.publisher("/sim/base_pose_command", "geometry_msgs/msg/PoseStamped", "sensor")
+        self.state = self.client.subscribe("/lowstate", "unitree_hg/msg/LowState", "sensor")
+        self.links = self.client.subscribe("/sim/ground_truth/links", "tf2_msgs/msg/TFMessage", "sensor")
+        self.reset = ServiceCaller(self.client, "/sim/reset", "std_srvs/srv/Trigger")
+
+    def send(self, cmd, repeats: int = 5) -> None:
+        self.cmd.wait_for_subscribers(1, timeout=20)
+        for _ in range(repeats):  # best effort: a few copies; the motors keep the last command
+            self.cmd.publish(cmd)
+            time.sleep(0.01)
+
+    def pelvis(self, msg) -> tuple[float, np.ndarray, np.ndarray]:
+        for tf in msg.transforms:
+            if tf.child_frame_id == "pelvis":
+                t, r = tf.transform.translation, tf.transform.rotation
+                stamp = tf.header.stamp.sec + 1e-9 * tf.header.stamp.nanosec
+                return stamp, np.array([t.x, t.y, t.z]), np.array([r.x, r.y, r.z, r.w])
+        raise AssertionError("no pelvis in sim/ground_truth/links")
+
+    def pelvis_heights(self, duration_s: float, timeout_s: float) -> list[tuple[float, float]]:
+        """(sim time, pelvis z) from now on for `duration_s` of sim time."""
+        start = len(self.links.messages)
+        first = self.pelvis(self.links.wait_for(timeout=timeout_s, start=start))[0]
+        self.links.wait_for(lambda m: self.pelvis(m)[0] >= first + duration_s, timeout=timeout_s, start=start)
+        return [(s, p[2]) for s, p, _ in map(self.pelvis, self.links.messages[start:])]
+
+    def close(self):
+        self.client.close()
+
+
+@pytest.fixture
+def controller(ros_domain_id):
+    c = Controller(ros_domain_id)
+    yield c
+    c.close()
+
+
+def real_gains_standing_cmd():
+    return lowcmd(C.STANDING_Q, C.REAL_KP, C.REAL_KD)
+
+
+def test_physics_real_gains_hold_the_standing_pose_or_the_band_does(procs, controller):
+    start_sim(procs, "--mode", "physics")
+    controller.send(real_gains_standing_cmd())
+    heights = controller.pelvis_heights(STAND_S, timeout_s=120)
+    lowest = min(z for _, z in heights)
+    if lowest > STANDING_MIN_PELVIS_M:
+        return  # stands on the real gains alone
+    # It cannot: with the real ankle gains (2 × 40 N·m/rad) the ankles are far softer than the gravity torque of
+    # a 35 kg body with its centre of mass 0.7 m up (≈ 240 N·m/rad), so pure PD on the startup pose tips over;
+    # on the robot the learned policy balances it. The maker's simulator hangs the robot in an elastic band for
+    # such tests; so does this one.
+    print(f"physics mode cannot hold the startup pose on the real gains alone (pelvis fell to {lowest:.2f} m "
+          f"within {STAND_S} s); repeating with the support band")
+    procs.stop_all()
+    controller.state.clear()
+    controller.links.clear()
+    start_sim(procs, "--mode", "physics", "--support-band", "true")
+    controller.send(real_gains_standing_cmd())
+    heights = controller.pelvis_heights(STAND_S, timeout_s=120)
+    assert min(z for _, z in heights) > STANDING_MIN_PELVIS_M
+    # The band carries the body, the PD law holds the joints: they stay near the commanded pose.
+    state = controller.state.wait_for(timeout=5, start=len(controller.state.messages))
+    q = np.array([state.motor_state[i].q for i in range(29)])
+    assert np.max(np.abs(q - np.array(C.STANDING_Q))) < 0.1
+
+
+def test_physics_zero_gains_collapse(procs, controller):
+    start_sim(procs, "--mode", "physics")
+    controller.send(lowcmd(C.STANDING_Q, [0.0] * 29, [0.0] * 29))
+    heights = controller.pelvis_heights(3.0, timeout_s=120)
+    assert heights[-1][1] < COLLAPSED_MAX_PELVIS_M, f"pelvis still at {heights[-1][1]:.2f} m after 3 s"
+
+
+def test_bad_crc_is_ignored_and_kinematic_mode_reaches_the_command(procs, controller):
+    start_sim(procs, "--mode", "kinematic")
+    target = np.array(C.STANDING_Q)
+    target[[0, 3, 4, 12, 15, 18, 22, 25]] = [-0.4, 0.8, -0.35, 0.3, -0.5, 1.0, 0.2, 0.7]
+    # A bad CRC first: the robot drops such commands silently, so must the simulator.
+    controller.send(lowcmd(target, C.REAL_KP, C.REAL_KD, corrupt_crc=True))
+    time.sleep(0.5)
+    n = len(controller.state.messages)
+    s = controller.state.wait_for(timeout=10, start=n)
+    q = np.array([s.motor_state[i].q for i in range(29)])
+    np.testing.assert_allclose(q, np.float32(C.STANDING_Q), atol=KINEMATIC_TOLERANCE)
+    # The same command sealed correctly is applied.
+    controller.send(lowcmd(target, C.REAL_KP, C.REAL_KD))
+    yaw = 0.7
+    pos = np.array([-3.2, 1.5, 0.70])
+    quat_xyzw = np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)])
+    controller.base.wait_for_subscribers(1, timeout=20)
+    for _ in range(5):
+        controller.base.publish({"header": {"frame_id": "world"}, "pose": {
+            "position": dict(zip("xyz", pos)), "orientation": dict(zip("xyzw", quat_xyzw))}})
+        time.sleep(0.01)
+    f32 = np.float32(target).astype(float)  # LowCmd carries float32
+
+    imu_wxyz = np.array([quat_xyzw[3], 0.0, 0.0, quat_xyzw[2]])
+
+    def reached(m) -> bool:
+        q_ok = np.max(np.abs(np.array([m.motor_state[i].q for i in range(29)]) - f32)) <= KINEMATIC_TOLERANCE
+        return q_ok and np.max(np.abs(np.array(m.imu_state.quaternion) - imu_wxyz)) <= KINEMATIC_TOLERANCE
+
+    s = controller.state.wait_for(reached, timeout=20, start=n)
+    assert s.mode_machine == C.MODE_MACHINE_G1_29DOF
+    assert unitree.unitree_crc(unitree.pack_lowstate(s)) == s.crc
+    links = controller.links.wait_for(
+        lambda m: np.max(np.abs(controller.pelvis(m)[1] - pos)) <= KINEMATIC_TOLERANCE, timeout=20)
+    _, p, q = controller.pelvis(links)
+    assert min(np.max(np.abs(q - quat_xyzw)), np.max(np.abs(q + quat_xyzw))) <= KINEMATIC_TOLERANCE
+    # sim/reset puts the trial's start pose back.
+    reply = controller.reset.call(timeout_s=20)
+    assert reply.success and TRIAL in reply.message
