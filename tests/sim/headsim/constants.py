@@ -49,17 +49,21 @@ LEFT_HAND_TRACK_IN_WRIST_YAW = (0.1192, 0.0046, 0.0)
 RIGHT_HAND_TRACK_IN_WRIST_YAW = (0.1192, -0.0046, 0.0)
 IMU_IN_PELVIS = (0.04525, 0.0, -0.08339)
 
-# Navigation camera: on top of the head, looking along torso +x (the paper: "fixed at the top of the head,
-# always looks forward"). Mounted 0.07 m ahead of and 0.04 m above head_track, no rotation relative to torso.
-NAV_CAMERA_IN_TORSO = (0.0739635, 0.0, 0.44)
+# Navigation camera: on the head, looking along torso +x (the paper: "fixed at the top of the head, always looks
+# forward"). As urdf/g1_29dof.urdf nav_camera_link: head_link + (0.06, 0, 0.444) = head_track + (0.06, 0, 0).
+NAV_CAMERA_IN_TORSO = (0.0639635, 0.0, 0.4)
 NAV_CAMERA_PITCH_DOWN_RAD = 0.0
 NAV_WIDTH, NAV_HEIGHT = 640, 480
 NAV_FX = NAV_FY = 320.0  # 90° horizontal field of view with square pixels: 2·atan(320/320); vertical 73.7°
 
-# Reach RGB-D camera: the G1's D435 (URDF d435_link on torso_link, rpy (0, 0.8307767, 0) = 47.6° down).
-# Colour and depth share one optical frame (depth aligned to colour, as realsense's align_depth).
+# Reach RGB-D camera: the G1's D435 (URDF d435_link on torso_link, rpy (0, 0.8307767, 0) = 47.6° down), with the
+# deployment's extra +2° pitch of the colour image (reaching_server.py, fact sheet §4.3), i.e. exactly
+# urdf/g1_29dof.urdf reach_camera_color_optical_frame: 49.6° down in all. Colour and depth share that optical frame
+# (depth aligned to colour, as realsense's align_depth).
 REACH_CAMERA_IN_TORSO = (0.0576235, 0.01753, 0.42987)
-REACH_CAMERA_PITCH_DOWN_RAD = 0.8307767
+D435_PITCH_DOWN_RAD = 0.8307767
+COLOR_IMAGE_EXTRA_PITCH_RAD = math.pi / 90
+REACH_CAMERA_PITCH_DOWN_RAD = D435_PITCH_DOWN_RAD + COLOR_IMAGE_EXTRA_PITCH_RAD
 REACH_WIDTH, REACH_HEIGHT = 640, 480
 REACH_FX = REACH_FY = 615.0  # a D435 colour stream at 640×480 (≈ 69° × 43° field of view), square pixels
 

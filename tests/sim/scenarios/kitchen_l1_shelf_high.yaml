@@ -4,8 +4,8 @@ layout: layout_1
 target: shelf_high
 seed: 1431945877
 start_pose:
-  x: 1.4613
-  y: 0.4627
-  yaw_deg: -39.1
+  x: 1.2599
+  y: -1.4972
+  yaw_deg: 30.0
 time_budget_s: 90.0
 success_radius_m: 0.1

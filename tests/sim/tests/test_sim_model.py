@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from headsim import constants as C
+from headsim import model as M
 from headsim import render as R
 from headsim import scenario as S
 from headsim.sim import Simulator
@@ -56,3 +57,51 @@ def test_camera_info_has_square_pixels_and_the_specified_fields_of_view(sim):
     reach = R.camera_info(sim.model, R.REACH_CAMERA)
     assert reach["k"][0] == pytest.approx(C.REACH_FX) and reach["k"][4] == pytest.approx(C.REACH_FY)
     assert (reach["width"], reach["height"]) == (640, 480)
+
+
+URDF = M.REPO_ROOT / "urdf" / "g1_29dof.urdf"
+
+
+def _rpy_matrix(r: float, p: float, y: float) -> np.ndarray:
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    return rz @ ry @ rx
+
+
+def _urdf_frame_in(parent: str, child: str) -> tuple[np.ndarray, np.ndarray]:
+    """Pose of `child` in `parent` through the URDF's fixed joints."""
+    import xml.etree.ElementTree as ET
+
+    joints = {}
+    for j in ET.parse(URDF).getroot().iter("joint"):
+        origin = j.find("origin")
+        xyz = [float(v) for v in origin.get("xyz", "0 0 0").split()] if origin is not None else [0, 0, 0]
+        rpy = [float(v) for v in origin.get("rpy", "0 0 0").split()] if origin is not None else [0, 0, 0]
+        joints[j.find("child").get("link")] = (j.find("parent").get("link"), j.get("type"), np.array(xyz), rpy)
+    pos, rot = np.zeros(3), np.eye(3)
+    link = child
+    while link != parent:
+        up, kind, xyz, rpy = joints[link]
+        assert kind == "fixed", f"{link} hangs on a {kind} joint"
+        r = _rpy_matrix(*rpy)
+        pos, rot = r @ pos + xyz, r @ rot
+        link = up
+    return pos, rot
+
+
+@pytest.mark.skipif(not URDF.is_file(), reason="urdf/g1_29dof.urdf not present")
+@pytest.mark.parametrize("cam", [R.NAV_CAMERA, R.REACH_CAMERA], ids=lambda c: c.name)
+def test_camera_frames_equal_the_urdf(sim, cam):
+    """The rendered cameras sit exactly at urdf/'s optical frames (what every other node computes with)."""
+    d = sim.data
+    d.qpos[:] = 0
+    d.qpos[3] = 1.0
+    mujoco.mj_forward(sim.model, d)
+    torso = sim.model.body("torso_link").id
+    t_pos, t_rot = d.xpos[torso], d.xmat[torso].reshape(3, 3)
+    pos, rot = R.optical_pose(sim.model, d, cam)
+    want_pos, want_rot = _urdf_frame_in("torso_link", cam.frame_id)
+    np.testing.assert_allclose(t_rot.T @ (pos - t_pos), want_pos, atol=1e-6)
+    np.testing.assert_allclose(t_rot.T @ rot, want_rot, atol=1e-6)

@@ -12,6 +12,7 @@ import pytest
 from harness import msgs
 from harness.dds import Client
 from headsim import constants as C
+from headsim import scenario as S
 from headsim import unitree
 from headsim.model import SIM_DIR
 from headsim.service import ServiceCaller
@@ -164,3 +165,52 @@ def test_bad_crc_is_ignored_and_kinematic_mode_reaches_the_command(procs, contro
     # sim/reset puts the trial's start pose back.
     reply = controller.reset.call(timeout_s=20)
     assert reply.success and TRIAL in reply.message
+
+
+def test_cameras_clock_head_pose_and_trial_switch(procs, controller):
+    """Both cameras arrive with matching camera_info; /clock runs; head_pose is URDF head_link; sim/scenario loads
+    another trial."""
+    c = controller.client
+    nav = c.subscribe("/nav_camera/image_raw", "sensor_msgs/msg/Image", "sensor")
+    nav_info = c.subscribe("/nav_camera/camera_info", "sensor_msgs/msg/CameraInfo", "sensor")
+    color = c.subscribe("/reach_camera/color/image_raw", "sensor_msgs/msg/Image", "sensor")
+    depth = c.subscribe("/reach_camera/depth/image_raw", "sensor_msgs/msg/Image", "sensor")
+    reach_info = c.subscribe("/reach_camera/camera_info", "sensor_msgs/msg/CameraInfo", "sensor")
+    clock = c.subscribe("/clock", "rosgraph_msgs/msg/Clock", "sensor")
+    head = c.subscribe("/localization/head_pose", "geometry_msgs/msg/PoseStamped", "sensor")
+    trial = c.subscribe("/sim/trial", "std_msgs/msg/String", "latched")
+    argv = [sys.executable, str(SIM_DIR / "headsim" / "__main__.py"), "--scenario", TRIAL, "--mode", "kinematic",
+            "--nav-camera-rate-hz", "2", "--reach-camera-rate-hz", "2", "--max-real-time-factor", "1"]
+    procs.start(argv, name="headsim").wait_for_output(r"running trial", timeout=START_TIMEOUT_S)
+
+    img = nav.wait_for(timeout=30)
+    assert (img.width, img.height, img.encoding, img.step) == (640, 480, "rgb8", 1920)
+    assert img.header.frame_id == "nav_camera_optical_frame" and len(img.data) == 640 * 480 * 3
+    info = nav_info.wait_for(timeout=10)
+    assert list(info.k) == pytest.approx([320.0, 0, 319.5, 0, 320.0, 239.5, 0, 0, 1])
+    img = color.wait_for(timeout=30)
+    assert (img.encoding, img.header.frame_id) == ("rgb8", "reach_camera_color_optical_frame")
+    d = depth.wait_for(timeout=30)
+    assert (d.encoding, d.step, d.header.frame_id) == ("32FC1", 640 * 4, "reach_camera_color_optical_frame")
+    z = np.frombuffer(bytes(d.data), dtype="<f4")
+    assert np.nanmin(z) > 0.3 and np.nanmax(z) < 10.0  # the floor ahead, in metres
+    assert reach_info.wait_for(timeout=10).k[0] == pytest.approx(C.REACH_FX)
+
+    stamps = [m.clock.sec + 1e-9 * m.clock.nanosec for m in clock.wait_for_count(20, timeout=20)]
+    assert all(b > a for a, b in zip(stamps, stamps[1:]))
+    pose = head.wait_for(timeout=10).pose
+    # head_link = torso_link + (0.0039635, 0, −0.044): at the standing start pose that is the pelvis origin.
+    start = S.load(TRIAL).start_pose
+    np.testing.assert_allclose([pose.position.x, pose.position.y, pose.position.z],
+                               [start.x + 0.0, start.y, C.STANDING_PELVIS_HEIGHT_M], atol=1e-6)
+    assert trial.wait_for(timeout=10).data == TRIAL
+
+    other = "kitchen_l2_shelf_high"
+    switch = c.publisher("/sim/scenario", "std_msgs/msg/String", "reliable")
+    switch.wait_for_subscribers(1, timeout=20)
+    switch.publish({"data": other})
+    assert trial.wait_for(lambda m: m.data == other, timeout=60).data == other
+    target = S.load(other).start_pose
+    n = len(head.messages)
+    pose = head.wait_for(lambda m: abs(m.pose.position.x - target.x) < 1e-6, timeout=30, start=n).pose
+    assert pose.position.y == pytest.approx(target.y, abs=1e-6)
