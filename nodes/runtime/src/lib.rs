@@ -1,14 +1,46 @@
 //! The node runtime every HEAD node is built on (ros2-client 0.12 over RustDDS 0.15).
 //!
-//! See README.md for the API, the argument forms, the QoS table and how to write a node.
+//! ```no_run
+//! use node_runtime::{qos, RosNode};
+//! use msgs::std_msgs::msg::String as StringMsg;
+//!
+//! let mut node = RosNode::init("talker", |p| {
+//!     p.double("rate_hz", 10.0).range(1.0, 1000.0).description("publish rate");
+//! });
+//! let rate_hz: f64 = node.param("rate_hz").unwrap();
+//! let publisher = node.create_publisher::<StringMsg>("chatter", qos::reliable()).unwrap();
+//! let mut rate = node.rate(rate_hz);
+//! node.run(async {
+//!     while rate.sleep().await {
+//!         publisher.publish(StringMsg { data: "hello".into() })?;
+//!     }
+//!     Ok(())
+//! })
+//! .unwrap();
+//! ```
+//!
+//! See README.md for the argument forms, the QoS table, the service mapping and more.
 
 pub mod args;
 pub mod context;
+pub mod drops;
+pub mod logging;
 pub mod names;
+pub mod node;
 pub mod params;
 pub mod qos;
+pub mod shutdown;
+pub mod time;
 
 pub use context::{context_from_env, NetworkConfig};
+pub use drops::{DropCounters, DropReason, Invalid, SubscriptionDrops};
+pub use logging::Throttle;
+pub use node::{InitError, InitOptions, RosNode, Wire};
+pub use params::{Declarations, ParamError};
+pub use shutdown::Shutdown;
+pub use time::{Clock, Rate};
+
+pub use ros2_client;
 
 use ros2_client::MessageTypeName;
 

@@ -1,0 +1,276 @@
+//! Node time: the system clock, or `/clock` (rosgraph_msgs/Clock) when `use_sim_time` is true,
+//! and a [`Rate`] that follows whichever is in use.
+
+use std::{
+    sync::{
+        atomic::{AtomicBool, Ordering},
+        Arc, Mutex,
+    },
+    time::{Duration, Instant},
+};
+
+use event_listener::Event;
+use msgs::builtin_interfaces::msg::Time;
+
+use crate::shutdown::Shutdown;
+
+/// The node's clock. Cheap to clone; clones share the state.
+#[derive(Clone, Default)]
+pub struct Clock {
+    inner: Arc<ClockInner>,
+}
+
+#[derive(Default)]
+struct ClockInner {
+    use_sim_time: AtomicBool,
+    /// Latest `/clock` value, `None` until one arrives.
+    sim_now: Mutex<Option<Time>>,
+    ticked: Event,
+}
+
+fn system_now() -> Time {
+    let since_epoch = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
+    Time {
+        sec: i32::try_from(since_epoch.as_secs()).unwrap_or(i32::MAX),
+        nanosec: since_epoch.subsec_nanos(),
+    }
+}
+
+impl Clock {
+    /// A clock on system time.
+    pub fn system() -> Self {
+        Self::default()
+    }
+
+    /// A clock on simulated time (for tests and for the node handle when `use_sim_time`).
+    pub fn simulated() -> Self {
+        let c = Self::default();
+        c.set_use_sim_time(true);
+        c
+    }
+
+    pub fn set_use_sim_time(&self, on: bool) {
+        self.inner.use_sim_time.store(on, Ordering::SeqCst);
+        self.inner.ticked.notify(usize::MAX);
+    }
+
+    pub fn uses_sim_time(&self) -> bool {
+        self.inner.use_sim_time.load(Ordering::SeqCst)
+    }
+
+    /// Feed a `/clock` sample. Time going backwards (a simulator reset) is taken as is.
+    pub fn update_sim_time(&self, t: Time) {
+        if let Ok(mut now) = self.inner.sim_now.lock() {
+            *now = Some(t);
+        }
+        self.inner.ticked.notify(usize::MAX);
+    }
+
+    /// Current time: system time, or the last `/clock` value (zero before the first one,
+    /// as in rclcpp) when `use_sim_time` is set.
+    pub fn now(&self) -> Time {
+        if self.uses_sim_time() {
+            self.inner
+                .sim_now
+                .lock()
+                .ok()
+                .and_then(|t| t.clone())
+                .unwrap_or_default()
+        } else {
+            system_now()
+        }
+    }
+
+    /// Seconds since the epoch (or simulation start) as f64.
+    pub fn now_secs(&self) -> f64 {
+        self.now().as_secs_f64()
+    }
+
+    /// Sleep until `now() >= deadline` (in this clock's time). Returns false if `shutdown` was
+    /// requested first.
+    pub async fn sleep_until(&self, deadline: &Time, shutdown: &Shutdown) -> bool {
+        use futures::FutureExt;
+        loop {
+            if shutdown.is_requested() {
+                return false;
+            }
+            if self.uses_sim_time() {
+                if self.now().as_nanos() >= deadline.as_nanos() {
+                    return true;
+                }
+                let listener = self.inner.ticked.listen();
+                if self.now().as_nanos() >= deadline.as_nanos() || !self.uses_sim_time() {
+                    continue;
+                }
+                futures::select! {
+                    _ = listener.fuse() => {}
+                    _ = shutdown.wait().fuse() => return false,
+                }
+            } else {
+                let remaining_ns = deadline.as_nanos() - system_now().as_nanos();
+                if remaining_ns <= 0 {
+                    return true;
+                }
+                // Wake up when the clock source is switched, too.
+                let listener = self.inner.ticked.listen();
+                futures::select! {
+                    _ = smol::Timer::after(Duration::from_nanos(remaining_ns as u64)).fuse() => {}
+                    _ = listener.fuse() => {}
+                    _ = shutdown.wait().fuse() => return false,
+                }
+            }
+        }
+    }
+
+    /// Sleep for `duration` of this clock's time.
+    pub async fn sleep(&self, duration: Duration, shutdown: &Shutdown) -> bool {
+        let deadline = Time::from_nanos(self.now().as_nanos() + duration.as_nanos() as i64);
+        self.sleep_until(&deadline, shutdown).await
+    }
+}
+
+/// A loop rate on a [`Clock`]: `while rate.sleep().await { ... }` runs at `hz` in system or
+/// simulated time and stops at shutdown. A loop that overran its period starts the next one
+/// at once and re-bases instead of bursting to catch up.
+pub struct Rate {
+    clock: Clock,
+    shutdown: Shutdown,
+    period_ns: i64,
+    next_ns: Option<i64>,
+    wall_start: Instant,
+}
+
+impl Rate {
+    /// `hz` must be positive and finite (declare it with a range); others are clamped to
+    /// one period per hour so a bad value cannot spin.
+    pub fn new(clock: Clock, shutdown: Shutdown, hz: f64) -> Self {
+        const SLOWEST_PERIOD_NS: f64 = 3600.0e9;
+        let period = if hz.is_finite() && hz > 0.0 {
+            (1.0e9 / hz).min(SLOWEST_PERIOD_NS)
+        } else {
+            SLOWEST_PERIOD_NS
+        };
+        Self {
+            clock,
+            shutdown,
+            period_ns: period.max(1.0) as i64,
+            next_ns: None,
+            wall_start: Instant::now(),
+        }
+    }
+
+    pub fn period(&self) -> Duration {
+        Duration::from_nanos(self.period_ns as u64)
+    }
+
+    /// Wait for the next period. Returns false when shutdown was requested.
+    pub async fn sleep(&mut self) -> bool {
+        let now = self.clock.now().as_nanos();
+        let next = match self.next_ns {
+            None => now + self.period_ns,
+            // Time jumped back (simulator reset) or we overran: re-base on now.
+            Some(n) if n < now - self.period_ns || n > now + 2 * self.period_ns => {
+                now + self.period_ns
+            }
+            Some(n) => n,
+        };
+        let ok = self
+            .clock
+            .sleep_until(&Time::from_nanos(next), &self.shutdown)
+            .await;
+        self.next_ns = Some(next + self.period_ns);
+        ok
+    }
+
+    /// Wall time since the rate was created (for figures in logs).
+    pub fn elapsed_wall(&self) -> Duration {
+        self.wall_start.elapsed()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sim_clock_reads_clock_messages_and_zero_before_the_first() {
+        let c = Clock::simulated();
+        assert_eq!(c.now(), Time::default());
+        c.update_sim_time(Time {
+            sec: 12,
+            nanosec: 5,
+        });
+        assert_eq!(
+            c.now(),
+            Time {
+                sec: 12,
+                nanosec: 5
+            }
+        );
+        c.set_use_sim_time(false);
+        assert!(
+            c.now().sec > 1_600_000_000,
+            "system time after switching back"
+        );
+    }
+
+    #[test]
+    fn rate_follows_sim_time() {
+        let c = Clock::simulated();
+        let s = Shutdown::new();
+        c.update_sim_time(Time::from_secs_f64(100.0));
+        let mut rate = Rate::new(c.clone(), s.clone(), 10.0);
+        let feeder = {
+            let c = c.clone();
+            std::thread::spawn(move || {
+                // 0.05 s of sim time per step: the 0.1 s period needs two steps per tick.
+                for i in 1..=20 {
+                    std::thread::sleep(Duration::from_millis(2));
+                    c.update_sim_time(Time::from_secs_f64(100.0 + 0.05 * i as f64));
+                }
+            })
+        };
+        let ticks = smol::block_on(async {
+            let mut ticks = Vec::new();
+            for _ in 0..5 {
+                assert!(rate.sleep().await);
+                ticks.push(c.now_secs());
+            }
+            ticks
+        });
+        feeder.join().unwrap();
+        for (i, t) in ticks.iter().enumerate() {
+            let expected = 100.0 + 0.1 * (i + 1) as f64;
+            assert!(
+                (t - expected).abs() < 1e-6,
+                "tick {i} at {t}, expected {expected}"
+            );
+        }
+    }
+
+    #[test]
+    fn rate_on_system_time_and_shutdown_interrupts_sleep() {
+        let s = Shutdown::new();
+        let mut rate = Rate::new(Clock::system(), s.clone(), 100.0);
+        let start = Instant::now();
+        smol::block_on(async {
+            for _ in 0..5 {
+                assert!(rate.sleep().await);
+            }
+        });
+        let elapsed = start.elapsed();
+        assert!(elapsed >= Duration::from_millis(45), "{elapsed:?}");
+
+        let mut slow = Rate::new(Clock::system(), s.clone(), 0.01);
+        let s2 = s.clone();
+        std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(20));
+            s2.request();
+        });
+        let start = Instant::now();
+        assert!(!smol::block_on(slow.sleep()));
+        assert!(start.elapsed() < Duration::from_secs(5));
+    }
+}
