@@ -15,10 +15,9 @@ Services give ``Name_Request`` / ``Name_Response``; actions give ``Name_Goal``, 
 from __future__ import annotations
 
 import ast
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List, Optional, Tuple, Union
+from typing import Dict, List, Optional, Tuple
 
 #: Repository root (tests/harness/interfaces.py → ../..).
 REPO_ROOT = Path(__file__).resolve().parents[2]
