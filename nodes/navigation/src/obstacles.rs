@@ -1,0 +1,161 @@
+//! Obstacles in the horizontal plane, from a depth camera (the reach camera looks down in front of the
+//! robot). Points between `min_height_m` and `max_height_m` above the floor are obstacles; they are kept
+//! on a coarse grid in world coordinates for `memory_s`, so what left the view is still avoided.
+
+use crate::camera::PinholeCamera;
+use nalgebra::{Isometry3, Point2};
+use std::collections::HashMap;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObstacleConfig {
+    pub floor_z_m: f64,
+    pub min_height_m: f64,
+    pub max_height_m: f64,
+    pub max_range_m: f64,
+    /// Use every n-th pixel in both directions.
+    pub pixel_stride: usize,
+    pub cell_m: f64,
+    pub memory_s: f64,
+}
+
+impl Default for ObstacleConfig {
+    fn default() -> Self {
+        ObstacleConfig {
+            floor_z_m: 0.0,
+            min_height_m: 0.06,
+            max_height_m: 1.9,
+            max_range_m: 4.0,
+            pixel_stride: 4,
+            cell_m: 0.05,
+            memory_s: 20.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct ObstacleMap {
+    config: ObstacleConfig,
+    cells: HashMap<(i32, i32), f64>,
+}
+
+impl ObstacleMap {
+    pub fn new(config: ObstacleConfig) -> Self {
+        ObstacleMap {
+            config,
+            cells: HashMap::new(),
+        }
+    }
+
+    pub fn clear(&mut self) {
+        self.cells.clear();
+    }
+
+    /// Adds a depth image (row-major, metres along the optical axis; 0, NaN or inf = no reading).
+    pub fn add_depth(
+        &mut self,
+        camera: &PinholeCamera,
+        optical_in_world: &Isometry3<f64>,
+        depth_m: &[f32],
+        now_s: f64,
+    ) {
+        let (w, h) = (camera.width as usize, camera.height as usize);
+        assert_eq!(depth_m.len(), w * h, "depth image size");
+        let c = &self.config;
+        let stride = c.pixel_stride.max(1);
+        for v in (0..h).step_by(stride) {
+            for u in (0..w).step_by(stride) {
+                let z = depth_m[v * w + u] as f64;
+                if !(z.is_finite() && z > 0.0 && z <= c.max_range_m) {
+                    continue;
+                }
+                let p = optical_in_world * camera.deproject(u as f64, v as f64, z);
+                let height = p.z - c.floor_z_m;
+                if height < c.min_height_m || height > c.max_height_m {
+                    continue;
+                }
+                let key = (
+                    (p.x / c.cell_m).floor() as i32,
+                    (p.y / c.cell_m).floor() as i32,
+                );
+                self.cells.insert(key, now_s);
+            }
+        }
+        let memory = c.memory_s;
+        self.cells.retain(|_, seen| now_s - *seen <= memory);
+    }
+
+    /// Adds one obstacle point (for tests and for other sensors).
+    pub fn add_point(&mut self, p: Point2<f64>, now_s: f64) {
+        let c = self.config.cell_m;
+        self.cells
+            .insert(((p.x / c).floor() as i32, (p.y / c).floor() as i32), now_s);
+    }
+
+    /// Obstacle cell centres.
+    pub fn points(&self) -> impl Iterator<Item = Point2<f64>> + '_ {
+        let c = self.config.cell_m;
+        self.cells
+            .keys()
+            .map(move |(i, j)| Point2::new((*i as f64 + 0.5) * c, (*j as f64 + 0.5) * c))
+    }
+
+    pub fn len(&self) -> usize {
+        self.cells.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.cells.is_empty()
+    }
+
+    /// Distance from `p` to the nearest obstacle that is not within `ignore_radius_m` of `ignore_around`.
+    pub fn clearance(&self, p: &Point2<f64>, ignore_around: Option<(&Point2<f64>, f64)>) -> f64 {
+        self.points()
+            .filter(|o| {
+                ignore_around
+                    .map(|(g, r)| (o - g).norm() > r)
+                    .unwrap_or(true)
+            })
+            .map(|o| (o - p).norm())
+            .fold(f64::INFINITY, f64::min)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+
+    #[test]
+    fn a_box_in_front_is_seen_and_the_floor_is_not() {
+        // A camera 1 m up, looking straight down the world x axis (optical z = world x).
+        let cam =
+            PinholeCamera::from_k(&[100.0, 0.0, 31.5, 0.0, 100.0, 23.5, 0.0, 0.0, 1.0], 64, 48)
+                .unwrap();
+        let rot = UnitQuaternion::from_matrix(&nalgebra::Matrix3::from_columns(&[
+            Vector3::new(0.0, -1.0, 0.0),
+            Vector3::new(0.0, 0.0, -1.0),
+            Vector3::new(1.0, 0.0, 0.0),
+        ]));
+        let pose = Isometry3::from_parts(Translation3::new(0.0, 0.0, 1.0), rot);
+        // Upper half of the image: a wall 2 m ahead; lower half: rays that hit the floor.
+        let mut depth = vec![0f32; 64 * 48];
+        for v in 0..48 {
+            for u in 0..64 {
+                let dy = (v as f64 - 23.5) / 100.0; // downward slope per metre ahead
+                depth[v * 64 + u] = if dy <= 0.2 { 2.0 } else { (1.0 / dy) as f32 };
+            }
+        }
+        let mut map = ObstacleMap::new(ObstacleConfig {
+            pixel_stride: 1,
+            ..Default::default()
+        });
+        map.add_depth(&cam, &pose, &depth, 0.0);
+        assert!(!map.is_empty());
+        assert!(
+            map.points().all(|p| (p.x - 2.0).abs() < 0.06),
+            "only the wall"
+        );
+        map.add_depth(&cam, &pose, &vec![0.0; 64 * 48], 30.0);
+        assert!(map.is_empty(), "forgotten after memory_s");
+    }
+}

@@ -1,0 +1,296 @@
+//! The `geometric` navigation backend: T future eye poses towards the goal.
+//!
+//! Candidate walking directions around the goal bearing are rolled out at the commanded speed; a
+//! direction whose path comes closer to an obstacle than the robot radius is infeasible, the rest are
+//! scored by how far they deviate from the bearing and how close they pass obstacles. The eye keeps
+//! turning towards the goal (yaw-rate limited) whatever the walking direction, so the goal stays in view.
+//! Speed is the robot's limit far from the goal and falls linearly to zero at `stop_distance_m`.
+
+use crate::obstacles::ObstacleMap;
+use nalgebra::{Isometry3, Point2, Translation3, UnitQuaternion, Vector2, Vector3};
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlannerConfig {
+    /// Poses in a plan (T).
+    pub horizon: usize,
+    /// Time between consecutive plan poses (s).
+    pub step_s: f64,
+    /// Walking speed limit (m/s). The paper found the G1 about 7× slower than a person walking.
+    pub max_speed_m_s: f64,
+    /// Turning rate limit of the eye (rad/s).
+    pub max_yaw_rate_rad_s: f64,
+    /// Horizontal distance from the goal where walking stops (m).
+    pub stop_distance_m: f64,
+    /// Distance over which the speed ramps down before `stop_distance_m` (m).
+    pub slow_down_distance_m: f64,
+    /// Radius of the robot's footprint (m).
+    pub robot_radius_m: f64,
+    /// Extra distance to obstacles that is scored as uncomfortable (m).
+    pub comfort_clearance_m: f64,
+    /// Candidate walking directions, spread over ±`max_deviation_rad` around the bearing.
+    pub candidates: usize,
+    pub max_deviation_rad: f64,
+    /// Obstacles this close to the goal belong to what holds it (a shelf, a stool) and are not avoided (m).
+    pub goal_support_radius_m: f64,
+    /// Cost weights.
+    pub deviation_weight: f64,
+    pub clearance_weight: f64,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        PlannerConfig {
+            horizon: 10,
+            step_s: 0.3,
+            max_speed_m_s: 0.3,
+            max_yaw_rate_rad_s: 0.6,
+            stop_distance_m: 0.45,
+            slow_down_distance_m: 0.8,
+            robot_radius_m: 0.28,
+            comfort_clearance_m: 0.25,
+            candidates: 41,
+            max_deviation_rad: 1.3,
+            goal_support_radius_m: 0.45,
+            deviation_weight: 1.0,
+            clearance_weight: 4.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlanStatus {
+    /// Walking towards the goal.
+    Moving,
+    /// Within `stop_distance_m`: only turning towards the goal.
+    Arrived,
+    /// No direction is free of obstacles: standing, turning towards the goal.
+    Blocked,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// Future eye poses (the `nav_camera_link` frame, x forward) in world, one per `step_s`.
+    pub poses: Vec<Isometry3<f64>>,
+    pub speed_m_s: f64,
+    /// Walking direction minus bearing (rad).
+    pub deviation_rad: f64,
+    pub status: PlanStatus,
+}
+
+/// What the planner knows about the goal.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GoalInfo {
+    /// Unit horizontal direction from the eye to the goal (world).
+    pub bearing: Vector2<f64>,
+    /// Horizontal distance (m), when known.
+    pub distance_m: Option<f64>,
+}
+
+fn yaw_of(q: &UnitQuaternion<f64>) -> f64 {
+    let x = q * Vector3::x();
+    x.y.atan2(x.x)
+}
+
+fn wrap(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
+}
+
+pub struct GeometricPlanner {
+    pub config: PlannerConfig,
+}
+
+impl GeometricPlanner {
+    pub fn new(config: PlannerConfig) -> Self {
+        GeometricPlanner { config }
+    }
+
+    fn speed_for(&self, distance_m: Option<f64>) -> f64 {
+        let c = &self.config;
+        match distance_m {
+            None => c.max_speed_m_s,
+            Some(d) => {
+                c.max_speed_m_s
+                    * ((d - c.stop_distance_m) / c.slow_down_distance_m.max(1e-6)).clamp(0.0, 1.0)
+            }
+        }
+    }
+
+    /// Plans from the current eye pose.
+    pub fn plan(&self, eye: &Isometry3<f64>, goal: &GoalInfo, obstacles: &ObstacleMap) -> Plan {
+        let c = &self.config;
+        let start = Point2::new(eye.translation.x, eye.translation.y);
+        let height = eye.translation.z;
+        let bearing = goal.bearing.y.atan2(goal.bearing.x);
+        let goal_xy = goal.distance_m.map(|d| start + goal.bearing * d);
+        let ignore = goal_xy.as_ref().map(|g| (g, c.goal_support_radius_m));
+        let mut speed = self.speed_for(goal.distance_m);
+        // Never plan to walk past the stopping point.
+        let walk_limit = goal
+            .distance_m
+            .map(|d| (d - c.stop_distance_m).max(0.0))
+            .unwrap_or(f64::INFINITY);
+
+        let mut best: Option<(f64, f64)> = None; // (cost, direction)
+        if speed > 0.0 {
+            for k in 0..c.candidates.max(1) {
+                let f = if c.candidates > 1 {
+                    k as f64 / (c.candidates - 1) as f64 * 2.0 - 1.0
+                } else {
+                    0.0
+                };
+                let deviation = f * c.max_deviation_rad;
+                let dir = bearing + deviation;
+                let step = Vector2::new(dir.cos(), dir.sin()) * speed * c.step_s;
+                let mut min_clear = f64::INFINITY;
+                for s in 1..=c.horizon {
+                    let walked = (s as f64 * step.norm()).min(walk_limit);
+                    let p = start + step.normalize() * walked;
+                    min_clear = min_clear.min(obstacles.clearance(&p, ignore));
+                }
+                if min_clear < c.robot_radius_m {
+                    continue;
+                }
+                let discomfort = (c.robot_radius_m + c.comfort_clearance_m - min_clear).max(0.0);
+                let cost = c.deviation_weight * deviation.abs() + c.clearance_weight * discomfort;
+                if best.map(|(b, _)| cost < b).unwrap_or(true) {
+                    best = Some((cost, dir));
+                }
+            }
+        }
+        let status = match (speed > 0.0, best) {
+            (false, _) => PlanStatus::Arrived,
+            (true, None) => PlanStatus::Blocked,
+            (true, Some(_)) => PlanStatus::Moving,
+        };
+        let direction = best.map(|(_, d)| d).unwrap_or(bearing);
+        if status != PlanStatus::Moving {
+            speed = 0.0;
+        }
+
+        let mut poses = Vec::with_capacity(c.horizon);
+        let mut yaw = yaw_of(&eye.rotation);
+        let unit = Vector2::new(direction.cos(), direction.sin());
+        for s in 1..=c.horizon {
+            let walked = (s as f64 * speed * c.step_s).min(walk_limit);
+            let p = start + unit * walked;
+            // Face the goal: towards its position if known, else along the bearing.
+            let face = match goal_xy {
+                Some(g) if (g - p).norm() > 1e-3 => (g.y - p.y).atan2(g.x - p.x),
+                _ => bearing,
+            };
+            let max_turn = c.max_yaw_rate_rad_s * c.step_s;
+            yaw = wrap(yaw + wrap(face - yaw).clamp(-max_turn, max_turn));
+            poses.push(Isometry3::from_parts(
+                Translation3::new(p.x, p.y, height),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+            ));
+        }
+        Plan {
+            poses,
+            speed_m_s: speed,
+            deviation_rad: wrap(direction - bearing),
+            status,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::obstacles::ObstacleConfig;
+
+    fn eye() -> Isometry3<f64> {
+        Isometry3::translation(0.0, 0.0, 1.25)
+    }
+
+    #[test]
+    fn walks_straight_to_a_visible_goal_and_slows_down() {
+        let p = GeometricPlanner::new(PlannerConfig::default());
+        let map = ObstacleMap::new(ObstacleConfig::default());
+        let far = p.plan(
+            &eye(),
+            &GoalInfo {
+                bearing: Vector2::x(),
+                distance_m: Some(5.0),
+            },
+            &map,
+        );
+        assert_eq!(far.status, PlanStatus::Moving);
+        assert_eq!(far.poses.len(), 10);
+        let last = far.poses.last().unwrap();
+        assert!(
+            (last.translation.x - 0.3 * 0.3 * 10.0).abs() < 1e-9 && last.translation.y.abs() < 1e-9
+        );
+        assert!((last.translation.z - 1.25).abs() < 1e-12, "eye height kept");
+        let near = p.plan(
+            &eye(),
+            &GoalInfo {
+                bearing: Vector2::x(),
+                distance_m: Some(0.85),
+            },
+            &map,
+        );
+        assert!(near.speed_m_s < far.speed_m_s && near.speed_m_s > 0.0);
+        // Never past the stopping point.
+        assert!(near
+            .poses
+            .iter()
+            .all(|q| q.translation.x <= 0.85 - 0.45 + 1e-9));
+        let there = p.plan(
+            &eye(),
+            &GoalInfo {
+                bearing: Vector2::x(),
+                distance_m: Some(0.4),
+            },
+            &map,
+        );
+        assert_eq!(there.status, PlanStatus::Arrived);
+    }
+
+    #[test]
+    fn steers_around_an_obstacle_and_keeps_facing_the_goal() {
+        let p = GeometricPlanner::new(PlannerConfig::default());
+        let mut map = ObstacleMap::new(ObstacleConfig::default());
+        for k in -6..=6 {
+            map.add_point(Point2::new(0.6, 0.05 * k as f64), 0.0);
+        }
+        let goal = GoalInfo {
+            bearing: Vector2::x(),
+            distance_m: Some(4.0),
+        };
+        let plan = p.plan(&eye(), &goal, &map);
+        assert_eq!(plan.status, PlanStatus::Moving);
+        assert!(plan.deviation_rad.abs() > 0.2, "{}", plan.deviation_rad);
+        for q in &plan.poses {
+            assert!(map.clearance(&Point2::new(q.translation.x, q.translation.y), None) >= 0.28);
+            // Facing the goal within the yaw-rate limits.
+            let g = Point2::new(4.0, 0.0);
+            let face = (g.y - q.translation.y).atan2(g.x - q.translation.x);
+            assert!(wrap(face - yaw_of(&q.rotation)).abs() < 0.2);
+        }
+    }
+
+    #[test]
+    fn a_wall_all_around_blocks() {
+        let p = GeometricPlanner::new(PlannerConfig::default());
+        let mut map = ObstacleMap::new(ObstacleConfig::default());
+        for k in 0..72 {
+            let a = k as f64 * 5f64.to_radians();
+            map.add_point(Point2::new(0.35 * a.cos(), 0.35 * a.sin()), 0.0);
+        }
+        let plan = p.plan(
+            &eye(),
+            &GoalInfo {
+                bearing: Vector2::y(),
+                distance_m: None,
+            },
+            &map,
+        );
+        assert_eq!(plan.status, PlanStatus::Blocked);
+        assert_eq!(plan.speed_m_s, 0.0);
+        // Turning towards the goal in place, rate limited.
+        let yaw = yaw_of(&plan.poses[0].rotation);
+        assert!((yaw - 0.6 * 0.3).abs() < 1e-9);
+    }
+}
