@@ -130,13 +130,21 @@ def pose_stamped(stamp_s: float, frame_id: str, pos, quat_xyzw) -> bytes:
 
 def tf_message(stamp_s: float, parent: str, frames: list[tuple[str, object, object]]) -> bytes:
     """tf2_msgs/TFMessage: one TransformStamped per (child_frame_id, translation, rotation xyzw)."""
-    w = Writer()
-    w.pack("I", len(frames))
+    sec = math.floor(stamp_s)
+    stamp = struct.pack("<iI", sec, min(int(round((stamp_s - sec) * 1e9)), 999_999_999))
+    parent_raw = parent.encode() + b"\0"
+    parts = [struct.pack("<I", len(frames))]
+    size = 4
     for child, pos, quat in frames:
-        w.header(stamp_s, parent)
-        w.string(child)
-        w.pose(pos, quat)
-    return w.payload()
+        pad = (-size) % 4
+        child_raw = child.encode() + b"\0"
+        head = b"\0" * pad + stamp + struct.pack("<I", len(parent_raw)) + parent_raw
+        head += b"\0" * ((-(size + len(head))) % 4) + struct.pack("<I", len(child_raw)) + child_raw
+        head += b"\0" * ((-(size + len(head))) % 8)
+        parts.append(head)
+        parts.append(struct.pack("<7d", *pos, *quat))
+        size += len(head) + 56
+    return ENCAPSULATION_CDR_LE + b"".join(parts)
 
 
 def clock(stamp_s: float) -> bytes:

@@ -16,6 +16,7 @@ import sys
 import time
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 
 from . import cdr
@@ -199,7 +200,7 @@ class SimNode:
             "scenario": self._reader("rt/sim/scenario", "std_msgs/msg/String", Q.RELIABLE),
         }
         self._init_reset_service()
-        self.collisions_total = 0
+        self._contacts: dict[tuple[str, str], np.ndarray] = {}
         self._publish_trial()
 
     # ------------------------------------------------------------------ DDS plumbing
@@ -328,18 +329,17 @@ class SimNode:
         for cam in (R.NAV_CAMERA, R.REACH_CAMERA):
             p, rot = R.optical_pose(self.sim.model, self.sim.data, cam)
             q = np.zeros(4)
-            import mujoco
             mujoco.mju_mat2Quat(q, rot.flatten())
             frames.append((cam.frame_id, p, [q[1], q[2], q[3], q[0]]))
         self._pub["gt_links"].write(cdr.tf_message(t, "world", frames))
         targets = [("target/" + n, p, [0.0, 0.0, 0.0, 1.0]) for n, p in self.sim.target_positions().items()]
         self._pub["gt_targets"].write(cdr.tf_message(t, "world", targets))
-        contacts = self.sim.furniture_contacts()
-        if contacts:
-            self.collisions_total += 1
+        # Every robot–furniture contact since the last publication (contacts are checked after every step, so a
+        # brief touch between two ground-truth samples is not lost): one status per (robot link, furniture geom).
         status = [{"level": 2, "name": link, "message": f"contact with {furniture}", "hardware_id": furniture,
                    "values": [{"key": k, "value": f"{v:.4f}"} for k, v in zip("xyz", point)]}
-                  for link, furniture, point in contacts]
+                  for (link, furniture), point in self._contacts.items()]
+        self._contacts.clear()
         self.pub_contacts.publish({"header": self._header(t, "world"), "status": status})
 
     @staticmethod
@@ -395,6 +395,9 @@ class SimNode:
             self._poll_scenario()
             self._poll_reset()
             self.sim.step()
+            if len(self.sim.furniture_contact_indices()):
+                for link, furniture, point in self.sim.furniture_contacts():
+                    self._contacts[(link, furniture)] = point
             now = self.sim.sim_time_s
             for key, (rate, publish) in outputs.items():
                 if now + eps >= self._next[key]:

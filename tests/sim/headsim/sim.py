@@ -75,6 +75,7 @@ class Simulator:
                                 if m.geom(g).name.startswith(M.FURNITURE_PREFIX)}
         robot = set(self.robot_bodies)
         self.robot_geom = np.array([m.geom_bodyid[g] in robot for g in range(m.ngeom)])
+        self.furniture_mask = np.array([g in self.furniture_geoms for g in range(m.ngeom)])
         self.sensor_adr = {n: m.sensor_adr[m.sensor(n).id] for n in ("imu_ang_vel", "imu_lin_acc")}
         self.target_mocap = {t.name: m.body_mocapid[m.body(M.TARGET_PREFIX + t.name).id] for t in self.scene.targets}
         self.reset()
@@ -194,13 +195,23 @@ class Simulator:
         """(robot body, furniture geom, contact point) for every contact of the robot with furniture now."""
         m, d = self.model, self.data
         out = []
-        for i in range(d.ncon):
-            c = d.contact[i]
+        for i in self.furniture_contact_indices():
+            c = d.contact[int(i)]
             g1, g2 = int(c.geom1), int(c.geom2)
-            for robot_g, other in ((g1, g2), (g2, g1)):
-                if self.robot_geom[robot_g] and other in self.furniture_geoms:
-                    out.append((m.body(m.geom_bodyid[robot_g]).name, self.furniture_geoms[other], c.pos.copy()))
+            robot_g, other = (g1, g2) if self.robot_geom[g1] else (g2, g1)
+            out.append((m.body(m.geom_bodyid[robot_g]).name, self.furniture_geoms[other], c.pos.copy()))
         return out
+
+    def furniture_contact_indices(self) -> np.ndarray:
+        """Indices into data.contact of robot–furniture contacts (vectorised: called after every step)."""
+        d = self.data
+        if d.ncon == 0:
+            return np.zeros(0, dtype=int)
+        geom = d.contact.geom[: d.ncon]
+        robot = self.robot_geom[geom]
+        furn = self.furniture_mask[geom]
+        hit = (robot[:, 0] & furn[:, 1]) | (robot[:, 1] & furn[:, 0])
+        return np.nonzero(hit)[0]
 
     def pelvis_height_m(self) -> float:
         return float(self.data.qpos[2])

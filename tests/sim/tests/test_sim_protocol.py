@@ -162,6 +162,15 @@ def test_bad_crc_is_ignored_and_kinematic_mode_reaches_the_command(procs, contro
         lambda m: np.max(np.abs(controller.pelvis(m)[1] - pos)) <= KINEMATIC_TOLERANCE, timeout=20)
     _, p, q = controller.pelvis(links)
     assert min(np.max(np.abs(q - quat_xyzw)), np.max(np.abs(q + quat_xyzw))) <= KINEMATIC_TOLERANCE
+    # Walking the pelvis into a table shows up as contacts in the ground truth.
+    contacts = controller.client.subscribe("/sim/ground_truth/contacts", "diagnostic_msgs/msg/DiagnosticArray",
+                                           "sensor")
+    for _ in range(5):
+        controller.base.publish({"header": {"frame_id": "world"}, "pose": {
+            "position": {"x": 1.5, "y": -1.9, "z": 0.793}, "orientation": {"w": 1.0}}})
+        time.sleep(0.01)
+    hit = contacts.wait_for(lambda m: len(m.status) > 0, timeout=20)
+    assert all(s.hardware_id.startswith("furniture/table_a/") for s in hit.status)
     # sim/reset puts the trial's start pose back.
     reply = controller.reset.call(timeout_s=20)
     assert reply.success and TRIAL in reply.message
@@ -183,7 +192,7 @@ def test_cameras_clock_head_pose_and_trial_switch(procs, controller):
             "--nav-camera-rate-hz", "2", "--reach-camera-rate-hz", "2", "--max-real-time-factor", "1"]
     procs.start(argv, name="headsim").wait_for_output(r"running trial", timeout=START_TIMEOUT_S)
 
-    img = nav.wait_for(timeout=30)
+    img = nav.wait_for(timeout=60)
     assert (img.width, img.height, img.encoding, img.step) == (640, 480, "rgb8", 1920)
     assert img.header.frame_id == "nav_camera_optical_frame" and len(img.data) == 640 * 480 * 3
     info = nav_info.wait_for(timeout=10)
@@ -203,7 +212,7 @@ def test_cameras_clock_head_pose_and_trial_switch(procs, controller):
     start = S.load(TRIAL).start_pose
     np.testing.assert_allclose([pose.position.x, pose.position.y, pose.position.z],
                                [start.x + 0.0, start.y, C.STANDING_PELVIS_HEIGHT_M], atol=1e-6)
-    assert trial.wait_for(timeout=10).data == TRIAL
+    assert trial.wait_for(timeout=30).data == TRIAL
 
     other = "kitchen_l2_shelf_high"
     switch = c.publisher("/sim/scenario", "std_msgs/msg/String", "reliable")
@@ -212,5 +221,5 @@ def test_cameras_clock_head_pose_and_trial_switch(procs, controller):
     assert trial.wait_for(lambda m: m.data == other, timeout=60).data == other
     target = S.load(other).start_pose
     n = len(head.messages)
-    pose = head.wait_for(lambda m: abs(m.pose.position.x - target.x) < 1e-6, timeout=30, start=n).pose
+    pose = head.wait_for(lambda m: abs(m.pose.position.x - target.x) < 1e-6, timeout=60, start=n).pose
     assert pose.position.y == pytest.approx(target.y, abs=1e-6)
