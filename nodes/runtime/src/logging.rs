@@ -15,8 +15,8 @@ use ros2_client::{
     rosout::RosoutRaw,
 };
 
-/// Crates whose records are shown only from `warn` up (they log every entity they create at
-/// `info`) and never sent to `/rosout` (publishing from inside the DDS stack could re-enter it).
+/// Crates whose records are shown only from `error` up (`warn` up at debug level; they log
+/// every entity they create at `info`) and never sent to `/rosout` (publishing from inside the DDS stack could re-enter it).
 const EXTERNAL_TARGETS: &[&str] = &[
     "rustdds",
     "ros2_client",
@@ -60,7 +60,14 @@ fn rosout_level(level: Level) -> LogLevel {
 impl Log for NodeLogger {
     fn enabled(&self, metadata: &Metadata) -> bool {
         if is_external(metadata.target()) {
-            metadata.level() <= Level::Warn && metadata.level() <= self.level
+            // The DDS stack warns about routine things (large datagrams, ROS_DISTRO unset):
+            // its warnings only with --log-level debug, its errors always.
+            let external_max = if self.level >= LevelFilter::Debug {
+                Level::Warn
+            } else {
+                Level::Error
+            };
+            metadata.level() <= external_max
         } else {
             metadata.level() <= self.level
         }
