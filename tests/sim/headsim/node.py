@@ -44,6 +44,7 @@ except ImportError as exc:  # pragma: no cover - reported at start
 
 ANY_STATE = None  # set in _Raw readers (needs cyclonedds)
 BAD_INPUT_LOG_PERIOD_S = 1.0
+NODE_NAME = "headsim"
 # Reliable, keep last 1: serves best-effort and reliable readers alike (the bridge may use either).
 STATE_QOS = None
 
@@ -202,6 +203,7 @@ class SimNode:
         self._init_reset_service()
         self._contacts: dict[tuple[str, str], np.ndarray] = {}
         self._publish_trial()
+        self._announce()
 
     # ------------------------------------------------------------------ DDS plumbing
     def _reader(self, topic: str, type_name: str, qos):
@@ -216,6 +218,21 @@ class SimNode:
 
     def _init_reset_service(self) -> None:
         self.reset_service = ServiceServer(self.client, "/sim/reset", "std_srvs/srv/Trigger")
+
+    def _announce(self) -> None:
+        """ros_discovery_info, so `ros2 node list` shows the simulator as /headsim (as rmw does for a node)."""
+        def gid(entity) -> dict:
+            return {"data": list(entity.guid.bytes)}
+
+        readers = list(self.readers.values()) + [self.reset_service.reader]
+        writers = ([p.writer for p in self._pub.values()] + [p.writer for p in self.pub_info.values()]
+                   + [self.pub_contacts.writer, self.pub_trial.writer, self.reset_service.writer])
+        info = {"gid": gid(self.client.participant), "node_entities_info_seq": [{
+            "node_namespace": "/", "node_name": NODE_NAME,
+            "reader_gid_seq": [gid(r) for r in readers], "writer_gid_seq": [gid(w) for w in writers]}]}
+        self.discovery = self.client.publisher("ros_discovery_info", "rmw_dds_common/msg/ParticipantEntitiesInfo",
+                                               Q.LATCHED, raw_dds_name=True)
+        self.discovery.publish(info)
 
     # ------------------------------------------------------------------ inputs
     def _poll_lowcmd(self) -> None:

@@ -51,12 +51,13 @@ def run(mode: str, sim_s: float, scenario: str, cameras_hz: float) -> dict:
     node.renderer.render = render
     node.publish_nav_camera = timed(node.publish_nav_camera, publish_s["nav"])
     node.publish_reach_camera = timed(node.publish_reach_camera, publish_s["reach"])
-    t0, s0 = time.perf_counter(), node.sim.sim_time_s
+    t0, c0, s0 = time.perf_counter(), time.process_time(), node.sim.sim_time_s
     node.run()
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     simulated = node.sim.sim_time_s - s0
     node.close()
-    return {"mode": mode, "sim_s": simulated, "wall_s": wall, "ratio": simulated / wall,
+    return {"mode": mode, "sim_s": simulated, "wall_s": wall, "ratio": simulated / wall, "cpu_per_sim_s": cpu / simulated,
             "render_ms": {k: 1e3 * sum(v) / len(v) for k, v in render_s.items() if v},
             "frames": {k: len(v) for k, v in render_s.items()},
             "publish_ms": {k: 1e3 * sum(v) / len(v) for k, v in publish_s.items() if v}}
@@ -79,12 +80,15 @@ def main() -> int:
           f"MUJOCO_GL={os.environ['MUJOCO_GL']})")
     print(f"  kinematic, both cameras at 10 Hz, lowstate 500 Hz: {kin['ratio']:.2f} simulated s per wall s "
           f"({kin['sim_s']:.1f} s in {kin['wall_s']:.1f} s; goal >= 1.0: {'met' if kin['ratio'] >= 1.0 else 'NOT met'})")
+    print(f"  process CPU time (all threads, llvmpipe's included): {kin['cpu_per_sim_s']:.2f} s per simulated s "
+          "(a load-independent figure: the wall-clock ratio above depends on what else runs on the 2 cores)")
     for name, ms in kin["render_ms"].items():
         print(f"  render {name}: {ms:.1f} ms per frame ({kin['frames'][name]} frames"
               f"{', colour + depth in one pass' if name == 'reach_camera' else ''})")
     for name, ms in kin["publish_ms"].items():
         print(f"  {name} camera render + CDR + publish: {ms:.1f} ms per frame")
-    print(f"  physics, no cameras, lowstate 500 Hz: {phys['ratio']:.2f} simulated s per wall s")
+    print(f"  physics, no cameras, lowstate 500 Hz: {phys['ratio']:.2f} simulated s per wall s "
+          f"(CPU {phys['cpu_per_sim_s']:.2f} s per simulated s)")
     return 0
 
 

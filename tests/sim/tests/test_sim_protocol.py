@@ -223,3 +223,12 @@ def test_cameras_clock_head_pose_and_trial_switch(procs, controller):
     n = len(head.messages)
     pose = head.wait_for(lambda m: abs(m.pose.position.x - target.x) < 1e-6, timeout=60, start=n).pose
     assert pose.position.y == pytest.approx(target.y, abs=1e-6)
+
+
+def test_the_simulator_is_listed_as_a_ros_node(procs, controller):
+    from harness.dds import node_names
+
+    info = controller.client.discovery_info()
+    start_sim(procs, "--mode", "kinematic")
+    info.wait_for(lambda m: any(n.node_name == "headsim" for n in m.node_entities_info_seq), timeout=30)
+    assert ("/", "headsim") in node_names(info.messages)
