@@ -229,6 +229,8 @@ def test_the_simulator_is_listed_as_a_ros_node(procs, controller):
     from harness.dds import node_names
 
     info = controller.client.discovery_info()
-    start_sim(procs, "--mode", "kinematic")
+    proc = start_sim(procs, "--mode", "kinematic")
     info.wait_for(lambda m: any(n.node_name == "headsim" for n in m.node_entities_info_seq), timeout=30)
     assert ("/", "headsim") in node_names(info.messages)
+    rc, seconds = proc.stop()  # SIGINT: a clean stop within a second, as every node of the graph
+    assert rc == 0 and seconds < 1.5, (rc, seconds)
