@@ -15,6 +15,7 @@ TICKER = r"""
 import signal, sys, time
 if len(sys.argv) > 1 and sys.argv[1] == "stubborn":
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+import os
 print("domain", os.environ["ROS_DOMAIN_ID"], "localhost", os.environ["ROS_LOCALHOST_ONLY"], flush=True)
 try:
     for i in range(1000):
