@@ -39,6 +39,9 @@ def draw(scene: M.BuiltScene, start_xy_yaw: tuple[float, float, float], target_n
                   outline=(0, 0, 0), width=3 if chosen else 1)
         if chosen:
             g.text((cx + r + 2, cy - 6), f"{t.name} z={t.pos[2]:.2f}", fill=(0, 0, 0))
+    chosen = next((t for t in scene.targets if t.name == target_name), None)
+    if chosen is not None:  # the straight line from the start to the target, for orientation
+        g.line([px(*start_xy_yaw[:2]), px(*chosen.pos[:2])], fill=(150, 150, 150), width=1)
     if path_xy is not None and len(path_xy) > 1:
         g.line([px(*p) for p in path_xy], fill=(200, 40, 160), width=3)
     x, y, yaw = start_xy_yaw
