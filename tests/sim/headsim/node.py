@@ -108,22 +108,48 @@ def parse_params(argv: list[str]) -> Params:
         else:
             parser.add_argument(flag, type=type(value), default=value)
     ns = vars(parser.parse_args(argv))
+
+    def assign(key: str, value) -> None:
+        if key not in ns:
+            raise ValueError(f"{key}: unknown parameter (known: {', '.join(sorted(ns))})")
+        try:
+            if isinstance(ns[key], bool):
+                ns[key] = value if isinstance(value, bool) else _bool(str(value))
+            else:
+                ns[key] = type(ns[key])(value)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{key}: {exc}") from exc
+
     k = 0
     while k < len(ros):
         if ros[k] == "-p" and k + 1 < len(ros) and ":=" in ros[k + 1]:
-            key, text = ros[k + 1].split(":=", 1)
-            if key not in ns:
-                raise ValueError(f"{key}: unknown parameter (known: {', '.join(sorted(ns))})")
-            try:
-                ns[key] = _bool(text) if isinstance(ns[key], bool) else type(ns[key])(text)
-            except ValueError as exc:
-                raise ValueError(f"{key}: {exc}") from exc
+            assign(*ros[k + 1].split(":=", 1))
+            k += 2
+        elif ros[k] == "--params-file" and k + 1 < len(ros):
+            for key, value in _params_file(ros[k + 1]).items():
+                assign(key, value)
             k += 2
         else:
             k += 1  # remapping and other ROS arguments are accepted and ignored
     p = Params(**ns)
     p.validate()
     return p
+
+
+def _params_file(path: str) -> dict:
+    """The parameters for this node in a ROS 2 params file (`/**` first, then `headsim` / `/headsim`)."""
+    import yaml
+
+    try:
+        doc = yaml.safe_load(open(path, encoding="utf-8")) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ValueError(f"params file {path}: {exc}") from exc
+    out: dict = {}
+    for node in ("/**", NODE_NAME, "/" + NODE_NAME):
+        section = doc.get(node) if isinstance(doc, dict) else None
+        if isinstance(section, dict):
+            out.update(section.get("ros__parameters") or {})
+    return out
 
 
 class _Prepared:

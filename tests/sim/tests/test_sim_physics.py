@@ -71,3 +71,16 @@ def test_a_bad_parameter_stops_the_node_with_one_line_and_exit_code_2(args, name
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and name in lines[0], r.stderr
+
+
+def test_parameters_from_a_ros_params_file(tmp_path):
+    from headsim.node import parse_params
+
+    f = tmp_path / "sim.yaml"
+    f.write_text("/**:\n  ros__parameters:\n    nav_camera_rate_hz: 5.0\n"
+                 "headsim:\n  ros__parameters:\n    mode: kinematic\n    support_band: true\n")
+    p = parse_params(["--ros-args", "--params-file", str(f), "-p", "reach_camera_rate_hz:=2.0"])
+    assert (p.mode, p.support_band, p.nav_camera_rate_hz, p.reach_camera_rate_hz) == ("kinematic", True, 5.0, 2.0)
+    f.write_text("headsim:\n  ros__parameters:\n    lowstate_rate_hz: 1.0e6\n")
+    with pytest.raises(ValueError, match="lowstate_rate_hz"):
+        parse_params(["--ros-args", "--params-file", str(f)])
