@@ -4,8 +4,9 @@
   clamped to the fact sheet's torque limit, like the motor drivers do with the gains of the last LowCmd. The optional
   support band (off by default) is a spring-damper that holds the pelvis at its start pose, like an elastic band
   from a gantry.
-- `kinematic`: no dynamics. The joints are set to the commanded q (clamped to the joint range) and the pelvis to the
-  last `sim/base_pose_command`; velocities are finite differences. Contacts are still detected (for collisions).
+- `kinematic`: no dynamics. Joints whose motor has kp > 0 are set to the commanded q (clamped to the joint range;
+  zero-gain and damping-only motors hold still) and the pelvis to the last `sim/base_pose_command`; velocities are
+  finite differences. Contacts are still detected (for collisions).
 """
 from __future__ import annotations
 
@@ -149,7 +150,11 @@ class Simulator:
         m, d = self.model, self.data
         prev = d.qpos.copy()
         lo, hi = self.joint_range[:, 0], self.joint_range[:, 1]
-        d.qpos[self.joint_qpos] = np.clip(self.command.q, lo, hi)
+        # Only motors with stiffness track their q: zero-gain (passive) and damping-only commands, as the bridge
+        # sends before arming and after a fault, leave the joint where it is.
+        tracking = self.command.kp > 0
+        q = d.qpos[self.joint_qpos]
+        d.qpos[self.joint_qpos] = np.where(tracking, np.clip(self.command.q, lo, hi), q)
         d.qpos[0:3], d.qpos[3:7] = self.base_pose_cmd
         mujoco.mj_differentiatePos(m, d.qvel, self.timestep_s, prev, d.qpos)
         self.tau_applied = self.pd_torque()

@@ -29,14 +29,17 @@ def test_motor_torque_is_clamped_to_the_fact_sheet_limit():
     assert np.all(np.abs(tau) <= np.asarray(C.TORQUE_LIMIT_NM) + 1e-9)
 
 
-def test_kinematic_mode_keeps_joints_in_range():
+def test_kinematic_mode_keeps_joints_in_range_and_passive_motors_still():
     sim = Simulator(S.load("lab_l1_stool_low"), mode="kinematic")
     cmd = MotorCommand.zero()
     cmd.q[:] = 10.0
+    sim.set_motor_command(cmd)  # zero gains: passive motors do not move
+    sim.step()
+    np.testing.assert_allclose(sim.joint_state()[0], C.STANDING_Q)
+    cmd.kp[:] = C.REAL_KP
     sim.set_motor_command(cmd)
     sim.step()
-    q = sim.joint_state()[0]
-    np.testing.assert_allclose(q, sim.joint_range[:, 1])
+    np.testing.assert_allclose(sim.joint_state()[0], sim.joint_range[:, 1])
 
 
 def test_contacts_with_furniture_are_reported():
