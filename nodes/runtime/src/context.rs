@@ -56,7 +56,29 @@ impl NetworkConfig {
     }
 
     /// Create the ros2-client [`Context`] (one DDS participant) for these settings.
+    ///
+    /// RustDDS 0.15 now and then fails to set up a participant when several start at the same
+    /// moment ("Unable to create discovery DataReader"); a few retries get past it.
     pub fn create_context(&self) -> anyhow::Result<Context> {
+        let mut last_error = None;
+        for attempt in 1..=PARTICIPANT_ATTEMPTS {
+            match self.try_create_context() {
+                Ok(c) => return Ok(c),
+                Err(e) => {
+                    if attempt < PARTICIPANT_ATTEMPTS {
+                        log::warn!(
+                            "DDS participant start failed (attempt {attempt}): {e:#}; retrying"
+                        );
+                        std::thread::sleep(PARTICIPANT_RETRY_DELAY);
+                    }
+                    last_error = Some(e);
+                }
+            }
+        }
+        Err(last_error.unwrap_or_else(|| anyhow::anyhow!("no attempt made")))
+    }
+
+    fn try_create_context(&self) -> anyhow::Result<Context> {
         let mut builder = DomainParticipantBuilder::new(self.domain_id);
         if self.localhost_only {
             // Only the loopback interface is used for multicast discovery and advertised in
@@ -73,6 +95,10 @@ impl NetworkConfig {
             .context("cannot create the ROS 2 context on the DDS participant")
     }
 }
+
+/// How often [`NetworkConfig::create_context`] tries, and how long it waits in between.
+const PARTICIPANT_ATTEMPTS: u32 = 3;
+const PARTICIPANT_RETRY_DELAY: std::time::Duration = std::time::Duration::from_millis(50);
 
 /// The ros2-client [`Context`] for `ROS_DOMAIN_ID` and the localhost-only settings of the
 /// environment. A bad `ROS_DOMAIN_ID` is an error naming the variable and the allowed range.

@@ -27,6 +27,7 @@ pub mod drops;
 pub mod logging;
 pub mod names;
 pub mod node;
+pub mod param_services;
 pub mod params;
 pub mod qos;
 pub mod shutdown;

@@ -1,12 +1,8 @@
 //! [`RosNode`]: the handle a HEAD node is written against.
 
 use std::{
-    collections::BTreeMap,
     future::Future,
-    sync::{
-        atomic::{AtomicBool, Ordering},
-        Arc, Mutex,
-    },
+    sync::{Arc, Mutex},
 };
 
 use anyhow::{anyhow, Context as _};
@@ -24,6 +20,7 @@ use crate::{
     context::NetworkConfig,
     drops::{DropCounters, SubscriptionDrops},
     logging,
+    param_services::{ParamServices, ParamStore},
     params::{self, Declarations, FromParameterValue, ParamDecl, ParamError, ParamsFile},
     qos,
     shutdown::{self, Shutdown},
@@ -113,20 +110,24 @@ pub fn service_qos() -> QosProfile {
 /// A running ROS 2 node: the final name and namespace, its parameters, its clock, its
 /// shutdown state and its drop counters; creates entities with names resolved and remapped.
 pub struct RosNode {
+    // Fields drop in this order: the tasks holding DDS readers/writers go before the node and
+    // the context, so the participant outlives its entities.
+    /// Keeps the /clock reader alive.
+    _clock_task: Option<smol::Task<()>>,
+    /// Answers `ros2 param` (dropping it stops the services).
+    _param_task: smol::Task<()>,
     node: Node,
     context: Context,
     code_name: String,
     name: String,
     namespace: String,
     remaps: Vec<RemapRule>,
-    decls: Arc<Vec<ParamDecl>>,
+    store: Arc<ParamStore>,
     app_args: Vec<String>,
     clock: Clock,
     shutdown: Shutdown,
     drops: DropCounters,
     on_shutdown: Mutex<Vec<Box<dyn FnOnce() + Send>>>,
-    /// Keeps the /clock reader alive.
-    _clock_task: Option<smol::Task<()>>,
 }
 
 /// What [`RosNode::try_init_with`] needs besides the declarations.
@@ -230,27 +231,19 @@ impl RosNode {
             .network
             .create_context()
             .map_err(InitError::Runtime)?;
-        let (node_options, node_started) =
-            node_options(&decls, &resolved.values, ros_args.rosout_logs);
+        let node_options = node_options(ros_args.rosout_logs);
         let node_name = NodeName::new(&namespace, &name)
             .map_err(|e| InitError::Runtime(anyhow!("node name {fqn}: {e:?}")))?;
         let mut node = context
             .new_node(node_name, node_options)
             .map_err(|e| InitError::Runtime(anyhow!("cannot create node {fqn}: {e}")))?;
-        node_started.store(true, Ordering::SeqCst);
         if ros_args.rosout_logs && options.install_logger {
             logging::attach_rosout(node.logging_handle());
         }
-        let spinner = node
-            .spinner()
-            .map_err(|e| InitError::Runtime(anyhow!("cannot start the node's spinner: {e}")))?;
-        smol::spawn(async move {
-            if let Err(e) = spinner.spin().await {
-                log::error!("node background task (parameters, graph) stopped: {e}");
-            }
-        })
-        .detach();
-
+        let store = Arc::new(ParamStore::new(Arc::clone(&decls), resolved.values.clone()));
+        let services = ParamServices::new(&mut node, &context, Arc::clone(&store))
+            .map_err(InitError::Runtime)?;
+        let param_task = smol::spawn(services.serve());
         let shutdown = if options.handle_signals {
             shutdown::process_shutdown().map_err(InitError::Runtime)?
         } else {
@@ -264,7 +257,8 @@ impl RosNode {
             name,
             namespace,
             remaps: ros_args.remaps,
-            decls,
+            store,
+            _param_task: param_task,
             app_args: parsed.app_args,
             clock: Clock::system(),
             shutdown,
@@ -281,6 +275,29 @@ impl RosNode {
         }
         log::debug!("node {} started", this.fully_qualified_name());
         Ok(this)
+    }
+
+    /// Start ros2-client's background spinner, which tracks matched readers and writers and
+    /// `ros_discovery_info`: needed for `Client::wait_for_service`,
+    /// `Publisher::wait_for_subscription`, `Node::status_receiver` and the like. Off by
+    /// default because the spinner also subscribes `/clock` with the type
+    /// `builtin_interfaces/msg/Time` (a ros2-client quirk), which shows up as a second type
+    /// on `/clock` in `ros2 topic list -t`; this runtime's sim time uses rosgraph_msgs/Clock.
+    pub fn start_spinner(&mut self) -> anyhow::Result<()> {
+        if self.node.have_spinner() {
+            return Ok(());
+        }
+        let spinner = self
+            .node
+            .spinner()
+            .map_err(|e| anyhow!("cannot start the node's spinner: {e}"))?;
+        smol::spawn(async move {
+            if let Err(e) = spinner.spin().await {
+                log::error!("node spinner (graph events) stopped: {e}");
+            }
+        })
+        .detach();
+        Ok(())
     }
 
     fn start_sim_clock(&mut self) -> anyhow::Result<()> {
@@ -455,8 +472,8 @@ impl RosNode {
     /// The current value of a declared parameter (follows `ros2 param set`).
     pub fn param<T: FromParameterValue>(&self, name: &str) -> anyhow::Result<T> {
         let value = self
-            .node
-            .get_parameter(name)
+            .store
+            .get(name)
             .ok_or_else(|| anyhow!("parameter '{name}' is not declared by this node"))?;
         T::from_value(&value).ok_or_else(|| {
             anyhow!(
@@ -469,7 +486,15 @@ impl RosNode {
 
     /// The node's declarations (for introspection and the README of a node).
     pub fn declarations(&self) -> &[ParamDecl] {
-        &self.decls
+        self.store.decls()
+    }
+
+    /// Set a declared parameter from the node itself (same validation as `ros2 param set`).
+    pub fn set_param(&self, name: &str, value: ParameterValue) -> anyhow::Result<()> {
+        self.store
+            .set(name, value)
+            .map(|_| ())
+            .map_err(|e| anyhow!(e))
     }
 
     pub fn clock(&self) -> &Clock {
@@ -539,39 +564,10 @@ impl RosNode {
     }
 }
 
-/// NodeOptions with every declaration at its resolved value, and a validator that holds
-/// `ros2 param set` to the same rules as the start-up check.
-fn node_options(
-    decls: &Arc<Vec<ParamDecl>>,
-    values: &BTreeMap<String, ParameterValue>,
-    rosout: bool,
-) -> (NodeOptions, Arc<AtomicBool>) {
-    let mut options = NodeOptions::new()
+/// NodeOptions: rosout as asked; ros2-client's own parameter services off, because they use
+/// the Enhanced service mapping (eProsima) and bare descriptors; [`ParamServices`] replaces them.
+fn node_options(rosout: bool) -> NodeOptions {
+    NodeOptions::new()
         .enable_rosout(rosout)
-        .start_parameter_services(true);
-    for d in decls.iter() {
-        if let Some(v) = values.get(&d.name) {
-            options = options.declare_parameter(&d.name, v.clone());
-        }
-    }
-    // The store validates the declared values once at construction: read-only parameters
-    // accept values until the node is built.
-    let started = Arc::new(AtomicBool::new(false));
-    let started_for_validator = Arc::clone(&started);
-    let decls_for_validator = Arc::clone(decls);
-    let options = options.parameter_validator(Box::new(move |name, value| {
-        let Some(d) = decls_for_validator.iter().find(|d| d.name == name) else {
-            return Err(format!("parameter '{name}' is not declared"));
-        };
-        if d.read_only && started_for_validator.load(Ordering::SeqCst) {
-            return Err(ParamError::ReadOnly { name: name.into() }.to_string());
-        }
-        let coerced = d.coerce(value.clone()).map_err(|e| e.to_string())?;
-        if &coerced != value {
-            // The store keeps the value it was given, so it must already have the type.
-            return Err(format!("parameter '{name}' must be {}", d.ty.ros_name()));
-        }
-        d.check(value).map_err(|e| e.to_string())
-    }));
-    (options, started)
+        .start_parameter_services(false)
 }

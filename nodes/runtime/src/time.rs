@@ -218,36 +218,34 @@ mod tests {
 
     #[test]
     fn rate_follows_sim_time() {
+        const START_NS: i64 = 100_000_000_000;
+        const STEP_NS: i64 = 50_000_000;
         let c = Clock::simulated();
         let s = Shutdown::new();
-        c.update_sim_time(Time::from_secs_f64(100.0));
+        c.update_sim_time(Time::from_nanos(START_NS));
         let mut rate = Rate::new(c.clone(), s.clone(), 10.0);
-        let feeder = {
-            let c = c.clone();
-            std::thread::spawn(move || {
-                // 0.05 s of sim time per step: the 0.1 s period needs two steps per tick.
-                for i in 1..=20 {
-                    std::thread::sleep(Duration::from_millis(2));
-                    c.update_sim_time(Time::from_secs_f64(100.0 + 0.05 * i as f64));
-                }
-            })
-        };
+        // Advance /clock by half a period between polls: each tick needs exactly two steps,
+        // and a sleeping Rate never wakes on wall time.
         let ticks = smol::block_on(async {
+            let mut step = 0;
             let mut ticks = Vec::new();
             for _ in 0..5 {
-                assert!(rate.sleep().await);
-                ticks.push(c.now_secs());
+                let sleeping = rate.sleep();
+                futures::pin_mut!(sleeping);
+                loop {
+                    if let std::task::Poll::Ready(ok) = futures::poll!(sleeping.as_mut()) {
+                        assert!(ok);
+                        ticks.push(c.now().as_nanos());
+                        break;
+                    }
+                    step += 1;
+                    c.update_sim_time(Time::from_nanos(START_NS + STEP_NS * step));
+                }
             }
             ticks
         });
-        feeder.join().unwrap();
-        for (i, t) in ticks.iter().enumerate() {
-            let expected = 100.0 + 0.1 * (i + 1) as f64;
-            assert!(
-                (t - expected).abs() < 1e-6,
-                "tick {i} at {t}, expected {expected}"
-            );
-        }
+        let expected: Vec<i64> = (1..=5).map(|i| START_NS + 2 * STEP_NS * i).collect();
+        assert_eq!(ticks, expected);
     }
 
     #[test]

@@ -1,0 +1,306 @@
+//! DDS integration tests of the runtime in one process: parameter services as `ros2 param`
+//! calls them, a service round trip on the Cyclone mapping, and sim time from /clock.
+//! Each test has its own ROS_DOMAIN_ID and localhost-only discovery; the project's test
+//! command runs them inside a private network namespace.
+
+use std::time::{Duration, Instant};
+
+use futures::FutureExt;
+use msgs::{
+    rosgraph_msgs::msg::Clock as ClockMsg,
+    std_srvs::srv::{TriggerRequest, TriggerResponse},
+};
+use node_runtime::{
+    node::SERVICE_MAPPING,
+    qos,
+    ros2_client::{
+        parameters::raw,
+        rcl_interfaces::{
+            DescribeParametersRequest, DescribeParametersResponse, GetParametersRequest,
+            GetParametersResponse, ListParametersRequest, ListParametersResponse,
+            SetParametersRequest, SetParametersResponse,
+        },
+        Client, Message, Name, ParameterValue, ServiceTypeName,
+    },
+    Declarations, InitOptions, NetworkConfig, RosNode, Wire,
+};
+
+const TIMEOUT: Duration = Duration::from_secs(20);
+
+fn start(
+    name: &str,
+    domain: u16,
+    args: &[&str],
+    declare: impl FnOnce(&mut Declarations),
+) -> RosNode {
+    RosNode::try_init_with(
+        InitOptions {
+            name: name.into(),
+            namespace: "/".into(),
+            args: args.iter().map(|s| s.to_string()).collect(),
+            network: NetworkConfig {
+                domain_id: domain,
+                localhost_only: true,
+            },
+            handle_signals: false,
+            install_logger: true,
+        },
+        declare,
+    )
+    .map(|mut node| {
+        node.start_spinner().expect("spinner");
+        node
+    })
+    .unwrap_or_else(|e| panic!("node {name} did not start: {e}"))
+}
+
+/// Call a service with a bounded wait for the server and the reply.
+fn call<Req, Resp>(node: &RosNode, client: &Client<Req, Resp>, req: Req) -> Resp
+where
+    Req: Message + Clone + 'static,
+    Resp: Message + 'static,
+{
+    smol::block_on(async {
+        futures::select! {
+            _ = client.wait_for_service(node.ros_node()).fuse() => {}
+            _ = smol::Timer::after(TIMEOUT).fuse() => panic!("service not discovered"),
+        }
+        // A request sent right after matching can still race the reply reader's match on
+        // the server side: retry a few times.
+        for _ in 0..10 {
+            futures::select! {
+                r = client.async_call_service(req.clone()).fuse() => {
+                    return r.unwrap_or_else(|e| panic!("call failed: {e:?}"));
+                }
+                _ = smol::Timer::after(Duration::from_secs(2)).fuse() => {}
+            }
+        }
+        panic!("no reply");
+    })
+}
+
+fn param_client<Req, Resp>(
+    node: &mut RosNode,
+    target: &str,
+    service: &str,
+    ty: &str,
+) -> Client<Req, Resp>
+where
+    Req: Message + Clone + 'static,
+    Resp: Message + 'static,
+{
+    node.ros_node_mut()
+        .create_client(
+            SERVICE_MAPPING,
+            &Name::parse(&format!("{target}/{service}")).unwrap(),
+            &ServiceTypeName::new("rcl_interfaces", ty),
+            node_runtime::node::service_qos(),
+            node_runtime::node::service_qos(),
+        )
+        .unwrap()
+}
+
+#[test]
+fn parameter_services_answer_like_ros2_param() {
+    let domain = 171;
+    let target = start(
+        "param_target",
+        domain,
+        &["--ros-args", "-r", "__ns:=/t", "-p", "rate_hz:=20"],
+        |p| {
+            p.double("rate_hz", 10.0)
+                .range(1.0, 1000.0)
+                .description("publish rate");
+            p.string("mode", "a").choices(&["a", "b"]);
+            p.int("fixed", 7).read_only();
+        },
+    );
+    let mut cli = start("param_cli", domain, &[], |_| {});
+    let fqn = "/t/param_target";
+
+    let get = param_client::<GetParametersRequest, GetParametersResponse>(
+        &mut cli,
+        fqn,
+        "get_parameters",
+        "GetParameters",
+    );
+    let r = call(
+        &cli,
+        &get,
+        GetParametersRequest {
+            names: vec!["rate_hz".into(), "nope".into()],
+        },
+    );
+    assert_eq!(
+        ParameterValue::from(r.values[0].clone()),
+        ParameterValue::Double(20.0)
+    );
+    assert_eq!(r.values[1].ptype, raw::ParameterType::NOT_SET);
+
+    let list = param_client::<ListParametersRequest, ListParametersResponse>(
+        &mut cli,
+        fqn,
+        "list_parameters",
+        "ListParameters",
+    );
+    let r = call(
+        &cli,
+        &list,
+        ListParametersRequest {
+            prefixes: vec![],
+            depth: 0,
+        },
+    );
+    let mut names = r.result.names;
+    names.sort();
+    assert_eq!(names, ["fixed", "mode", "rate_hz", "use_sim_time"]);
+
+    let describe = param_client::<DescribeParametersRequest, DescribeParametersResponse>(
+        &mut cli,
+        fqn,
+        "describe_parameters",
+        "DescribeParameters",
+    );
+    let r = call(
+        &cli,
+        &describe,
+        DescribeParametersRequest {
+            names: vec!["rate_hz".into(), "fixed".into()],
+        },
+    );
+    assert_eq!(r.values[0].description, "publish rate");
+    assert_eq!(r.values[0].floating_point_range[0].from_value, 1.0);
+    assert_eq!(r.values[0].floating_point_range[0].to_value, 1000.0);
+    assert!(r.values[1].read_only);
+
+    let set = param_client::<SetParametersRequest, SetParametersResponse>(
+        &mut cli,
+        fqn,
+        "set_parameters",
+        "SetParameters",
+    );
+    let p = |name: &str, v: ParameterValue| raw::Parameter {
+        name: name.into(),
+        value: v.into(),
+    };
+    let r = call(
+        &cli,
+        &set,
+        SetParametersRequest {
+            parameter: vec![
+                p("rate_hz", ParameterValue::Double(50.0)),
+                p("rate_hz", ParameterValue::Double(-3.0)),
+                p("mode", ParameterValue::String("c".into())),
+                p("fixed", ParameterValue::Integer(1)),
+            ],
+        },
+    );
+    assert!(r.results[0].successful, "{:?}", r.results[0]);
+    assert_eq!(
+        r.results[1].reason,
+        "parameter 'rate_hz' = -3 is out of range [1, 1000]"
+    );
+    assert!(!r.results[2].successful && r.results[2].reason.contains("not one of"));
+    assert_eq!(r.results[3].reason, "parameter 'fixed' is read-only");
+    assert_eq!(
+        target.param::<f64>("rate_hz").unwrap(),
+        50.0,
+        "the node sees the new value"
+    );
+    assert_eq!(target.param::<String>("mode").unwrap(), "a");
+}
+
+#[test]
+fn service_round_trip_on_the_cyclone_mapping() {
+    let domain = 172;
+    let mut server_node = start(
+        "trigger_server",
+        domain,
+        &["--ros-args", "-r", "~/trigger:=/remapped_trigger"],
+        |_| {},
+    );
+    let server = server_node
+        .create_service::<TriggerRequest, TriggerResponse>("~/trigger")
+        .unwrap();
+    let serve = smol::spawn(async move {
+        use futures::StreamExt;
+        let requests = server.receive_request_stream();
+        futures::pin_mut!(requests);
+        let mut served = 0;
+        while let Some(Ok((id, _req))) = requests.next().await {
+            served += 1;
+            let resp = TriggerResponse {
+                success: true,
+                message: format!("served {served}"),
+            };
+            server.async_send_response(id, Wire(resp)).await.unwrap();
+        }
+    });
+    let mut client_node = start("trigger_client", domain, &[], |_| {});
+    let client = client_node
+        .create_client::<TriggerRequest, TriggerResponse>("/remapped_trigger")
+        .unwrap();
+    let r = call(&client_node, &client, Wire(TriggerRequest::default()));
+    assert!(r.0.success);
+    assert!(r.0.message.starts_with("served "), "{}", r.0.message);
+    drop(serve);
+}
+
+#[test]
+fn sim_time_follows_clock() {
+    let domain = 173;
+    let mut sim = start(
+        "sim_clock_user",
+        domain,
+        &["--ros-args", "-p", "use_sim_time:=true"],
+        |_| {},
+    );
+    assert!(sim.clock().uses_sim_time());
+    assert_eq!(
+        sim.now().as_nanos(),
+        0,
+        "no /clock yet: time is zero as in rclcpp"
+    );
+    let mut publisher_node = start("clock_source", domain, &[], |_| {});
+    let clock_pub = publisher_node
+        .create_publisher::<ClockMsg>("/clock", qos::reliable())
+        .unwrap();
+    let deadline = Instant::now() + TIMEOUT;
+    let target = msgs::builtin_interfaces::msg::Time {
+        sec: 1234,
+        nanosec: 500_000_000,
+    };
+    while Instant::now() < deadline && sim.now() != target {
+        clock_pub
+            .publish(ClockMsg {
+                clock: target.clone(),
+            })
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(sim.now(), target);
+    // A sleep in sim time ends when /clock passes its deadline, not on wall time.
+    let shutdown = sim.shutdown().clone();
+    let clock = sim.clock().clone();
+    let waiter =
+        std::thread::spawn(move || smol::block_on(clock.sleep(Duration::from_secs(10), &shutdown)));
+    std::thread::sleep(Duration::from_millis(100));
+    assert!(
+        !waiter.is_finished(),
+        "sim sleep ended without /clock moving"
+    );
+    let later = msgs::builtin_interfaces::msg::Time {
+        sec: 1245,
+        nanosec: 0,
+    };
+    let start_wait = Instant::now();
+    while !waiter.is_finished() && start_wait.elapsed() < TIMEOUT {
+        clock_pub
+            .publish(ClockMsg {
+                clock: later.clone(),
+            })
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(waiter.join().unwrap(), "sleep reported shutdown");
+}
