@@ -19,7 +19,10 @@ pub use limits::{
     closest_points_between_segments, Capsule, CollisionAvoidanceLimit, ConfigurationLimit, Limit,
     VelocityLimit, DEFAULT_COLLISION_GAIN, DEFAULT_CONFIGURATION_LIMIT_GAIN,
 };
-pub use solve::{solve_ik, solve_to_tolerance, IkSolution, IkStatus, SolveOptions};
+pub use solve::{
+    solve_ik, solve_to_tolerance, solver_statistics, IkSolution, IkStatus, SolveOptions,
+    SolverStatistics,
+};
 pub use tasks::{
     orientation_error, ComTask, DampingTask, FrameTask, OrientationTask, PostureTask, Task,
 };

@@ -24,23 +24,63 @@ pub trait Task {
         0.0
     }
 
-    /// Hessian H (nv×nv) and linear term c (nv) of this task's share of the objective ½ΔqᵀHΔq + cᵀΔq.
-    fn qp_objective(
-        &self,
-        configuration: &Configuration,
-    ) -> Result<(DMatrix<f64>, DVector<f64>), IkError> {
-        let jacobian = self.jacobian(configuration)?;
+    /// ‖W e‖², this task's share of the total error used to pick the best pose.
+    fn weighted_error_squared(&self, configuration: &Configuration) -> Result<f64, IkError> {
         let error = self.error(configuration)?;
         let cost = self.cost();
-        let weighted_jacobian = DMatrix::from_diagonal(&cost) * jacobian;
+        if cost.len() != error.len() {
+            return Err(IkError::Input(
+                "a task's cost and error sizes disagree".into(),
+            ));
+        }
+        Ok(cost.component_mul(&error).norm_squared())
+    }
+
+    /// Adds this task's share of the objective ½ΔqᵀHΔq + cᵀΔq to `hessian` (nv×nv) and `linear` (nv):
+    /// H += (WJ)ᵀ(WJ) + μI, c += (WJ)ᵀ(gain·W e), μ = lm_damping·‖gain·W e‖² (mink's formulation).
+    fn add_to_objective(
+        &self,
+        configuration: &Configuration,
+        hessian: &mut DMatrix<f64>,
+        linear: &mut DVector<f64>,
+    ) -> Result<(), IkError> {
+        let mut weighted_jacobian = self.jacobian(configuration)?;
+        let error = self.error(configuration)?;
+        let cost = self.cost();
+        if cost.len() != error.len()
+            || weighted_jacobian.nrows() != error.len()
+            || weighted_jacobian.ncols() != hessian.ncols()
+        {
+            return Err(IkError::Input(
+                "a task's cost, error and Jacobian sizes disagree".into(),
+            ));
+        }
+        for (mut row, c) in weighted_jacobian.row_iter_mut().zip(cost.iter()) {
+            row *= *c;
+        }
         let weighted_error = cost.component_mul(&error) * self.gain();
         let mu = self.lm_damping() * weighted_error.norm_squared();
-        let mut hessian = weighted_jacobian.tr_mul(&weighted_jacobian);
-        for i in 0..hessian.nrows() {
-            hessian[(i, i)] += mu;
+        // Frame Jacobians touch only the joints of one chain: work on the non-zero columns only.
+        let columns: Vec<usize> = (0..weighted_jacobian.ncols())
+            .filter(|&j| weighted_jacobian.column(j).iter().any(|v| *v != 0.0))
+            .collect();
+        for (a, &ja) in columns.iter().enumerate() {
+            let column_a = weighted_jacobian.column(ja);
+            linear[ja] += column_a.dot(&weighted_error);
+            for &jb in &columns[a..] {
+                let v = column_a.dot(&weighted_jacobian.column(jb));
+                hessian[(ja, jb)] += v;
+                if ja != jb {
+                    hessian[(jb, ja)] += v;
+                }
+            }
         }
-        let linear = weighted_jacobian.tr_mul(&weighted_error);
-        Ok((hessian, linear))
+        if mu != 0.0 {
+            for i in 0..hessian.nrows() {
+                hessian[(i, i)] += mu;
+            }
+        }
+        Ok(())
     }
 }
 
@@ -305,18 +345,23 @@ impl Task for DampingTask {
     }
 
     fn cost(&self) -> DVector<f64> {
-        // The cost vector's length must match the rows; nv is unknown here, so qp_objective is overridden.
+        // nv is unknown here; add_to_objective is overridden and does not use this.
         DVector::from_element(1, self.cost)
     }
 
-    fn qp_objective(
+    fn weighted_error_squared(&self, _configuration: &Configuration) -> Result<f64, IkError> {
+        Ok(0.0)
+    }
+
+    fn add_to_objective(
         &self,
         configuration: &Configuration,
-    ) -> Result<(DMatrix<f64>, DVector<f64>), IkError> {
-        let nv = configuration.nv();
-        Ok((
-            DMatrix::identity(nv, nv) * (self.cost * self.cost),
-            DVector::zeros(nv),
-        ))
+        hessian: &mut DMatrix<f64>,
+        _linear: &mut DVector<f64>,
+    ) -> Result<(), IkError> {
+        for i in 0..configuration.nv() {
+            hessian[(i, i)] += self.cost * self.cost;
+        }
+        Ok(())
     }
 }
