@@ -20,8 +20,8 @@ pub use limits::{
     VelocityLimit, DEFAULT_COLLISION_GAIN, DEFAULT_CONFIGURATION_LIMIT_GAIN,
 };
 pub use solve::{
-    solve_ik, solve_to_tolerance, solver_statistics, IkSolution, IkStatus, SolveOptions,
-    SolverStatistics,
+    solve_ik, solve_ik_with_clarabel, solve_to_tolerance, solver_statistics, IkSolution, IkStatus,
+    SolveOptions, SolverStatistics,
 };
 pub use tasks::{
     orientation_error, ComTask, DampingTask, FrameTask, OrientationTask, PostureTask, Task,

@@ -56,6 +56,29 @@ pub fn solve_ik(
     dt_s: f64,
     damping: f64,
 ) -> Result<DVector<f64>, IkError> {
+    solve_ik_impl(configuration, tasks, limits, dt_s, damping, false)
+}
+
+/// [`solve_ik`] with every limit row handed to clarabel at once (no shortcut): the reference the
+/// fast paths are tested against.
+pub fn solve_ik_with_clarabel(
+    configuration: &Configuration,
+    tasks: &[&dyn Task],
+    limits: &[&dyn Limit],
+    dt_s: f64,
+    damping: f64,
+) -> Result<DVector<f64>, IkError> {
+    solve_ik_impl(configuration, tasks, limits, dt_s, damping, true)
+}
+
+fn solve_ik_impl(
+    configuration: &Configuration,
+    tasks: &[&dyn Task],
+    limits: &[&dyn Limit],
+    dt_s: f64,
+    damping: f64,
+    clarabel_only: bool,
+) -> Result<DVector<f64>, IkError> {
     if !(dt_s > 0.0 && dt_s.is_finite()) {
         return Err(IkError::Input(format!("dt_s must be positive, got {dt_s}")));
     }
@@ -91,7 +114,7 @@ pub fn solve_ik(
             .iter()
             .all(|&v| v <= FEASIBILITY_SLACK)
     });
-    if feasible {
+    if rows == 0 || (feasible && !clarabel_only) {
         return Ok(unconstrained / dt_s);
     }
 
@@ -103,6 +126,10 @@ pub fn solve_ik(
         g.rows_mut(row, gb.nrows()).copy_from(gb);
         h.rows_mut(row, hb.nrows()).copy_from(hb);
         row += gb.nrows();
+    }
+    if clarabel_only {
+        let all: Vec<f64> = h.iter().copied().collect();
+        return Ok(solve_qp_clarabel(&upper_triangle_csc(&hessian), &linear, &g, &all)? / dt_s);
     }
     if let Some(x) = certified_active_set(&cholesky, &g, &h, &unconstrained) {
         return Ok(x / dt_s);

@@ -1,0 +1,396 @@
+//! Behaviour of the IK on the G1 of this repository.
+use std::sync::Arc;
+
+use ik::*;
+use kinematics::{Base, Model, G1_MOTOR_JOINT_NAMES};
+use nalgebra::{DVector, Isometry3, Translation3, UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+
+const URDF: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../urdf/g1_29dof.urdf");
+
+fn g1() -> Arc<Model> {
+    Arc::new(
+        Model::from_urdf_file(URDF)
+            .unwrap()
+            .with_joint_order(&G1_MOTOR_JOINT_NAMES)
+            .unwrap(),
+    )
+}
+
+fn standing(model: &Arc<Model>, base: Base) -> Configuration {
+    let q = g1::stand_posture(model).unwrap();
+    Configuration::new(
+        model.clone(),
+        base,
+        Isometry3::translation(0.0, 0.0, g1::STAND_PELVIS_HEIGHT_M),
+        q,
+    )
+    .unwrap()
+}
+
+fn holds(configuration: &Configuration) -> Vec<FrameTask> {
+    [
+        (g1::LEFT_FOOT_FRAME, 10.0, 1.0),
+        (g1::RIGHT_FOOT_FRAME, 10.0, 1.0),
+        (g1::PELVIS_FRAME, 0.2, 0.5),
+    ]
+    .iter()
+    .map(|&(name, p, o)| {
+        let frame = configuration.frame(name).unwrap();
+        FrameTask::new(frame, *configuration.frame_pose(frame), p, o).with_lm_damping(0.1)
+    })
+    .collect()
+}
+
+#[test]
+fn reachable_hand_targets_converge_and_joints_stay_within_limits() {
+    let model = g1();
+    let start = standing(&model, Base::Floating);
+    let hold = holds(&start);
+    let tasks: Vec<&dyn Task> = hold.iter().map(|t| t as &dyn Task).collect();
+    let limit = ConfigurationLimit::default();
+    let hand = start.frame(g1::LEFT_HAND_TRACK_FRAME).unwrap();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+    let mut converged = 0;
+    for _ in 0..20 {
+        // A target made by a random left-arm configuration: reachable by construction.
+        let mut q = start.q().clone();
+        for dof in 15..22 {
+            let l = model.dof_joint(dof).limits.unwrap();
+            q[dof] = rng.gen_range(l.lower..=l.upper);
+        }
+        let mut reference = start.clone();
+        reference.set(*start.base(), &q).unwrap();
+        let goal = FrameTask::new(hand, *reference.frame_pose(hand), 1.0, 1.0).with_lm_damping(0.1);
+        let solution = solve_to_tolerance(
+            &start,
+            &[goal.clone()],
+            &tasks,
+            &[&limit],
+            &SolveOptions::default(),
+        )
+        .unwrap();
+        assert!(solution.configuration.within_limits());
+        if solution.status == IkStatus::Converged {
+            converged += 1;
+            let (p, o) = goal.residuals(&solution.configuration);
+            assert!(
+                p <= 1e-3 && o <= 1e-2,
+                "converged but residual {p} m, {o} rad"
+            );
+        }
+    }
+    assert!(
+        converged >= 18,
+        "only {converged}/20 reachable targets converged"
+    );
+}
+
+#[test]
+fn a_target_3_m_away_is_reported_unreachable_with_the_best_pose_inside_limits() {
+    let model = g1();
+    let start = standing(&model, Base::Floating);
+    let hold = holds(&start);
+    let tasks: Vec<&dyn Task> = hold.iter().map(|t| t as &dyn Task).collect();
+    let limit = ConfigurationLimit::default();
+    let hand = start.frame(g1::RIGHT_HAND_TRACK_FRAME).unwrap();
+    let target = Isometry3::translation(3.0, -0.5, 1.0);
+    let goal = FrameTask::new(hand, target, 1.0, 0.0).with_lm_damping(0.1);
+    let solution =
+        solve_to_tolerance(&start, &[goal], &tasks, &[&limit], &SolveOptions::default()).unwrap();
+    match solution.status {
+        IkStatus::Unreachable { residual_m, .. } => {
+            assert!(residual_m > 1.0, "residual {residual_m}");
+            assert!((residual_m - solution.position_residual_m).abs() < 1e-12);
+        }
+        other => panic!("expected Unreachable, got {other:?}"),
+    }
+    assert!(solution.configuration.within_limits());
+    // The best pose is no worse than the start.
+    let start_distance =
+        (start.frame_pose(hand).translation.vector - target.translation.vector).norm();
+    assert!(solution.position_residual_m < start_distance);
+}
+
+#[test]
+fn fast_qp_paths_give_the_clarabel_solution() {
+    let model = g1();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+    let limit = ConfigurationLimit::default();
+    let velocity = VelocityLimit::from_model(&model);
+    let collision = g1::hand_thigh_collision_limit(&model).unwrap();
+    let mut compared = 0;
+    for _ in 0..40 {
+        // Joints near their limits and far targets, so that limits are active.
+        let q = DVector::from_iterator(
+            model.dof_count(),
+            (0..model.dof_count()).map(|d| {
+                let l = model.dof_joint(d).limits.unwrap();
+                if rng.gen_bool(0.3) {
+                    l.upper - 1e-3
+                } else {
+                    rng.gen_range(l.lower..=l.upper)
+                }
+            }),
+        );
+        let configuration = Configuration::new(
+            model.clone(),
+            Base::Floating,
+            Isometry3::translation(0.0, 0.0, 0.8),
+            q,
+        )
+        .unwrap();
+        let hand = configuration.frame(g1::LEFT_HAND_TRACK_FRAME).unwrap();
+        let target = Isometry3::from_parts(
+            Translation3::new(
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(0.0..1.5),
+            ),
+            UnitQuaternion::from_euler_angles(
+                rng.gen_range(-3.0..3.0),
+                rng.gen_range(-1.5..1.5),
+                0.0,
+            ),
+        );
+        let goal = FrameTask::new(hand, target, 1.0, 0.5).with_lm_damping(0.1);
+        let tasks: Vec<&dyn Task> = vec![&goal];
+        let limits: Vec<&dyn Limit> = vec![&limit, &velocity, &collision];
+        let dt_s = 0.02;
+        let fast = solve_ik(&configuration, &tasks, &limits, dt_s, 1e-3).unwrap();
+        let reference =
+            solve_ik_with_clarabel(&configuration, &tasks, &limits, dt_s, 1e-3).unwrap();
+        // Same optimum: the fast step satisfies every row, is no worse than clarabel's (whose
+        // interior-point tolerance leaves it slightly off), and lies next to it.
+        let (fast_dq, reference_dq) = (&fast * dt_s, &reference * dt_s);
+        let mut hessian =
+            nalgebra::DMatrix::identity(configuration.nv(), configuration.nv()) * 1e-3;
+        let mut linear = DVector::zeros(configuration.nv());
+        goal.add_to_objective(&configuration, &mut hessian, &mut linear)
+            .unwrap();
+        let objective = |x: &DVector<f64>| 0.5 * x.dot(&(&hessian * x)) + linear.dot(x);
+        let mut reference_violation: f64 = 0.0;
+        for l in &limits {
+            if let Some((g, h)) = l.inequalities(&configuration, dt_s).unwrap() {
+                reference_violation = reference_violation.max((g * &reference_dq - h).max());
+            }
+        }
+        assert!(
+            // Clarabel's gap tolerance is 1e-7 (relative): closer than that is the same optimum.
+            objective(&fast_dq) <= objective(&reference_dq) + 1e-7 * (1.0 + objective(&reference_dq).abs()),
+            "fast step is worse than clarabel's: {} vs {}, clarabel violation {reference_violation}",
+            objective(&fast_dq),
+            objective(&reference_dq)
+        );
+        for l in &limits {
+            if let Some((g, h)) = l.inequalities(&configuration, dt_s).unwrap() {
+                assert!(
+                    (g * &fast_dq - h).max() <= 1e-9,
+                    "fast step violates a limit row"
+                );
+            }
+        }
+        let difference = (&fast_dq - &reference_dq).amax();
+        assert!(
+            difference < 1e-3,
+            "step differs from clarabel's by {difference}"
+        );
+        compared += 1;
+    }
+    assert_eq!(compared, 40);
+    assert!(solver_statistics().clarabel_solves >= 40);
+}
+
+#[test]
+fn velocity_limits_bound_every_step() {
+    let model = g1();
+    let configuration = standing(&model, Base::Fixed);
+    let hand = configuration.frame(g1::LEFT_HAND_TRACK_FRAME).unwrap();
+    let goal = FrameTask::new(hand, Isometry3::translation(0.5, 0.6, 1.2), 1.0, 0.0);
+    let tasks: Vec<&dyn Task> = vec![&goal];
+    let velocity = VelocityLimit::from_model(&model);
+    let dt_s = 0.005;
+    let v = solve_ik(
+        &configuration,
+        &tasks,
+        &[&ConfigurationLimit::default(), &velocity],
+        dt_s,
+        1e-3,
+    )
+    .unwrap();
+    assert_eq!(v.len(), 29);
+    for dof in 0..29 {
+        assert!(
+            v[dof].abs() <= velocity.max_velocity[dof] * (1.0 + 1e-6),
+            "joint {dof}: {} rad/s",
+            v[dof]
+        );
+    }
+    assert!(
+        v.amax() > 0.5 * velocity.max_velocity.min(),
+        "the step should use the speed it is allowed"
+    );
+}
+
+#[test]
+fn collision_avoidance_keeps_the_hand_off_the_thigh() {
+    let model = g1();
+    let start = standing(&model, Base::Fixed);
+    let collision = g1::hand_thigh_collision_limit(&model).unwrap();
+    let thigh = start.frame("left_hip_roll_link").unwrap();
+    // Target: the middle of the left thigh capsule.
+    let target = start.frame_pose(thigh) * nalgebra::Point3::new(0.02, 0.0, -0.1);
+    let hand = start.frame(g1::LEFT_HAND_TRACK_FRAME).unwrap();
+    let goal = FrameTask::new(
+        hand,
+        Isometry3::translation(target.x, target.y, target.z),
+        1.0,
+        0.0,
+    );
+    let with = solve_to_tolerance(
+        &start,
+        &[goal.clone()],
+        &[],
+        &[&ConfigurationLimit::default(), &collision],
+        &SolveOptions::default(),
+    )
+    .unwrap();
+    let (a, b) = &collision.pairs[0];
+    let (distance, ..) = CollisionAvoidanceLimit::pair_distance(&with.configuration, a, b);
+    // The constraint lets the gap shrink by a fraction of the margin each step: never below 0 (contact).
+    assert!(distance > 0.0, "hand and thigh overlap: {distance} m");
+    assert!(!matches!(with.status, IkStatus::Converged));
+    let without = solve_to_tolerance(
+        &start,
+        &[goal],
+        &[],
+        &[&ConfigurationLimit::default()],
+        &SolveOptions::default(),
+    )
+    .unwrap();
+    let (distance_without, ..) =
+        CollisionAvoidanceLimit::pair_distance(&without.configuration, a, b);
+    assert!(
+        distance_without < 0.0,
+        "without the limit the hand goes into the thigh"
+    );
+}
+
+#[test]
+fn segment_distance_handles_parallel_crossing_and_degenerate_segments() {
+    let z = Vector3::zeros();
+    let (p, q) = closest_points_between_segments(
+        &z,
+        &Vector3::x(),
+        &Vector3::new(0.5, 1.0, 0.0),
+        &Vector3::new(0.5, 1.0, 1.0),
+    );
+    assert!(
+        (p - Vector3::new(0.5, 0.0, 0.0)).norm() < 1e-12
+            && (q - Vector3::new(0.5, 1.0, 0.0)).norm() < 1e-12
+    );
+    let (p, q) = closest_points_between_segments(
+        &z,
+        &Vector3::x(),
+        &Vector3::new(0.0, 1.0, 0.0),
+        &Vector3::new(1.0, 1.0, 0.0),
+    );
+    assert!(((p - q).norm() - 1.0).abs() < 1e-12);
+    let (p, q) = closest_points_between_segments(
+        &z,
+        &z,
+        &Vector3::new(2.0, 1.0, 0.0),
+        &Vector3::new(3.0, 1.0, 0.0),
+    );
+    assert!(p == z && (q - Vector3::new(2.0, 1.0, 0.0)).norm() < 1e-12);
+}
+
+/// Central differences of each task's error along every velocity direction against its Jacobian.
+#[test]
+fn task_jacobians_match_finite_differences() {
+    let model = g1();
+    let mut configuration = standing(&model, Base::Floating);
+    let mut q = configuration.q().clone();
+    q[17] += 0.4;
+    q[19] -= 0.3;
+    let base = Isometry3::from_parts(
+        Translation3::new(0.1, -0.2, 0.8),
+        UnitQuaternion::from_euler_angles(0.2, -0.1, 0.7),
+    );
+    configuration.set(base, &q).unwrap();
+    let hand = configuration.frame(g1::LEFT_HAND_TRACK_FRAME).unwrap();
+    let torso = configuration.frame("torso_link").unwrap();
+    let frame = FrameTask::new(
+        hand,
+        Isometry3::from_parts(
+            Translation3::new(0.3, 0.3, 1.0),
+            UnitQuaternion::from_euler_angles(1.0, 0.5, -2.0),
+        ),
+        1.0,
+        1.0,
+    );
+    let orientation = OrientationTask::new(
+        torso,
+        UnitQuaternion::from_euler_angles(-0.5, 0.3, 2.5),
+        1.0,
+    );
+    let com = ComTask::new(Vector3::new(0.0, 0.0, 0.5), 1.0);
+    let posture = PostureTask::new(g1::stand_posture(&model).unwrap(), 1.0);
+    let tasks: Vec<(&str, &dyn Task)> = vec![
+        ("frame", &frame),
+        ("orientation", &orientation),
+        ("com", &com),
+        ("posture", &posture),
+    ];
+    let step = 1e-6;
+    for (name, task) in tasks {
+        let jacobian = task.jacobian(&configuration).unwrap();
+        for k in 0..configuration.nv() {
+            let mut v = DVector::zeros(configuration.nv());
+            v[k] = 1.0;
+            let plus = task
+                .error(&configuration.integrate(&v, step).unwrap())
+                .unwrap();
+            let minus = task
+                .error(&configuration.integrate(&v, -step).unwrap())
+                .unwrap();
+            let numeric = (plus - minus) / (2.0 * step);
+            let error = (jacobian.column(k) - numeric).amax();
+            assert!(error < 1e-5, "{name} column {k}: {error}");
+        }
+    }
+}
+
+#[test]
+fn cli_answers_every_line_and_reports_bad_ones() {
+    let input = format!(
+        "{}\n{}\nnot json\n{}\n",
+        r#"{"id": "ok", "start": {"base": {"position": [0, 0, 0.79]}}, "targets": [{"frame": "left_hand_track", "position": [0.3, 0.25, 0.9]}], "hold": [{"frame": "left_ankle_roll_link", "position_cost": 10}]}"#,
+        r#"{"id": "far", "floating_base": false, "targets": [{"frame": "left_hand_track", "position": [3.0, 0.0, 0.0]}]}"#,
+        r#"{"targets": [{"frame": "no_such_frame", "position": [0, 0, 0]}]}"#,
+    );
+    let mut out = Vec::new();
+    let summary = cli::run_ik(std::path::Path::new(URDF), input.as_bytes(), &mut out).unwrap();
+    assert_eq!(
+        summary,
+        cli::RunSummary {
+            lines: 4,
+            errors: 2
+        }
+    );
+    let answers: Vec<serde_json::Value> = String::from_utf8(out)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(answers.len(), 4);
+    assert_eq!(answers[0]["status"], "converged");
+    assert!(answers[0]["position_residual_m"].as_f64().unwrap() <= 1e-3);
+    assert_eq!(answers[0]["within_limits"], true);
+    assert_eq!(answers[1]["status"], "unreachable");
+    assert!(answers[2]["error"].as_str().unwrap().contains("parsing"));
+    assert!(answers[3]["error"]
+        .as_str()
+        .unwrap()
+        .contains("no_such_frame"));
+}
