@@ -42,6 +42,8 @@ from .qos import QosProfile, resolve
 POLL_PERIOD_S = 0.01
 #: Default upper bound of waits, seconds.
 DEFAULT_TIMEOUT_S = 10.0
+#: Messages a subscription keeps by default (about 30 s of a 300 Hz stream).
+DEFAULT_KEEP = 10000
 
 
 def ros_topic_to_dds(name: str, prefix: str = "rt") -> str:
@@ -107,12 +109,16 @@ class Received:
 class Subscription:
     """Collects every sample of one topic; thread-safe, filled by Cyclone's listener thread."""
 
-    def __init__(self, client: "Client", topic: str, type_name: str, qos: QosProfile, dds_topic: str):
+    def __init__(self, client: "Client", topic: str, type_name: str, qos: QosProfile, dds_topic: str,
+                 keep: int = DEFAULT_KEEP):
         self.topic = topic
         self.type_name = msgs.canonical_type_name(type_name)
         self.qos = qos
         self._cond = threading.Condition()
         self._received: List[Received] = []
+        #: At most this many messages are kept (the oldest go first); :attr:`count` counts them all.
+        self.keep = keep
+        self.count = 0
         cls = msgs.get(type_name)
         self._topic = client._topic(dds_topic, cls)
         listener = Listener(on_data_available=self._on_data)
@@ -125,15 +131,21 @@ class Subscription:
         reader = reader or getattr(self, "reader", None)
         if reader is None:
             return
-        samples = reader.take(N=256)
-        now = time.monotonic()
         with self._cond:
-            for s in samples:
-                # Samples without valid data (disposals) are not messages.
-                info = getattr(s, "sample_info", None)
-                if info is not None and not info.valid_data:
-                    continue
-                self._received.append(Received(s, now))
+            while True:
+                samples = reader.take(N=256)
+                if not samples:
+                    break
+                now = time.monotonic()
+                for s in samples:
+                    # Samples without valid data (disposals) are not messages.
+                    info = getattr(s, "sample_info", None)
+                    if info is not None and not info.valid_data:
+                        continue
+                    self._received.append(Received(s, now))
+                    self.count += 1
+            if len(self._received) > self.keep:
+                del self._received[: len(self._received) - self.keep]
             self._cond.notify_all()
 
     @property
@@ -148,23 +160,28 @@ class Subscription:
             return list(self._received)
 
     def clear(self) -> None:
+        """Forgets the messages kept so far (:attr:`count` goes on counting)."""
         with self._cond:
             self._received.clear()
 
     def wait_for(
         self, predicate: Callable[[Any], bool] = lambda m: True, timeout: float = DEFAULT_TIMEOUT_S,
-        start: int = 0,
+        start: Optional[int] = None,
     ) -> Any:
-        """The first message (from index ``start`` on) for which ``predicate`` holds.
+        """The first message for which ``predicate`` holds, among those kept and those to come.
 
-        Raises TimeoutError after ``timeout`` seconds.
+        ``start`` (a value of :attr:`count`) skips the messages received before it. Raises
+        TimeoutError after ``timeout`` seconds.
         """
         deadline = time.monotonic() + timeout
-        checked = start
         with self._cond:
+            # Absolute message numbers: self._received[0] is number count - len(_received).
+            checked = start if start is not None else self.count - len(self._received)
             while True:
-                while checked < len(self._received):
-                    m = self._received[checked].message
+                first_kept = self.count - len(self._received)
+                checked = max(checked, first_kept)
+                while checked < self.count:
+                    m = self._received[checked - first_kept].message
                     checked += 1
                     if predicate(m):
                         return m
@@ -172,19 +189,19 @@ class Subscription:
                 if left <= 0:
                     raise TimeoutError(
                         f"no matching {self.type_name} on {self.topic} within {timeout} s "
-                        f"({len(self._received)} received)"
+                        f"({self.count} received)"
                     )
                 self._cond.wait(min(left, 0.1))
 
     def wait_for_count(self, n: int, timeout: float = DEFAULT_TIMEOUT_S) -> List[Any]:
-        """Waits until at least ``n`` messages have arrived; returns them all."""
+        """Waits until at least ``n`` messages have arrived in all; returns those kept."""
         deadline = time.monotonic() + timeout
         with self._cond:
-            while len(self._received) < n:
+            while self.count < n:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     raise TimeoutError(
-                        f"{len(self._received)}/{n} {self.type_name} on {self.topic} within {timeout} s"
+                        f"{self.count}/{n} {self.type_name} on {self.topic} within {timeout} s"
                     )
                 self._cond.wait(min(left, 0.1))
             return [r.message for r in self._received]
@@ -450,11 +467,11 @@ class Client:
         return pub
 
     def subscribe(self, topic: str, type_name: str, qos: Union[QosProfile, str, None] = None,
-                  raw_dds_name: bool = False) -> Subscription:
-        """A subscription collecting every message of ``topic``; see :class:`Subscription`."""
+                  raw_dds_name: bool = False, keep: int = DEFAULT_KEEP) -> Subscription:
+        """A subscription collecting the messages of ``topic`` (the last ``keep``); see :class:`Subscription`."""
         p = resolve(qos)
         dds = topic if raw_dds_name else ros_topic_to_dds(topic)
-        sub = Subscription(self, topic, type_name, p, dds)
+        sub = Subscription(self, topic, type_name, p, dds, keep=keep)
         self.subscriptions.append(sub)
         return sub
 

@@ -9,6 +9,7 @@ import pytest
 
 from harness import dds, msgs
 from harness.dds import Client, ros_topic_to_dds
+from harness.qos import QosProfile
 
 
 def test_ros_names_map_to_dds_names():
@@ -106,3 +107,19 @@ def test_action_client_speaks_the_action_wire_types(ros_domain_id):
         assert [f.phase for f in action.feedback_of(goal_id)] == [1]
         result = action.get_result(goal_id, timeout=10)
         assert (result.status, result.result.success, result.result.reason) == (4, True, "touched")
+
+
+@pytest.mark.dds
+def test_a_subscription_keeps_the_latest_and_counts_all(ros_domain_id):
+    with Client(ros_domain_id) as a, Client(ros_domain_id) as b:
+        sub = b.subscribe("/counting", "std_msgs/msg/Int32", QosProfile("reliable", "volatile", 100), keep=3)
+        pub = a.publisher("/counting", "std_msgs/msg/Int32", QosProfile("reliable", "volatile", 100))
+        pub.wait_for_subscribers(1, timeout=10)
+        for i in range(10):
+            pub.publish({"data": i})
+        sub.wait_for_count(10, timeout=10)
+        assert sub.count == 10
+        assert [m.data for m in sub.messages] == [7, 8, 9]
+        mark = sub.count
+        pub.publish({"data": 42})
+        assert sub.wait_for(start=mark, timeout=10).data == 42

@@ -116,3 +116,29 @@ def test_runtime_node_appears_in_ros_discovery_info(procs, dds):
     assert ("/interop_ns", "interop_talker") in _discovered_nodes(info)
     code, took = node.stop()
     assert took < 1.5, f"talker took {took:.2f} s to stop on SIGINT"
+
+
+def test_runtime_talker_reaches_cyclone_subscriber(procs, dds):
+    talker = require_executable("talker")
+    sub = dds.subscribe("/interop_ns/greetings", "std_msgs/msg/String", "sensor")
+    node = procs.start([talker, "--ros-args", "-r", "__ns:=/interop_ns", "-r", "chatter:=greetings",
+                        "-p", "rate_hz:=20.0"], name="talker")
+    try:
+        sub.wait_for_count(3, timeout=WAIT_S)
+    except TimeoutError:
+        raise AssertionError(f"no greetings from the talker:\n{node.output}") from None
+    texts = [m.data for m in sub.messages]
+    assert all(t for t in texts) and len(set(texts)) == len(texts), texts
+
+
+def test_cyclone_service_client_calls_a_runtime_service(procs, dds):
+    """The runtime's services use the Cyclone request/reply mapping: a Cyclone client gets its reply."""
+    tracker = require_executable("point_tracker")
+    node = procs.start([tracker], name="point_tracker")
+    try:
+        first = dds.service_call("/point_tracker/reset", "std_srvs/srv/Trigger", {}, timeout=WAIT_S)
+        second = dds.service_call("/point_tracker/reset", "std_srvs/srv/Trigger", {}, timeout=WAIT_S)
+    except TimeoutError:
+        raise AssertionError(f"no reply from point_tracker/reset:\n{node.output}") from None
+    assert first.success and second.success
+    assert first.message, "the reply carries the tracker's message"
