@@ -4,7 +4,7 @@ layout: layout_1
 target: shelf_high
 seed: 1431945877
 start_pose:
-  x: 1.2599
+  x: 1.1699
   y: -1.4972
   yaw_deg: 30.0
 time_budget_s: 90.0

@@ -4,7 +4,7 @@ layout: layout_2
 target: shelf_high
 seed: 583471205
 start_pose:
-  x: -0.0322
+  x: 0.0578
   y: 0.9455
   yaw_deg: -151.57
 time_budget_s: 90.0

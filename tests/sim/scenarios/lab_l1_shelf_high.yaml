@@ -4,7 +4,7 @@ layout: layout_1
 target: shelf_high
 seed: 1239970748
 start_pose:
-  x: 0.3776
+  x: 0.2876
   y: 1.1682
   yaw_deg: 7.37
 time_budget_s: 90.0

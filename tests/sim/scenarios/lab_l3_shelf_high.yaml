@@ -4,7 +4,7 @@ layout: layout_3
 target: shelf_high
 seed: 2782129443
 start_pose:
-  x: -0.6431
+  x: -0.5531
   y: -1.7859
   yaw_deg: -159.79
 time_budget_s: 90.0

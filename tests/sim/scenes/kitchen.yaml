@@ -20,7 +20,7 @@ layouts:
       - {name: stool_low, support: stool_a, radius_m: 0.05, rgba: [0.9, 0.1, 0.1, 1]}
       - {name: island_mid, support: island, offset: [0.4, -0.2], radius_m: 0.05, rgba: [0.1, 0.7, 0.2, 1]}
       - {name: counter_back, support: counter_back, offset: [0.1, 0.8], radius_m: 0.05, rgba: [0.1, 0.3, 0.9, 1]}
-      - {name: shelf_high, support: shelf_a, level: 2, offset: [0.05, 0.2], radius_m: 0.05, rgba: [0.95, 0.8, 0.1, 1]}
+      - {name: shelf_high, support: shelf_a, level: 2, offset: [0.14, 0.2], radius_m: 0.05, rgba: [0.95, 0.8, 0.1, 1]}
   layout_2:
     furniture:
       - {name: counter_back, type: counter, pos: [-0.6, 1.9], yaw_deg: -90, size: [0.6, 4.8, 0.9]}
@@ -33,7 +33,7 @@ layouts:
       - {name: stool_low, support: stool_a, radius_m: 0.05, rgba: [0.9, 0.1, 0.1, 1]}
       - {name: table_mid, support: table_a, offset: [0.0, 0.1], radius_m: 0.05, rgba: [0.1, 0.7, 0.2, 1]}
       - {name: counter_front, support: counter_front, offset: [0.1, -0.5], radius_m: 0.05, rgba: [0.1, 0.3, 0.9, 1]}
-      - {name: shelf_high, support: shelf_a, level: 2, offset: [0.05, 0.2], radius_m: 0.05, rgba: [0.95, 0.8, 0.1, 1]}
+      - {name: shelf_high, support: shelf_a, level: 2, offset: [0.14, 0.2], radius_m: 0.05, rgba: [0.95, 0.8, 0.1, 1]}
   layout_3:
     furniture:
       - {name: counter_back, type: counter, pos: [0.3, 1.9], yaw_deg: -90, size: [0.6, 3.0, 0.9]}
@@ -47,4 +47,4 @@ layouts:
       - {name: stool_low, support: stool_a, radius_m: 0.05, rgba: [0.9, 0.1, 0.1, 1]}
       - {name: island_mid, support: island, offset: [0.2, 0.1], radius_m: 0.05, rgba: [0.1, 0.7, 0.2, 1]}
       - {name: counter_side, support: counter_side, offset: [0.1, -0.6], radius_m: 0.05, rgba: [0.1, 0.3, 0.9, 1]}
-      - {name: shelf_high, support: shelf_a, level: 2, offset: [0.05, -0.2], radius_m: 0.05, rgba: [0.95, 0.8, 0.1, 1]}
+      - {name: shelf_high, support: shelf_a, level: 2, offset: [0.14, -0.2], radius_m: 0.05, rgba: [0.95, 0.8, 0.1, 1]}

@@ -22,7 +22,7 @@ layouts:
       - {name: stool_low, support: stool_a, radius_m: 0.05, rgba: [0.9, 0.1, 0.1, 1]}
       - {name: table_mid, support: table_a, offset: [0.2, 0.1], radius_m: 0.05, rgba: [0.1, 0.7, 0.2, 1]}
       - {name: cabinet_top, support: cabinet_a, offset: [0.1, 0.3], radius_m: 0.05, rgba: [0.1, 0.3, 0.9, 1]}
-      - {name: shelf_high, support: shelf_a, level: 2, offset: [0.05, -0.2], radius_m: 0.05, rgba: [0.95, 0.8, 0.1, 1]}
+      - {name: shelf_high, support: shelf_a, level: 2, offset: [0.14, -0.2], radius_m: 0.05, rgba: [0.95, 0.8, 0.1, 1]}
   layout_2:
     furniture:
       - {name: shelf_a, type: shelf, pos: [-1.0, 3.75], yaw_deg: -90, size: [0.4, 1.2, 1.8], levels: [0.35, 0.8, 1.35]}
@@ -36,7 +36,7 @@ layouts:
       - {name: stool_low, support: stool_a, radius_m: 0.05, rgba: [0.9, 0.1, 0.1, 1]}
       - {name: chair_seat, support: chair_a, offset: [0.05, 0.0], radius_m: 0.05, rgba: [0.1, 0.7, 0.2, 1]}
       - {name: cabinet_top, support: cabinet_a, offset: [0.1, -0.2], radius_m: 0.05, rgba: [0.1, 0.3, 0.9, 1]}
-      - {name: shelf_high, support: shelf_a, level: 2, offset: [0.05, 0.3], radius_m: 0.05, rgba: [0.95, 0.8, 0.1, 1]}
+      - {name: shelf_high, support: shelf_a, level: 2, offset: [0.14, 0.3], radius_m: 0.05, rgba: [0.95, 0.8, 0.1, 1]}
   layout_3:
     furniture:
       - {name: shelf_a, type: shelf, pos: [-4.75, -2.0], yaw_deg: 0, size: [0.4, 1.0, 1.8], levels: [0.4, 0.9, 1.4]}
@@ -50,4 +50,4 @@ layouts:
       - {name: stool_low, support: stool_a, radius_m: 0.05, rgba: [0.9, 0.1, 0.1, 1]}
       - {name: table_mid, support: table_a, offset: [-0.2, -0.3], radius_m: 0.05, rgba: [0.1, 0.7, 0.2, 1]}
       - {name: cabinet_top, support: cabinet_a, offset: [0.1, 0.4], radius_m: 0.05, rgba: [0.1, 0.3, 0.9, 1]}
-      - {name: shelf_high, support: shelf_a, level: 2, offset: [0.05, 0.1], radius_m: 0.05, rgba: [0.95, 0.8, 0.1, 1]}
+      - {name: shelf_high, support: shelf_a, level: 2, offset: [0.14, 0.1], radius_m: 0.05, rgba: [0.95, 0.8, 0.1, 1]}

@@ -28,7 +28,7 @@ WALL_CLEARANCE_M = 0.45
 FURNITURE_CLEARANCE_M = 0.40
 HEADING_JITTER_DEG = 20.0
 IMAGE_MARGIN_PX = 40
-MIN_VISIBLE_FRACTION = 0.9
+MIN_VISIBLE_FRACTION = 0.97
 MAX_ATTEMPTS = 400
 
 
@@ -54,7 +54,7 @@ def find_start(sim: Simulator, renderer: R.Renderer, name: str, target: M.Target
         sim.reset()
         view = target_view(sim, renderer, R.NAV_CAMERA, target.name)
         if (view.in_image(R.NAV_CAMERA, IMAGE_MARGIN_PX) and view.pixels >= MIN_VISIBLE_FRACTION * view.expected_pixels
-                and view.error_px < 1.0):
+                and view.error_px < 0.6):
             return seed, start
     raise RuntimeError(f"{name}: no clear start pose with the target in view after {MAX_ATTEMPTS} draws")
 
