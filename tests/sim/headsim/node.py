@@ -42,11 +42,8 @@ except ImportError as exc:  # pragma: no cover - reported at start
     msgs = None
     _IMPORT_ERROR = exc
 
-ANY_STATE = None  # set in _Raw readers (needs cyclonedds)
 BAD_INPUT_LOG_PERIOD_S = 1.0
 NODE_NAME = "headsim"
-# Reliable, keep last 1: serves best-effort and reliable readers alike (the bridge may use either).
-STATE_QOS = None
 
 
 @dataclass
@@ -197,6 +194,7 @@ class SimNode:
         self.lowcmd_accepted = 0
         self.tick = 0
         self.stop_requested = False
+        # Reliable, keep last 1: serves best-effort readers (g1_bridge) and reliable ones alike.
         state_qos = Q.QosProfile("reliable", "volatile", 1)
         self._pub = {}
         for key, topic, type_name, qos in (

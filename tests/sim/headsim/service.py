@@ -12,7 +12,6 @@ import itertools
 import random
 import time
 
-from cyclonedds.core import InstanceState, Listener, SampleState, ViewState  # noqa: F401
 from cyclonedds.idl import IdlMeta, IdlStruct
 from cyclonedds.idl import types as idl_types
 from cyclonedds.pub import DataWriter
