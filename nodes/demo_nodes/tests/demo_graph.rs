@@ -12,6 +12,7 @@ use futures::FutureExt;
 use msgs::{
     diagnostic_msgs::msg::DiagnosticArray,
     geometry_msgs::msg::{PoseStamped, Quaternion},
+    rcl_interfaces::msg::Log,
     std_msgs::msg::String as StringMsg,
 };
 use node_runtime::{
@@ -392,4 +393,21 @@ fn node_name_and_namespace_appear_in_ros_discovery_info() {
         found,
         "node /demo/speaker not announced in ros_discovery_info"
     );
+}
+
+#[test]
+fn log_lines_reach_rosout() {
+    let domain = 167;
+    let mut obs = observer(domain);
+    // /rosout is reliable and transient local (depth 1), so a late reader still gets the
+    // node's last line.
+    let rosout = obs.subscribe::<Log>(
+        "/rosout",
+        qos::latched().lifespan(Some(Duration::from_secs(10))),
+    );
+    let _talker = spawn(TALKER, domain, &["--ros-args", "-r", "__ns:=/demo"]);
+    let line = wait_for(&rosout, DISCOVERY_TIMEOUT, |l| l.name == "demo.talker")
+        .expect("no /rosout line from demo.talker");
+    assert_eq!(line.level, Log::INFO);
+    assert!(line.msg.contains("publishing on /demo/chatter"), "{line:?}");
 }

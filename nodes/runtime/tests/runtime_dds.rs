@@ -249,7 +249,7 @@ fn service_round_trip_on_the_cyclone_mapping() {
 #[test]
 fn sim_time_follows_clock() {
     let domain = 173;
-    let mut sim = start(
+    let sim = start(
         "sim_clock_user",
         domain,
         &["--ros-args", "-p", "use_sim_time:=true"],
