@@ -4,8 +4,10 @@
 
 pub mod ros;
 
+use node_runtime::{DropReason as RuntimeDrop, Invalid, RosNode};
+use node_runtime::params::Declarations;
+
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
 
 use msgs::geometry_msgs::msg::PointStamped;
 use msgs::head_msgs::msg::TrackedPoint;
@@ -13,7 +15,7 @@ use msgs::sensor_msgs::msg::Image;
 use msgs::std_msgs::msg::Header;
 use tracking::lk::{LkBackend, LkConfig};
 use tracking::onnx::{OnnxBackend, OnnxConfig};
-use tracking::{Backend, PixelFormat, PixelPoint, PointTracker};
+use tracking::{Backend, PixelFormat, PixelPoint, PointTracker, QueryRejection};
 
 /// The node's parameters (names as declared, see README).
 #[derive(Debug, Clone, PartialEq)]
@@ -54,7 +56,7 @@ impl Default for Params {
 
 /// A parameter that cannot be used: its name and why.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("parameter `{name}`: {reason}")]
+#[error("parameter '{name}': {reason}")]
 pub struct ParamError {
     pub name: String,
     pub reason: String,
@@ -65,45 +67,69 @@ fn param_err(name: &str, reason: impl Into<String>) -> ParamError {
 }
 
 impl Params {
-    /// Reads the declared parameters (defaults for absent ones) and validates them; an unknown
-    /// parameter name is an error too.
-    pub fn from_ros_args(args: &mut ros::RosArgs) -> Result<Self, ParamError> {
-        let mut p = Params::default();
-        macro_rules! take {
-            ($name:expr, $field:expr) => {
-                if let Some(v) = args.take($name).map_err(|e| param_err($name, e.to_string()))? {
-                    $field = v;
-                }
-            };
-        }
-        take!("backend", p.backend);
-        take!("history_length", p.history_length);
-        take!("stamp_tolerance_s", p.stamp_tolerance_s);
-        take!("image_queue_depth", p.image_queue_depth);
-        take!("lk.window_px", p.lk.window_px);
-        take!("lk.pyramid_levels", p.lk.pyramid_levels);
-        take!("lk.fb_threshold_px", p.lk.fb_threshold_px);
-        take!("lk.template_px", p.lk.template_px);
-        take!("lk.ncc_threshold", p.lk.ncc_threshold);
-        take!("lk.ncc_query_floor", p.lk.ncc_query_floor);
-        take!("lk.template_update_threshold", p.lk.template_update_threshold);
-        take!("lk.search_radius_px", p.lk.search_radius_px);
-        take!("lk.redetect_threshold", p.lk.redetect_threshold);
-        take!("lk.redetect_margin", p.lk.redetect_margin);
-        take!("lk.max_iterations", p.lk.max_iterations);
-        take!("lk.epsilon_px", p.lk.epsilon_px);
-        take!("lk.velocity_smoothing", p.lk.velocity_smoothing);
-        take!("lk.normalize_brightness", p.lk.normalize_brightness);
-        take!("onnx.model_path", p.onnx_model_path);
-        take!("onnx.runtime_library", p.onnx_runtime_library);
-        take!("onnx.window_len", p.onnx_window_len);
-        take!("onnx.visibility_threshold", p.onnx_visibility_threshold);
-        take!("onnx.threads", p.onnx_threads);
-        // ROS-wide parameter every node accepts.
-        let _: Option<bool> = args.take("use_sim_time").map_err(|e| param_err("use_sim_time", e.to_string()))?;
-        if let Some(name) = args.leftover().first() {
-            return Err(param_err(name, "not a parameter of point_tracker"));
-        }
+    /// Declares every parameter (type, default, range) on a `node_runtime` node.
+    pub fn declare(d: &mut Declarations) {
+        let p = Params::default();
+        let lk = &p.lk;
+        d.string("backend", &p.backend).choices(&["lk", "onnx"]).description("tracking backend");
+        d.int("history_length", p.history_length as i64).range(2.0, 600.0).description("images kept for queries about older images");
+        d.double("stamp_tolerance_s", p.stamp_tolerance_s).range(0.0, 0.999).description("a query's stamp matches an image within this");
+        d.int("image_queue_depth", p.image_queue_depth as i64).range(1.0, 100.0).description("best-effort keep-last depth of the image subscription");
+        d.int("lk.window_px", i64::from(lk.window_px)).range(5.0, 101.0).description("LK window edge (odd)");
+        d.int("lk.pyramid_levels", i64::from(lk.pyramid_levels)).range(0.0, 6.0);
+        d.double("lk.fb_threshold_px", lk.fb_threshold_px).range(0.01, 100.0).description("largest forward-backward error");
+        d.int("lk.template_px", i64::from(lk.template_px)).range(5.0, 101.0).description("appearance template edge (odd)");
+        d.double("lk.ncc_threshold", lk.ncc_threshold).range(-1.0, 1.0);
+        d.double("lk.ncc_query_floor", lk.ncc_query_floor).range(-1.0, 1.0);
+        d.double("lk.template_update_threshold", lk.template_update_threshold).range(-1.0, 1.0);
+        d.int("lk.search_radius_px", i64::from(lk.search_radius_px)).range(1.0, 1000.0).description("re-detection window half-size");
+        d.double("lk.redetect_threshold", lk.redetect_threshold).range(-1.0, 1.0);
+        d.double("lk.redetect_margin", lk.redetect_margin).range(0.0, 2.0);
+        d.int("lk.max_iterations", i64::from(lk.max_iterations)).range(1.0, 1000.0);
+        d.double("lk.epsilon_px", lk.epsilon_px).range(1e-6, 1.0);
+        d.double("lk.velocity_smoothing", lk.velocity_smoothing).range(0.0, 1.0);
+        d.bool("lk.normalize_brightness", lk.normalize_brightness);
+        d.string("onnx.model_path", &p.onnx_model_path).description("CoTracker3-online-style model (backend onnx)");
+        d.string("onnx.runtime_library", &p.onnx_runtime_library).description("libonnxruntime.so; empty: ORT_DYLIB_PATH");
+        d.int("onnx.window_len", p.onnx_window_len as i64).range(2.0, 600.0);
+        d.double("onnx.visibility_threshold", p.onnx_visibility_threshold).range(0.0, 1.0);
+        d.int("onnx.threads", p.onnx_threads as i64).range(1.0, 64.0);
+    }
+
+    /// Reads the declared parameters of a started node and checks what the declarations cannot
+    /// (odd sizes, cross-parameter rules).
+    pub fn from_node(node: &RosNode) -> Result<Self, ParamError> {
+        let get_f = |n: &str| node.param::<f64>(n).map_err(|e| param_err(n, e.to_string()));
+        let get_i = |n: &str| node.param::<i64>(n).map_err(|e| param_err(n, e.to_string()));
+        let get_s = |n: &str| node.param::<String>(n).map_err(|e| param_err(n, e.to_string()));
+        let get_b = |n: &str| node.param::<bool>(n).map_err(|e| param_err(n, e.to_string()));
+        let p = Params {
+            backend: get_s("backend")?,
+            history_length: get_i("history_length")? as usize,
+            stamp_tolerance_s: get_f("stamp_tolerance_s")?,
+            image_queue_depth: get_i("image_queue_depth")? as usize,
+            lk: LkConfig {
+                window_px: get_i("lk.window_px")? as i32,
+                pyramid_levels: get_i("lk.pyramid_levels")? as i32,
+                fb_threshold_px: get_f("lk.fb_threshold_px")?,
+                template_px: get_i("lk.template_px")? as i32,
+                ncc_threshold: get_f("lk.ncc_threshold")?,
+                ncc_query_floor: get_f("lk.ncc_query_floor")?,
+                template_update_threshold: get_f("lk.template_update_threshold")?,
+                search_radius_px: get_i("lk.search_radius_px")? as i32,
+                redetect_threshold: get_f("lk.redetect_threshold")?,
+                redetect_margin: get_f("lk.redetect_margin")?,
+                max_iterations: get_i("lk.max_iterations")? as i32,
+                epsilon_px: get_f("lk.epsilon_px")?,
+                velocity_smoothing: get_f("lk.velocity_smoothing")?,
+                normalize_brightness: get_b("lk.normalize_brightness")?,
+            },
+            onnx_model_path: get_s("onnx.model_path")?,
+            onnx_runtime_library: get_s("onnx.runtime_library")?,
+            onnx_window_len: get_i("onnx.window_len")? as usize,
+            onnx_visibility_threshold: get_f("onnx.visibility_threshold")?,
+            onnx_threads: get_i("onnx.threads")? as usize,
+        };
         p.validate()?;
         Ok(p)
     }
@@ -167,56 +193,26 @@ impl Params {
     }
 }
 
-/// Why an input message was dropped (each kind has its own counter).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum DropReason {
-    UnsupportedEncoding,
-    MalformedImage,
-    NonFiniteQuery,
-    TrackerError,
-}
-
-/// Counts of dropped and refused inputs, for diagnostics and tests.
+/// Counts of what the core saw, for the shutdown summary and tests (drops are also counted per
+/// topic and reason by `node_runtime`'s drop counters in the node).
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Counters {
     pub images: u64,
     pub tracks_published: u64,
     pub queries: u64,
     pub queries_rejected: u64,
-    pub dropped_unsupported_encoding: u64,
-    pub dropped_malformed_image: u64,
-    pub dropped_non_finite_query: u64,
-    pub tracker_errors: u64,
+    pub images_dropped: u64,
+    pub queries_dropped: u64,
 }
 
-/// Logs a message at most once per `period` per kind (the rest are counted only).
-struct RateLimitedLog {
-    last: Vec<(DropReason, Instant)>,
-    period: Duration,
-}
-
-impl RateLimitedLog {
-    fn warn(&mut self, reason: DropReason, message: impl FnOnce() -> String) {
-        let now = Instant::now();
-        match self.last.iter_mut().find(|(r, _)| *r == reason) {
-            Some((_, t)) if now.duration_since(*t) < self.period => {}
-            Some((_, t)) => {
-                *t = now;
-                log::warn!("{}", message());
-            }
-            None => {
-                self.last.push((reason, now));
-                log::warn!("{}", message());
-            }
-        }
-    }
+fn invalid(reason: RuntimeDrop, detail: impl Into<String>) -> Invalid {
+    Invalid { reason, detail: detail.into() }
 }
 
 /// Images and queries in, tracks out.
 pub struct TrackerCore {
     tracker: PointTracker,
     counters: Counters,
-    log: RateLimitedLog,
     /// frame_id of the newest image (tracks carry it).
     frame_id: String,
 }
@@ -228,7 +224,6 @@ impl TrackerCore {
         Ok(Self {
             tracker: PointTracker::new(backend, params.history_length, tolerance_ns),
             counters: Counters::default(),
-            log: RateLimitedLog { last: Vec::new(), period: Duration::from_secs(1) },
             frame_id: String::new(),
         })
     }
@@ -241,49 +236,43 @@ impl TrackerCore {
         self.tracker.backend_name()
     }
 
-    /// Handles an image; returns the track for it when a query is active (or was refused).
-    pub fn on_image(&mut self, image: &Image) -> Option<TrackedPoint> {
+    /// Handles an image; returns the track for it when a query is active (or was refused), or
+    /// why the image could not be used.
+    pub fn on_image(&mut self, image: &Image) -> Result<Option<TrackedPoint>, Invalid> {
         self.counters.images += 1;
-        let Some(format) = PixelFormat::from_ros_encoding(&image.encoding) else {
-            self.counters.dropped_unsupported_encoding += 1;
-            let enc = image.encoding.clone();
-            self.log.warn(DropReason::UnsupportedEncoding, || {
-                format!("image dropped: encoding `{enc}` is not rgb8, bgr8 or mono8")
-            });
-            return None;
-        };
-        let mat = match tracking::image::mat_from_bytes(&image.data, image.width, image.height, image.step, format) {
-            Ok(m) => m,
-            Err(e) => {
-                self.counters.dropped_malformed_image += 1;
-                self.log.warn(DropReason::MalformedImage, || format!("image dropped: {e}"));
-                return None;
-            }
-        };
+        let result = self.track_image(image);
+        if result.is_err() {
+            self.counters.images_dropped += 1;
+        }
+        result
+    }
+
+    fn track_image(&mut self, image: &Image) -> Result<Option<TrackedPoint>, Invalid> {
+        let format = PixelFormat::from_ros_encoding(&image.encoding).ok_or_else(|| {
+            invalid(RuntimeDrop::Malformed, format!("encoding `{}` is not rgb8, bgr8 or mono8", image.encoding))
+        })?;
+        let mat = tracking::image::mat_from_bytes(&image.data, image.width, image.height, image.step, format)
+            .map_err(|e| invalid(RuntimeDrop::Malformed, e.to_string()))?;
         self.frame_id = image.header.frame_id.clone();
         let stamp_ns = image.header.stamp.as_nanos();
         match self.tracker.push_image(stamp_ns, &mat, format) {
             Ok(Some(update)) => {
                 self.counters.tracks_published += 1;
-                Some(self.track_msg(&image.header, update.query_id, update.estimate))
+                Ok(Some(self.track_msg(&image.header, update.query_id, update.estimate)))
             }
-            Ok(None) => None,
-            Err(e) => {
-                self.counters.tracker_errors += 1;
-                self.log.warn(DropReason::TrackerError, || format!("tracking failed on an image: {e}"));
-                None
-            }
+            Ok(None) => Ok(None),
+            Err(e) => Err(invalid(RuntimeDrop::Other, format!("tracking failed: {e}"))),
         }
     }
 
     /// Handles a query; returns the track answering it (on the newest image, or `visible = false`
-    /// at the query pixel when refused). A non-finite query is dropped without an answer.
-    pub fn on_query(&mut self, query: &PointStamped) -> Option<TrackedPoint> {
+    /// at the query pixel when refused) and, for a refused or unusable query, why. A non-finite
+    /// query is dropped without an answer.
+    pub fn on_query(&mut self, query: &PointStamped) -> (Option<TrackedPoint>, Option<Invalid>) {
         let (x, y) = (query.point.x, query.point.y);
         if !(x.is_finite() && y.is_finite()) {
-            self.counters.dropped_non_finite_query += 1;
-            self.log.warn(DropReason::NonFiniteQuery, || format!("query dropped: pixel ({x}, {y}) is not finite"));
-            return None;
+            self.counters.queries_dropped += 1;
+            return (None, Some(invalid(RuntimeDrop::NonFinite, format!("query pixel ({x}, {y})"))));
         }
         self.counters.queries += 1;
         let stamp_ns = query.header.stamp.as_nanos();
@@ -303,12 +292,16 @@ impl TrackerCore {
                     frame_id: self.frame_id.clone(),
                 };
                 self.counters.tracks_published += 1;
-                Some(self.track_msg(&header, query_id, newest.estimate))
+                (Some(self.track_msg(&header, query_id, newest.estimate)), None)
             }
             Err((query_id, why)) => {
                 self.counters.queries_rejected += 1;
-                // Every refusal is logged: queries are rare operator actions.
-                log::warn!("query {query_id} rejected: {why}");
+                // The node logs the refusal through its drop counter (with the reason).
+                let reason = match why {
+                    QueryRejection::OutsideImage { .. } => RuntimeDrop::OutsideImage,
+                    QueryRejection::NotInHistory { .. } => RuntimeDrop::StaleStamp,
+                    _ => RuntimeDrop::Other,
+                };
                 let header = Header {
                     stamp: query.header.stamp.clone(),
                     frame_id: if query.header.frame_id.is_empty() {
@@ -318,7 +311,8 @@ impl TrackerCore {
                     },
                 };
                 self.counters.tracks_published += 1;
-                Some(TrackedPoint { header, x, y, visible: false, confidence: 0.0, query_id })
+                let track = TrackedPoint { header, x, y, visible: false, confidence: 0.0, query_id };
+                (Some(track), Some(invalid(reason, format!("query {query_id}: {why}"))))
             }
         }
     }

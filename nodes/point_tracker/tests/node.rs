@@ -13,9 +13,8 @@ use msgs::std_srvs::srv::{TriggerRequest, TriggerResponse};
 use opencv::core::{Mat, Scalar, Size};
 use opencv::imgproc;
 use opencv::prelude::*;
-use point_tracker::ros::Wire;
+use node_runtime::{InitOptions, NetworkConfig, RosNode, Wire};
 use rand::SeedableRng;
-use ros2_client::{Name, NodeName, NodeOptions, ServiceMapping, ServiceTypeName};
 
 const IN_NETNS: &str = "POINT_TRACKER_TEST_IN_NETNS";
 const PERIOD_NS: i64 = 33_333_333;
@@ -88,31 +87,25 @@ fn queries_over_dds() {
         return;
     }
     let domain = 150 + (std::process::id() % 50) as u16;
-    std::env::set_var("ROS_DOMAIN_ID", domain.to_string());
-    std::env::set_var("ROS_LOCALHOST_ONLY", "1");
     let _node = spawn_node(domain, &[]);
 
-    let ctx = node_runtime::context_from_env().unwrap();
-    let mut me = ctx.new_node(NodeName::new("/", "point_tracker_test").unwrap(), NodeOptions::new()).unwrap();
-    smol::spawn(me.spinner().unwrap().spin()).detach();
+    let mut me = RosNode::try_init_with(
+        InitOptions {
+            name: "point_tracker_test".into(),
+            namespace: "/".into(),
+            args: vec![],
+            network: NetworkConfig { domain_id: domain, localhost_only: true },
+            handle_signals: false,
+            install_logger: false,
+        },
+        |_| {},
+    )
+    .unwrap();
     let sensor = node_runtime::qos::sensor(5);
-    let image_topic = me.create_topic(&Name::parse("nav_camera/image_raw").unwrap(), node_runtime::topic_type::<Image>(), &sensor).unwrap();
-    let images = me.create_publisher::<Image>(&image_topic, Some(sensor.clone())).unwrap();
-    let reliable = node_runtime::qos::reliable();
-    let query_topic = me.create_topic(&Name::parse("point_tracker/query").unwrap(), node_runtime::topic_type::<PointStamped>(), &reliable).unwrap();
-    let queries = me.create_publisher::<PointStamped>(&query_topic, Some(reliable.clone())).unwrap();
-    let track_topic = me.create_topic(&Name::parse("point_tracker/track").unwrap(), node_runtime::topic_type::<TrackedPoint>(), &sensor).unwrap();
-    let tracks = me.create_subscription::<TrackedPoint>(&track_topic, Some(sensor.clone())).unwrap();
-    let service_qos = node_runtime::qos::reliable().history(ros2_client::qos::History::KeepLast { depth: 10 });
-    let reset = me
-        .create_client::<Wire<TriggerRequest>, Wire<TriggerResponse>>(
-            ServiceMapping::Enhanced,
-            &Name::parse("point_tracker/reset").unwrap(),
-            &ServiceTypeName::new("std_srvs", "Trigger"),
-            service_qos.clone(),
-            service_qos,
-        )
-        .unwrap();
+    let images = me.create_publisher::<Image>("nav_camera/image_raw", sensor.clone()).unwrap();
+    let queries = me.create_publisher::<PointStamped>("point_tracker/query", node_runtime::qos::reliable()).unwrap();
+    let tracks = me.create_subscription::<TrackedPoint>("point_tracker/track", sensor).unwrap();
+    let reset = me.create_client::<TriggerRequest, TriggerResponse>("point_tracker/reset").unwrap();
 
     let tex = texture();
     let drain = |received: &mut Vec<TrackedPoint>| {
@@ -217,17 +210,23 @@ fn wait_for(
 
 #[test]
 fn a_bad_parameter_stops_the_node_with_exit_code_2() {
+    // In the namespace too, so a node that wrongly starts cannot reach the network.
+    if reexec_in_netns("a_bad_parameter_stops_the_node_with_exit_code_2") {
+        return;
+    }
     for (arg, name) in [
         ("history_length:=1", "history_length"),
         ("backend:=magic", "backend"),
         ("lk.window_px:=4", "lk.window_px"),
-        ("no_such_parameter:=3", "no_such_parameter"),
+        ("lk.window_px:=6", "lk.window_px"),
+        ("onnx.threads:=0", "onnx.threads"),
         ("history_length:=lots", "history_length"),
     ] {
         let out = Command::new(env!("CARGO_BIN_EXE_point_tracker"))
             .args(["--ros-args", "-p", arg])
             .env("ROS_DOMAIN_ID", "231")
             .env("ROS_LOCALHOST_ONLY", "1")
+            .stdin(Stdio::null())
             .output()
             .unwrap();
         assert_eq!(out.status.code(), Some(2), "{arg}");
