@@ -15,7 +15,6 @@ from headsim import constants as C
 from headsim import scenario as S
 from headsim import unitree
 from headsim.model import SIM_DIR
-from headsim.service import ServiceCaller
 
 pytestmark = pytest.mark.dds
 
@@ -55,7 +54,6 @@ class Controller:
         self.base = self.client.publisher("/sim/base_pose_command", "geometry_msgs/msg/PoseStamped", "sensor")
         self.state = self.client.subscribe("/lowstate", "unitree_hg/msg/LowState", "sensor")
         self.links = self.client.subscribe("/sim/ground_truth/links", "tf2_msgs/msg/TFMessage", "sensor")
-        self.reset = ServiceCaller(self.client, "/sim/reset", "std_srvs/srv/Trigger")
 
     def send(self, cmd, repeats: int = 5) -> None:
         self.cmd.wait_for_subscribers(1, timeout=20)
@@ -172,7 +170,7 @@ def test_bad_crc_is_ignored_and_kinematic_mode_reaches_the_command(procs, contro
     hit = contacts.wait_for(lambda m: len(m.status) > 0, timeout=20)
     assert all(s.hardware_id.startswith("furniture/table_a/") for s in hit.status)
     # sim/reset puts the trial's start pose back.
-    reply = controller.reset.call(timeout_s=20)
+    reply = controller.client.service_call("/sim/reset", "std_srvs/srv/Trigger", timeout=20)
     assert reply.success and TRIAL in reply.message
 
 
