@@ -185,7 +185,9 @@ class SimNode:
     def __init__(self, p: Params):
         self.p = p
         self.sim = Simulator(S.load(p.scenario), mode=p.mode, support_band=p.support_band, timestep_s=p.timestep_s)
-        self.renderer = R.Renderer(self.sim.model)
+        # No GL context at all when both cameras are off (headless machines without EGL can still run physics).
+        self.cameras_on = p.nav_camera_rate_hz > 0 or p.reach_camera_rate_hz > 0
+        self.renderer = R.Renderer(self.sim.model) if self.cameras_on else None
         self.client = Client(domain_id=None if p.domain_id < 0 else p.domain_id)
         self._any = SampleState.Any | ViewState.Any | InstanceState.Any
         self.bad_crc = RateLimitedLog()
@@ -320,9 +322,10 @@ class SimNode:
             self.sim.scenario = trial
             self.sim.reset()
         else:
-            self.renderer.close()
+            if self.renderer:
+                self.renderer.close()
             self.sim.load(trial)
-            self.renderer = R.Renderer(self.sim.model)
+            self.renderer = R.Renderer(self.sim.model) if self.cameras_on else None
         log.info("loaded trial %s", trial.name)
         self._publish_trial()
         self._next = {k: self.sim.sim_time_s for k in self._next}
@@ -454,7 +457,8 @@ class SimNode:
                  self.sim.sim_time_s, self.lowcmd_accepted, self.bad_crc.count, self.bad_lowcmd.count)
 
     def close(self) -> None:
-        self.renderer.close()
+        if self.renderer:
+            self.renderer.close()
         self.client.close()
 
 

@@ -1,7 +1,11 @@
 """Shared helpers of the simulator tests. The G1 model must be fetched first (tests/sim/fetch_model.py)."""
 from __future__ import annotations
 
+import os
+
 import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco (headsim does the same)
 
 from headsim import model as M
 
