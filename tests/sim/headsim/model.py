@@ -256,6 +256,62 @@ def fovy_deg(fy: float, height: int) -> float:
     return math.degrees(2 * math.atan(height / 2 / fy))
 
 
+# Visual meshes of the arms (the only robot parts the cameras draw) are simplified by vertex clustering on a grid of
+# this size before rendering: the rubber hands alone carry 46k triangles each, and llvmpipe spends about half of
+# every frame on the arms. At 3 mm the silhouettes move by less than a pixel at the reach camera's working range.
+VISUAL_MESH_CELL_M = 0.003
+_STL_RECORD = np.dtype([("normal", "<f4", 3), ("vertices", "<f4", (3, 3)), ("attribute", "<u2")])
+_decimated_cache: dict[tuple[str, float], bytes] = {}
+
+
+def _read_binary_stl(data: bytes) -> np.ndarray:
+    count = int(np.frombuffer(data, np.uint32, 1, 80)[0])
+    if len(data) != 84 + count * _STL_RECORD.itemsize:
+        raise ModelError("not a binary STL file")
+    return np.frombuffer(data, _STL_RECORD, count, 84)["vertices"]
+
+
+def decimate_triangles(triangles: np.ndarray, cell_m: float) -> np.ndarray:
+    """Vertex clustering: vertices in one grid cell merge into their mean; collapsed and repeated faces go."""
+    v = triangles.reshape(-1, 3).astype(np.float64)
+    cells = np.floor(v / cell_m).astype(np.int64)
+    cells -= cells.min(axis=0)
+    key = (cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2]  # < 2^21 cells per axis: ample for a link
+    _, inverse = np.unique(key, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    count = np.bincount(inverse)
+    means = np.stack([np.bincount(inverse, weights=v[:, k]) for k in range(3)], axis=1) / count[:, None]
+    faces = inverse.reshape(-1, 3)
+    faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])]
+    ordered = np.sort(faces, axis=1)
+    fkey = (ordered[:, 0] << 42) | (ordered[:, 1] << 21) | ordered[:, 2]
+    _, first = np.unique(fkey, return_index=True)
+    return means[faces[np.sort(first)]].astype(np.float32)
+
+
+def _decimated_stl(path: Path, cell_m: float) -> bytes:
+    key = (str(path), cell_m)
+    if key not in _decimated_cache:
+        tri = decimate_triangles(_read_binary_stl(path.read_bytes()), cell_m)
+        rec = np.zeros(len(tri), _STL_RECORD)
+        rec["vertices"] = tri  # normals stay zero: MuJoCo computes its own
+        _decimated_cache[key] = b"\0" * 80 + np.uint32(len(tri)).tobytes() + rec.tobytes()
+    return _decimated_cache[key]
+
+
+def simplify_visual_meshes(spec: mujoco.MjSpec, cell_m: float = VISUAL_MESH_CELL_M) -> None:
+    """Points the camera-visible robot meshes at simplified copies held in the spec's in-memory assets."""
+    names = {g.meshname for b in spec.bodies for g in b.geoms if g.group == GROUP_ROBOT_VISUAL and g.meshname}
+    assets = dict(spec.assets)
+    for name in sorted(names):
+        mesh = spec.mesh(name)
+        source = model_dir() / "assets" / mesh.file
+        virtual = f"simplified_{cell_m * 1000:g}mm_{mesh.file}"
+        assets[virtual] = _decimated_stl(source, cell_m)
+        mesh.file = virtual
+    spec.assets = assets
+
+
 def add_robot_extras(spec: mujoco.MjSpec) -> None:
     """Tracking sites, head_link frame, cameras, one torque motor per joint, and the deployment joint dynamics."""
     torso = spec.body("torso_link")
@@ -289,6 +345,7 @@ def add_robot_extras(spec: mujoco.MjSpec) -> None:
                           biastype=mujoco.mjtBias.mjBIAS_AFFINE, biasprm=[0.0] * 10,
                           ctrllimited=mujoco.mjtLimited.mjLIMITED_FALSE,
                           forcerange=[-limit, limit], forcelimited=mujoco.mjtLimited.mjLIMITED_TRUE)
+    simplify_visual_meshes(spec)
     # The wheel's model carries a light bound to the pelvis (and a follow camera, kept); the rooms bring their own.
     for light in spec.lights:
         if not light.name.startswith("room/"):

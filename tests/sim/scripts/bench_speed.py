@@ -40,15 +40,16 @@ def run(mode: str, sim_s: float, scenario: str, cameras_hz: float) -> dict:
     node = SimNode(params)
     render_s = {R.NAV_CAMERA.name: [], R.REACH_CAMERA.name: []}
     publish_s = {"nav": [], "reach": []}
-    original_render = node.renderer.render
+    if node.renderer is not None:  # None when both cameras are off
+        original_render = node.renderer.render
 
-    def render(data, cam):
-        t = time.perf_counter()
-        out = original_render(data, cam)
-        render_s[cam.name].append(time.perf_counter() - t)
-        return out
+        def render(data, cam):
+            t = time.perf_counter()
+            out = original_render(data, cam)
+            render_s[cam.name].append(time.perf_counter() - t)
+            return out
 
-    node.renderer.render = render
+        node.renderer.render = render
     node.publish_nav_camera = timed(node.publish_nav_camera, publish_s["nav"])
     node.publish_reach_camera = timed(node.publish_reach_camera, publish_s["reach"])
     t0, c0, s0 = time.perf_counter(), time.process_time(), node.sim.sim_time_s
