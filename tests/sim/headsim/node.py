@@ -226,6 +226,8 @@ class SimNode:
             "base_pose": self._reader("rt/sim/base_pose_command", "geometry_msgs/msg/PoseStamped", Q.SENSOR),
             "scenario": self._reader("rt/sim/scenario", "std_msgs/msg/String", Q.RELIABLE),
         }
+        self._pose_cls = msgs.get("geometry_msgs/msg/PoseStamped")
+        self._string_cls = msgs.get("std_msgs/msg/String")
         self._init_reset_service()
         self._contacts: dict[tuple[str, str], np.ndarray] = {}
         self._publish_trial()
@@ -286,7 +288,7 @@ class SimNode:
             self.lowcmd_accepted += 1
 
     def _poll_base_pose(self) -> None:
-        cls = msgs.get("geometry_msgs/msg/PoseStamped")
+        cls = self._pose_cls
         for raw in self._take_raw(self.readers["base_pose"], 8):
             try:
                 m = cls.deserialize(raw)
@@ -306,7 +308,7 @@ class SimNode:
             self.sim.set_base_pose(pos, quat)
 
     def _poll_scenario(self) -> None:
-        cls = msgs.get("std_msgs/msg/String")
+        cls = self._string_cls
         for raw in self._take_raw(self.readers["scenario"], 4):
             name = cls.deserialize(raw).data
             try:

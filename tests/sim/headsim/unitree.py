@@ -13,6 +13,8 @@ from __future__ import annotations
 import struct
 import zlib
 
+import numpy as np
+
 LOWCMD_PACKED_LEN = 1004
 LOWSTATE_PACKED_LEN = 2092
 MOTOR_SLOTS = 35
@@ -34,10 +36,7 @@ def _reverse32(x: int) -> int:
 
 def _words_msb_first(packed: bytes) -> bytes:
     """All words but the last (the crc field), each LE word re-ordered most significant byte first."""
-    body = memoryview(packed)[: len(packed) - 4]
-    out = bytearray(len(body))
-    out[0::4], out[1::4], out[2::4], out[3::4] = body[3::4], body[2::4], body[1::4], body[0::4]
-    return bytes(out)
+    return np.frombuffer(packed, dtype="<u4", count=len(packed) // 4 - 1).byteswap().tobytes()
 
 
 def crc32_mpeg2(data: bytes) -> int:

@@ -82,3 +82,11 @@ def test_ros_message_encoders_match_generated_classes():
                                         ("left_hip_pitch_link", [2, 0, 0], [0, 0, 0, 1])]) == tf.serialize()
     clock = msgs.from_dict("rosgraph_msgs/msg/Clock", {"clock": {"sec": 3, "nanosec": 250_000_000}})
     assert cdr.clock(3.25) == clock.serialize()
+
+
+def test_unitree_crc_feeds_little_endian_words_most_significant_byte_first():
+    rng = np.random.default_rng(3)
+    packed = rng.integers(0, 256, 1004, dtype=np.uint8).tobytes()
+    words = struct.unpack("<250I", packed[:1000])
+    reference = unitree.crc32_mpeg2_bitwise(b"".join(struct.pack(">I", w) for w in words))
+    assert unitree.unitree_crc(packed) == reference
