@@ -23,6 +23,3 @@ fn main() {
         ik::solver_statistics()
     );
 }
-
-#[allow(dead_code)]
-pub fn pieces() {}

@@ -4,6 +4,9 @@ use nalgebra::{DMatrix, DVector, Point3, Vector3};
 
 use crate::{Configuration, IkError};
 
+/// Rows (G, h) of G·Δq ≤ h, or `None` when a limit has no active row.
+pub type Inequalities = Option<(DMatrix<f64>, DVector<f64>)>;
+
 /// A constraint of the IK step.
 pub trait Limit {
     /// Rows (G, h) of G·Δq ≤ h for a step of `dt_s` seconds; `None` when nothing is active.
@@ -11,7 +14,7 @@ pub trait Limit {
         &self,
         configuration: &Configuration,
         dt_s: f64,
-    ) -> Result<Option<(DMatrix<f64>, DVector<f64>)>, IkError>;
+    ) -> Result<Inequalities, IkError>;
 }
 
 /// Joint position limits: each step may cover at most `gain` of the remaining distance to a limit,
@@ -37,7 +40,7 @@ impl Limit for ConfigurationLimit {
         &self,
         configuration: &Configuration,
         _dt_s: f64,
-    ) -> Result<Option<(DMatrix<f64>, DVector<f64>)>, IkError> {
+    ) -> Result<Inequalities, IkError> {
         let (lower, upper) = configuration.joint_limits();
         let q = configuration.q();
         let offset = configuration.nv() - q.len();
@@ -87,7 +90,7 @@ impl Limit for VelocityLimit {
         &self,
         configuration: &Configuration,
         dt_s: f64,
-    ) -> Result<Option<(DMatrix<f64>, DVector<f64>)>, IkError> {
+    ) -> Result<Inequalities, IkError> {
         let n = configuration.q().len();
         if self.max_velocity.len() != n {
             return Err(IkError::Input(format!(
@@ -233,7 +236,7 @@ impl Limit for CollisionAvoidanceLimit {
         &self,
         configuration: &Configuration,
         _dt_s: f64,
-    ) -> Result<Option<(DMatrix<f64>, DVector<f64>)>, IkError> {
+    ) -> Result<Inequalities, IkError> {
         let mut rows: Vec<(nalgebra::RowDVector<f64>, f64)> = Vec::new();
         for (a, b) in &self.pairs {
             let (distance, pa, pb, normal) = Self::pair_distance(configuration, a, b);

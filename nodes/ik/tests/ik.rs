@@ -64,7 +64,7 @@ fn reachable_hand_targets_converge_and_joints_stay_within_limits() {
         let goal = FrameTask::new(hand, *reference.frame_pose(hand), 1.0, 1.0).with_lm_damping(0.1);
         let solution = solve_to_tolerance(
             &start,
-            &[goal.clone()],
+            std::slice::from_ref(&goal),
             &tasks,
             &[&limit],
             &SolveOptions::default(),
@@ -249,7 +249,7 @@ fn collision_avoidance_keeps_the_hand_off_the_thigh() {
     );
     let with = solve_to_tolerance(
         &start,
-        &[goal.clone()],
+        std::slice::from_ref(&goal),
         &[],
         &[&ConfigurationLimit::default(), &collision],
         &SolveOptions::default(),

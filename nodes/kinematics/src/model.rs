@@ -246,7 +246,10 @@ impl Model {
             };
             let limits = match kind {
                 JointKind::Revolute | JointKind::Prismatic => {
-                    if !(joint.limit.lower <= joint.limit.upper) {
+                    if joint.limit.lower.is_nan()
+                        || joint.limit.upper.is_nan()
+                        || joint.limit.lower > joint.limit.upper
+                    {
                         return Err(KinematicsError::Urdf(format!(
                             "joint '{}' has lower limit {} above upper limit {}",
                             joint.name, joint.limit.lower, joint.limit.upper
