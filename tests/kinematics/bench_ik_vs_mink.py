@@ -185,6 +185,9 @@ def main():
         after = feet(base_position, base_xyzw, joints)
         return max(float(np.linalg.norm(a - b)) for a, b in zip(after, before))
 
+    def pelvis_drift_m(problem, base_position):
+        return float(np.linalg.norm(np.array(base_position) - np.array(problem["start"]["base"]["position"])))
+
     violations = 0
     rows = {"rust": [], "mink": []}
     for p, r, m in zip(problems, rust_answers, mink_answers):
@@ -198,12 +201,14 @@ def main():
         base = r["solution"]["base"]
         r["feet_drift_m"] = feet_drift_m(p, r["solution"]["joints"], base["position"], base["orientation"])
         m["feet_drift_m"] = feet_drift_m(p, m["joints"], m["base_position"], m["base_xyzw"])
+        r["pelvis_drift_m"] = pelvis_drift_m(p, base["position"])
+        m["pelvis_drift_m"] = pelvis_drift_m(p, m["base_position"])
         for name, a in (("rust", r), ("mink", m)):
-            rows[name].append({"category": category, **{k: a[k] for k in ("feet_drift_m",
+            rows[name].append({"category": category, **{k: a[k] for k in ("feet_drift_m", "pelvis_drift_m",
                 "status", "position_residual_m", "orientation_residual_rad", "iterations", "solve_time_s")}})
 
     print(f"G1 reach benchmark: {len(problems)} problems (seed {ik_problems.SEED}); mink {mink.__version__ if hasattr(mink, '__version__') else ''} with daqp")
-    header = f"{'category':<15}{'solver':<6}{'success':>9}{'pos err med/max (mm)':>24}{'ori err med/max (rad)':>24}{'feet drift med (mm)':>21}{'iters med':>10}{'time med (ms)':>15}"
+    header = f"{'category':<15}{'solver':<6}{'success':>9}{'pos err med/max (mm)':>24}{'ori err med/max (rad)':>24}{'feet/pelvis drift med (mm)':>28}{'iters med':>10}{'time med (ms)':>15}"
     print(header)
     print("-" * len(header))
     for category in ik_problems.CATEGORIES:
@@ -216,8 +221,9 @@ def main():
             it = [x["iterations"] for x in sel]
             tm = [x["solve_time_s"] * 1e3 for x in sel]
             fd = [x["feet_drift_m"] * 1e3 for x in sel]
+            pd = [x["pelvis_drift_m"] * 1e3 for x in sel]
             print(f"{category:<15}{name:<6}{ok:>5}/{len(sel):<3}{statistics.median(pe):>12.3f}/{max(pe):<11.3f}"
-                  f"{statistics.median(oe):>12.4f}/{max(oe):<11.4f}{statistics.median(fd):>21.1f}{statistics.median(it):>10.0f}{statistics.median(tm):>15.3f}")
+                  f"{statistics.median(oe):>12.4f}/{max(oe):<11.4f}{statistics.median(fd):>18.1f}/{statistics.median(pd):<9.1f}{statistics.median(it):>10.0f}{statistics.median(tm):>15.3f}")
     print("success: reach_* = converged within tolerance; far_* = reported unreachable (residual = best-effort miss)")
     for name in ("rust", "mink"):
         ok_reach, n_reach, ok_far, n_far = summarise(rows[name])
