@@ -1,4 +1,5 @@
-//! The G1 bridge's logic, free of DDS: the safety chain that turns `joint_command` into sealed
-//! `LowCmd`s (see [`safety`]), and the joint-name ↔ motor-index map.
+//! The G1 bridge: the safety chain that turns `joint_command` into sealed `LowCmd`s (see [`safety`]),
+//! and the robot-side DDS participant ([`robot`]).
 
+pub mod robot;
 pub mod safety;

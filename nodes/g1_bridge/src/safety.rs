@@ -89,6 +89,8 @@ pub enum SafetyEvent {
     RemoteButton,
     #[error("disarmed")]
     Disarmed,
+    #[error("the bridge is shutting down")]
+    Shutdown,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -321,6 +323,11 @@ impl SafetyChain {
         self.command = Some(targets);
         self.last_command_s = Some(now_s);
         Ok(None)
+    }
+
+    /// DAMPING now, from any state (used when the bridge stops).
+    pub fn force_damping(&mut self, why: SafetyEvent) -> Option<Transition> {
+        self.damp(why)
     }
 
     pub fn on_estop(&mut self, active: bool) -> Option<Transition> {
