@@ -22,7 +22,7 @@ import pytest
 import yaml
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
-from rosbags.rosbag2 import Writer
+from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -33,17 +33,34 @@ pytestmark = pytest.mark.dds
 #: Publishing time of the recording tests (the benchmark runs 60 s).
 LOAD_S = 6.0
 TIMING_TOLERANCE_S = 0.005
+#: Share of arrival intervals that must be within the tolerance (see the timing test).
+ARRIVAL_SHARE_WITHIN = 0.8
 INFINITE = QosTime(9223372036, 854775807)
 
 
 def read_bag(bag: Path):
-    """topic → list of (crc32, len) in log-time order, and the connections."""
+    """topic → list of raw payloads in log-time order, and the connections."""
     out = {}
     with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         conns = {c.topic: c for c in reader.connections}
         for c, _, raw in reader.messages():
-            out.setdefault(c.topic, []).append((zlib.crc32(raw), len(raw)))
+            out.setdefault(c.topic, []).append(bytes(raw))
     return out, conns
+
+
+def same_payloads(recorded, sent) -> list:
+    """Indices where a recorded payload differs from the sent one (CRC-32 and length of each).
+
+    DDS carries a serialized sample padded with zeros to a multiple of 4 bytes and RustDDS does not
+    say how much of it was padding, so a recorded payload may end in up to 3 zero bytes more than
+    were sent (as bags recorded from rmw_cyclonedds do too); CDR readers ignore them.
+    """
+    bad = []
+    for i, (raw, crc, n) in enumerate(zip(recorded, sent["crc32"], sent["len"])):
+        pad = raw[n:]
+        if len(pad) > 3 or any(pad) or zlib.crc32(raw[:n]) != crc:
+            bad.append(i)
+    return bad
 
 
 def start_recorder(procs, bag_cmd, bag: Path):
@@ -70,7 +87,7 @@ def test_recording_holds_every_published_message(tmp_path, procs, bag_cmd, examp
         assert s["sent"] > 0
         recorded = got.get(topic, [])
         assert len(recorded) == s["sent"], f"{topic}: {len(recorded)} recorded of {s['sent']} sent"
-        assert recorded == list(zip(s["crc32"], s["len"])), f"{topic}: payloads differ"
+        assert same_payloads(recorded, s) == [], f"{topic}: payloads differ"
         assert conns[topic].msgtype == s["type"]
     assert re.search(r"dropped 0\b", rec.output), rec.output
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
@@ -101,8 +118,9 @@ def test_sigkill_keeps_every_complete_chunk(tmp_path, procs, bag_cmd, example):
     sent = json.loads(report.read_text())
     for topic, s in sent.items():
         recorded = got.get(topic, [])
-        # What survives is the start of what was sent, message for message.
-        assert recorded == list(zip(s["crc32"], s["len"]))[: len(recorded)], topic
+        # What survives is the start of what was sent, message for message, in order.
+        first = recorded[: s["sent"]]
+        assert len(recorded) <= s["sent"] and same_payloads(first, s) == [], topic
     # About LOAD_S/2 s of 500 Hz LowState was published before the kill; a chunk is at most 0.5 s old.
     assert len(got.get("/lowstate", [])) >= 500 * (LOAD_S / 2 - 1.5), info
 
@@ -114,7 +132,7 @@ def rosbags_timing_bag(path: Path, gaps_ms):
               INFINITE, INFINITE, QosLiveliness.AUTOMATIC, INFINITE, False)
     t = 1_700_000_000_000_000_000
     stamps = []
-    with Writer(path, version=9, storage_plugin="mcap") as w:
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         c = w.add_connection("/play_test", "std_msgs/msg/String", typestore=typestore, offered_qos_profiles=[qos])
         for i, gap in enumerate([0] + list(gaps_ms)):
             t += gap * 1_000_000
@@ -134,10 +152,20 @@ def test_rosbags_bag_plays_with_recorded_timing(tmp_path, procs, dds, bag_cmd, r
     assert player.wait(timeout=30) == 0, player.output
     received = sub.received
     assert [r.message.data for r in received] == [f"msg {i}" for i in range(len(stamps))]
-    got = [b.received_at - a.received_at for a, b in zip(received, received[1:])]
     want = [(b - a) / 1e9 / rate for a, b in zip(stamps, stamps[1:])]
-    worst = max(abs(g - w) for g, w in zip(got, want))
-    assert worst < TIMING_TOLERANCE_S, f"intervals {got} vs {want}"
+    # When the player released each message: the DDS source timestamp it stamps at the write.
+    sent = [r.message.sample_info.source_timestamp / 1e9 for r in received]
+    released = [b - a for a, b in zip(sent, sent[1:])]
+    worst_release = max(abs(g - w) for g, w in zip(released, want))
+    assert worst_release < TIMING_TOLERANCE_S, f"release intervals {released} vs {want}; player: {player.output}"
+    # When the subscriber got it: this also holds the scheduling delays of a shared 2-core test machine
+    # (Cyclone's listener thread in Python), so most intervals, not all, must be within the tolerance.
+    arrived = [b.received_at - a.received_at for a, b in zip(received, received[1:])]
+    errors = sorted(abs(g - w) for g, w in zip(arrived, want))
+    within = sum(e < TIMING_TOLERANCE_S for e in errors)
+    assert within >= ARRIVAL_SHARE_WITHIN * len(errors), f"arrival intervals {arrived} vs {want}"
+    print(f"rate {rate}: release error max {worst_release * 1e3:.2f} ms; arrival error median "
+          f"{errors[len(errors) // 2] * 1e3:.2f} ms, max {errors[-1] * 1e3:.2f} ms, {within}/{len(errors)} within 5 ms")
 
 
 def test_unknown_type_is_played_as_raw_bytes_with_a_warning(tmp_path, procs, bag_cmd):
@@ -146,7 +174,7 @@ def test_unknown_type_is_played_as_raw_bytes_with_a_warning(tmp_path, procs, bag
     from rosbags.typesys import get_types_from_msg
     typestore.register(get_types_from_msg("string data\n", "foo_msgs/msg/Weird"))
     Weird = typestore.types["foo_msgs/msg/Weird"]
-    with Writer(bag, version=9, storage_plugin="mcap") as w:
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         c = w.add_connection("/weird", "foo_msgs/msg/Weird", typestore=typestore)
         for i in range(3):
             w.write(c, 1_700_000_000_000_000_000 + i * 10_000_000, typestore.serialize_cdr(Weird(data="x"), "foo_msgs/msg/Weird"))

@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 import yaml
 from mcap.reader import make_reader
-from mcap_ros2.reader import read_ros2_messages
+from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
-from rosbags.rosbag2 import Writer
+from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
@@ -73,8 +73,9 @@ def test_written_bag_reads_back_identically_in_rosbags_and_mcap_ros2(tmp_path, e
     # mcap-ros2-support decodes each file with the ros2msg schemas the bag carries.
     decoded = []
     for mcap_file in sorted(bag.glob("*.mcap")):
-        for m in read_ros2_messages(str(mcap_file)):
-            decoded.append((m.channel.topic, m.log_time_ns, m.ros_msg))
+        with open(mcap_file, "rb") as f:
+            for _, channel, message, ros_msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(log_time_order=True):
+                decoded.append((channel.topic, message.log_time, ros_msg))
     assert [(d[0], d[1]) for d in decoded] == [(e["topic"], e["log_time"]) for e in expected]
     for (topic, t, msg), e in zip(decoded, expected):
         check_fields(msg, e["fields"], f"mcap_ros2 {topic}")
@@ -102,7 +103,7 @@ def rosbags_bag(path: Path, n: int = 12) -> list:
     qos = Qos(QosHistory.KEEP_LAST, 10, QosReliability.RELIABLE, QosDurability.VOLATILE,
               INFINITE, INFINITE, QosLiveliness.AUTOMATIC, INFINITE, False)
     times = []
-    with Writer(path, version=9, storage_plugin="mcap") as w:
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         c_str = w.add_connection("/chatter", "std_msgs/msg/String", typestore=typestore, offered_qos_profiles=[qos])
         c_imu = w.add_connection("/imu", "sensor_msgs/msg/Imu", typestore=typestore)
         t0 = 1_700_000_000_000_000_000

@@ -207,7 +207,7 @@ pub fn play(opts: &PlayOptions, stop: Arc<AtomicBool>) -> Result<PlaySummary> {
                 let late = Instant::now().saturating_duration_since(due);
                 result.max_late = result.max_late.max(late);
                 match RawMessage::for_replay(m.data) {
-                    Ok(msg) => match out.writer.write(msg, None) {
+                    Ok(msg) => match out.writer.write(msg, Some(rustdds::Timestamp::now())) {
                         Ok(()) => {
                             published.fetch_add(1, Ordering::Relaxed);
                         }
