@@ -421,3 +421,48 @@ pub fn summarize_file(path: &Path) -> Result<ScanReport> {
     drop(map);
     scan_file(path, |_, _| Ok(Flow::Continue))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::writer::{BagWriter, TopicSpec, WriterOptions};
+
+    #[test]
+    fn truncation_keeps_complete_chunks_only() {
+        let dir = std::env::temp_dir().join(format!("bag-reader-test-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let opts = WriterOptions { chunk_size_bytes: 200, ..WriterOptions::default() };
+        let mut w = BagWriter::create(&dir, opts).unwrap();
+        let t = w.add_topic(TopicSpec::new("/x", "std_msgs/msg/String", Vec::new(), ""));
+        for i in 0..40u64 {
+            let bytes = msgs::cdr::to_bytes(&msgs::std_msgs::msg::String { data: format!("message number {i}") }).unwrap();
+            w.write(t, 1_000 + i, 1_000 + i, &bytes).unwrap();
+        }
+        let info = w.finish().unwrap();
+        let path = dir.join(&info.relative_file_paths[0]);
+        let whole = scan_file(&path, |_, _| Ok(Flow::Continue)).unwrap();
+        assert!(whole.complete);
+        assert_eq!(whole.messages, 40);
+        assert!(whole.chunks > 3);
+        let bytes = std::fs::read(&path).unwrap();
+        // Cut at every length: never an error, never a message from an incomplete chunk, counts only grow.
+        let cut_path = dir.join("cut.mcap");
+        let mut last = 0;
+        for len in (8..bytes.len()).step_by(37) {
+            std::fs::write(&cut_path, &bytes[..len]).unwrap();
+            let mut times = Vec::new();
+            let r = scan_file(&cut_path, |_, m| {
+                times.push(m.log_time_ns);
+                Ok(Flow::Continue)
+            })
+            .unwrap();
+            assert!(!r.complete && r.problem.is_some() && r.loss_summary().is_some());
+            assert!(r.valid_until <= len as u64);
+            assert_eq!(times, (0..r.messages).map(|i| 1_000 + i).collect::<Vec<_>>());
+            assert!(r.messages >= last);
+            last = r.messages;
+        }
+        assert!(last > 30, "most messages survive a cut near the end ({last})");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -346,3 +346,57 @@ impl BagWriter {
         Ok(info)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::reader::{scan_file, Flow};
+
+    fn temp_dir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("bag-writer-test-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    #[test]
+    fn splits_by_duration_and_reads_back() {
+        let dir = temp_dir("split");
+        let opts = WriterOptions { max_file_duration: Some(Duration::from_secs(1)), ..WriterOptions::default() };
+        let mut w = BagWriter::create(&dir, opts).unwrap();
+        let t = w.add_topic(TopicSpec::new("/chatter", "std_msgs/msg/String", vec![qos::QosProfile::default()], ""));
+        let start = 1_000_000_000_000u64;
+        let step = 250_000_000u64;
+        for i in 0..10u64 {
+            let bytes = msgs::cdr::to_bytes(&msgs::std_msgs::msg::String { data: format!("m{i}") }).unwrap();
+            w.write(t, start + i * step, start + i * step, &bytes).unwrap();
+        }
+        let info = w.finish().unwrap();
+        // 10 messages 0.25 s apart, a new file every second: 4 + 4 + 2.
+        assert_eq!(info.files.iter().map(|f| f.message_count).collect::<Vec<_>>(), vec![4, 4, 2]);
+        assert_eq!(info.message_count, 10);
+        assert_eq!(info.duration.nanoseconds, 9 * step);
+        assert_eq!(info.relative_file_paths[2], format!("{}_2.mcap", dir.file_name().unwrap().to_string_lossy()));
+        let mut seen = Vec::new();
+        for f in &info.relative_file_paths {
+            let r = scan_file(&dir.join(f), |ch, m| {
+                assert_eq!(ch[&m.channel_id].type_name, "std_msgs/msg/String");
+                seen.push(m.log_time_ns);
+                Ok(Flow::Continue)
+            })
+            .unwrap();
+            assert!(r.complete && r.problem.is_none());
+        }
+        assert_eq!(seen, (0..10).map(|i| start + i * step).collect::<Vec<_>>());
+        assert_eq!(BagInformation::read(&dir).unwrap(), info);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn refuses_an_existing_folder() {
+        let dir = temp_dir("exists");
+        std::fs::create_dir_all(&dir).unwrap();
+        let err = BagWriter::create(&dir, WriterOptions::default()).err().unwrap().to_string();
+        assert!(err.contains("already exists"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
