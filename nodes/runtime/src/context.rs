@@ -106,6 +106,45 @@ pub fn context_from_env() -> anyhow::Result<Context> {
     NetworkConfig::from_env()?.create_context()
 }
 
+/// Where Linux keeps the largest socket receive buffer a process may ask for.
+pub const RMEM_MAX_PATH: &str = "/proc/sys/net/core/rmem_max";
+
+/// Receive buffer that raw 640x480 rgb8 images at 30 Hz need without loss (DESIGN.md: at
+/// the stock 212,992 bytes most frames are lost, 4 MiB works).
+pub const IMAGE_RECEIVE_BUFFER_BYTES: u64 = 4 * 1024 * 1024;
+
+/// The kernel's `net.core.rmem_max`, `None` where it cannot be read (not Linux).
+pub fn receive_buffer_limit() -> Option<u64> {
+    std::fs::read_to_string(RMEM_MAX_PATH)
+        .ok()?
+        .trim()
+        .parse()
+        .ok()
+}
+
+/// For nodes that move images: a warning with the `sysctl` line to fix it when the kernel
+/// caps socket receive buffers below `needed_bytes`, `None` when it does not.
+pub fn receive_buffer_warning(limit: Option<u64>, needed_bytes: u64) -> Option<String> {
+    let limit = limit?;
+    (limit < needed_bytes).then(|| {
+        format!(
+            "net.core.rmem_max is {limit} bytes, below the {needed_bytes} that images need: \
+             large messages will be lost. Fix: sudo sysctl -w net.core.rmem_max={needed_bytes}"
+        )
+    })
+}
+
+/// Log [`receive_buffer_warning`] for this machine, if any. Returns whether it warned.
+pub fn warn_if_receive_buffer_small(needed_bytes: u64) -> bool {
+    match receive_buffer_warning(receive_buffer_limit(), needed_bytes) {
+        Some(w) => {
+            log::warn!("{w}");
+            true
+        }
+        None => false,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -144,6 +183,17 @@ mod tests {
                 "{err}"
             );
         }
+    }
+
+    #[test]
+    fn receive_buffer_warning_names_the_fix() {
+        let w = receive_buffer_warning(Some(212_992), IMAGE_RECEIVE_BUFFER_BYTES).unwrap();
+        assert!(
+            w.contains("212992") && w.contains("sysctl -w net.core.rmem_max=4194304"),
+            "{w}"
+        );
+        assert!(receive_buffer_warning(Some(8 << 20), IMAGE_RECEIVE_BUFFER_BYTES).is_none());
+        assert!(receive_buffer_warning(None, IMAGE_RECEIVE_BUFFER_BYTES).is_none());
     }
 
     #[test]

@@ -9,8 +9,9 @@ use anyhow::{anyhow, Context as _};
 use futures::{FutureExt, StreamExt};
 use msgs::{diagnostic_msgs::msg::DiagnosticStatus, rosgraph_msgs::msg::Clock as ClockMsg};
 use ros2_client::{
-    action::ActionServerQosPolicies, ActionTypeName, Context, Name, Node, NodeName, NodeOptions,
-    ParameterValue, Publisher, QosProfile, Server, ServiceMapping, ServiceTypeName, Subscription,
+    action::{ActionClientQosPolicies, ActionServerQosPolicies},
+    ActionTypeName, Context, Name, Node, NodeName, NodeOptions, ParameterValue, Publisher,
+    QosProfile, Server, ServiceMapping, ServiceTypeName, Subscription,
 };
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -87,6 +88,16 @@ pub type ServiceServer<Req, Resp> = Server<Wire<Req>, Wire<Resp>>;
 pub type ServiceClient<Req, Resp> = ros2_client::Client<Wire<Req>, Wire<Resp>>;
 /// An action server of this runtime.
 pub type ActionServer<G, R, F> = ros2_client::ActionServer<Wire<G>, Wire<R>, Wire<F>>;
+/// An action client of this runtime.
+pub type ActionClient<G, R, F> = ros2_client::ActionClient<Wire<G>, Wire<R>, Wire<F>>;
+
+/// `pkg/action/Name` of a goal type `Name_Goal`.
+fn action_type_of<G: msgs::RosMessage>() -> anyhow::Result<ActionTypeName> {
+    let base = G::NAME
+        .strip_suffix("_Goal")
+        .ok_or_else(|| anyhow!("{} is not an action goal type", G::TYPE_NAME))?;
+    Ok(ActionTypeName::new(G::PACKAGE, base))
+}
 
 /// `pkg/srv/Name` of a request type `Name_Request`.
 fn service_type_of<Req: msgs::RosMessage>() -> anyhow::Result<ServiceTypeName> {
@@ -113,9 +124,9 @@ pub struct RosNode {
     // Fields drop in this order: the tasks holding DDS readers/writers go before the node and
     // the context, so the participant outlives its entities.
     /// Keeps the /clock reader alive.
-    _clock_task: Option<smol::Task<()>>,
-    /// Answers `ros2 param` (dropping it stops the services).
-    _param_task: smol::Task<()>,
+    clock_task: Option<smol::Task<()>>,
+    /// Answers `ros2 param` (cancelled in `Drop`).
+    param_task: Option<smol::Task<()>>,
     node: Node,
     context: Context,
     code_name: String,
@@ -258,13 +269,13 @@ impl RosNode {
             namespace,
             remaps: ros_args.remaps,
             store,
-            _param_task: param_task,
+            param_task: Some(param_task),
             app_args: parsed.app_args,
             clock: Clock::system(),
             shutdown,
             drops: DropCounters::new(),
             on_shutdown: Mutex::new(Vec::new()),
-            _clock_task: None,
+            clock_task: None,
         };
         let use_sim_time = matches!(
             resolved.values.get(USE_SIM_TIME),
@@ -306,7 +317,7 @@ impl RosNode {
         let sub = self.create_subscription::<ClockMsg>("/clock", qos::sensor(1))?;
         self.clock.set_use_sim_time(true);
         let clock = self.clock.clone();
-        self._clock_task = Some(smol::spawn(async move {
+        self.clock_task = Some(smol::spawn(async move {
             let stream = sub.async_stream();
             futures::pin_mut!(stream);
             while let Some(sample) = stream.next().await {
@@ -452,10 +463,7 @@ impl RosNode {
         F: msgs::RosMessage,
     {
         let (resolved, ros_name) = self.ros_name(name)?;
-        let base = G::NAME
-            .strip_suffix("_Goal")
-            .ok_or_else(|| anyhow!("{} is not an action goal type", G::TYPE_NAME))?;
-        let ty = ActionTypeName::new(G::PACKAGE, base);
+        let ty = action_type_of::<G>()?;
         // rcl_action defaults: services reliable; feedback reliable volatile; status latched.
         let qos_policies = ActionServerQosPolicies {
             goal_service: service_qos(),
@@ -467,6 +475,30 @@ impl RosNode {
         self.node
             .create_action_server(SERVICE_MAPPING, &ros_name, &ty, qos_policies)
             .with_context(|| format!("cannot create action server {resolved}"))
+    }
+
+    /// An action client (goal/result/feedback types as for [`Self::create_action_server`]).
+    pub fn create_action_client<G, R, F>(
+        &mut self,
+        name: &str,
+    ) -> anyhow::Result<ActionClient<G, R, F>>
+    where
+        G: msgs::RosMessage,
+        R: msgs::RosMessage,
+        F: msgs::RosMessage,
+    {
+        let (resolved, ros_name) = self.ros_name(name)?;
+        let ty = action_type_of::<G>()?;
+        let qos_policies = ActionClientQosPolicies {
+            goal_service: service_qos(),
+            result_service: service_qos(),
+            cancel_service: service_qos(),
+            feedback_subscription: service_qos(),
+            status_subscription: qos::latched(),
+        };
+        self.node
+            .create_action_client(SERVICE_MAPPING, &ros_name, &ty, qos_policies)
+            .with_context(|| format!("cannot create action client {resolved}"))
     }
 
     /// The current value of a declared parameter (follows `ros2 param set`).
@@ -561,6 +593,22 @@ impl RosNode {
             hook();
         }
         logging::detach_rosout();
+    }
+}
+
+impl Drop for RosNode {
+    fn drop(&mut self) {
+        // A dropped smol Task is cancelled later on an executor thread, which could free its
+        // DDS readers/writers after the participant. Wait for the cancellation here instead.
+        let tasks: Vec<_> = [self.param_task.take(), self.clock_task.take()]
+            .into_iter()
+            .flatten()
+            .collect();
+        smol::block_on(async {
+            for t in tasks {
+                t.cancel().await;
+            }
+        });
     }
 }
 

@@ -304,3 +304,68 @@ fn sim_time_follows_clock() {
     }
     assert!(waiter.join().unwrap(), "sleep reported shutdown");
 }
+
+#[test]
+fn action_round_trip_goal_feedback_result() {
+    use msgs::head_msgs::action::{DeliverFeedback, DeliverGoal, DeliverResult};
+    use node_runtime::ros2_client::action::{AsyncActionServer, GoalEndStatus, GoalStatusEnum};
+    let domain = 174;
+    let mut server_node = start("deliver_server", domain, &[], |_| {});
+    let server = AsyncActionServer::new(
+        server_node
+            .create_action_server::<DeliverGoal, DeliverResult, DeliverFeedback>("deliver")
+            .unwrap(),
+    );
+    let serve = smol::spawn(async move {
+        let handle = server.receive_new_goal().await.unwrap();
+        // With `Wire` types the goal handles are Clone, not Copy.
+        let goal = server.get_new_goal(handle.clone()).unwrap().0;
+        let accepted = server.accept_goal(handle).await.unwrap();
+        let executing = server.start_executing_goal(accepted).await.unwrap();
+        server
+            .publish_feedback(
+                executing.clone(),
+                Wire(DeliverFeedback {
+                    phase: 1,
+                    distance_m: 2.5,
+                }),
+            )
+            .await
+            .unwrap();
+        let result = DeliverResult {
+            success: true,
+            reason: format!("pixel {} {}", goal.pixel.point.x, goal.pixel.point.y),
+            hand_error_m: 0.04,
+        };
+        server
+            .send_result_response(executing, GoalEndStatus::Succeeded, Wire(result))
+            .await
+            .unwrap();
+    });
+    let mut client_node = start("deliver_client", domain, &[], |_| {});
+    let client = client_node
+        .create_action_client::<DeliverGoal, DeliverResult, DeliverFeedback>("/deliver")
+        .unwrap();
+    let mut goal = DeliverGoal::default();
+    goal.pixel.point.x = 320.0;
+    goal.pixel.point.y = 200.0;
+    let (status, result) = smol::block_on(async {
+        futures::select! {
+            _ = client.goal_client().wait_for_service(client_node.ros_node()).fuse() => {}
+            _ = smol::Timer::after(TIMEOUT).fuse() => panic!("action server not discovered"),
+        }
+        let (goal_id, response) = futures::select! {
+            r = client.async_send_goal(Wire(goal)).fuse() => r.unwrap(),
+            _ = smol::Timer::after(TIMEOUT).fuse() => panic!("no goal response"),
+        };
+        assert!(response.accepted);
+        futures::select! {
+            r = client.async_request_result(goal_id).fuse() => r.unwrap(),
+            _ = smol::Timer::after(TIMEOUT).fuse() => panic!("no result"),
+        }
+    });
+    assert_eq!(status, GoalStatusEnum::Succeeded);
+    assert!(result.0.success);
+    assert_eq!(result.0.reason, "pixel 320 200");
+    smol::block_on(serve);
+}
