@@ -13,6 +13,7 @@ import json
 import random
 import struct
 import subprocess
+import time
 
 import pytest
 
@@ -154,3 +155,46 @@ def test_rust_seal_equals_reference(headctl, type_name, vectors, pack):
         assert {**decoded, "crc": 0} == {**v, "crc": 0}
         crcs.append(expected)
     assert len(set(crcs)) == len(crcs), "the vectors should give different CRCs"
+
+
+@pytest.mark.dds
+def test_bridge_lowcmd_stream_carries_the_reference_crc(procs, dds):
+    """On real traffic: every rt/lowcmd the Rust g1_bridge streams (PASSIVE: zero gains) is sealed with the
+    reference CRC."""
+    from harness.pytest_plugin import require_executable
+
+    bridge = require_executable("g1_bridge")
+    sub = dds.subscribe("/lowcmd", "unitree_hg/msg/LowCmd", "sensor")
+    node = procs.start([bridge], name="g1_bridge")
+    try:
+        sub.wait_for_count(5, timeout=15)
+    except TimeoutError:
+        raise AssertionError(f"no rt/lowcmd from g1_bridge:\n{node.output}") from None
+    for m in sub.messages:
+        v = msgs.to_dict(m)
+        assert v["crc"] == reference_crc(pack_lowcmd(v)), f"crc {v['crc']:#010x} is not the reference"
+
+
+@pytest.mark.dds
+def test_bridge_accepts_reference_sealed_lowstate_and_rejects_a_wrong_crc(procs, dds):
+    """The bridge turns rt/lowstate into joint_states only when its CRC is the reference one."""
+    from harness.pytest_plugin import require_executable
+
+    bridge = require_executable("g1_bridge")
+    joint_states = dds.subscribe("/joint_states", "sensor_msgs/msg/JointState", "sensor")
+    lowstate = dds.publisher("/lowstate", "unitree_hg/msg/LowState", "sensor")
+    node = procs.start([bridge], name="g1_bridge")
+    lowstate.wait_for_subscribers(1, timeout=15)
+    v = lowstate_vectors()[1]
+    good = {**v, "crc": reference_crc(pack_lowstate(v))}
+    bad = {**v, "crc": good["crc"] ^ 0x1}
+    for _ in range(20):
+        lowstate.publish(bad)
+        time.sleep(0.02)
+    assert joint_states.count == 0, f"joint_states from a lowstate with a wrong CRC:\n{node.output}"
+    for _ in range(200):
+        lowstate.publish(good)
+        time.sleep(0.02)
+        if joint_states.count:
+            break
+    assert joint_states.count > 0, f"no joint_states from reference-sealed lowstates:\n{node.output}"
