@@ -5,6 +5,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod bag;
 mod interface;
 mod launch;
 mod msg;
@@ -29,6 +30,9 @@ enum Verb {
     /// List and show interface definitions.
     #[command(subcommand)]
     Interface(interface::InterfaceCommand),
+    /// Record, play and inspect rosbag2 (MCAP) bags.
+    #[command(subcommand)]
+    Bag(bag::BagCommand),
     /// Run a ROS 2 YAML launch file: `headctl launch FILE [name:=value ...]`.
     Launch(launch::LaunchArgs),
 }
@@ -39,6 +43,7 @@ fn main() {
         Verb::Msg(cmd) => msg::run(cmd),
         Verb::Interface(cmd) => interface::run(cmd),
         Verb::Launch(args) => launch::run(args),
+        Verb::Bag(cmd) => bag::run(cmd),
     };
     match result {
         Ok(code) => std::process::exit(code),
