@@ -38,6 +38,9 @@ struct Args {
     /// Skip the speed figure.
     #[arg(long)]
     accuracy_only: bool,
+    /// Also evaluate simulator walks rendered by tests/perception/render_sim_walks.py into DIR.
+    #[arg(long)]
+    sim_dir: Option<PathBuf>,
 }
 
 const FRAME_PERIOD_NS: i64 = 33_333_333;
@@ -88,6 +91,74 @@ fn row(name: &str, s: &Summary) {
     );
 }
 
+/// Sequences rendered along robot walks: DIR/<trial>/NNNN.png + truth.json.
+fn load_sim_walks(dir: &std::path::Path) -> Result<Vec<Sequence>> {
+    #[derive(serde::Deserialize)]
+    struct Truth {
+        name: String,
+        points: Vec<Vec<(Option<f64>, Option<f64>, bool)>>,
+    }
+    let mut out = Vec::new();
+    let mut subdirs: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("--sim-dir {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.join("truth.json").is_file())
+        .collect();
+    subdirs.sort();
+    for sub in subdirs {
+        let text = std::fs::read_to_string(sub.join("truth.json"))?;
+        let truth: Truth = serde_json::from_str(&text).with_context(|| format!("{}/truth.json", sub.display()))?;
+        let mut pngs: Vec<PathBuf> = std::fs::read_dir(&sub)?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|e| e == "png"))
+            .collect();
+        pngs.sort();
+        let mut frames = Vec::new();
+        for p in &pngs {
+            let bgr = opencv::imgcodecs::imread(&p, opencv::imgcodecs::IMREAD_COLOR)?;
+            let mut rgb = opencv::core::Mat::default();
+            opencv::imgproc::cvt_color_def(&bgr, &mut rgb, opencv::imgproc::COLOR_BGR2RGB)?;
+            frames.push(rgb);
+        }
+        let gt = truth
+            .points
+            .iter()
+            .filter(|pt| pt.first().is_some_and(|f| f.2))
+            .map(|pt| {
+                pt.iter()
+                    .take(frames.len())
+                    .map(|(x, y, v)| synth::GroundTruth { x: x.unwrap_or(f64::NAN), y: y.unwrap_or(f64::NAN), visible: *v })
+                    .collect()
+            })
+            .collect();
+        out.push(Sequence { name: format!("sim-{}", truth.name), frames, truth: gt });
+    }
+    anyhow::ensure!(!out.is_empty(), "no rendered walks in {}", dir.display());
+    Ok(out)
+}
+
+fn report_set(args: &Args, set_name: &str, sequences: Vec<Sequence>) -> Result<()> {
+    let mut set_counts = Counts::default();
+    let mut per_seq = Vec::new();
+    for seq in &sequences {
+        let counts = run_sequence(args, seq)?;
+        row(&seq.name, &counts.summary());
+        per_seq.push(counts.summary());
+        set_counts.merge(&counts);
+    }
+    let mean = |f: fn(&Summary) -> f64| per_seq.iter().map(f).sum::<f64>() / per_seq.len() as f64;
+    let mut avg = set_counts.summary();
+    for k in 0..5 {
+        avg.delta[k] = per_seq.iter().map(|s| s.delta[k]).sum::<f64>() / per_seq.len() as f64;
+    }
+    avg.delta_avg = mean(|s| s.delta_avg);
+    avg.occlusion_accuracy = mean(|s| s.occlusion_accuracy);
+    avg.average_jaccard = mean(|s| s.average_jaccard);
+    row(&format!("= {set_name} (mean/seq)"), &avg);
+    row(&format!("= {set_name} (pooled)"), &set_counts.summary());
+    Ok(())
+}
+
 fn accuracy(args: &Args) -> Result<()> {
     let (tuning, held_out) = synth::benchmark_specs();
     let header: Vec<String> = THRESHOLDS_PX.iter().map(|t| format!("{:>6}", format!("<{t}px"))).collect();
@@ -97,26 +168,11 @@ fn accuracy(args: &Args) -> Result<()> {
     );
     println!("{:<26} {} {:>7} {:>7} {:>7} {:>7}", "sequence", header.join(" "), "δ_avg", "OA", "AJ", "frames");
     for (set_name, specs) in [("tuning set", &tuning), ("held-out set", &held_out)] {
-        let mut set_counts = Counts::default();
-        let mut per_seq = Vec::new();
-        for spec in specs.iter() {
-            let seq = synth::render(spec)?;
-            let counts = run_sequence(args, &seq)?;
-            row(&spec.name, &counts.summary());
-            per_seq.push(counts.summary());
-            set_counts.merge(&counts);
-        }
-        // TAP-Vid averages per video; both the per-sequence mean and the pooled figure are shown.
-        let mean = |f: fn(&Summary) -> f64| per_seq.iter().map(f).sum::<f64>() / per_seq.len() as f64;
-        let mut avg = set_counts.summary();
-        for k in 0..5 {
-            avg.delta[k] = per_seq.iter().map(|s| s.delta[k]).sum::<f64>() / per_seq.len() as f64;
-        }
-        avg.delta_avg = mean(|s| s.delta_avg);
-        avg.occlusion_accuracy = mean(|s| s.occlusion_accuracy);
-        avg.average_jaccard = mean(|s| s.average_jaccard);
-        row(&format!("= {set_name} (mean/seq)"), &avg);
-        row(&format!("= {set_name} (pooled)"), &set_counts.summary());
+        let sequences = specs.iter().map(synth::render).collect::<Result<Vec<_>, _>>()?;
+        report_set(args, set_name, sequences)?;
+    }
+    if let Some(dir) = &args.sim_dir {
+        report_set(args, "sim walks (held out)", load_sim_walks(dir)?)?;
     }
     Ok(())
 }
