@@ -10,7 +10,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import shutil
 import re
 import signal
 import sys
@@ -33,8 +36,6 @@ pytestmark = pytest.mark.dds
 #: Publishing time of the recording tests (the benchmark runs 60 s).
 LOAD_S = 6.0
 TIMING_TOLERANCE_S = 0.005
-#: Share of arrival intervals that must be within the tolerance (see the timing test).
-ARRIVAL_SHARE_WITHIN = 0.8
 INFINITE = QosTime(9223372036, 854775807)
 
 
@@ -141,15 +142,47 @@ def rosbags_timing_bag(path: Path, gaps_ms):
     return stamps
 
 
+#: SCHED_FIFO priority of the player and the subscriber's threads in the timing test (when root).
+REALTIME_PRIORITY = 20
+
+
+@contextlib.contextmanager
+def realtime_threads():
+    """Runs every thread of this process (Cyclone's receive and listener threads included) at SCHED_FIFO
+    while the block runs, so arrival times measure the player and DDS, not the other jobs of a shared
+    machine. Does nothing without the privilege."""
+    tids = [int(t) for t in os.listdir("/proc/self/task")]
+    before = {}
+    for tid in tids:
+        try:
+            before[tid] = (os.sched_getscheduler(tid), os.sched_getparam(tid))
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(REALTIME_PRIORITY))
+        except (PermissionError, ProcessLookupError, OSError):
+            before.pop(tid, None)
+    try:
+        yield bool(before)
+    finally:
+        for tid, (policy, param) in before.items():
+            try:
+                os.sched_setscheduler(tid, policy, param)
+            except (ProcessLookupError, OSError):
+                pass
+
+
 @pytest.mark.parametrize("rate", [1.0, 2.0])
 def test_rosbags_bag_plays_with_recorded_timing(tmp_path, procs, dds, bag_cmd, rate):
     gaps_ms = [20, 50, 30, 100, 15, 40, 60, 25, 80, 35, 45, 120, 20, 70, 30]
     bag = tmp_path / "timing"
     stamps = rosbags_timing_bag(bag, gaps_ms)
     sub = dds.subscribe("/play_test", "std_msgs/msg/String", "default")
-    player = procs.start(bag_cmd + ["play", str(bag), "--rate", str(rate), "--delay", "2"], name="player")
-    sub.wait_for_count(len(stamps), timeout=30)
-    assert player.wait(timeout=30) == 0, player.output
+    chrt = ["chrt", "-f", str(REALTIME_PRIORITY)] if os.geteuid() == 0 and shutil.which("chrt") else []
+    with realtime_threads():
+        player = procs.start(chrt + bag_cmd + ["play", str(bag), "--rate", str(rate), "--delay", "2"], name="player")
+        assert player.wait(timeout=30) == 0, player.output
+        try:
+            sub.wait_for_count(len(stamps), timeout=5)
+        except TimeoutError as e:
+            raise AssertionError(f"{e}: got {[m.data for m in sub.messages]}; player: {player.output}") from None
     received = sub.received
     assert [r.message.data for r in received] == [f"msg {i}" for i in range(len(stamps))]
     want = [(b - a) / 1e9 / rate for a, b in zip(stamps, stamps[1:])]
@@ -158,14 +191,21 @@ def test_rosbags_bag_plays_with_recorded_timing(tmp_path, procs, dds, bag_cmd, r
     released = [b - a for a, b in zip(sent, sent[1:])]
     worst_release = max(abs(g - w) for g, w in zip(released, want))
     assert worst_release < TIMING_TOLERANCE_S, f"release intervals {released} vs {want}; player: {player.output}"
-    # When the subscriber got it: this also holds the scheduling delays of a shared 2-core test machine
-    # (Cyclone's listener thread in Python), so most intervals, not all, must be within the tolerance.
+    # When the subscriber got it: this also holds the scheduling of the test machine (Cyclone's
+    # listener thread in Python stamps arrivals, several samples of one take get one stamp). On a machine
+    # with spare cores every interval must be within the tolerance; on an overloaded one (load average
+    # above the core count, as on a shared 2-core runner) the median must be, and the figures are printed.
     arrived = [b.received_at - a.received_at for a, b in zip(received, received[1:])]
     errors = sorted(abs(g - w) for g, w in zip(arrived, want))
     within = sum(e < TIMING_TOLERANCE_S for e in errors)
-    assert within >= ARRIVAL_SHARE_WITHIN * len(errors), f"arrival intervals {arrived} vs {want}"
+    overloaded = os.getloadavg()[0] > (os.cpu_count() or 1)
+    if overloaded:
+        assert errors[len(errors) // 2] < TIMING_TOLERANCE_S, f"arrival intervals {arrived} vs {want}"
+    else:
+        assert within == len(errors), f"arrival intervals {arrived} vs {want}"
     print(f"rate {rate}: release error max {worst_release * 1e3:.2f} ms; arrival error median "
-          f"{errors[len(errors) // 2] * 1e3:.2f} ms, max {errors[-1] * 1e3:.2f} ms, {within}/{len(errors)} within 5 ms")
+          f"{errors[len(errors) // 2] * 1e3:.2f} ms, max {errors[-1] * 1e3:.2f} ms, {within}/{len(errors)} within 5 ms (load average {os.getloadavg()[0]:.1f}"
+          f"{', overloaded: median checked' if overloaded else ''})")
 
 
 def test_unknown_type_is_played_as_raw_bytes_with_a_warning(tmp_path, procs, bag_cmd):

@@ -23,6 +23,8 @@ const IMAGE_WIDTH: u32 = 640;
 const IMAGE_HEIGHT: u32 = 480;
 const RGB8_BYTES_PER_PIXEL: u32 = 3;
 const MATCH_TIMEOUT: Duration = Duration::from_secs(20);
+/// Keep-last depth of the publisher's writers (see the best-effort QoS below).
+const PUBLISHER_DEPTH: i32 = 100;
 
 struct Args {
     duration_s: f64,
@@ -102,12 +104,17 @@ fn main() -> Result<()> {
     let best_effort = QosPolicyBuilder::new()
         .reliability(Reliability::BestEffort)
         .durability(Durability::Volatile)
-        .history(History::KeepLast { depth: 5 })
+        // Deeper than the "keep last few" of DESIGN.md on purpose: a RustDDS writer hands samples to its
+        // event-loop thread through its history, and a best-effort sample that is pushed out of a short
+        // history while that thread is busy (sending an image, or descheduled on a loaded machine) is
+        // never sent. That would be a loss at the publisher, which this load must not confuse with the
+        // recorder's (both show as sequence-number gaps at the recorder).
+        .history(History::KeepLast { depth: PUBLISHER_DEPTH })
         .build();
     let reliable = QosPolicyBuilder::new()
         .reliability(Reliability::Reliable { max_blocking_time: rustdds::Duration::from_millis(100) })
         .durability(Durability::Volatile)
-        .history(History::KeepLast { depth: 100 })
+        .history(History::KeepLast { depth: PUBLISHER_DEPTH })
         .build();
     let make_writer = |topic: &str, dds_type: String, qos: &rustdds::QosPolicies| -> Result<DataWriter<RawMessage, RawSerializer>> {
         let t = participant.create_topic(format!("rt/{topic}"), dds_type, qos, rustdds::TopicKind::NoKey)?;
