@@ -216,9 +216,15 @@ impl RosNode {
         let mut declarations = Declarations::default();
         declare(&mut declarations);
         if !declarations.list().iter().any(|d| d.name == USE_SIM_TIME) {
-            declarations.bool(USE_SIM_TIME, false).description(
-                "Take time from /clock (rosgraph_msgs/Clock) instead of the system clock",
-            );
+            // Read-only: the /clock subscription is made at start, so a later change could
+            // not take effect; say so instead of accepting it silently.
+            declarations
+                .bool(USE_SIM_TIME, false)
+                .description(
+                    "Take time from /clock (rosgraph_msgs/Clock) instead of the system clock; \
+                     set at start (-p use_sim_time:=true or a params file)",
+                )
+                .read_only();
         }
         let files = ros_args
             .params_files
@@ -238,6 +244,12 @@ impl RosNode {
         }
         let decls = Arc::new(declarations.decls);
 
+        // Handlers before the DDS start, so an early Ctrl-C also ends the node cleanly.
+        let shutdown = if options.handle_signals {
+            shutdown::process_shutdown().map_err(InitError::Runtime)?
+        } else {
+            Shutdown::new()
+        };
         let context = options
             .network
             .create_context()
@@ -255,12 +267,6 @@ impl RosNode {
         let services = ParamServices::new(&mut node, &context, Arc::clone(&store))
             .map_err(InitError::Runtime)?;
         let param_task = smol::spawn(services.serve());
-        let shutdown = if options.handle_signals {
-            shutdown::process_shutdown().map_err(InitError::Runtime)?
-        } else {
-            Shutdown::new()
-        };
-
         let mut this = Self {
             node,
             context,

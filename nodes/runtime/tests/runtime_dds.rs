@@ -192,6 +192,7 @@ fn parameter_services_answer_like_ros2_param() {
                 p("rate_hz", ParameterValue::Double(-3.0)),
                 p("mode", ParameterValue::String("c".into())),
                 p("fixed", ParameterValue::Integer(1)),
+                p("use_sim_time", ParameterValue::Boolean(true)),
             ],
         },
     );
@@ -202,6 +203,7 @@ fn parameter_services_answer_like_ros2_param() {
     );
     assert!(!r.results[2].successful && r.results[2].reason.contains("not one of"));
     assert_eq!(r.results[3].reason, "parameter 'fixed' is read-only");
+    assert_eq!(r.results[4].reason, "parameter 'use_sim_time' is read-only");
     assert_eq!(
         target.param::<f64>("rate_hz").unwrap(),
         50.0,
