@@ -1,0 +1,286 @@
+//! The node's parameters: defaults, declarations (type, range, description) and the checks
+//! the declarations cannot express.
+
+use node_runtime::{Declarations, RosNode};
+
+/// A parameter with a bad value: the node prints this one line and exits with code 2.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("parameter '{name}': {reason}")]
+pub struct ParamError {
+    pub name: String,
+    pub reason: String,
+}
+
+fn param_err(name: &str, reason: impl Into<String>) -> ParamError {
+    ParamError {
+        name: name.into(),
+        reason: reason.into(),
+    }
+}
+
+/// Which hand reaches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HandChoice {
+    /// The hand whose tracking frame is closest to the goal.
+    Auto,
+    Left,
+    Right,
+}
+
+/// Costs and stopping rule of the whole-body IK (mink's names; deployment values where the
+/// original had them, see README.md).
+#[derive(Debug, Clone, PartialEq)]
+pub struct IkParams {
+    pub hand_position_cost: f64,
+    /// 0: the hand keeps its current orientation as a soft preference only.
+    pub hand_orientation_cost: f64,
+    pub foot_position_cost: f64,
+    pub foot_orientation_cost: f64,
+    pub pelvis_orientation_cost: f64,
+    /// Keeps the torso (and so the head camera) upright: balance comes from the legs.
+    pub torso_orientation_cost: f64,
+    /// On the ground projection (x, y) of the centre of mass, which balance depends on.
+    pub com_cost: f64,
+    /// Towards the measured joint positions.
+    pub posture_cost: f64,
+    pub lm_damping: f64,
+    pub damping: f64,
+    pub max_iterations: usize,
+    pub position_tolerance_m: f64,
+    pub collision_avoidance: bool,
+}
+
+impl Default for IkParams {
+    fn default() -> Self {
+        IkParams {
+            hand_position_cost: 5.0,
+            hand_orientation_cost: 0.0,
+            foot_position_cost: 10.0,
+            foot_orientation_cost: 1.0,
+            pelvis_orientation_cost: 0.5,
+            torso_orientation_cost: 0.5,
+            com_cost: 1.0,
+            posture_cost: 0.1,
+            lm_damping: 0.1,
+            damping: 1e-3,
+            max_iterations: 200,
+            position_tolerance_m: 1e-3,
+            collision_avoidance: true,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Params {
+    pub hand: HandChoice,
+    /// Empty: `urdf/g1_29dof.urdf` of this repository.
+    pub urdf_path: String,
+    pub world_frame: String,
+    /// The URDF frame of the color camera; goals in it (or with no frame) are pixels.
+    pub camera_frame: String,
+    pub depth_window_px: u32,
+    pub depth_min_m: f64,
+    pub depth_max_m: f64,
+    pub approach_s: f64,
+    pub rate_hz: f64,
+    pub replan_distance_m: f64,
+    pub reach_tolerance_m: f64,
+    pub max_foot_drift_m: f64,
+    pub state_timeout_s: f64,
+    pub image_queue_depth: usize,
+    pub ik: IkParams,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Params {
+            hand: HandChoice::Auto,
+            urdf_path: String::new(),
+            world_frame: "world".into(),
+            camera_frame: "reach_camera_color_optical_frame".into(),
+            depth_window_px: 5,
+            depth_min_m: 0.1,
+            depth_max_m: 4.0,
+            approach_s: 2.0,
+            rate_hz: 30.0,
+            replan_distance_m: 0.03,
+            reach_tolerance_m: 0.01,
+            max_foot_drift_m: 0.02,
+            state_timeout_s: 0.5,
+            image_queue_depth: 2,
+            ik: IkParams::default(),
+        }
+    }
+}
+
+impl Params {
+    pub fn declare(d: &mut Declarations) {
+        let p = Params::default();
+        let ik = &p.ik;
+        d.string("hand", "auto")
+            .choices(&["auto", "left", "right"])
+            .description("hand that reaches: the one closest to the goal, or a fixed one");
+        d.string("urdf_path", &p.urdf_path)
+            .description("robot description (empty: urdf/g1_29dof.urdf of this repository)");
+        d.string("world_frame", &p.world_frame)
+            .description("frame of localization/head_pose and of the published targets");
+        d.string("camera_frame", &p.camera_frame)
+            .description("URDF frame of the reach camera's color image; goals in it are pixels");
+        d.int("depth_window_px", i64::from(p.depth_window_px))
+            .range(1.0, 51.0)
+            .description("edge of the window (odd) whose median valid depth is the goal's depth");
+        d.double("depth_min_m", p.depth_min_m)
+            .range(0.0, 100.0)
+            .description("depths below this are invalid");
+        d.double("depth_max_m", p.depth_max_m)
+            .range(0.0, 100.0)
+            .description("depths above this are invalid");
+        d.double("approach_s", p.approach_s)
+            .range(0.0, 60.0)
+            .description("duration of the approach from the measured poses to the solution");
+        d.double("rate_hz", p.rate_hz)
+            .range(1.0, 500.0)
+            .description("publish rate of reaching/targets while a goal is active");
+        d.double("replan_distance_m", p.replan_distance_m)
+            .range(0.0, 10.0)
+            .description("a goal this far from the planned one is planned anew");
+        d.double("reach_tolerance_m", p.reach_tolerance_m)
+            .range(1e-4, 1.0)
+            .description("a solution whose hand misses the goal by more is unreachable");
+        d.double("max_foot_drift_m", p.max_foot_drift_m)
+            .range(0.0, 1.0)
+            .description("a solution that moves a foot further is unreachable");
+        d.double("state_timeout_s", p.state_timeout_s)
+            .range(0.001, 3600.0)
+            .description("joint_states and head pose older than this cannot be planned from");
+        d.int("image_queue_depth", p.image_queue_depth as i64)
+            .range(1.0, 100.0)
+            .description("best-effort keep-last depth of the image subscriptions");
+        d.double("ik.hand_position_cost", ik.hand_position_cost)
+            .range(1e-6, 1e6);
+        d.double("ik.hand_orientation_cost", ik.hand_orientation_cost)
+            .range(0.0, 1e6)
+            .description("0: position-only goal");
+        d.double("ik.foot_position_cost", ik.foot_position_cost)
+            .range(0.0, 1e6);
+        d.double("ik.foot_orientation_cost", ik.foot_orientation_cost)
+            .range(0.0, 1e6);
+        d.double("ik.pelvis_orientation_cost", ik.pelvis_orientation_cost)
+            .range(0.0, 1e6);
+        d.double("ik.torso_orientation_cost", ik.torso_orientation_cost)
+            .range(0.0, 1e6);
+        d.double("ik.com_cost", ik.com_cost)
+            .range(0.0, 1e6)
+            .description("on the ground projection of the centre of mass");
+        d.double("ik.posture_cost", ik.posture_cost)
+            .range(0.0, 1e6)
+            .description("towards the measured joint positions");
+        d.double("ik.lm_damping", ik.lm_damping).range(0.0, 1e6);
+        d.double("ik.damping", ik.damping).range(1e-9, 1e3);
+        d.int("ik.max_iterations", ik.max_iterations as i64)
+            .range(1.0, 10000.0);
+        d.double("ik.position_tolerance_m", ik.position_tolerance_m)
+            .range(1e-6, 1.0);
+        d.bool("ik.collision_avoidance", ik.collision_avoidance)
+            .description("hand-thigh capsule limits of the deployment");
+    }
+
+    /// Reads the declared parameters of a started node and checks the cross-parameter rules.
+    pub fn from_node(node: &RosNode) -> Result<Self, ParamError> {
+        let f = |n: &str| {
+            node.param::<f64>(n)
+                .map_err(|e| param_err(n, e.to_string()))
+        };
+        let i = |n: &str| {
+            node.param::<i64>(n)
+                .map_err(|e| param_err(n, e.to_string()))
+        };
+        let s = |n: &str| {
+            node.param::<String>(n)
+                .map_err(|e| param_err(n, e.to_string()))
+        };
+        let b = |n: &str| {
+            node.param::<bool>(n)
+                .map_err(|e| param_err(n, e.to_string()))
+        };
+        let hand = match s("hand")?.as_str() {
+            "auto" => HandChoice::Auto,
+            "left" => HandChoice::Left,
+            "right" => HandChoice::Right,
+            other => {
+                return Err(param_err(
+                    "hand",
+                    format!("'{other}' is not auto, left or right"),
+                ))
+            }
+        };
+        let params = Params {
+            hand,
+            urdf_path: s("urdf_path")?,
+            world_frame: s("world_frame")?,
+            camera_frame: s("camera_frame")?,
+            depth_window_px: i("depth_window_px")? as u32,
+            depth_min_m: f("depth_min_m")?,
+            depth_max_m: f("depth_max_m")?,
+            approach_s: f("approach_s")?,
+            rate_hz: f("rate_hz")?,
+            replan_distance_m: f("replan_distance_m")?,
+            reach_tolerance_m: f("reach_tolerance_m")?,
+            max_foot_drift_m: f("max_foot_drift_m")?,
+            state_timeout_s: f("state_timeout_s")?,
+            image_queue_depth: i("image_queue_depth")? as usize,
+            ik: IkParams {
+                hand_position_cost: f("ik.hand_position_cost")?,
+                hand_orientation_cost: f("ik.hand_orientation_cost")?,
+                foot_position_cost: f("ik.foot_position_cost")?,
+                foot_orientation_cost: f("ik.foot_orientation_cost")?,
+                pelvis_orientation_cost: f("ik.pelvis_orientation_cost")?,
+                torso_orientation_cost: f("ik.torso_orientation_cost")?,
+                com_cost: f("ik.com_cost")?,
+                posture_cost: f("ik.posture_cost")?,
+                lm_damping: f("ik.lm_damping")?,
+                damping: f("ik.damping")?,
+                max_iterations: i("ik.max_iterations")? as usize,
+                position_tolerance_m: f("ik.position_tolerance_m")?,
+                collision_avoidance: b("ik.collision_avoidance")?,
+            },
+        };
+        params.validate()?;
+        Ok(params)
+    }
+
+    /// The rules between parameters.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        if self.depth_window_px.is_multiple_of(2) {
+            return Err(param_err(
+                "depth_window_px",
+                format!(
+                    "{} must be odd (the window is centred on the pixel)",
+                    self.depth_window_px
+                ),
+            ));
+        }
+        if self.depth_min_m >= self.depth_max_m {
+            return Err(param_err(
+                "depth_min_m",
+                format!(
+                    "{} must be below depth_max_m {}",
+                    self.depth_min_m, self.depth_max_m
+                ),
+            ));
+        }
+        if self.ik.position_tolerance_m > self.reach_tolerance_m {
+            return Err(param_err(
+                "ik.position_tolerance_m",
+                format!(
+                    "{} must not exceed reach_tolerance_m {}",
+                    self.ik.position_tolerance_m, self.reach_tolerance_m
+                ),
+            ));
+        }
+        if self.world_frame.is_empty() {
+            return Err(param_err("world_frame", "must not be empty"));
+        }
+        Ok(())
+    }
+}

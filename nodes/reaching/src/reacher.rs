@@ -1,0 +1,587 @@
+//! The reaching logic without DDS: inputs in, hand-eye targets out.
+
+use std::sync::Arc;
+
+use ik::g1::{
+    hand_thigh_collision_limit, HEAD_TRACK_FRAME, LEFT_FOOT_FRAME, LEFT_HAND_TRACK_FRAME,
+    PELVIS_FRAME, RIGHT_FOOT_FRAME, RIGHT_HAND_TRACK_FRAME,
+};
+use ik::{
+    solve_to_tolerance, CollisionAvoidanceLimit, ComTask, Configuration, ConfigurationLimit,
+    FrameTask, Limit, OrientationTask, PostureTask, SolveOptions, Task,
+};
+use kinematics::{Base, Model};
+use msgs::geometry_msgs::msg::{PointStamped, Pose, PoseStamped};
+use msgs::head_msgs::msg::HandEyeTargets;
+use msgs::sensor_msgs::msg::{CameraInfo, Image, JointState};
+use msgs::std_msgs::msg::Header;
+use nalgebra::{DVector, Isometry3, Point3, Vector3};
+use navigation::camera::PinholeCamera;
+use node_runtime::drops::{check_finite, check_pixel, check_pose};
+use node_runtime::{DropReason, Invalid};
+
+use crate::approach::{Approach, TargetPoses};
+use crate::depth::DepthImage;
+use crate::params::{HandChoice, Params};
+
+/// The URDF frame whose world pose `localization/head_pose` gives.
+pub const HEAD_POSE_FRAME: &str = "head_link";
+/// The torso link (head and reach camera ride on it).
+pub const TORSO_FRAME: &str = "torso_link";
+
+fn invalid(reason: DropReason, detail: impl Into<String>) -> Invalid {
+    Invalid {
+        reason,
+        detail: detail.into(),
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Hand {
+    Left,
+    Right,
+}
+
+impl Hand {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Hand::Left => "left",
+            Hand::Right => "right",
+        }
+    }
+}
+
+/// What became of a usable goal.
+#[derive(Debug, Clone, PartialEq)]
+pub enum GoalOutcome {
+    /// A new approach towards the IK solution started.
+    Planned {
+        hand: Hand,
+        goal_world: Point3<f64>,
+        residual_m: f64,
+        iterations: usize,
+        solve_time_s: f64,
+    },
+    /// Within `replan_distance_m` of the goal being approached: the plan is kept.
+    Kept { goal_world: Point3<f64> },
+    /// The best whole-body pose misses the goal by more than `reach_tolerance_m`: nothing is
+    /// approached (any earlier plan is dropped, so the controller holds the last target).
+    Unreachable {
+        hand: Hand,
+        goal_world: Point3<f64>,
+        /// How far the best pose's hand misses the goal.
+        residual_m: f64,
+        /// How far the best pose moved a foot (over `max_foot_drift_m` also counts as out of reach).
+        foot_drift_m: f64,
+    },
+}
+
+/// Counts for the node's log and diagnostics.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Counters {
+    pub goals: u64,
+    pub planned: u64,
+    pub kept: u64,
+    pub unreachable: u64,
+}
+
+#[derive(Debug, Clone)]
+struct Plan {
+    goal_world: Point3<f64>,
+    hand: Hand,
+    approach: Approach,
+}
+
+struct Frames {
+    head_link: usize,
+    camera: usize,
+    head_track: usize,
+    left_hand: usize,
+    right_hand: usize,
+    left_foot: usize,
+    right_foot: usize,
+    pelvis: usize,
+    torso: usize,
+}
+
+/// The reaching module: keeps the latest camera, depth and robot state, turns goals into
+/// whole-body IK solutions and those into a smooth approach of hand-eye targets.
+pub struct Reacher {
+    params: Params,
+    model: Arc<Model>,
+    frames: Frames,
+    collision: Option<CollisionAvoidanceLimit>,
+    camera: Option<PinholeCamera>,
+    color_size: Option<(u32, u32)>,
+    depth: Option<DepthImage>,
+    joints: DVector<f64>,
+    joint_seen: Vec<bool>,
+    joints_received_s: Option<f64>,
+    head_pose: Option<(Isometry3<f64>, f64)>,
+    plan: Option<Plan>,
+    counters: Counters,
+}
+
+impl Reacher {
+    /// `model` must be the G1 (the frames of `ik::g1` and the camera frame of `params`).
+    pub fn new(params: Params, model: Arc<Model>) -> anyhow::Result<Self> {
+        let link = |name: &str| {
+            model
+                .link(name)
+                .map_err(|e| anyhow::anyhow!("the robot description has no frame '{name}': {e}"))
+        };
+        let frames = Frames {
+            head_link: link(HEAD_POSE_FRAME)?,
+            camera: link(&params.camera_frame)?,
+            head_track: link(HEAD_TRACK_FRAME)?,
+            left_hand: link(LEFT_HAND_TRACK_FRAME)?,
+            right_hand: link(RIGHT_HAND_TRACK_FRAME)?,
+            left_foot: link(LEFT_FOOT_FRAME)?,
+            right_foot: link(RIGHT_FOOT_FRAME)?,
+            pelvis: link(PELVIS_FRAME)?,
+            torso: link(TORSO_FRAME)?,
+        };
+        let collision = if params.ik.collision_avoidance {
+            Some(hand_thigh_collision_limit(&model)?)
+        } else {
+            None
+        };
+        let n = model.dof_count();
+        Ok(Reacher {
+            params,
+            frames,
+            collision,
+            camera: None,
+            color_size: None,
+            depth: None,
+            joints: DVector::zeros(n),
+            joint_seen: vec![false; n],
+            joints_received_s: None,
+            head_pose: None,
+            plan: None,
+            counters: Counters::default(),
+            model,
+        })
+    }
+
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// The goal being approached (world) and the hand, if any.
+    pub fn active_goal(&self) -> Option<(Point3<f64>, Hand)> {
+        self.plan.as_ref().map(|p| (p.goal_world, p.hand))
+    }
+
+    pub fn on_camera_info(&mut self, info: &CameraInfo) -> Result<(), Invalid> {
+        check_finite("k", &info.k)?;
+        let camera = PinholeCamera::from_k(&info.k, info.width, info.height)
+            .map_err(|e| invalid(DropReason::Malformed, e.to_string()))?;
+        self.camera = Some(camera);
+        Ok(())
+    }
+
+    /// The color image only sets the pixel frame's size (the depth may be registered to it at
+    /// another resolution).
+    pub fn on_color_image(&mut self, image: &Image) -> Result<(), Invalid> {
+        if image.width == 0 || image.height == 0 {
+            return Err(invalid(
+                DropReason::WrongLength,
+                format!("color image is {}x{}", image.width, image.height),
+            ));
+        }
+        self.color_size = Some((image.width, image.height));
+        Ok(())
+    }
+
+    pub fn on_depth_image(&mut self, image: Image) -> Result<(), Invalid> {
+        self.depth = Some(DepthImage::from_image(image)?);
+        Ok(())
+    }
+
+    /// Joint positions by name; joints the model lacks (hands, grippers) are ignored.
+    pub fn on_joint_state(&mut self, state: &JointState, now_s: f64) -> Result<(), Invalid> {
+        if state.name.len() != state.position.len() {
+            return Err(invalid(
+                DropReason::WrongLength,
+                format!(
+                    "{} names and {} positions",
+                    state.name.len(),
+                    state.position.len()
+                ),
+            ));
+        }
+        check_finite("position", &state.position)?;
+        let mut any = false;
+        for (name, &position) in state.name.iter().zip(&state.position) {
+            if let Some(dof) = self.model.dof_index(name) {
+                self.joints[dof] = position;
+                self.joint_seen[dof] = true;
+                any = true;
+            }
+        }
+        if !any {
+            return Err(invalid(
+                DropReason::BadFrame,
+                "no joint of the robot description in the message",
+            ));
+        }
+        self.joints_received_s = Some(now_s);
+        Ok(())
+    }
+
+    pub fn on_head_pose(&mut self, pose: &PoseStamped, now_s: f64) -> Result<(), Invalid> {
+        if pose.header.frame_id != self.params.world_frame && !pose.header.frame_id.is_empty() {
+            return Err(invalid(
+                DropReason::BadFrame,
+                format!(
+                    "head pose in '{}', expected '{}'",
+                    pose.header.frame_id, self.params.world_frame
+                ),
+            ));
+        }
+        check_pose("pose", &pose.pose)?;
+        let isometry = pose
+            .pose
+            .to_isometry()
+            .map_err(|e| invalid(DropReason::NonFinite, e.to_string()))?;
+        self.head_pose = Some((isometry, now_s));
+        Ok(())
+    }
+
+    /// The measured robot: pelvis in world from the head pose and FK, joints clamped into
+    /// their limits (encoders read slightly past them).
+    pub fn current_configuration(&self, now_s: f64) -> Result<Configuration, Invalid> {
+        let stale = |what: &str, received: Option<f64>| match received {
+            None => Err(invalid(
+                DropReason::Other,
+                format!("no {what} received yet"),
+            )),
+            Some(t) if now_s - t > self.params.state_timeout_s => Err(invalid(
+                DropReason::StaleStamp,
+                format!(
+                    "latest {what} is {:.3} s old (state_timeout_s {})",
+                    now_s - t,
+                    self.params.state_timeout_s
+                ),
+            )),
+            Some(_) => Ok(()),
+        };
+        stale("joint_states", self.joints_received_s)?;
+        stale("head pose", self.head_pose.map(|(_, t)| t))?;
+        if let Some(dof) = self.joint_seen.iter().position(|seen| !seen) {
+            return Err(invalid(
+                DropReason::Other,
+                format!(
+                    "joint '{}' never appeared in joint_states",
+                    self.model.dof_joint(dof).name
+                ),
+            ));
+        }
+        let head_world = self.head_pose.map(|(p, _)| p).unwrap_or_default();
+        let internal = |e: ik::IkError| invalid(DropReason::Other, e.to_string());
+        let mut configuration = Configuration::new_clamped(
+            self.model.clone(),
+            Base::Floating,
+            Isometry3::identity(),
+            self.joints.clone(),
+        )
+        .map_err(internal)?;
+        let head_in_pelvis = *configuration.frame_pose(self.frames.head_link);
+        let q = configuration.q().clone();
+        configuration
+            .set(head_world * head_in_pelvis.inverse(), &q)
+            .map_err(internal)?;
+        Ok(configuration)
+    }
+
+    /// The goal as a world point: a pixel deprojected with the depth, or a 3D point moved
+    /// into world through FK. Rejects NaN goals, pixels outside the image, pixels without a
+    /// valid depth and points behind the camera.
+    pub fn goal_in_world(
+        &self,
+        goal: &PointStamped,
+        configuration: &Configuration,
+    ) -> Result<Point3<f64>, Invalid> {
+        let p = &goal.point;
+        check_finite("goal point", &[p.x, p.y, p.z])?;
+        let camera_world = *configuration.frame_pose(self.frames.camera);
+        let frame = goal.header.frame_id.as_str();
+        let camera_point = if frame.is_empty() || frame == self.params.camera_frame {
+            self.deproject_pixel(p.x, p.y)?
+        } else {
+            let frame_world = if frame == self.params.world_frame {
+                Isometry3::identity()
+            } else {
+                let link = self.model.link_index(frame).ok_or_else(|| {
+                    invalid(
+                        DropReason::BadFrame,
+                        format!(
+                            "goal frame '{frame}' is neither '{}' nor a robot frame",
+                            self.params.world_frame
+                        ),
+                    )
+                })?;
+                *configuration.frame_pose(link)
+            };
+            let world = frame_world * Point3::new(p.x, p.y, p.z);
+            camera_world.inverse() * world
+        };
+        if camera_point.z <= 0.0 {
+            return Err(invalid(
+                DropReason::Other,
+                format!(
+                    "goal behind the camera (z {:.3} m in {})",
+                    camera_point.z, self.params.camera_frame
+                ),
+            ));
+        }
+        Ok(camera_world * camera_point)
+    }
+
+    /// A pixel of the color image with the robust depth, in the camera's optical frame.
+    fn deproject_pixel(&self, u: f64, v: f64) -> Result<Point3<f64>, Invalid> {
+        let camera = self
+            .camera
+            .ok_or_else(|| invalid(DropReason::Other, "pixel goal before any camera_info"))?;
+        check_pixel(u, v, camera.width, camera.height)?;
+        if let Some((w, h)) = self.color_size {
+            if (w, h) != (camera.width, camera.height) {
+                return Err(invalid(
+                    DropReason::Other,
+                    format!(
+                        "color image {w}x{h} does not match camera_info {}x{}",
+                        camera.width, camera.height
+                    ),
+                ));
+            }
+        }
+        let depth = self
+            .depth
+            .as_ref()
+            .ok_or_else(|| invalid(DropReason::Other, "pixel goal before any depth image"))?;
+        // Registered depth at another resolution: same field of view, scaled pixel grid.
+        let du = (u + 0.5) * f64::from(depth.width) / f64::from(camera.width) - 0.5;
+        let dv = (v + 0.5) * f64::from(depth.height) / f64::from(camera.height) - 0.5;
+        let (ui, vi) = (
+            du.round().clamp(0.0, f64::from(depth.width - 1)) as u32,
+            dv.round().clamp(0.0, f64::from(depth.height - 1)) as u32,
+        );
+        let (z, _samples) = depth
+            .robust_depth_m(
+                ui,
+                vi,
+                self.params.depth_window_px,
+                self.params.depth_min_m,
+                self.params.depth_max_m,
+            )
+            .ok_or_else(|| {
+                invalid(
+                    DropReason::Other,
+                    format!(
+                        "no valid depth ({}..{} m) in the {}x{} window at pixel ({u:.1}, {v:.1})",
+                        self.params.depth_min_m,
+                        self.params.depth_max_m,
+                        self.params.depth_window_px,
+                        self.params.depth_window_px
+                    ),
+                )
+            })?;
+        Ok(camera.deproject(u, v, z))
+    }
+
+    fn hand_frame(&self, hand: Hand) -> usize {
+        match hand {
+            Hand::Left => self.frames.left_hand,
+            Hand::Right => self.frames.right_hand,
+        }
+    }
+
+    fn measured_targets(&self, configuration: &Configuration) -> TargetPoses {
+        [
+            *configuration.frame_pose(self.frames.head_track),
+            *configuration.frame_pose(self.frames.left_hand),
+            *configuration.frame_pose(self.frames.right_hand),
+        ]
+    }
+
+    /// A goal message: resolve, pick the hand, solve the whole-body IK from the measured
+    /// state, and start the approach. `Err` is a rejected goal (count it, log it, publish
+    /// nothing new); the plan being approached, if any, stays.
+    pub fn on_goal(&mut self, goal: &PointStamped, now_s: f64) -> Result<GoalOutcome, Invalid> {
+        self.counters.goals += 1;
+        let start = self.current_configuration(now_s)?;
+        let goal_world = self.goal_in_world(goal, &start)?;
+        if let Some(plan) = &self.plan {
+            if (plan.goal_world - goal_world).norm() <= self.params.replan_distance_m {
+                self.counters.kept += 1;
+                return Ok(GoalOutcome::Kept { goal_world });
+            }
+        }
+        let hand = match self.params.hand {
+            HandChoice::Left => Hand::Left,
+            HandChoice::Right => Hand::Right,
+            HandChoice::Auto => {
+                let distance = |frame: usize| {
+                    (start.frame_pose(frame).translation.vector - goal_world.coords).norm()
+                };
+                if distance(self.frames.left_hand) <= distance(self.frames.right_hand) {
+                    Hand::Left
+                } else {
+                    Hand::Right
+                }
+            }
+        };
+        let solution = self
+            .solve(&start, hand, &goal_world)
+            .map_err(|e| invalid(DropReason::Other, format!("IK failed: {e}")))?;
+        let residual_m = (solution
+            .configuration
+            .frame_pose(self.hand_frame(hand))
+            .translation
+            .vector
+            - goal_world.coords)
+            .norm();
+        // Feet are costs, not constraints: a goal met only by sliding a foot is out of reach.
+        let foot_drift_m = [self.frames.left_foot, self.frames.right_foot]
+            .iter()
+            .map(|&foot| {
+                (solution.configuration.frame_pose(foot).translation.vector
+                    - start.frame_pose(foot).translation.vector)
+                    .norm()
+            })
+            .fold(0.0, f64::max);
+        if residual_m > self.params.reach_tolerance_m || foot_drift_m > self.params.max_foot_drift_m
+        {
+            self.counters.unreachable += 1;
+            self.plan = None;
+            return Ok(GoalOutcome::Unreachable {
+                hand,
+                goal_world,
+                residual_m,
+                foot_drift_m,
+            });
+        }
+        // From where the targets are now: the interpolated ones mid-approach (no jump for
+        // the controller), else the measured poses.
+        let from = match &self.plan {
+            Some(plan) => plan.approach.at(now_s),
+            None => self.measured_targets(&start),
+        };
+        self.plan = Some(Plan {
+            goal_world,
+            hand,
+            approach: Approach {
+                from,
+                to: self.measured_targets(&solution.configuration),
+                start_s: now_s,
+                duration_s: self.params.approach_s,
+            },
+        });
+        self.counters.planned += 1;
+        Ok(GoalOutcome::Planned {
+            hand,
+            goal_world,
+            residual_m,
+            iterations: solution.iterations,
+            solve_time_s: solution.solve_time_s,
+        })
+    }
+
+    /// The whole-body IK of the paper's reaching module: the hand to the goal, feet kept,
+    /// pelvis orientation kept, small change of the centre of mass, posture regularisation,
+    /// joint limits and hand–thigh collision limits.
+    pub fn solve(
+        &self,
+        start: &Configuration,
+        hand: Hand,
+        goal_world: &Point3<f64>,
+    ) -> Result<ik::IkSolution, ik::IkError> {
+        let c = &self.params.ik;
+        let hand_frame = self.hand_frame(hand);
+        let hand_target = Isometry3::from_parts(
+            goal_world.coords.into(),
+            start.frame_pose(hand_frame).rotation,
+        );
+        let goals = [FrameTask::new(
+            hand_frame,
+            hand_target,
+            c.hand_position_cost,
+            c.hand_orientation_cost,
+        )
+        .with_lm_damping(c.lm_damping)];
+        let foot = |frame: usize| {
+            FrameTask::new(
+                frame,
+                *start.frame_pose(frame),
+                c.foot_position_cost,
+                c.foot_orientation_cost,
+            )
+            .with_lm_damping(c.lm_damping)
+        };
+        let left_foot = foot(self.frames.left_foot);
+        let right_foot = foot(self.frames.right_foot);
+        let pelvis = OrientationTask::new(
+            self.frames.pelvis,
+            start.frame_pose(self.frames.pelvis).rotation,
+            c.pelvis_orientation_cost,
+        );
+        let torso = OrientationTask::new(
+            self.frames.torso,
+            start.frame_pose(self.frames.torso).rotation,
+            c.torso_orientation_cost,
+        );
+        let mut com = ComTask::new(start.com(), c.com_cost);
+        com.cost = Vector3::new(c.com_cost, c.com_cost, 0.0);
+        let posture = PostureTask::new(start.q().clone(), c.posture_cost);
+        let tasks: Vec<&dyn Task> = vec![&left_foot, &right_foot, &pelvis, &torso, &com, &posture];
+        let configuration_limit = ConfigurationLimit::default();
+        let mut limits: Vec<&dyn Limit> = vec![&configuration_limit];
+        if let Some(collision) = &self.collision {
+            limits.push(collision);
+        }
+        let options = SolveOptions {
+            damping: c.damping,
+            max_iterations: c.max_iterations,
+            position_tolerance_m: c.position_tolerance_m,
+            ..SolveOptions::default()
+        };
+        solve_to_tolerance(start, &goals, &tasks, &limits, &options)
+    }
+
+    /// The targets to publish at `now_s`: the approach while a goal is active (its end
+    /// poses, held, once it is finished), nothing otherwise.
+    pub fn targets(&self, now_s: f64) -> Option<TargetPoses> {
+        self.plan.as_ref().map(|plan| plan.approach.at(now_s))
+    }
+
+    /// [`Self::targets`] as the message (frame `world_frame`, source reaching).
+    pub fn targets_message(
+        &self,
+        now_s: f64,
+        stamp: msgs::builtin_interfaces::msg::Time,
+    ) -> Option<HandEyeTargets> {
+        self.targets(now_s)
+            .map(|[head, left, right]| HandEyeTargets {
+                header: Header {
+                    stamp,
+                    frame_id: self.params.world_frame.clone(),
+                },
+                head: Pose::from_isometry(&head),
+                left_hand: Pose::from_isometry(&left),
+                right_hand: Pose::from_isometry(&right),
+                source: HandEyeTargets::SOURCE_REACHING,
+            })
+    }
+
+    /// Whether the approach has reached its end poses.
+    pub fn approach_finished(&self, now_s: f64) -> bool {
+        self.plan
+            .as_ref()
+            .is_some_and(|plan| plan.approach.finished(now_s))
+    }
+}

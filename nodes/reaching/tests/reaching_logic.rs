@@ -1,0 +1,563 @@
+//! The reaching logic with the real URDF, FK and IK: synthetic camera_info and depth images
+//! with known goals, rejected goals, unreachable goals, re-planning.
+
+use std::sync::Arc;
+
+use ik::Configuration;
+use kinematics::{Base, G1_MOTOR_JOINT_NAMES};
+use msgs::geometry_msgs::msg::{Point, PointStamped, Pose, PoseStamped};
+use msgs::sensor_msgs::msg::{CameraInfo, Image, JointState};
+use msgs::std_msgs::msg::Header;
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use navigation::camera::PinholeCamera;
+use node_runtime::DropReason;
+use reaching::{float_depth_image, load_model, GoalOutcome, Hand, HandChoice, Params, Reacher};
+
+const WIDTH: u32 = 640;
+const HEIGHT: u32 = 480;
+const K: [f64; 9] = [385.0, 0.0, 319.5, 0.0, 385.0, 239.5, 0.0, 0.0, 1.0];
+const CAMERA_FRAME: &str = "reach_camera_color_optical_frame";
+/// What "the hand target reaches the goal" means in the issue.
+const GOAL_TOLERANCE_M: f64 = 0.01;
+
+struct Scene {
+    reacher: Reacher,
+    /// The robot as the reacher sees it (stand posture, pelvis at the origin, turned).
+    robot: Configuration,
+    camera: PinholeCamera,
+}
+
+fn pelvis_pose() -> Isometry3<f64> {
+    // Not at the origin and turned, so a frame mix-up cannot pass.
+    Isometry3::from_parts(
+        Translation3::new(1.5, -0.7, 0.79),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.6),
+    )
+}
+
+fn scene_with(params: Params) -> Scene {
+    let model = Arc::new(load_model("").unwrap());
+    let q = ik::g1::stand_posture(&model).unwrap();
+    let robot =
+        Configuration::new(model.clone(), Base::Floating, pelvis_pose(), q.clone()).unwrap();
+    let mut reacher = Reacher::new(params, model.clone()).unwrap();
+    reacher
+        .on_camera_info(&CameraInfo {
+            width: WIDTH,
+            height: HEIGHT,
+            k: K,
+            ..Default::default()
+        })
+        .unwrap();
+    let motor = ik::g1::stand_posture_motor_order();
+    reacher
+        .on_joint_state(
+            &JointState {
+                name: G1_MOTOR_JOINT_NAMES.iter().map(|s| s.to_string()).collect(),
+                position: motor.to_vec(),
+                ..Default::default()
+            },
+            0.0,
+        )
+        .unwrap();
+    let head = robot.frame_pose(model.link("head_link").unwrap());
+    reacher
+        .on_head_pose(
+            &PoseStamped {
+                header: Header {
+                    frame_id: "world".into(),
+                    ..Default::default()
+                },
+                pose: Pose::from_isometry(head),
+            },
+            0.0,
+        )
+        .unwrap();
+    Scene {
+        reacher,
+        robot,
+        camera: PinholeCamera::from_k(&K, WIDTH, HEIGHT).unwrap(),
+    }
+}
+
+fn scene() -> Scene {
+    // Time in these tests runs ahead of the state messages; staleness has its own test.
+    scene_with(Params {
+        state_timeout_s: 100.0,
+        ..Params::default()
+    })
+}
+
+impl Scene {
+    fn frame(&self, name: &str) -> Isometry3<f64> {
+        *self.robot.frame_pose(self.robot.frame(name).unwrap())
+    }
+
+    /// The integer pixel and depth of a world point in the reach camera.
+    fn pixel_of(&self, world: &Point3<f64>) -> (f64, f64, f64) {
+        let p = self.frame(CAMERA_FRAME).inverse() * world;
+        let (u, v) = self.camera.project(&p).expect("in front of the camera");
+        assert!(self.camera.contains(u, v), "({u}, {v}) outside the image");
+        (u.round(), v.round(), p.z)
+    }
+
+    /// Where the pixel at depth `z` is in world.
+    fn deprojected(&self, u: f64, v: f64, z: f64) -> Point3<f64> {
+        self.frame(CAMERA_FRAME) * self.camera.deproject(u, v, z)
+    }
+}
+
+fn pixel_goal(u: f64, v: f64) -> PointStamped {
+    PointStamped {
+        header: Header {
+            frame_id: CAMERA_FRAME.into(),
+            ..Default::default()
+        },
+        point: Point { x: u, y: v, z: 0.0 },
+    }
+}
+
+fn point_goal(frame: &str, p: &Point3<f64>) -> PointStamped {
+    PointStamped {
+        header: Header {
+            frame_id: frame.into(),
+            ..Default::default()
+        },
+        point: Point {
+            x: p.x,
+            y: p.y,
+            z: p.z,
+        },
+    }
+}
+
+fn distance(pose: &Isometry3<f64>, p: &Point3<f64>) -> f64 {
+    (pose.translation.vector - p.coords).norm()
+}
+
+/// A point in the pelvis frame, in world.
+fn in_world(x: f64, y: f64, z: f64) -> Point3<f64> {
+    pelvis_pose() * Point3::new(x, y, z)
+}
+
+/// A point in front of the left shoulder, in the reach camera's view, within reach.
+fn left_goal(_scene: &Scene) -> Point3<f64> {
+    in_world(0.35, 0.15, 0.2)
+}
+
+#[test]
+fn a_pixel_with_depth_gives_hand_targets_on_the_goal_approached_smoothly() {
+    let mut s = scene();
+    let (u, v, z) = s.pixel_of(&left_goal(&s));
+    let z = f64::from(z as f32); // what a 32FC1 image holds
+                                 // A flat surface at the goal's depth, with holes and outliers the median must ignore.
+    let depth = float_depth_image(WIDTH, HEIGHT, |x, y| match (x + y) % 7 {
+        0 => 0.0,
+        3 => f32::NAN,
+        5 => 9.0,
+        _ => z as f32,
+    });
+    s.reacher.on_depth_image(depth).unwrap();
+    let expected = s.deprojected(u, v, z);
+
+    let t0 = 100.0;
+    s.reacher.on_joint_state(&stand_joint_state(), t0).unwrap();
+    refresh_head(&mut s, t0);
+    let outcome = s.reacher.on_goal(&pixel_goal(u, v), t0).unwrap();
+    let GoalOutcome::Planned {
+        hand,
+        goal_world,
+        residual_m,
+        ..
+    } = outcome
+    else {
+        panic!("not planned: {outcome:?}");
+    };
+    assert_eq!(hand, Hand::Left);
+    assert!(
+        (goal_world - expected).norm() < 1e-9,
+        "{goal_world} vs {expected}"
+    );
+    assert!(residual_m <= GOAL_TOLERANCE_M);
+
+    // The approach starts at the measured poses ...
+    let start = s.reacher.targets(t0).unwrap();
+    let measured = [
+        s.frame("head_track"),
+        s.frame("left_hand_track"),
+        s.frame("right_hand_track"),
+    ];
+    for (a, b) in start.iter().zip(&measured) {
+        assert!((a.translation.vector - b.translation.vector).norm() < 1e-9);
+        assert!(a.rotation.angle_to(&b.rotation) < 1e-9);
+    }
+    // ... moves towards the solution without jumps ...
+    let approach_s = s.reacher.params().approach_s;
+    let end = s.reacher.targets(t0 + approach_s).unwrap();
+    let solution = end[1].translation.vector;
+    let steps = 60;
+    let mut last = (start[1].translation.vector - solution).norm();
+    let largest_step_m = (1..=steps)
+        .map(|i| {
+            let t = t0 + approach_s * f64::from(i) / f64::from(steps);
+            let now = s.reacher.targets(t).unwrap();
+            let d = (now[1].translation.vector - solution).norm();
+            assert!(d <= last + 1e-12, "the hand target moved back");
+            last = d;
+            let before = s
+                .reacher
+                .targets(t - approach_s / f64::from(steps))
+                .unwrap();
+            (now[1].translation.vector - before[1].translation.vector).norm()
+        })
+        .fold(0.0, f64::max);
+    let total_m = distance(&start[1], &expected);
+    assert!(total_m > 0.1, "the goal is {total_m} m from the hand");
+    // Min-jerk: the largest of 60 steps is 1.875/60 of the way, never the whole way.
+    assert!(
+        largest_step_m < 0.05 * total_m,
+        "step {largest_step_m} of {total_m}"
+    );
+    // ... and ends with the hand target on the goal, held afterwards.
+    assert!(
+        distance(&end[1], &expected) <= GOAL_TOLERANCE_M,
+        "{}",
+        distance(&end[1], &expected)
+    );
+    let later = s.reacher.targets(t0 + 10.0 * approach_s).unwrap();
+    assert_eq!(later, end);
+    // The other hand and the head stay near where they were (feet and pelvis are held).
+    let other_m = distance(&end[2], &measured[2].translation.vector.into());
+    let head_m = distance(&end[0], &measured[0].translation.vector.into());
+    eprintln!("other hand moved {other_m:.3} m, head {head_m:.3} m");
+    assert!(other_m < 0.1);
+    assert!(head_m < 0.1);
+
+    let message = s
+        .reacher
+        .targets_message(t0 + approach_s, Default::default())
+        .unwrap();
+    assert_eq!(message.header.frame_id, "world");
+    assert_eq!(
+        message.source,
+        msgs::head_msgs::msg::HandEyeTargets::SOURCE_REACHING
+    );
+    let left = message.left_hand.to_isometry().unwrap();
+    assert!(distance(&left, &expected) <= GOAL_TOLERANCE_M);
+}
+
+fn stand_joint_state() -> JointState {
+    JointState {
+        name: G1_MOTOR_JOINT_NAMES.iter().map(|s| s.to_string()).collect(),
+        position: ik::g1::stand_posture_motor_order().to_vec(),
+        ..Default::default()
+    }
+}
+
+fn refresh_head(s: &mut Scene, now_s: f64) {
+    let head = s.frame("head_link");
+    s.reacher
+        .on_head_pose(
+            &PoseStamped {
+                header: Header {
+                    frame_id: "world".into(),
+                    ..Default::default()
+                },
+                pose: Pose::from_isometry(&head),
+            },
+            now_s,
+        )
+        .unwrap();
+}
+
+#[test]
+fn millimetre_depth_and_a_right_side_goal_pick_the_right_hand() {
+    let mut s = scene();
+    let goal = in_world(0.32, -0.17, 0.25);
+    let (u, v, z) = s.pixel_of(&goal);
+    let mm = (z * 1000.0).round() as u16;
+    let data = (0..WIDTH * HEIGHT).flat_map(|_| mm.to_le_bytes()).collect();
+    s.reacher
+        .on_depth_image(Image {
+            width: WIDTH,
+            height: HEIGHT,
+            encoding: "16UC1".into(),
+            step: WIDTH * 2,
+            data,
+            ..Default::default()
+        })
+        .unwrap();
+    let expected = s.deprojected(u, v, f64::from(mm) / 1000.0);
+    let outcome = s.reacher.on_goal(&pixel_goal(u, v), 0.0).unwrap();
+    assert!(
+        matches!(
+            outcome,
+            GoalOutcome::Planned {
+                hand: Hand::Right,
+                ..
+            }
+        ),
+        "{outcome:?}"
+    );
+    let end = s.reacher.targets(10.0).unwrap();
+    assert!(distance(&end[2], &expected) <= GOAL_TOLERANCE_M);
+}
+
+#[test]
+fn a_fixed_hand_parameter_overrides_the_closest_hand() {
+    let mut s = scene_with(Params {
+        hand: HandChoice::Right,
+        ..Params::default()
+    });
+    let goal = left_goal(&s);
+    let outcome = s.reacher.on_goal(&point_goal("world", &goal), 0.0).unwrap();
+    match outcome {
+        GoalOutcome::Planned { hand, .. } | GoalOutcome::Unreachable { hand, .. } => {
+            assert_eq!(hand, Hand::Right)
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn three_d_goals_in_world_and_robot_frames() {
+    let mut s = scene();
+    let goal = left_goal(&s);
+    let outcome = s.reacher.on_goal(&point_goal("world", &goal), 0.0).unwrap();
+    assert!(
+        matches!(
+            outcome,
+            GoalOutcome::Planned {
+                hand: Hand::Left,
+                ..
+            }
+        ),
+        "{outcome:?}"
+    );
+    let end = s.reacher.targets(10.0).unwrap();
+    assert!(distance(&end[1], &goal) <= GOAL_TOLERANCE_M);
+
+    // The same point given in the pelvis frame: the same goal, so the plan is kept.
+    let in_pelvis = pelvis_pose().inverse() * goal;
+    let outcome = s
+        .reacher
+        .on_goal(&point_goal("pelvis", &in_pelvis), 0.0)
+        .unwrap();
+    let GoalOutcome::Kept { goal_world } = outcome else {
+        panic!("{outcome:?}")
+    };
+    assert!((goal_world - goal).norm() < 1e-9);
+
+    let unknown = s
+        .reacher
+        .on_goal(&point_goal("map", &goal), 0.0)
+        .unwrap_err();
+    assert_eq!(unknown.reason, DropReason::BadFrame);
+}
+
+#[test]
+fn a_moved_goal_is_replanned_from_the_current_targets_without_a_jump() {
+    let mut s = scene();
+    let first = left_goal(&s);
+    s.reacher
+        .on_goal(&point_goal("world", &first), 0.0)
+        .unwrap();
+    let approach_s = s.reacher.params().approach_s;
+    // Within replan_distance_m: kept.
+    let nudged = first + Vector3::new(0.0, 0.0, 0.01);
+    assert!(matches!(
+        s.reacher
+            .on_goal(&point_goal("world", &nudged), 0.1)
+            .unwrap(),
+        GoalOutcome::Kept { .. }
+    ));
+    // Half-way, the goal moves 8 cm: a new plan that starts where the targets are now.
+    let t = 0.5 * approach_s;
+    let before = s.reacher.targets(t).unwrap();
+    let moved = first + pelvis_pose().rotation * Vector3::new(0.0, 0.08, 0.0);
+    let outcome = s.reacher.on_goal(&point_goal("world", &moved), t).unwrap();
+    assert!(
+        matches!(outcome, GoalOutcome::Planned { .. }),
+        "{outcome:?}"
+    );
+    let after = s.reacher.targets(t).unwrap();
+    for (a, b) in before.iter().zip(&after) {
+        assert!((a.translation.vector - b.translation.vector).norm() < 1e-9);
+    }
+    let end = s.reacher.targets(t + approach_s).unwrap();
+    assert!(distance(&end[1], &moved) <= GOAL_TOLERANCE_M);
+}
+
+#[test]
+fn unusable_goals_are_rejected_and_give_no_target() {
+    let mut s = scene();
+    let (u, v, z) = s.pixel_of(&left_goal(&s));
+    // Invalid depth around the goal pixel (a hole larger than the median window), valid elsewhere.
+    let hole = |x: u32, y: u32| (f64::from(x) - u).abs() <= 4.0 && (f64::from(y) - v).abs() <= 4.0;
+    s.reacher
+        .on_depth_image(float_depth_image(WIDTH, HEIGHT, |x, y| {
+            if hole(x, y) {
+                if (x + y) % 2 == 0 {
+                    0.0
+                } else {
+                    f32::NAN
+                }
+            } else {
+                z as f32
+            }
+        }))
+        .unwrap();
+    let no_depth = s.reacher.on_goal(&pixel_goal(u, v), 0.0).unwrap_err();
+    assert_eq!(no_depth.reason, DropReason::Other);
+    assert!(no_depth.detail.contains("no valid depth"), "{no_depth}");
+
+    // Depth beyond depth_max_m is as invalid as none.
+    let far = s.reacher.params().depth_max_m as f32 + 1.0;
+    s.reacher
+        .on_depth_image(float_depth_image(WIDTH, HEIGHT, |_, _| far))
+        .unwrap();
+    assert!(s
+        .reacher
+        .on_goal(&pixel_goal(u, v), 0.0)
+        .unwrap_err()
+        .detail
+        .contains("no valid depth"));
+
+    let nan = s
+        .reacher
+        .on_goal(&pixel_goal(f64::NAN, v), 0.0)
+        .unwrap_err();
+    assert_eq!(nan.reason, DropReason::NonFinite);
+    let nan3d = s
+        .reacher
+        .on_goal(&point_goal("world", &Point3::new(0.5, f64::NAN, 1.0)), 0.0)
+        .unwrap_err();
+    assert_eq!(nan3d.reason, DropReason::NonFinite);
+
+    let outside = s
+        .reacher
+        .on_goal(&pixel_goal(f64::from(WIDTH) + 3.0, v), 0.0)
+        .unwrap_err();
+    assert_eq!(outside.reason, DropReason::OutsideImage);
+
+    let behind = s.frame(CAMERA_FRAME) * Point3::new(0.0, 0.1, -0.4);
+    let behind = s
+        .reacher
+        .on_goal(&point_goal("world", &behind), 0.0)
+        .unwrap_err();
+    assert!(behind.detail.contains("behind the camera"), "{behind}");
+
+    assert_eq!(s.reacher.targets(0.0), None);
+    assert_eq!(s.reacher.counters().planned, 0);
+}
+
+#[test]
+fn a_rejected_goal_leaves_the_approach_running() {
+    let mut s = scene();
+    let goal = left_goal(&s);
+    s.reacher.on_goal(&point_goal("world", &goal), 0.0).unwrap();
+    let before = s.reacher.targets(1.0);
+    assert!(s.reacher.on_goal(&pixel_goal(f64::NAN, 1.0), 0.5).is_err());
+    assert_eq!(s.reacher.targets(1.0), before);
+}
+
+#[test]
+fn a_goal_three_metres_away_is_unreachable_and_not_approached() {
+    let mut s = scene();
+    let pelvis = pelvis_pose();
+    let far =
+        Point3::from(pelvis.translation.vector + pelvis.rotation * Vector3::new(3.0, 0.2, 0.2));
+    let outcome = s.reacher.on_goal(&point_goal("world", &far), 0.0).unwrap();
+    let GoalOutcome::Unreachable {
+        residual_m,
+        goal_world,
+        ..
+    } = outcome
+    else {
+        panic!("{outcome:?}")
+    };
+    assert!((goal_world - far).norm() < 1e-9);
+    // The best compromise still misses by metres (how far the body may lean is set by the costs).
+    assert!(
+        residual_m > 1.0 && residual_m < 3.0,
+        "residual {residual_m}"
+    );
+    assert_eq!(s.reacher.targets(0.0), None);
+
+    // An unreachable goal also ends an approach in progress: nothing new is published.
+    s.reacher
+        .on_goal(&point_goal("world", &left_goal(&s)), 1.0)
+        .unwrap();
+    assert!(s.reacher.targets(1.5).is_some());
+    assert!(matches!(
+        s.reacher.on_goal(&point_goal("world", &far), 2.0).unwrap(),
+        GoalOutcome::Unreachable { .. }
+    ));
+    assert_eq!(s.reacher.targets(2.0), None);
+    assert_eq!(s.reacher.counters().unreachable, 2);
+}
+
+#[test]
+fn goals_need_a_recent_complete_robot_state() {
+    let mut s = scene();
+    let goal = point_goal("world", &left_goal(&s));
+    let timeout_s = s.reacher.params().state_timeout_s;
+    let stale = s.reacher.on_goal(&goal, timeout_s + 0.1).unwrap_err();
+    assert_eq!(stale.reason, DropReason::StaleStamp);
+
+    let model = Arc::new(load_model("").unwrap());
+    let mut fresh = Reacher::new(Params::default(), model).unwrap();
+    assert!(fresh
+        .on_goal(&goal, 0.0)
+        .unwrap_err()
+        .detail
+        .contains("no joint_states"));
+    let partial = JointState {
+        name: vec!["left_elbow_joint".into()],
+        position: vec![0.3],
+        ..Default::default()
+    };
+    fresh.on_joint_state(&partial, 0.0).unwrap();
+    fresh
+        .on_head_pose(
+            &PoseStamped {
+                header: Header {
+                    frame_id: "world".into(),
+                    ..Default::default()
+                },
+                pose: Pose::from_isometry(&Isometry3::identity()),
+            },
+            0.0,
+        )
+        .unwrap();
+    assert!(fresh
+        .on_goal(&goal, 0.0)
+        .unwrap_err()
+        .detail
+        .contains("never appeared"));
+    let bad = JointState {
+        name: vec!["left_elbow_joint".into()],
+        position: vec![],
+        ..Default::default()
+    };
+    assert_eq!(
+        fresh.on_joint_state(&bad, 0.0).unwrap_err().reason,
+        DropReason::WrongLength
+    );
+}
+
+#[test]
+fn parameter_rules() {
+    assert!(Params::default().validate().is_ok());
+    let even = Params {
+        depth_window_px: 4,
+        ..Params::default()
+    };
+    assert_eq!(even.validate().unwrap_err().name, "depth_window_px");
+    let inverted = Params {
+        depth_min_m: 5.0,
+        depth_max_m: 1.0,
+        ..Params::default()
+    };
+    assert_eq!(inverted.validate().unwrap_err().name, "depth_min_m");
+}
