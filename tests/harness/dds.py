@@ -42,6 +42,8 @@ from .qos import QosProfile, resolve
 POLL_PERIOD_S = 0.01
 #: Default upper bound of waits, seconds.
 DEFAULT_TIMEOUT_S = 10.0
+#: Extra wait after a service first matches, so the server has discovered this client too, seconds.
+SERVICE_SETTLE_S = 0.5
 #: Messages a subscription keeps by default (about 30 s of a 300 Hz stream).
 DEFAULT_KEEP = 10000
 
@@ -296,6 +298,7 @@ class ServiceClient:
         self.request_type, self.response_type = req_name, resp_name
         base = name.lstrip("/")
         self._guid = random.getrandbits(64)
+        self._settled = False
         self._seq = itertools.count(1)
         self._lock = threading.Condition()
         self._replies: Dict[int, Any] = {}
@@ -319,11 +322,21 @@ class ServiceClient:
             self._lock.notify_all()
 
     def wait_for_service(self, timeout: float = DEFAULT_TIMEOUT_S) -> None:
+        """Waits until the server's request reader and reply writer are matched.
+
+        Matching is seen from this side only: the server may not have discovered this client's
+        endpoints yet, and a request (or reply) sent before that is lost on a volatile topic, the
+        usual ROS 2 service race. So the first time the service appears, wait a little longer.
+        """
+        if self._settled and self.writer.get_matched_subscriptions() and self.reader.get_matched_publications():
+            return
         _wait_until(
             lambda: self.writer.get_matched_subscriptions() and self.reader.get_matched_publications(),
             timeout,
             f"service {self.name}",
         )
+        time.sleep(SERVICE_SETTLE_S)
+        self._settled = True
 
     def call(self, request: Union[IdlStruct, Mapping[str, Any], None] = None, timeout: float = DEFAULT_TIMEOUT_S):
         """Sends the request and returns the response (an instance of the generated class)."""

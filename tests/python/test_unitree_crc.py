@@ -13,6 +13,7 @@ import json
 import random
 import struct
 import subprocess
+import threading
 import time
 
 import pytest
@@ -198,3 +199,57 @@ def test_bridge_accepts_reference_sealed_lowstate_and_rejects_a_wrong_crc(procs,
         if joint_states.count:
             break
     assert joint_states.count > 0, f"no joint_states from reference-sealed lowstates:\n{node.output}"
+
+
+@pytest.mark.dds
+def test_bridge_lowcmd_crc_is_the_reference_in_every_state(procs, dds):
+    """Armed and commanded, the bridge goes PASSIVE → RAMP → ACTIVE, streaming commands with gains and
+    positions, then DAMPING when the commands stop; every LowCmd carries the reference CRC."""
+    from harness.pytest_plugin import require_executable
+
+    bridge = require_executable("g1_bridge")
+    lowcmd = dds.subscribe("/lowcmd", "unitree_hg/msg/LowCmd", "sensor")
+    joint_states = dds.subscribe("/joint_states", "sensor_msgs/msg/JointState", "sensor")
+    lowstate = dds.publisher("/lowstate", "unitree_hg/msg/LowState", "sensor")
+    joint_command = dds.publisher("/joint_command", "head_msgs/msg/JointCommand", "reliable")
+    node = procs.start([bridge], name="g1_bridge")
+    lowstate.wait_for_subscribers(1, timeout=15)
+    v = lowstate_vectors()[1]
+    sealed = {**v, "crc": reference_crc(pack_lowstate(v))}
+    command: dict = {}
+    stop = threading.Event()
+
+    def stream():
+        # The robot's side (sealed rt/lowstate) and a controller (joint_command), 100 Hz, bounded in time.
+        end = time.monotonic() + 30
+        while not stop.is_set() and time.monotonic() < end:
+            lowstate.publish(sealed)
+            if command:
+                joint_command.publish(command)
+            time.sleep(0.01)
+
+    streamer = threading.Thread(target=stream, daemon=True)
+    streamer.start()
+    try:
+        names = list(joint_states.wait_for(timeout=15).name)
+        n = len(names)
+        positions = [m["q"] for m in v["motor_state"][:n]]
+        command.update({"name": names, "position": positions, "velocity": [0.0] * n, "effort": [0.0] * n,
+                        "kp": [40.0] * n, "kd": [1.0] * n})
+        joint_command.wait_for_subscribers(1, timeout=10)
+        time.sleep(0.2)
+        reply = dds.service_call("/g1_bridge/arm", "std_srvs/srv/SetBool", {"data": True}, timeout=10)
+        assert reply.success, f"arm refused: {reply.message}\n{node.output}"
+        lowcmd.wait_for(lambda m: any(x.kd > 0 or x.kp > 0 for x in m.motor_cmd), timeout=10)
+        command.clear()  # the controller stops: the bridge goes to DAMPING
+        time.sleep(0.5)
+    finally:
+        stop.set()
+        streamer.join(5)
+    commands = [msgs.to_dict(m) for m in lowcmd.messages]
+    with_gains = [c for c in commands if any(m["kd"] > 0 or m["kp"] > 0 for m in c["motor_cmd"])]
+    assert with_gains, f"no LowCmd with gains after arming:\n{node.output}"
+    # Many different commands were checked, not one repeated vector.
+    assert len({c["crc"] for c in commands}) > 3, node.output
+    for c in commands:
+        assert c["crc"] == reference_crc(pack_lowcmd(c)), f"crc {c['crc']:#010x} is not the reference"
