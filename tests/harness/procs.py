@@ -1,7 +1,7 @@
 """Start the project's executables (single nodes or ``headctl launch FILE``), watch their output, stop them.
 
-Executables are looked up in ``$HEAD_BIN_DIR`` if set, else in ``target/release`` then ``target/debug``
-(under ``$CARGO_TARGET_DIR`` if set, then under the repository). Every process gets the test's
+Executables are looked up in ``$HEAD_BIN_DIR`` if set, else in ``target/release`` and ``target/debug``
+(under ``$CARGO_TARGET_DIR`` if set, and under the repository; the newest build wins). Every process gets the test's
 ``ROS_DOMAIN_ID`` and ``ROS_LOCALHOST_ONLY=1``, its output (stdout and stderr together) is collected
 line by line, and :meth:`Process.stop` sends SIGINT and waits a bounded time before SIGKILL.
 """
@@ -44,12 +44,12 @@ def bin_dirs() -> List[Path]:
 
 
 def find_executable(name: str) -> Optional[Path]:
-    """The built executable ``name``, or None when it is not built."""
-    for d in bin_dirs():
-        p = d / name
-        if p.is_file() and os.access(p, os.X_OK):
-            return p
-    return None
+    """The built executable ``name`` (the newest of the candidates), or None when it is not built.
+
+    The newest wins so that a fresh debug build is not shadowed by a stale release one.
+    """
+    found = [d / name for d in bin_dirs() if (d / name).is_file() and os.access(d / name, os.X_OK)]
+    return max(found, key=lambda p: p.stat().st_mtime) if found else None
 
 
 def ros_env(domain_id: int, extra: Optional[Mapping[str, str]] = None) -> Dict[str, str]:
