@@ -115,6 +115,11 @@ def main() -> int:
         dropped = s["sent"] - len(got)
         drops_total += max(dropped, 0)
         print(f"{topic:<24}{s['type']:<34}{s['sent']:>8}{len(got):>10}{dropped:>9}{ok:>12}")
+        if dropped > 0:
+            crcs = [zlib.crc32(raw[:n]) for raw, n in zip(got, s["len"])]
+            have = set(crcs)
+            missing = [i for i, c in enumerate(s["crc32"]) if c not in have]
+            print(f"    missing message indices (of {s['sent']}): {missing[:20]}")
     gaps = [ln.strip() for ln in rec_err.splitlines() if "dropped" in ln]
     print(f"recorder's own count: {gaps[-1] if gaps else '(none printed)'}")
     size = sum(p.stat().st_size for p in bag.glob("*.mcap"))

@@ -35,7 +35,13 @@ struct Args {
 }
 
 fn parse_args() -> Result<Args> {
-    let mut a = Args { duration_s: 10.0, report: String::new(), image_hz: 30.0, lowstate_hz: 500.0, targets_hz: 30.0 };
+    let mut a = Args {
+        duration_s: 10.0,
+        report: String::new(),
+        image_hz: 30.0,
+        lowstate_hz: 500.0,
+        targets_hz: 30.0,
+    };
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
         let v = it.next().with_context(|| format!("{k} needs a value"))?;
@@ -55,7 +61,10 @@ fn parse_args() -> Result<Args> {
 }
 
 fn now_stamp() -> msgs::builtin_interfaces::msg::Time {
-    let ns = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default().as_nanos();
+    let ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default()
+        .as_nanos();
     msgs::builtin_interfaces::msg::Time::from_nanos(ns as i64)
 }
 
@@ -68,11 +77,20 @@ struct TopicReport {
     len: Vec<usize>,
 }
 
-fn stream<F>(writer: DataWriter<RawMessage, RawSerializer>, hz: f64, duration: Duration, type_name: &str, mut make: F) -> Result<TopicReport>
+fn stream<F>(
+    writer: DataWriter<RawMessage, RawSerializer>,
+    hz: f64,
+    duration: Duration,
+    type_name: &str,
+    mut make: F,
+) -> Result<TopicReport>
 where
     F: FnMut(u64) -> Result<Vec<u8>>,
 {
-    let mut report = TopicReport { type_name: type_name.to_string(), ..Default::default() };
+    let mut report = TopicReport {
+        type_name: type_name.to_string(),
+        ..Default::default()
+    };
     if hz <= 0.0 {
         return Ok(report);
     }
@@ -87,7 +105,9 @@ where
         let bytes = make(i)?;
         report.crc32.push(crc32fast::hash(&bytes));
         report.len.push(bytes.len());
-        writer.write(RawMessage(bytes.into()), None).map_err(|e| anyhow::anyhow!("write failed: {e:?}"))?;
+        writer
+            .write(RawMessage(bytes.into()), None)
+            .map_err(|e| anyhow::anyhow!("write failed: {e:?}"))?;
         report.sent += 1;
         i += 1;
     }
@@ -109,16 +129,31 @@ fn main() -> Result<()> {
         // history while that thread is busy (sending an image, or descheduled on a loaded machine) is
         // never sent. That would be a loss at the publisher, which this load must not confuse with the
         // recorder's (both show as sequence-number gaps at the recorder).
-        .history(History::KeepLast { depth: PUBLISHER_DEPTH })
+        .history(History::KeepLast {
+            depth: PUBLISHER_DEPTH,
+        })
         .build();
     let reliable = QosPolicyBuilder::new()
-        .reliability(Reliability::Reliable { max_blocking_time: rustdds::Duration::from_millis(100) })
+        .reliability(Reliability::Reliable {
+            max_blocking_time: rustdds::Duration::from_millis(100),
+        })
         .durability(Durability::Volatile)
-        .history(History::KeepLast { depth: PUBLISHER_DEPTH })
+        .history(History::KeepLast {
+            depth: PUBLISHER_DEPTH,
+        })
         .build();
-    let make_writer = |topic: &str, dds_type: String, qos: &rustdds::QosPolicies| -> Result<DataWriter<RawMessage, RawSerializer>> {
-        let t = participant.create_topic(format!("rt/{topic}"), dds_type, qos, rustdds::TopicKind::NoKey)?;
-        Ok(publisher.create_datawriter_no_key::<RawMessage, RawSerializer>(&t, Some(qos.clone()))?)
+    let make_writer = |topic: &str,
+                       dds_type: String,
+                       qos: &rustdds::QosPolicies|
+     -> Result<DataWriter<RawMessage, RawSerializer>> {
+        let t = participant.create_topic(
+            format!("rt/{topic}"),
+            dds_type,
+            qos,
+            rustdds::TopicKind::NoKey,
+        )?;
+        Ok(publisher
+            .create_datawriter_no_key::<RawMessage, RawSerializer>(&t, Some(qos.clone()))?)
     };
     type Image = msgs::sensor_msgs::msg::Image;
     type LowState = msgs::unitree_hg::msg::LowState;
@@ -132,10 +167,10 @@ fn main() -> Result<()> {
     let topics = ["rt/nav_camera/image_raw", "rt/lowstate", "rt/wbc/targets"];
     let own = participant.guid().prefix;
     while !topics.iter().all(|t| {
-        participant
-            .discovered_readers()
-            .iter()
-            .any(|r| r.subscription_topic_data.topic_name() == *t && r.reader_proxy.remote_reader_guid.prefix != own)
+        participant.discovered_readers().iter().any(|r| {
+            r.subscription_topic_data.topic_name() == *t
+                && r.reader_proxy.remote_reader_guid.prefix != own
+        })
     }) {
         if waited.elapsed() > MATCH_TIMEOUT {
             bail!("no subscriber matched every topic within {MATCH_TIMEOUT:?}");
@@ -144,7 +179,10 @@ fn main() -> Result<()> {
     }
     // Matching is seen here a little before the reader side has matched us; give it a moment.
     std::thread::sleep(Duration::from_millis(300));
-    eprintln!("bag_load_publisher: subscribers matched, publishing for {} s", args.duration_s);
+    eprintln!(
+        "bag_load_publisher: subscribers matched, publishing for {} s",
+        args.duration_s
+    );
 
     let duration = Duration::from_secs_f64(args.duration_s);
     let failed = Arc::new(AtomicBool::new(false));
@@ -188,7 +226,11 @@ fn main() -> Result<()> {
         })
     });
     let mut report = std::collections::BTreeMap::new();
-    for (name, h) in [("/nav_camera/image_raw", images), ("/lowstate", lows), ("/wbc/targets", targets)] {
+    for (name, h) in [
+        ("/nav_camera/image_raw", images),
+        ("/lowstate", lows),
+        ("/wbc/targets", targets),
+    ] {
         match h.join() {
             Ok(Ok(r)) => {
                 report.insert(name.to_string(), r);

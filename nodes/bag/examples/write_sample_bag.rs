@@ -16,25 +16,56 @@ const PERIOD_NS: u64 = 33_000_000;
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);
-    let dir = args.next().ok_or_else(|| anyhow::anyhow!("usage: write_sample_bag DIR [zstd]"))?;
+    let dir = args
+        .next()
+        .ok_or_else(|| anyhow::anyhow!("usage: write_sample_bag DIR [zstd]"))?;
     let compression = match args.next().as_deref() {
         Some("zstd") => Compression::Zstd,
         _ => Compression::None,
     };
     // Small chunks, so the sample has several of them (and a truncation test has something to keep).
-    let options = WriterOptions { compression, chunk_size_bytes: 2048, ..WriterOptions::default() };
+    let options = WriterOptions {
+        compression,
+        chunk_size_bytes: 2048,
+        ..WriterOptions::default()
+    };
     let mut w = BagWriter::create(std::path::Path::new(&dir), options)?;
-    let best_effort = QosProfile { reliability: ReliabilityKind::BestEffort, ..QosProfile::default() };
-    let t_string = w.add_topic(TopicSpec::new("/chatter", "std_msgs/msg/String", vec![QosProfile::default()], ""));
-    let t_image = w.add_topic(TopicSpec::new("/nav_camera/image_raw", "sensor_msgs/msg/Image", vec![best_effort.clone()], ""));
-    let t_low = w.add_topic(TopicSpec::new("/lowstate", "unitree_hg/msg/LowState", vec![best_effort], ""));
-    let t_targets = w.add_topic(TopicSpec::new("/wbc/targets", "head_msgs/msg/HandEyeTargets", vec![QosProfile::default()], ""));
+    let best_effort = QosProfile {
+        reliability: ReliabilityKind::BestEffort,
+        ..QosProfile::default()
+    };
+    let t_string = w.add_topic(TopicSpec::new(
+        "/chatter",
+        "std_msgs/msg/String",
+        vec![QosProfile::default()],
+        "",
+    ));
+    let t_image = w.add_topic(TopicSpec::new(
+        "/nav_camera/image_raw",
+        "sensor_msgs/msg/Image",
+        vec![best_effort.clone()],
+        "",
+    ));
+    let t_low = w.add_topic(TopicSpec::new(
+        "/lowstate",
+        "unitree_hg/msg/LowState",
+        vec![best_effort],
+        "",
+    ));
+    let t_targets = w.add_topic(TopicSpec::new(
+        "/wbc/targets",
+        "head_msgs/msg/HandEyeTargets",
+        vec![QosProfile::default()],
+        "",
+    ));
     let mut out = Vec::new();
     for i in 0..MESSAGES_PER_TOPIC {
         let t = START_NS + i * PERIOD_NS;
         let stamp = msgs::builtin_interfaces::msg::Time::from_nanos(t as i64);
 
-        let s = msgs::std_msgs::msg::String { data: format!("hello {i}") };
+        let s = msgs::std_msgs::msg::String {
+            data: format!("hello {i}"),
+        };
         let bytes = msgs::cdr::to_bytes(&s)?;
         w.write(t_string, t, t, &bytes)?;
         out.push(json!({"topic": "/chatter", "type": msgs::std_msgs::msg::String::TYPE_NAME, "log_time": t, "hex": hex(&bytes), "fields": {"data": s.data}}));
@@ -52,8 +83,10 @@ fn main() -> anyhow::Result<()> {
         out.push(json!({"topic": "/nav_camera/image_raw", "type": msgs::sensor_msgs::msg::Image::TYPE_NAME, "log_time": t + 1, "hex": hex(&bytes),
             "fields": {"width": 4, "height": 3, "encoding": "rgb8", "data": img.data, "header.frame_id": "nav_camera_optical_frame"}}));
 
-        let mut low = msgs::unitree_hg::msg::LowState::default();
-        low.tick = 1000 + i as u32;
+        let mut low = msgs::unitree_hg::msg::LowState {
+            tick: 1000 + i as u32,
+            ..Default::default()
+        };
         low.motor_state[3].q = 0.25 * i as f32;
         low.seal();
         let bytes = msgs::cdr::to_bytes(&low)?;

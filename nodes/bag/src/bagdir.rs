@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 
 use crate::metadata::{
-    BagInformation, FileInformation, Nanoseconds, NanosecondsSinceEpoch, TopicInformation, TopicMetadata, METADATA_FILE,
+    BagInformation, FileInformation, Nanoseconds, NanosecondsSinceEpoch, TopicInformation,
+    TopicMetadata, METADATA_FILE,
 };
 use crate::reader::{self, ChannelInfo, Flow, ScanReport};
 
@@ -41,8 +42,15 @@ pub fn bag_files(dir: &Path, info: Option<&BagInformation>) -> Result<Vec<PathBu
         .collect();
     // `<bag>_<index>.mcap`: order by index, not by text ("_10" after "_9").
     others.sort_by_key(|p| {
-        let stem = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-        let index = stem.rsplit('_').next().and_then(|i| i.parse::<u64>().ok()).unwrap_or(u64::MAX);
+        let stem = p
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let index = stem
+            .rsplit('_')
+            .next()
+            .and_then(|i| i.parse::<u64>().ok())
+            .unwrap_or(u64::MAX);
         (index, stem)
     });
     files.extend(others);
@@ -106,7 +114,11 @@ pub fn summarize(dir: &Path) -> Result<BagSummary> {
             topics[slot].1 += f.counts.get(id).copied().unwrap_or(0);
         }
     }
-    let size_bytes = paths.iter().filter_map(|p| std::fs::metadata(p).ok()).map(|m| m.len()).sum();
+    let size_bytes = paths
+        .iter()
+        .filter_map(|p| std::fs::metadata(p).ok())
+        .map(|m| m.len())
+        .sum();
     Ok(BagSummary {
         dir: dir.to_path_buf(),
         message_count: files.iter().map(|f| f.messages).sum(),
@@ -133,15 +145,30 @@ fn human_size(bytes: u64) -> String {
 fn format_time(ns: u64) -> String {
     let secs = (ns / 1_000_000_000) as i64;
     let nanos = (ns % 1_000_000_000) as u32;
-    let when = chrono::DateTime::from_timestamp(secs, nanos).map(|t| t.format("%b %e %Y %H:%M:%S%.9f").to_string()).unwrap_or_default();
+    let when = chrono::DateTime::from_timestamp(secs, nanos)
+        .map(|t| t.format("%b %e %Y %H:%M:%S%.9f").to_string())
+        .unwrap_or_default();
     format!("{when} ({secs}.{nanos:09})")
 }
 
 /// The text `headctl bag info` prints, laid out like `ros2 bag info`.
 pub fn info_text(s: &BagSummary) -> String {
     let mut out = String::new();
-    let names: Vec<String> = s.files.iter().map(|f| f.path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()).collect();
-    let _ = writeln!(out, "Files:             {}", names.join("\n                   "));
+    let names: Vec<String> = s
+        .files
+        .iter()
+        .map(|f| {
+            f.path
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        })
+        .collect();
+    let _ = writeln!(
+        out,
+        "Files:             {}",
+        names.join("\n                   ")
+    );
     let _ = writeln!(out, "Bag size:          {}", human_size(s.size_bytes));
     let _ = writeln!(out, "Storage id:        mcap");
     if let Some(m) = &s.metadata {
@@ -151,19 +178,32 @@ pub fn info_text(s: &BagSummary) -> String {
     }
     let (start, end) = (s.start_ns.unwrap_or(0), s.end_ns.unwrap_or(0));
     let duration = end.saturating_sub(start);
-    let _ = writeln!(out, "Duration:          {}.{:09}s", duration / 1_000_000_000, duration % 1_000_000_000);
+    let _ = writeln!(
+        out,
+        "Duration:          {}.{:09}s",
+        duration / 1_000_000_000,
+        duration % 1_000_000_000
+    );
     let _ = writeln!(out, "Start:             {}", format_time(start));
     let _ = writeln!(out, "End:               {}", format_time(end));
     let _ = writeln!(out, "Messages:          {}", s.message_count);
     let mut first = true;
     for (ch, count) in &s.topics {
-        let label = if first { "Topic information: " } else { "                   " };
+        let label = if first {
+            "Topic information: "
+        } else {
+            "                   "
+        };
         first = false;
         let _ = writeln!(
             out,
             "{label}Topic: {} | Type: {} | Count: {} | Serialization Format: {}",
             ch.topic,
-            if ch.type_name.is_empty() { "(no schema)" } else { &ch.type_name },
+            if ch.type_name.is_empty() {
+                "(no schema)"
+            } else {
+                &ch.type_name
+            },
             count,
             ch.message_encoding
         );
@@ -175,11 +215,19 @@ pub fn info_text(s: &BagSummary) -> String {
     let _ = writeln!(out, "Service information: ");
     for f in s.truncated_files() {
         if let Some(loss) = f.loss_summary() {
-            let _ = writeln!(out, "WARNING: {loss}. Run `headctl bag reindex {}` to repair the bag.", s.dir.display());
+            let _ = writeln!(
+                out,
+                "WARNING: {loss}. Run `headctl bag reindex {}` to repair the bag.",
+                s.dir.display()
+            );
         }
     }
     if s.metadata.is_none() {
-        let _ = writeln!(out, "NOTE: {} is missing or unreadable; figures come from the MCAP files.", METADATA_FILE);
+        let _ = writeln!(
+            out,
+            "NOTE: {} is missing or unreadable; figures come from the MCAP files.",
+            METADATA_FILE
+        );
     }
     out
 }
@@ -205,24 +253,38 @@ pub fn reindex(dir: &Path) -> Result<ReindexReport> {
         if !report.complete {
             let backup = path.with_extension(format!("mcap.{TRUNCATED_BACKUP_SUFFIX}"));
             if backup.exists() {
-                bail!("{} exists already; move it away before reindexing again", backup.display());
+                bail!(
+                    "{} exists already; move it away before reindexing again",
+                    backup.display()
+                );
             }
             let tmp = path.with_extension("mcap.reindex-tmp");
             report = rewrite_complete_part(path, &tmp)?;
-            std::fs::rename(path, &backup).with_context(|| format!("keeping the original as {}", backup.display()))?;
-            std::fs::rename(&tmp, path).with_context(|| format!("installing {}", path.display()))?;
+            std::fs::rename(path, &backup)
+                .with_context(|| format!("keeping the original as {}", backup.display()))?;
+            std::fs::rename(&tmp, path)
+                .with_context(|| format!("installing {}", path.display()))?;
             rewritten.push((path.clone(), backup, report.clone()));
         }
         let start = report.first_log_time_ns.unwrap_or(0);
         files_info.push(FileInformation {
-            path: path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
-            starting_time: NanosecondsSinceEpoch { nanoseconds_since_epoch: start },
-            duration: Nanoseconds { nanoseconds: report.last_log_time_ns.unwrap_or(0).saturating_sub(start) },
+            path: path
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            starting_time: NanosecondsSinceEpoch {
+                nanoseconds_since_epoch: start,
+            },
+            duration: Nanoseconds {
+                nanoseconds: report.last_log_time_ns.unwrap_or(0).saturating_sub(start),
+            },
             message_count: report.messages,
         });
         for (id, ch) in &report.channels {
             let count = report.counts.get(id).copied().unwrap_or(0);
-            match topics.iter_mut().find(|t| t.topic_metadata.name == ch.topic && t.topic_metadata.type_name == ch.type_name) {
+            match topics.iter_mut().find(|t| {
+                t.topic_metadata.name == ch.topic && t.topic_metadata.type_name == ch.type_name
+            }) {
                 Some(t) => t.message_count += count,
                 None => topics.push(TopicInformation {
                     topic_metadata: TopicMetadata {
@@ -249,17 +311,27 @@ pub fn reindex(dir: &Path) -> Result<ReindexReport> {
     info.topics_with_message_count = topics;
     info.relative_file_paths = files_info.iter().map(|f| f.path.clone()).collect();
     info.message_count = files_info.iter().map(|f| f.message_count).sum();
-    let with_msgs: Vec<&FileInformation> = files_info.iter().filter(|f| f.message_count > 0).collect();
+    let with_msgs: Vec<&FileInformation> =
+        files_info.iter().filter(|f| f.message_count > 0).collect();
     if let (Some(s), Some(e)) = (
-        with_msgs.iter().map(|f| f.starting_time.nanoseconds_since_epoch).min(),
-        with_msgs.iter().map(|f| f.starting_time.nanoseconds_since_epoch + f.duration.nanoseconds).max(),
+        with_msgs
+            .iter()
+            .map(|f| f.starting_time.nanoseconds_since_epoch)
+            .min(),
+        with_msgs
+            .iter()
+            .map(|f| f.starting_time.nanoseconds_since_epoch + f.duration.nanoseconds)
+            .max(),
     ) {
         info.starting_time.nanoseconds_since_epoch = s;
         info.duration.nanoseconds = e - s;
     }
     info.files = files_info;
     info.write(dir)?;
-    Ok(ReindexReport { rewritten, information: info })
+    Ok(ReindexReport {
+        rewritten,
+        information: info,
+    })
 }
 
 /// Copies the complete part of `src` into a new, properly closed MCAP file `dst`.
@@ -276,9 +348,9 @@ fn rewrite_complete_part(src: &Path, dst: &Path) -> Result<ScanReport> {
         let out_channel = match channel_map.get(&m.channel_id) {
             Some(c) => *c,
             None => {
-                let ch = channels
-                    .get(&m.channel_id)
-                    .ok_or_else(|| reader::CallbackError(format!("message on undeclared channel {}", m.channel_id)))?;
+                let ch = channels.get(&m.channel_id).ok_or_else(|| {
+                    reader::CallbackError(format!("message on undeclared channel {}", m.channel_id))
+                })?;
                 let schema_id = if ch.type_name.is_empty() {
                     0
                 } else {
@@ -286,15 +358,25 @@ fn rewrite_complete_part(src: &Path, dst: &Path) -> Result<ScanReport> {
                     match schema_map.get(&key) {
                         Some(s) => *s,
                         None => {
-                            let s = w.add_schema(&ch.type_name, &ch.schema_encoding, ch.definition.as_bytes())?;
+                            let s = w.add_schema(
+                                &ch.type_name,
+                                &ch.schema_encoding,
+                                ch.definition.as_bytes(),
+                            )?;
                             schema_map.insert(key, s);
                             s
                         }
                     }
                 };
                 let mut meta = BTreeMap::new();
-                meta.insert(crate::writer::CHANNEL_KEY_QOS.to_string(), crate::qos::profiles_to_yaml_string(&ch.offered_qos_profiles));
-                meta.insert(crate::writer::CHANNEL_KEY_TYPE_HASH.to_string(), ch.type_hash.clone());
+                meta.insert(
+                    crate::writer::CHANNEL_KEY_QOS.to_string(),
+                    crate::qos::profiles_to_yaml_string(&ch.offered_qos_profiles),
+                );
+                meta.insert(
+                    crate::writer::CHANNEL_KEY_TYPE_HASH.to_string(),
+                    ch.type_hash.clone(),
+                );
                 let c = w.add_channel(schema_id, &ch.topic, &ch.message_encoding, &meta)?;
                 channel_map.insert(m.channel_id, c);
                 c
@@ -311,7 +393,8 @@ fn rewrite_complete_part(src: &Path, dst: &Path) -> Result<ScanReport> {
         )?;
         Ok(Flow::Continue)
     })?;
-    w.finish().with_context(|| format!("finishing {}", dst.display()))?;
+    w.finish()
+        .with_context(|| format!("finishing {}", dst.display()))?;
     let mut inner = w.into_inner();
     std::io::Write::flush(&mut inner)?;
     Ok(report)

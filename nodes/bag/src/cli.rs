@@ -113,7 +113,10 @@ fn positive_seconds(name: &str, v: f64) -> Result<Duration> {
     if v.is_finite() && v > 0.0 {
         Ok(Duration::from_secs_f64(v))
     } else {
-        Err(BadArgument(format!("{name} must be a positive number of seconds, got {v}")).into())
+        Err(BadArgument(format!(
+            "{name} must be a positive number of seconds, got {v}"
+        ))
+        .into())
     }
 }
 
@@ -125,11 +128,15 @@ pub fn run(cmd: BagCommand) -> Result<()> {
                 return Err(BadArgument("record: name topics or use -a".into()).into());
             }
             let exclude = match &a.exclude {
-                Some(re) => Some(regex::Regex::new(re).map_err(|e| BadArgument(format!("--exclude: {e}")))?),
+                Some(re) => Some(
+                    regex::Regex::new(re).map_err(|e| BadArgument(format!("--exclude: {e}")))?,
+                ),
                 None => None,
             };
             if a.output.exists() {
-                return Err(BadArgument(format!("--output {} already exists", a.output.display())).into());
+                return Err(
+                    BadArgument(format!("--output {} already exists", a.output.display())).into(),
+                );
             }
             let opts = RecordOptions {
                 output: a.output.clone(),
@@ -141,14 +148,20 @@ pub fn run(cmd: BagCommand) -> Result<()> {
                     compression: a.compression,
                     chunk_size_bytes: a.chunk_size.max(1),
                     max_chunk_age: positive_seconds("--max-chunk-age", a.max_chunk_age)?,
-                    max_file_duration: a.max_bag_duration.map(|s| positive_seconds("--max-bag-duration", s)).transpose()?,
+                    max_file_duration: a
+                        .max_bag_duration
+                        .map(|s| positive_seconds("--max-bag-duration", s))
+                        .transpose()?,
                 },
                 discovery_period: Duration::from_millis(a.polling_interval_ms.max(1)),
             };
             let stop = stop_on_signals()?;
             let summary = recorder::record(&opts, stop)?;
             for (topic, t) in &summary.topics {
-                eprintln!("  {topic} ({}): {} recorded, {} dropped", t.type_name, t.recorded, t.dropped);
+                eprintln!(
+                    "  {topic} ({}): {} recorded, {} dropped",
+                    t.type_name, t.recorded, t.dropped
+                );
             }
             eprintln!(
                 "recorded {} message(s) on {} topic(s) into {}; dropped {}",
@@ -192,7 +205,11 @@ pub fn run(cmd: BagCommand) -> Result<()> {
                 if let Some(loss) = report.loss_summary() {
                     println!("{loss}");
                 }
-                println!("rewrote {} from its complete part; the original is kept as {}", path.display(), backup.display());
+                println!(
+                    "rewrote {} from its complete part; the original is kept as {}",
+                    path.display(),
+                    backup.display()
+                );
             }
             println!(
                 "wrote {}: {} message(s) in {} file(s)",
@@ -225,8 +242,15 @@ pub fn init_logging() {
             if self.verbose {
                 return true;
             }
-            let ours = m.target().starts_with("bag") || m.target().starts_with("headctl") || m.target().starts_with("head_bag");
-            m.level() <= if ours { log::Level::Info } else { log::Level::Warn }
+            let ours = m.target().starts_with("bag")
+                || m.target().starts_with("headctl")
+                || m.target().starts_with("head_bag");
+            m.level()
+                <= if ours {
+                    log::Level::Info
+                } else {
+                    log::Level::Warn
+                }
         }
         fn log(&self, r: &log::Record) {
             if self.enabled(r.metadata()) {
@@ -235,9 +259,14 @@ pub fn init_logging() {
         }
         fn flush(&self) {}
     }
-    let verbose = std::env::var("RUST_LOG").is_ok_and(|v| v.contains("debug") || v.contains("trace"));
+    let verbose =
+        std::env::var("RUST_LOG").is_ok_and(|v| v.contains("debug") || v.contains("trace"));
     let logger: &'static Stderr = Box::leak(Box::new(Stderr { verbose }));
     if log::set_logger(logger).is_ok() {
-        log::set_max_level(if verbose { log::LevelFilter::Trace } else { log::LevelFilter::Info });
+        log::set_max_level(if verbose {
+            log::LevelFilter::Trace
+        } else {
+            log::LevelFilter::Info
+        });
     }
 }

@@ -59,7 +59,8 @@ impl Serialize for TopicMetadata {
             name: self.name.clone(),
             type_name: self.type_name.clone(),
             serialization_format: self.serialization_format.clone(),
-            offered_qos_profiles: serde_yaml::to_value(&self.offered_qos_profiles).map_err(serde::ser::Error::custom)?,
+            offered_qos_profiles: serde_yaml::to_value(&self.offered_qos_profiles)
+                .map_err(serde::ser::Error::custom)?,
             type_description_hash: self.type_description_hash.clone(),
         }
         .serialize(s)
@@ -69,8 +70,10 @@ impl Serialize for TopicMetadata {
 impl<'de> Deserialize<'de> for TopicMetadata {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         let y = TopicMetadataYaml::deserialize(d)?;
-        let offered_qos_profiles = qos::profiles_from_yaml_value(&y.offered_qos_profiles)
-            .map_err(|e| serde::de::Error::custom(format!("offered_qos_profiles of {}: {e}", y.name)))?;
+        let offered_qos_profiles =
+            qos::profiles_from_yaml_value(&y.offered_qos_profiles).map_err(|e| {
+                serde::de::Error::custom(format!("offered_qos_profiles of {}: {e}", y.name))
+            })?;
         Ok(TopicMetadata {
             name: y.name,
             type_name: y.type_name,
@@ -145,7 +148,9 @@ impl BagInformation {
     }
 
     pub fn to_yaml(&self) -> Result<String> {
-        Ok(serde_yaml::to_string(&MetadataFile { rosbag2_bagfile_information: self.clone() })?)
+        Ok(serde_yaml::to_string(&MetadataFile {
+            rosbag2_bagfile_information: self.clone(),
+        })?)
     }
 
     pub fn from_yaml(text: &str) -> Result<BagInformation> {
@@ -155,7 +160,8 @@ impl BagInformation {
 
     pub fn read(dir: &Path) -> Result<BagInformation> {
         let path = dir.join(METADATA_FILE);
-        let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("reading {}", path.display()))?;
         Self::from_yaml(&text).with_context(|| format!("parsing {}", path.display()))
     }
 
@@ -163,7 +169,8 @@ impl BagInformation {
     pub fn write(&self, dir: &Path) -> Result<()> {
         let path = dir.join(METADATA_FILE);
         let tmp = dir.join(format!("{METADATA_FILE}.tmp"));
-        std::fs::write(&tmp, self.to_yaml()?).with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::write(&tmp, self.to_yaml()?)
+            .with_context(|| format!("writing {}", tmp.display()))?;
         std::fs::rename(&tmp, &path).with_context(|| format!("renaming to {}", path.display()))?;
         Ok(())
     }
@@ -193,7 +200,9 @@ mod tests {
         // Version 8 and older keep the profiles as one YAML string with rmw's integer values.
         let v8 = "rosbag2_bagfile_information:\n  version: 8\n  storage_identifier: mcap\n  duration: {nanoseconds: 5}\n  starting_time: {nanoseconds_since_epoch: 7}\n  message_count: 1\n  topics_with_message_count:\n    - topic_metadata:\n        name: /x\n        type: std_msgs/msg/String\n        serialization_format: cdr\n        offered_qos_profiles: \"- history: 1\\n  depth: 10\\n  reliability: 2\\n  durability: 1\\n  deadline: {sec: 0, nsec: 0}\\n  lifespan: {sec: 0, nsec: 0}\\n  liveliness: 1\\n  liveliness_lease_duration: {sec: 0, nsec: 0}\\n  avoid_ros_namespace_conventions: false\"\n      message_count: 1\n  relative_file_paths: [x_0.mcap]\n";
         let parsed = BagInformation::from_yaml(v8).unwrap();
-        let p = &parsed.topics_with_message_count[0].topic_metadata.offered_qos_profiles;
+        let p = &parsed.topics_with_message_count[0]
+            .topic_metadata
+            .offered_qos_profiles;
         assert_eq!(p.len(), 1);
         assert!(p[0].is_best_effort() && p[0].is_transient_local());
         assert_eq!(parsed.end_time_ns(), 12);

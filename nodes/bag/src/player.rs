@@ -65,7 +65,9 @@ impl PlayOptions {
 /// Parses `from:=to`.
 pub fn parse_remap(s: &str) -> Result<(String, String), String> {
     match s.split_once(":=") {
-        Some((from, to)) if !from.is_empty() && !to.is_empty() => Ok((normalize(from), normalize(to))),
+        Some((from, to)) if !from.is_empty() && !to.is_empty() => {
+            Ok((normalize(from), normalize(to)))
+        }
         _ => Err(format!("remapping {s:?} is not of the form from:=to")),
     }
 }
@@ -128,13 +130,18 @@ pub fn play(opts: &PlayOptions, stop: Arc<AtomicBool>) -> Result<PlaySummary> {
     let mut qos_of: BTreeMap<String, Vec<QosProfile>> = BTreeMap::new();
     if let Some(m) = &summary.metadata {
         for t in &m.topics_with_message_count {
-            qos_of.insert(t.topic_metadata.name.clone(), t.topic_metadata.offered_qos_profiles.clone());
+            qos_of.insert(
+                t.topic_metadata.name.clone(),
+                t.topic_metadata.offered_qos_profiles.clone(),
+            );
         }
     }
 
     let context = node_runtime::context_from_env()?;
     let participant = context.domain_participant();
-    let publisher = participant.create_publisher(&rustdds::QosPolicyBuilder::new().build()).context("creating the DDS publisher")?;
+    let publisher = participant
+        .create_publisher(&rustdds::QosPolicyBuilder::new().build())
+        .context("creating the DDS publisher")?;
     // (topic, type) → writer; topics are keyed by recorded name.
     let mut outputs: BTreeMap<String, Output> = BTreeMap::new();
     for (ch, _count) in &summary.topics {
@@ -142,47 +149,97 @@ pub fn play(opts: &PlayOptions, stop: Arc<AtomicBool>) -> Result<PlaySummary> {
             continue;
         }
         if outputs.contains_key(&ch.topic) {
-            log::warn!("{}: recorded with more than one type; playing the first ({})", ch.topic, ch.type_name);
+            log::warn!(
+                "{}: recorded with more than one type; playing the first ({})",
+                ch.topic,
+                ch.type_name
+            );
             continue;
         }
         if ch.message_encoding != crate::metadata::SERIALIZATION_FORMAT {
-            log::warn!("{}: serialization format {:?} cannot be played; skipped", ch.topic, ch.message_encoding);
+            log::warn!(
+                "{}: serialization format {:?} cannot be played; skipped",
+                ch.topic,
+                ch.message_encoding
+            );
             continue;
         }
         if ch.type_name.is_empty() {
-            log::warn!("{}: the bag names no type for this topic; skipped", ch.topic);
+            log::warn!(
+                "{}: the bag names no type for this topic; skipped",
+                ch.topic
+            );
             continue;
         }
         if !types::is_known(&ch.type_name) {
-            log::warn!("{}: type {} is unknown to this player; publishing the recorded bytes as they are", ch.topic, ch.type_name);
+            log::warn!(
+                "{}: type {} is unknown to this player; publishing the recorded bytes as they are",
+                ch.topic,
+                ch.type_name
+            );
         }
-        let profiles = qos_of.get(&ch.topic).filter(|p| !p.is_empty()).cloned().unwrap_or_else(|| ch.offered_qos_profiles.clone());
+        let profiles = qos_of
+            .get(&ch.topic)
+            .filter(|p| !p.is_empty())
+            .cloned()
+            .unwrap_or_else(|| ch.offered_qos_profiles.clone());
         let profile = profiles.first().cloned().unwrap_or_default();
-        let out_topic = remap.get(&ch.topic).cloned().unwrap_or_else(|| ch.topic.clone());
+        let out_topic = remap
+            .get(&ch.topic)
+            .cloned()
+            .unwrap_or_else(|| ch.topic.clone());
         let qos = profile.to_writer_qos();
         let topic = participant
-            .create_topic(types::dds_topic_name(&out_topic), types::dds_type_name(&ch.type_name), &qos, rustdds::TopicKind::NoKey)
+            .create_topic(
+                types::dds_topic_name(&out_topic),
+                types::dds_type_name(&ch.type_name),
+                &qos,
+                rustdds::TopicKind::NoKey,
+            )
             .with_context(|| format!("creating DDS topic {out_topic}"))?;
         let writer = publisher
             .create_datawriter_no_key::<RawMessage, RawSerializer>(&topic, Some(qos))
             .with_context(|| format!("creating the writer of {out_topic}"))?;
-        log::info!("playing {} as {out_topic} ({}, {:?}, {:?})", ch.topic, ch.type_name, profile.reliability, profile.durability);
+        log::info!(
+            "playing {} as {out_topic} ({}, {:?}, {:?})",
+            ch.topic,
+            ch.type_name,
+            profile.reliability,
+            profile.durability
+        );
         outputs.insert(ch.topic.clone(), Output { writer });
     }
     if outputs.is_empty() {
-        bail!("nothing to play: no topic of {} matches", opts.bag.display());
+        bail!(
+            "nothing to play: no topic of {} matches",
+            opts.bag.display()
+        );
     }
-    let Some(bag_start) = summary.start_ns else { bail!("{} holds no messages", opts.bag.display()) };
+    let Some(bag_start) = summary.start_ns else {
+        bail!("{} holds no messages", opts.bag.display())
+    };
     let first_ns = bag_start + (opts.start_offset_s * 1e9) as u64;
 
-    let clock = Arc::new(ClockState { anchor: std::sync::Mutex::new(None) });
+    let clock = Arc::new(ClockState {
+        anchor: std::sync::Mutex::new(None),
+    });
     let clock_thread = match opts.clock_hz {
-        Some(hz) => Some(spawn_clock(&participant, &publisher, hz, opts.rate, clock.clone(), stop.clone())?),
+        Some(hz) => Some(spawn_clock(
+            &participant,
+            &publisher,
+            hz,
+            opts.rate,
+            clock.clone(),
+            stop.clone(),
+        )?),
         None => None,
     };
 
     if opts.delay_s > 0.0 {
-        sleep_until(Instant::now() + Duration::from_secs_f64(opts.delay_s), &stop);
+        sleep_until(
+            Instant::now() + Duration::from_secs_f64(opts.delay_s),
+            &stop,
+        );
     }
     let files = bagdir::bag_files(&opts.bag, summary.metadata.as_ref())?;
     let mut result = PlaySummary::default();
@@ -198,9 +255,14 @@ pub fn play(opts: &PlayOptions, stop: Arc<AtomicBool>) -> Result<PlaySummary> {
                 if m.log_time_ns < first_ns {
                     return Ok(Flow::Continue);
                 }
-                let Some(ch) = channels.get(&m.channel_id) else { return Ok(Flow::Continue) };
-                let Some(out) = outputs.get(&ch.topic) else { return Ok(Flow::Continue) };
-                let due = wall_start + Duration::from_secs_f64((m.log_time_ns - first_ns) as f64 / 1e9 / opts.rate);
+                let Some(ch) = channels.get(&m.channel_id) else {
+                    return Ok(Flow::Continue);
+                };
+                let Some(out) = outputs.get(&ch.topic) else {
+                    return Ok(Flow::Continue);
+                };
+                let due = wall_start
+                    + Duration::from_secs_f64((m.log_time_ns - first_ns) as f64 / 1e9 / opts.rate);
                 if !sleep_until(due, &stop) {
                     return Ok(Flow::Stop);
                 }
@@ -234,7 +296,9 @@ pub fn play(opts: &PlayOptions, stop: Arc<AtomicBool>) -> Result<PlaySummary> {
     }
     // Let reliable readers fetch what is still in the writers' histories before they go.
     for out in outputs.values() {
-        let _ = out.writer.wait_for_acknowledgments(Duration::from_millis(500));
+        let _ = out
+            .writer
+            .wait_for_acknowledgments(Duration::from_millis(500));
     }
     stop.store(true, Ordering::Relaxed);
     if let Some(t) = clock_thread {
@@ -254,28 +318,45 @@ fn spawn_clock(
 ) -> Result<std::thread::JoinHandle<()>> {
     use msgs::RosMessage;
     type Clock = msgs::rosgraph_msgs::msg::Clock;
-    let qos = QosProfile { depth: 1, ..QosProfile::default() }.to_writer_qos();
-    let topic = participant.create_topic("rt/clock".to_string(), Clock::dds_type_name(), &qos, rustdds::TopicKind::NoKey)?;
-    let writer = publisher.create_datawriter_no_key::<RawMessage, RawSerializer>(&topic, Some(qos))?;
+    let qos = QosProfile {
+        depth: 1,
+        ..QosProfile::default()
+    }
+    .to_writer_qos();
+    let topic = participant.create_topic(
+        "rt/clock".to_string(),
+        Clock::dds_type_name(),
+        &qos,
+        rustdds::TopicKind::NoKey,
+    )?;
+    let writer =
+        publisher.create_datawriter_no_key::<RawMessage, RawSerializer>(&topic, Some(qos))?;
     let period = Duration::from_secs_f64(1.0 / hz);
-    Ok(std::thread::Builder::new().name("bag-clock".into()).spawn(move || {
-        let mut next = Instant::now();
-        while !stop.load(Ordering::Relaxed) {
-            let anchor = *clock.anchor.lock().expect("clock lock");
-            if let Some((wall, bag_ns)) = anchor {
-                let now_ns = bag_ns + (Instant::now().saturating_duration_since(wall).as_secs_f64() * rate * 1e9) as u64;
-                let msg = Clock { clock: msgs::builtin_interfaces::msg::Time::from_nanos(now_ns as i64) };
-                match msgs::cdr::to_bytes(&msg) {
-                    Ok(bytes) => {
-                        if let Err(e) = writer.write(RawMessage(bytes.into()), None) {
-                            log::warn!("/clock: write failed: {e:?}");
+    Ok(std::thread::Builder::new()
+        .name("bag-clock".into())
+        .spawn(move || {
+            let mut next = Instant::now();
+            while !stop.load(Ordering::Relaxed) {
+                let anchor = *clock.anchor.lock().expect("clock lock");
+                if let Some((wall, bag_ns)) = anchor {
+                    let now_ns = bag_ns
+                        + (Instant::now().saturating_duration_since(wall).as_secs_f64()
+                            * rate
+                            * 1e9) as u64;
+                    let msg = Clock {
+                        clock: msgs::builtin_interfaces::msg::Time::from_nanos(now_ns as i64),
+                    };
+                    match msgs::cdr::to_bytes(&msg) {
+                        Ok(bytes) => {
+                            if let Err(e) = writer.write(RawMessage(bytes.into()), None) {
+                                log::warn!("/clock: write failed: {e:?}");
+                            }
                         }
+                        Err(e) => log::warn!("/clock: {e}"),
                     }
-                    Err(e) => log::warn!("/clock: {e}"),
                 }
+                next += period;
+                sleep_until(next, &stop);
             }
-            next += period;
-            sleep_until(next, &stop);
-        }
-    })?)
+        })?)
 }

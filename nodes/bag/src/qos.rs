@@ -16,7 +16,10 @@ pub struct RmwTime {
 }
 
 impl RmwTime {
-    pub const INFINITE: RmwTime = RmwTime { sec: 9_223_372_036, nsec: 854_775_807 };
+    pub const INFINITE: RmwTime = RmwTime {
+        sec: 9_223_372_036,
+        nsec: 854_775_807,
+    };
     pub const ZERO: RmwTime = RmwTime { sec: 0, nsec: 0 };
 
     fn is_infinite(&self) -> bool {
@@ -29,7 +32,10 @@ impl RmwTime {
             return Self::INFINITE;
         }
         let ns = d.to_nanoseconds().max(0) as u64;
-        RmwTime { sec: ns / 1_000_000_000, nsec: ns % 1_000_000_000 }
+        RmwTime {
+            sec: ns / 1_000_000_000,
+            nsec: ns % 1_000_000_000,
+        }
     }
 
     fn to_dds(self) -> DdsDuration {
@@ -167,9 +173,15 @@ impl QosProfile {
         }
         if let Some(l) = q.liveliness() {
             let (kind, lease) = match l {
-                Liveliness::Automatic { lease_duration } => (LivelinessKind::Automatic, lease_duration),
-                Liveliness::ManualByParticipant { lease_duration } => (LivelinessKind::ManualByNode, lease_duration),
-                Liveliness::ManualByTopic { lease_duration } => (LivelinessKind::ManualByTopic, lease_duration),
+                Liveliness::Automatic { lease_duration } => {
+                    (LivelinessKind::Automatic, lease_duration)
+                }
+                Liveliness::ManualByParticipant { lease_duration } => {
+                    (LivelinessKind::ManualByNode, lease_duration)
+                }
+                Liveliness::ManualByTopic { lease_duration } => {
+                    (LivelinessKind::ManualByTopic, lease_duration)
+                }
             };
             p.liveliness = kind;
             p.liveliness_lease_duration = RmwTime::from_dds(lease);
@@ -201,18 +213,30 @@ impl QosProfile {
             _ => DEFAULT_PLAY_DEPTH,
         };
         let mut b = QosPolicyBuilder::new()
-            .history(if self.history == HistoryKind::KeepAll { History::KeepAll } else { History::KeepLast { depth } })
+            .history(if self.history == HistoryKind::KeepAll {
+                History::KeepAll
+            } else {
+                History::KeepLast { depth }
+            })
             .reliability(if self.is_best_effort() {
                 Reliability::BestEffort
             } else {
-                Reliability::Reliable { max_blocking_time: DdsDuration::from_millis(100) }
+                Reliability::Reliable {
+                    max_blocking_time: DdsDuration::from_millis(100),
+                }
             })
-            .durability(if self.is_transient_local() { Durability::TransientLocal } else { Durability::Volatile });
+            .durability(if self.is_transient_local() {
+                Durability::TransientLocal
+            } else {
+                Durability::Volatile
+            });
         if !self.deadline.is_infinite() {
             b = b.deadline(rustdds::policy::Deadline(self.deadline.to_dds()));
         }
         if !self.lifespan.is_infinite() {
-            b = b.lifespan(rustdds::policy::Lifespan { duration: self.lifespan.to_dds() });
+            b = b.lifespan(rustdds::policy::Lifespan {
+                duration: self.lifespan.to_dds(),
+            });
         }
         b.build()
     }
@@ -225,13 +249,21 @@ pub fn reader_qos_for(offered: &[QosProfile]) -> QosPolicies {
     let reliable = !offered.is_empty() && offered.iter().all(|p| !p.is_best_effort());
     let transient = !offered.is_empty() && offered.iter().all(|p| p.is_transient_local());
     QosPolicyBuilder::new()
-        .history(History::KeepLast { depth: RECORDER_READER_DEPTH })
+        .history(History::KeepLast {
+            depth: RECORDER_READER_DEPTH,
+        })
         .reliability(if reliable {
-            Reliability::Reliable { max_blocking_time: DdsDuration::from_millis(100) }
+            Reliability::Reliable {
+                max_blocking_time: DdsDuration::from_millis(100),
+            }
         } else {
             Reliability::BestEffort
         })
-        .durability(if transient { Durability::TransientLocal } else { Durability::Volatile })
+        .durability(if transient {
+            Durability::TransientLocal
+        } else {
+            Durability::Volatile
+        })
         .build()
 }
 
@@ -240,11 +272,15 @@ pub fn profiles_to_yaml_string(profiles: &[QosProfile]) -> String {
     if profiles.is_empty() {
         return String::new();
     }
-    serde_yaml::to_string(profiles).map(|s| s.trim_end().to_string()).unwrap_or_default()
+    serde_yaml::to_string(profiles)
+        .map(|s| s.trim_end().to_string())
+        .unwrap_or_default()
 }
 
 /// Either form of `offered_qos_profiles`: a YAML list, or one YAML string holding that list.
-pub fn profiles_from_yaml_value(v: &serde_yaml::Value) -> Result<Vec<QosProfile>, serde_yaml::Error> {
+pub fn profiles_from_yaml_value(
+    v: &serde_yaml::Value,
+) -> Result<Vec<QosProfile>, serde_yaml::Error> {
     match v {
         serde_yaml::Value::String(s) => profiles_from_yaml_string(s),
         serde_yaml::Value::Null => Ok(Vec::new()),
@@ -283,12 +319,18 @@ mod tests {
     fn wrong_enum_value_is_named() {
         let bad = "- history: keep_last\n  depth: 1\n  reliability: sometimes\n  durability: volatile\n  deadline: {sec: 0, nsec: 0}\n  lifespan: {sec: 0, nsec: 0}\n  liveliness: automatic\n  liveliness_lease_duration: {sec: 0, nsec: 0}\n  avoid_ros_namespace_conventions: false";
         let err = profiles_from_yaml_string(bad).unwrap_err().to_string();
-        assert!(err.contains("ReliabilityKind has no value sometimes"), "{err}");
+        assert!(
+            err.contains("ReliabilityKind has no value sometimes"),
+            "{err}"
+        );
     }
 
     #[test]
     fn reader_matches_weakest_writer() {
-        let be = QosProfile { reliability: ReliabilityKind::BestEffort, ..Default::default() };
+        let be = QosProfile {
+            reliability: ReliabilityKind::BestEffort,
+            ..Default::default()
+        };
         let rel = QosProfile::default();
         assert!(!reader_qos_for(&[rel.clone(), be]).is_reliable());
         assert!(reader_qos_for(&[rel]).is_reliable());

@@ -37,7 +37,10 @@ impl DeserializerAdapter<RawMessage> for RawAdapter {
     type Decoded = RawMessage;
 
     fn supported_encodings() -> &'static [RepresentationIdentifier] {
-        &[RepresentationIdentifier::CDR_LE, RepresentationIdentifier::CDR_BE]
+        &[
+            RepresentationIdentifier::CDR_LE,
+            RepresentationIdentifier::CDR_BE,
+        ]
     }
 
     fn transform_decoded(decoded: RawMessage) -> RawMessage {
@@ -53,7 +56,11 @@ impl DefaultDecoder<RawMessage> for RawAdapter {
 impl<'de> Decode<'de, RawMessage> for RawDecoder {
     type Error = RawError;
 
-    fn decode_bytes(self, input: &'de [u8], encoding: RepresentationIdentifier) -> Result<RawMessage, RawError> {
+    fn decode_bytes(
+        self,
+        input: &'de [u8],
+        encoding: RepresentationIdentifier,
+    ) -> Result<RawMessage, RawError> {
         let header = if encoding == RepresentationIdentifier::CDR_LE {
             CDR_LE_HEADER
         } else if encoding == RepresentationIdentifier::CDR_BE {
@@ -107,10 +114,14 @@ mod tests {
 
     #[test]
     fn header_is_restored_and_stripped() {
-        let m = RawDecoder.decode_bytes(&[1, 2, 3], RepresentationIdentifier::CDR_LE).unwrap();
+        let m = RawDecoder
+            .decode_bytes(&[1, 2, 3], RepresentationIdentifier::CDR_LE)
+            .unwrap();
         assert_eq!(&m.0[..], &[0, 1, 0, 0, 1, 2, 3]);
         assert_eq!(&RawSerializer::to_bytes(&m).unwrap()[..], &[1, 2, 3]);
         assert!(RawMessage::for_replay(&[0, 0, 0, 0, 9]).is_err());
-        assert!(RawDecoder.decode_bytes(&[1], RepresentationIdentifier::PL_CDR_LE).is_err());
+        assert!(RawDecoder
+            .decode_bytes(&[1], RepresentationIdentifier::PL_CDR_LE)
+            .is_err());
     }
 }

@@ -96,8 +96,14 @@ impl ScanReport {
     fn note_message(&mut self, m: &MessageRef) {
         self.messages += 1;
         *self.counts.entry(m.channel_id).or_insert(0) += 1;
-        self.first_log_time_ns = Some(self.first_log_time_ns.map_or(m.log_time_ns, |t| t.min(m.log_time_ns)));
-        self.last_log_time_ns = Some(self.last_log_time_ns.map_or(m.log_time_ns, |t| t.max(m.log_time_ns)));
+        self.first_log_time_ns = Some(
+            self.first_log_time_ns
+                .map_or(m.log_time_ns, |t| t.min(m.log_time_ns)),
+        );
+        self.last_log_time_ns = Some(
+            self.last_log_time_ns
+                .map_or(m.log_time_ns, |t| t.max(m.log_time_ns)),
+        );
     }
 }
 
@@ -117,14 +123,21 @@ pub fn map_file(path: &Path) -> Result<memmap2::Mmap> {
     unsafe { memmap2::Mmap::map(&f) }.with_context(|| format!("mapping {}", path.display()))
 }
 
-fn channel_info(ch: &mcap::records::Channel, schemas: &BTreeMap<u16, (String, String, String)>) -> ChannelInfo {
-    let (type_name, schema_encoding, definition) = schemas.get(&ch.schema_id).cloned().unwrap_or_default();
+fn channel_info(
+    ch: &mcap::records::Channel,
+    schemas: &BTreeMap<u16, (String, String, String)>,
+) -> ChannelInfo {
+    let (type_name, schema_encoding, definition) =
+        schemas.get(&ch.schema_id).cloned().unwrap_or_default();
     let offered_qos_profiles = ch
         .metadata
         .get(CHANNEL_KEY_QOS)
         .map(|s| {
             qos::profiles_from_yaml_string(s).unwrap_or_else(|e| {
-                log::warn!("channel {}: unreadable offered_qos_profiles ({e}); using defaults on replay", ch.topic);
+                log::warn!(
+                    "channel {}: unreadable offered_qos_profiles ({e}); using defaults on replay",
+                    ch.topic
+                );
                 Vec::new()
             })
         })
@@ -137,7 +150,11 @@ fn channel_info(ch: &mcap::records::Channel, schemas: &BTreeMap<u16, (String, St
         definition,
         message_encoding: ch.message_encoding.clone(),
         offered_qos_profiles,
-        type_hash: ch.metadata.get(CHANNEL_KEY_TYPE_HASH).cloned().unwrap_or_default(),
+        type_hash: ch
+            .metadata
+            .get(CHANNEL_KEY_TYPE_HASH)
+            .cloned()
+            .unwrap_or_default(),
     }
 }
 
@@ -156,7 +173,10 @@ fn decompress(compression: &str, data: &[u8], uncompressed_size: u64) -> Result<
         other => bail!("unsupported chunk compression {other:?}"),
     };
     if out.len() != size {
-        bail!("chunk decompressed to {} bytes, header says {size}", out.len());
+        bail!(
+            "chunk decompressed to {} bytes, header says {size}",
+            out.len()
+        );
     }
     Ok(out)
 }
@@ -176,7 +196,11 @@ impl<'f, F: FnMut(&BTreeMap<u16, ChannelInfo>, MessageRef) -> Result<Flow>> Scan
             Record::Schema { header, data } => {
                 self.schemas.insert(
                     header.id,
-                    (header.name.clone(), header.encoding.clone(), String::from_utf8_lossy(&data).into_owned()),
+                    (
+                        header.name.clone(),
+                        header.encoding.clone(),
+                        String::from_utf8_lossy(&data).into_owned(),
+                    ),
                 );
             }
             Record::Channel(ch) => {
@@ -184,7 +208,8 @@ impl<'f, F: FnMut(&BTreeMap<u16, ChannelInfo>, MessageRef) -> Result<Flow>> Scan
                 self.report.channels.entry(ch.id).or_insert(info);
             }
             Record::Metadata(m) if m.name == crate::writer::MCAP_METADATA_NAME => {
-                self.report.stored_metadata = m.metadata.get(crate::writer::MCAP_METADATA_KEY).cloned();
+                self.report.stored_metadata =
+                    m.metadata.get(crate::writer::MCAP_METADATA_KEY).cloned();
             }
             _ => {}
         }
@@ -210,7 +235,10 @@ impl<'f, F: FnMut(&BTreeMap<u16, ChannelInfo>, MessageRef) -> Result<Flow>> Scan
         if header.uncompressed_crc != 0 {
             let crc = crc32fast::hash(&data);
             if crc != header.uncompressed_crc {
-                bail!("chunk CRC is {crc:#010x}, header says {:#010x}", header.uncompressed_crc);
+                bail!(
+                    "chunk CRC is {crc:#010x}, header says {:#010x}",
+                    header.uncompressed_crc
+                );
             }
         }
         // First pass: validate every inner record and gather schemas, channels and message positions,
@@ -223,13 +251,19 @@ impl<'f, F: FnMut(&BTreeMap<u16, ChannelInfo>, MessageRef) -> Result<Flow>> Scan
                 bail!("record header cut at chunk byte {pos}");
             }
             let opcode = data[pos];
-            let len = u64::from_le_bytes(data[pos + 1..pos + 9].try_into().expect("8 bytes")) as usize;
+            let len =
+                u64::from_le_bytes(data[pos + 1..pos + 9].try_into().expect("8 bytes")) as usize;
             let body_start = pos + RECORD_PREFIX_LEN;
-            let body_end = body_start.checked_add(len).filter(|e| *e <= data.len()).ok_or_else(|| anyhow!("record overruns its chunk"))?;
+            let body_end = body_start
+                .checked_add(len)
+                .filter(|e| *e <= data.len())
+                .ok_or_else(|| anyhow!("record overruns its chunk"))?;
             let body = &data[body_start..body_end];
             if opcode == op::MESSAGE {
                 match mcap::parse_record(opcode, body)? {
-                    Record::Message { header, .. } => messages.push((header.log_time, body_start, body_end)),
+                    Record::Message { header, .. } => {
+                        messages.push((header.log_time, body_start, body_end))
+                    }
                     _ => unreachable!("opcode is MESSAGE"),
                 }
             } else {
@@ -244,7 +278,11 @@ impl<'f, F: FnMut(&BTreeMap<u16, ChannelInfo>, MessageRef) -> Result<Flow>> Scan
         }
         messages.sort_by_key(|(t, _, _)| *t);
         for (_, s, e) in messages {
-            if let Record::Message { header, data: payload } = mcap::parse_record(op::MESSAGE, &data[s..e])? {
+            if let Record::Message {
+                header,
+                data: payload,
+            } = mcap::parse_record(op::MESSAGE, &data[s..e])?
+            {
                 self.message(MessageRef {
                     channel_id: header.channel_id,
                     sequence: header.sequence,
@@ -273,7 +311,11 @@ where
     }
     let mut s = Scanner {
         schemas: BTreeMap::new(),
-        report: ScanReport { path: path.to_path_buf(), file_len: buf.len() as u64, ..Default::default() },
+        report: ScanReport {
+            path: path.to_path_buf(),
+            file_len: buf.len() as u64,
+            ..Default::default()
+        },
         visit,
         stopped: false,
         _file: std::marker::PhantomData,
@@ -296,7 +338,11 @@ where
         let opcode = buf[pos];
         let len = u64::from_le_bytes(buf[pos + 1..pos + 9].try_into().expect("8 bytes"));
         let body_start = pos + RECORD_PREFIX_LEN;
-        let Some(body_end) = usize::try_from(len).ok().and_then(|l| body_start.checked_add(l)).filter(|e| *e <= buf.len()) else {
+        let Some(body_end) = usize::try_from(len)
+            .ok()
+            .and_then(|l| body_start.checked_add(l))
+            .filter(|e| *e <= buf.len())
+        else {
             s.report.problem = Some(format!(
                 "the {} record at byte {pos} is incomplete ({len} bytes announced, {} present)",
                 record_name(opcode),
@@ -320,9 +366,12 @@ where
                 // Summary records repeat what the data section held; only the footer matters here.
                 return Ok(false);
             }
-            let rec = mcap::parse_record(opcode, body).map_err(|e| anyhow!("{}: {e}", record_name(opcode)))?;
+            let rec = mcap::parse_record(opcode, body)
+                .map_err(|e| anyhow!("{}: {e}", record_name(opcode)))?;
             match rec {
-                Record::Chunk { header, data } => s.chunk(&header, &data).context("damaged chunk")?,
+                Record::Chunk { header, data } => {
+                    s.chunk(&header, &data).context("damaged chunk")?
+                }
                 Record::Message { header, data } => s.message(MessageRef {
                     channel_id: header.channel_id,
                     sequence: header.sequence,
@@ -389,7 +438,14 @@ pub fn summarize_file(path: &Path) -> Result<ScanReport> {
         if let Some(stats) = &summary.stats {
             let mut schemas = BTreeMap::new();
             for (id, sc) in &summary.schemas {
-                schemas.insert(*id, (sc.name.clone(), sc.encoding.clone(), String::from_utf8_lossy(&sc.data).into_owned()));
+                schemas.insert(
+                    *id,
+                    (
+                        sc.name.clone(),
+                        sc.encoding.clone(),
+                        String::from_utf8_lossy(&sc.data).into_owned(),
+                    ),
+                );
             }
             let mut report = ScanReport {
                 path: path.to_path_buf(),
@@ -431,11 +487,17 @@ mod tests {
     fn truncation_keeps_complete_chunks_only() {
         let dir = std::env::temp_dir().join(format!("bag-reader-test-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        let opts = WriterOptions { chunk_size_bytes: 200, ..WriterOptions::default() };
+        let opts = WriterOptions {
+            chunk_size_bytes: 200,
+            ..WriterOptions::default()
+        };
         let mut w = BagWriter::create(&dir, opts).unwrap();
         let t = w.add_topic(TopicSpec::new("/x", "std_msgs/msg/String", Vec::new(), ""));
         for i in 0..40u64 {
-            let bytes = msgs::cdr::to_bytes(&msgs::std_msgs::msg::String { data: format!("message number {i}") }).unwrap();
+            let bytes = msgs::cdr::to_bytes(&msgs::std_msgs::msg::String {
+                data: format!("message number {i}"),
+            })
+            .unwrap();
             w.write(t, 1_000 + i, 1_000 + i, &bytes).unwrap();
         }
         let info = w.finish().unwrap();
@@ -458,11 +520,17 @@ mod tests {
             .unwrap();
             assert!(!r.complete && r.problem.is_some() && r.loss_summary().is_some());
             assert!(r.valid_until <= len as u64);
-            assert_eq!(times, (0..r.messages).map(|i| 1_000 + i).collect::<Vec<_>>());
+            assert_eq!(
+                times,
+                (0..r.messages).map(|i| 1_000 + i).collect::<Vec<_>>()
+            );
             assert!(r.messages >= last);
             last = r.messages;
         }
-        assert!(last > 30, "most messages survive a cut near the end ({last})");
+        assert!(
+            last > 30,
+            "most messages survive a cut near the end ({last})"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -65,11 +65,25 @@ impl RecordSummary {
     }
 }
 
+/// Recorded and dropped counters of one topic, shared with its reader task, and its type name.
+type LiveStats = (Arc<AtomicU64>, Arc<AtomicU64>, String);
+
 enum ToWriter {
-    Topic { id: TopicId, spec: Box<TopicSpec> },
+    Topic {
+        id: TopicId,
+        spec: Box<TopicSpec>,
+    },
     /// A later writer of a known topic offers another QoS profile.
-    ExtraQos { id: TopicId, profile: QosProfile },
-    Message { id: TopicId, log_time_ns: u64, publish_time_ns: u64, data: RawMessage },
+    ExtraQos {
+        id: TopicId,
+        profile: QosProfile,
+    },
+    Message {
+        id: TopicId,
+        log_time_ns: u64,
+        publish_time_ns: u64,
+        data: RawMessage,
+    },
 }
 
 fn is_hidden(topic: &str) -> bool {
@@ -101,7 +115,10 @@ fn timestamp_ns(t: rustdds::Timestamp) -> u64 {
 }
 
 fn now_ns() -> u64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0)
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
 }
 
 struct Discovered {
@@ -120,7 +137,9 @@ fn discover(participant: &DomainParticipant) -> BTreeMap<String, Discovered> {
         if data.key.prefix == own {
             continue;
         }
-        let Some(topic) = types::ros_topic_name(&data.topic_name) else { continue };
+        let Some(topic) = types::ros_topic_name(&data.topic_name) else {
+            continue;
+        };
         let entry = found.entry(topic).or_insert_with(|| Discovered {
             dds_type: data.type_name.clone(),
             profiles: Vec::new(),
@@ -157,30 +176,42 @@ pub fn record(opts: &RecordOptions, stop: Arc<AtomicBool>) -> Result<RecordSumma
     let written_ok = Arc::new(AtomicBool::new(true));
     let writer_thread = {
         let written_ok = written_ok.clone();
-        std::thread::Builder::new().name("bag-writer".into()).spawn(move || -> Result<crate::metadata::BagInformation> {
-            let flush_every = Duration::from_millis(100);
-            loop {
-                match rx.recv_timeout(flush_every) {
-                    Ok(ToWriter::Topic { id, spec }) => {
-                        let got = writer.add_topic(*spec);
-                        debug_assert_eq!(got, id);
-                    }
-                    Ok(ToWriter::ExtraQos { id, profile }) => writer.add_offered_profile(id, profile),
-                    Ok(ToWriter::Message { id, log_time_ns, publish_time_ns, data }) => {
-                        if let Err(e) = writer.write(id, log_time_ns, publish_time_ns, &data.0) {
-                            written_ok.store(false, Ordering::Relaxed);
-                            return Err(e.context("writing the bag"));
+        std::thread::Builder::new()
+            .name("bag-writer".into())
+            .spawn(move || -> Result<crate::metadata::BagInformation> {
+                let flush_every = Duration::from_millis(100);
+                loop {
+                    match rx.recv_timeout(flush_every) {
+                        Ok(ToWriter::Topic { id, spec }) => {
+                            let got = writer.add_topic(*spec);
+                            debug_assert_eq!(got, id);
                         }
+                        Ok(ToWriter::ExtraQos { id, profile }) => {
+                            writer.add_offered_profile(id, profile)
+                        }
+                        Ok(ToWriter::Message {
+                            id,
+                            log_time_ns,
+                            publish_time_ns,
+                            data,
+                        }) => {
+                            if let Err(e) = writer.write(id, log_time_ns, publish_time_ns, &data.0)
+                            {
+                                written_ok.store(false, Ordering::Relaxed);
+                                return Err(e.context("writing the bag"));
+                            }
+                        }
+                        Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
+                            writer.flush_if_older_than(writer_max_age(&writer))?
+                        }
+                        Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
                     }
-                    Err(std::sync::mpsc::RecvTimeoutError::Timeout) => writer.flush_if_older_than(writer_max_age(&writer))?,
-                    Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
                 }
-            }
-            writer.finish()
-        })?
+                writer.finish()
+            })?
     };
 
-    let stats: Arc<std::sync::Mutex<BTreeMap<String, (Arc<AtomicU64>, Arc<AtomicU64>, String)>>> = Default::default();
+    let stats: Arc<std::sync::Mutex<BTreeMap<String, LiveStats>>> = Default::default();
     let requested: Vec<String> = opts.topics.iter().map(|t| normalize_topic(t)).collect();
     let mut subscribed: HashMap<String, Subscribed> = HashMap::new();
     let mut warned_waiting = Instant::now();
@@ -302,11 +333,18 @@ pub fn record(opts: &RecordOptions, stop: Arc<AtomicBool>) -> Result<RecordSumma
         Ok(r) => r?,
         Err(_) => anyhow::bail!("the bag writer thread panicked"),
     };
-    let mut summary = RecordSummary { information: Some(information), ..Default::default() };
+    let mut summary = RecordSummary {
+        information: Some(information),
+        ..Default::default()
+    };
     for (topic, (recorded, dropped, type_name)) in stats.lock().expect("stats lock").iter() {
         summary.topics.insert(
             topic.clone(),
-            TopicStats { type_name: type_name.clone(), recorded: recorded.load(Ordering::Relaxed), dropped: dropped.load(Ordering::Relaxed) },
+            TopicStats {
+                type_name: type_name.clone(),
+                recorded: recorded.load(Ordering::Relaxed),
+                dropped: dropped.load(Ordering::Relaxed),
+            },
         );
     }
     Ok(summary)
@@ -322,7 +360,10 @@ mod tests {
 
     #[test]
     fn type_hash_is_read_from_user_data() {
-        assert_eq!(type_hash_from_user_data(b"typehash=RIHS01_abc;"), "RIHS01_abc");
+        assert_eq!(
+            type_hash_from_user_data(b"typehash=RIHS01_abc;"),
+            "RIHS01_abc"
+        );
         assert_eq!(type_hash_from_user_data(b""), "");
     }
 

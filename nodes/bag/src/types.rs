@@ -14,7 +14,9 @@ impl TypeVisitor for Definition {
 /// The full `ros2msg` definition of a `msgs` type (`pkg/msg/Name`), or an empty string when unknown.
 pub fn definition_of(type_name: &str) -> String {
     match msgs::canonical_type_name(type_name) {
-        Some(name) => msgs::visit_type(&name, Definition).map(str::to_string).unwrap_or_default(),
+        Some(name) => msgs::visit_type(&name, Definition)
+            .map(str::to_string)
+            .unwrap_or_default(),
         None => String::new(),
     }
 }
@@ -38,7 +40,10 @@ pub fn dds_type_name(type_name: &str) -> String {
 pub fn ros_type_name(dds_type: &str) -> Option<String> {
     let parts: Vec<&str> = dds_type.split("::").collect();
     match parts.as_slice() {
-        [pkg, kind, "dds_", name] => Some(format!("{pkg}/{kind}/{}", name.strip_suffix('_').unwrap_or(name))),
+        [pkg, kind, "dds_", name] => Some(format!(
+            "{pkg}/{kind}/{}",
+            name.strip_suffix('_').unwrap_or(name)
+        )),
         _ => None,
     }
 }
@@ -59,12 +64,21 @@ mod tests {
 
     #[test]
     fn names_convert_both_ways() {
-        assert_eq!(dds_type_name("unitree_hg/msg/LowState"), "unitree_hg::msg::dds_::LowState_");
-        assert_eq!(ros_type_name("unitree_hg::msg::dds_::LowState_").as_deref(), Some("unitree_hg/msg/LowState"));
+        assert_eq!(
+            dds_type_name("unitree_hg/msg/LowState"),
+            "unitree_hg::msg::dds_::LowState_"
+        );
+        assert_eq!(
+            ros_type_name("unitree_hg::msg::dds_::LowState_").as_deref(),
+            Some("unitree_hg/msg/LowState")
+        );
         assert_eq!(ros_type_name("DCPSParticipant"), None);
         assert_eq!(ros_topic_name("rt/lowstate").as_deref(), Some("/lowstate"));
         assert_eq!(ros_topic_name("rq/foo/_action/send_goalRequest"), None);
-        assert_eq!(dds_topic_name("/nav_camera/image_raw"), "rt/nav_camera/image_raw");
+        assert_eq!(
+            dds_topic_name("/nav_camera/image_raw"),
+            "rt/nav_camera/image_raw"
+        );
     }
 
     #[test]

@@ -10,7 +10,8 @@ use anyhow::{bail, Context, Result};
 use mcap::records::{MessageHeader, Metadata};
 
 use crate::metadata::{
-    BagInformation, FileInformation, Nanoseconds, NanosecondsSinceEpoch, TopicInformation, TopicMetadata,
+    BagInformation, FileInformation, Nanoseconds, NanosecondsSinceEpoch, TopicInformation,
+    TopicMetadata,
 };
 use crate::qos;
 
@@ -40,7 +41,9 @@ impl std::str::FromStr for Compression {
         match s {
             "none" | "" => Ok(Compression::None),
             "zstd" => Ok(Compression::Zstd),
-            other => Err(format!("unknown compression {other:?} (expected zstd or none)")),
+            other => Err(format!(
+                "unknown compression {other:?} (expected zstd or none)"
+            )),
         }
     }
 }
@@ -81,9 +84,17 @@ pub struct TopicSpec {
 
 impl TopicSpec {
     /// A topic of a type of the `msgs` crate; for an unknown type the schema stays empty.
-    pub fn new(name: &str, type_name: &str, offered_qos_profiles: Vec<qos::QosProfile>, type_hash: &str) -> TopicSpec {
+    pub fn new(
+        name: &str,
+        type_name: &str,
+        offered_qos_profiles: Vec<qos::QosProfile>,
+        type_hash: &str,
+    ) -> TopicSpec {
         let canonical = msgs::canonical_type_name(type_name);
-        let definition = canonical.as_deref().map(crate::types::definition_of).unwrap_or_default();
+        let definition = canonical
+            .as_deref()
+            .map(crate::types::definition_of)
+            .unwrap_or_default();
         TopicSpec {
             metadata: TopicMetadata {
                 name: name.to_string(),
@@ -176,7 +187,11 @@ impl BagWriter {
     /// Closes the open chunk if it has been open for `age` or more (called when no messages arrive,
     /// so a quiet topic's last messages also reach the disk in time).
     pub fn flush_if_older_than(&mut self, age: Duration) -> Result<()> {
-        let old = self.file.as_ref().and_then(|f| f.chunk_opened).is_some_and(|t| t.elapsed() >= age);
+        let old = self
+            .file
+            .as_ref()
+            .and_then(|f| f.chunk_opened)
+            .is_some_and(|t| t.elapsed() >= age);
         if old {
             self.flush()?;
         }
@@ -200,7 +215,9 @@ impl BagWriter {
                 Compression::Zstd => Some(mcap::Compression::Zstd),
             })
             .chunk_size(Some(self.options.chunk_size_bytes));
-        let writer = opts.create(BufWriter::with_capacity(1 << 20, f)).with_context(|| format!("starting {}", path.display()))?;
+        let writer = opts
+            .create(BufWriter::with_capacity(1 << 20, f))
+            .with_context(|| format!("starting {}", path.display()))?;
         Ok(OpenFile {
             path,
             writer,
@@ -222,22 +239,40 @@ impl BagWriter {
         let schema_id = match file.schemas.get(type_name) {
             Some(s) => *s,
             None => {
-                let s = file.writer.add_schema(type_name, SCHEMA_ENCODING_MSG, spec.definition.as_bytes())?;
+                let s = file.writer.add_schema(
+                    type_name,
+                    SCHEMA_ENCODING_MSG,
+                    spec.definition.as_bytes(),
+                )?;
                 file.schemas.insert(type_name.clone(), s);
                 s
             }
         };
         let mut meta = BTreeMap::new();
-        meta.insert(CHANNEL_KEY_QOS.to_string(), qos::profiles_to_yaml_string(&spec.metadata.offered_qos_profiles));
-        meta.insert(CHANNEL_KEY_TYPE_HASH.to_string(), spec.metadata.type_description_hash.clone());
-        let c = file.writer.add_channel(schema_id, &spec.metadata.name, MESSAGE_ENCODING_CDR, &meta)?;
+        meta.insert(
+            CHANNEL_KEY_QOS.to_string(),
+            qos::profiles_to_yaml_string(&spec.metadata.offered_qos_profiles),
+        );
+        meta.insert(
+            CHANNEL_KEY_TYPE_HASH.to_string(),
+            spec.metadata.type_description_hash.clone(),
+        );
+        let c =
+            file.writer
+                .add_channel(schema_id, &spec.metadata.name, MESSAGE_ENCODING_CDR, &meta)?;
         file.channels.insert(id, c);
         Ok(c)
     }
 
     /// Appends one message. `log_time_ns` is the receive time (ns since the epoch), `publish_time_ns` the
     /// writer's source time.
-    pub fn write(&mut self, id: TopicId, log_time_ns: u64, publish_time_ns: u64, data: &[u8]) -> Result<()> {
+    pub fn write(
+        &mut self,
+        id: TopicId,
+        log_time_ns: u64,
+        publish_time_ns: u64,
+        data: &[u8],
+    ) -> Result<()> {
         if id >= self.topics.len() {
             bail!("topic id {id} was never added");
         }
@@ -254,11 +289,19 @@ impl BagWriter {
         let file = self.file.as_mut().expect("opened above");
         let channel_id = Self::channel_for(file, id, &self.topics[id].spec)?;
         file.writer.write_to_known_channel(
-            &MessageHeader { channel_id, sequence: file.sequence, log_time: log_time_ns, publish_time: publish_time_ns },
+            &MessageHeader {
+                channel_id,
+                sequence: file.sequence,
+                log_time: log_time_ns,
+                publish_time: publish_time_ns,
+            },
             data,
         )?;
         file.sequence = file.sequence.wrapping_add(1);
-        file.first_log_time_ns = Some(file.first_log_time_ns.map_or(log_time_ns, |t| t.min(log_time_ns)));
+        file.first_log_time_ns = Some(
+            file.first_log_time_ns
+                .map_or(log_time_ns, |t| t.min(log_time_ns)),
+        );
         file.last_log_time_ns = file.last_log_time_ns.max(log_time_ns);
         file.message_count += 1;
         self.topics[id].count += 1;
@@ -272,14 +315,18 @@ impl BagWriter {
     /// Closes the open chunk and hands it to the OS, so it survives the process being killed.
     pub fn flush(&mut self) -> Result<()> {
         if let Some(file) = self.file.as_mut() {
-            file.writer.flush().with_context(|| format!("flushing {}", file.path.display()))?;
+            file.writer
+                .flush()
+                .with_context(|| format!("flushing {}", file.path.display()))?;
             file.chunk_opened = None;
         }
         Ok(())
     }
 
     fn close_file(&mut self) -> Result<()> {
-        let Some(mut file) = self.file.take() else { return Ok(()) };
+        let Some(mut file) = self.file.take() else {
+            return Ok(());
+        };
         let info = self.file_info(&file);
         // rosbag2 stores the bag's metadata in each file too, so a lone MCAP file still says what it is.
         let mut snapshot = self.information();
@@ -287,8 +334,13 @@ impl BagWriter {
         snapshot.relative_file_paths.push(info.path.clone());
         let mut md = BTreeMap::new();
         md.insert(MCAP_METADATA_KEY.to_string(), snapshot.to_yaml()?);
-        file.writer.write_metadata(&Metadata { name: MCAP_METADATA_NAME.to_string(), metadata: md })?;
-        file.writer.finish().with_context(|| format!("finishing {}", file.path.display()))?;
+        file.writer.write_metadata(&Metadata {
+            name: MCAP_METADATA_NAME.to_string(),
+            metadata: md,
+        })?;
+        file.writer
+            .finish()
+            .with_context(|| format!("finishing {}", file.path.display()))?;
         let mut inner = file.writer.into_inner();
         std::io::Write::flush(&mut inner)?;
         self.finished_files.push(info);
@@ -300,9 +352,17 @@ impl BagWriter {
     fn file_info(&self, file: &OpenFile) -> FileInformation {
         let start = file.first_log_time_ns.unwrap_or(0);
         FileInformation {
-            path: file.path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
-            starting_time: NanosecondsSinceEpoch { nanoseconds_since_epoch: start },
-            duration: Nanoseconds { nanoseconds: file.last_log_time_ns.saturating_sub(start) },
+            path: file
+                .path
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            starting_time: NanosecondsSinceEpoch {
+                nanoseconds_since_epoch: start,
+            },
+            duration: Nanoseconds {
+                nanoseconds: file.last_log_time_ns.saturating_sub(start),
+            },
             message_count: file.message_count,
         }
     }
@@ -315,11 +375,19 @@ impl BagWriter {
         info.topics_with_message_count = self
             .topics
             .iter()
-            .map(|t| TopicInformation { topic_metadata: t.spec.metadata.clone(), message_count: t.count })
+            .map(|t| TopicInformation {
+                topic_metadata: t.spec.metadata.clone(),
+                message_count: t.count,
+            })
             .collect();
         info.files = self.finished_files.clone();
         info.relative_file_paths = info.files.iter().map(|f| f.path.clone()).collect();
-        let start = info.files.iter().filter(|f| f.message_count > 0).map(|f| f.starting_time.nanoseconds_since_epoch).min();
+        let start = info
+            .files
+            .iter()
+            .filter(|f| f.message_count > 0)
+            .map(|f| f.starting_time.nanoseconds_since_epoch)
+            .min();
         let end = info
             .files
             .iter()
@@ -361,21 +429,42 @@ mod tests {
     #[test]
     fn splits_by_duration_and_reads_back() {
         let dir = temp_dir("split");
-        let opts = WriterOptions { max_file_duration: Some(Duration::from_secs(1)), ..WriterOptions::default() };
+        let opts = WriterOptions {
+            max_file_duration: Some(Duration::from_secs(1)),
+            ..WriterOptions::default()
+        };
         let mut w = BagWriter::create(&dir, opts).unwrap();
-        let t = w.add_topic(TopicSpec::new("/chatter", "std_msgs/msg/String", vec![qos::QosProfile::default()], ""));
+        let t = w.add_topic(TopicSpec::new(
+            "/chatter",
+            "std_msgs/msg/String",
+            vec![qos::QosProfile::default()],
+            "",
+        ));
         let start = 1_000_000_000_000u64;
         let step = 250_000_000u64;
         for i in 0..10u64 {
-            let bytes = msgs::cdr::to_bytes(&msgs::std_msgs::msg::String { data: format!("m{i}") }).unwrap();
-            w.write(t, start + i * step, start + i * step, &bytes).unwrap();
+            let bytes = msgs::cdr::to_bytes(&msgs::std_msgs::msg::String {
+                data: format!("m{i}"),
+            })
+            .unwrap();
+            w.write(t, start + i * step, start + i * step, &bytes)
+                .unwrap();
         }
         let info = w.finish().unwrap();
         // 10 messages 0.25 s apart, a new file every second: 4 + 4 + 2.
-        assert_eq!(info.files.iter().map(|f| f.message_count).collect::<Vec<_>>(), vec![4, 4, 2]);
+        assert_eq!(
+            info.files
+                .iter()
+                .map(|f| f.message_count)
+                .collect::<Vec<_>>(),
+            vec![4, 4, 2]
+        );
         assert_eq!(info.message_count, 10);
         assert_eq!(info.duration.nanoseconds, 9 * step);
-        assert_eq!(info.relative_file_paths[2], format!("{}_2.mcap", dir.file_name().unwrap().to_string_lossy()));
+        assert_eq!(
+            info.relative_file_paths[2],
+            format!("{}_2.mcap", dir.file_name().unwrap().to_string_lossy())
+        );
         let mut seen = Vec::new();
         for f in &info.relative_file_paths {
             let r = scan_file(&dir.join(f), |ch, m| {
@@ -395,7 +484,10 @@ mod tests {
     fn refuses_an_existing_folder() {
         let dir = temp_dir("exists");
         std::fs::create_dir_all(&dir).unwrap();
-        let err = BagWriter::create(&dir, WriterOptions::default()).err().unwrap().to_string();
+        let err = BagWriter::create(&dir, WriterOptions::default())
+            .err()
+            .unwrap()
+            .to_string();
         assert!(err.contains("already exists"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }

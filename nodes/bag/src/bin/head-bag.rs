@@ -3,7 +3,10 @@
 use clap::Parser;
 
 #[derive(Parser)]
-#[command(name = "head-bag", about = "Record, replay and inspect rosbag2 (MCAP) bags")]
+#[command(
+    name = "head-bag",
+    about = "Record, replay and inspect rosbag2 (MCAP) bags"
+)]
 struct Cli {
     #[command(subcommand)]
     command: bag::cli::BagCommand,
