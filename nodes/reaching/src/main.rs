@@ -132,6 +132,7 @@ fn run(node: &mut RosNode, reacher: &mut Reacher) -> anyhow::Result<()> {
                             match outcome {
                                 GoalOutcome::Planned { hand, goal_world: p, residual_m, iterations, solve_time_s } => {
                                     announced_finish = false;
+                                    reacher.start_approach_at(clock.now_secs());
                                     log::info!(
                                         "goal ({:.3}, {:.3}, {:.3}) m in world: {} hand, IK residual {:.1} mm \
                                          after {iterations} iterations ({:.2} ms); approaching",

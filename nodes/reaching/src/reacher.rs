@@ -578,6 +578,15 @@ impl Reacher {
             })
     }
 
+    /// Starts the current approach at `now_s` instead of the goal's arrival: the solve takes
+    /// time (milliseconds in release, more in debug builds), and the approach must begin at
+    /// its start poses, not part of the way along.
+    pub fn start_approach_at(&mut self, now_s: f64) {
+        if let Some(plan) = &mut self.plan {
+            plan.approach.start_s = now_s;
+        }
+    }
+
     /// Whether the approach has reached its end poses.
     pub fn approach_finished(&self, now_s: f64) -> bool {
         self.plan
