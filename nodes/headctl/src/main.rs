@@ -9,6 +9,7 @@ mod bag;
 mod interface;
 mod launch;
 mod msg;
+mod topic;
 mod types;
 
 #[derive(Debug, Parser)]
@@ -35,6 +36,9 @@ enum Verb {
     Bag(bag::BagCommand),
     /// Run a ROS 2 YAML launch file: `headctl launch FILE [name:=value ...]`.
     Launch(launch::LaunchArgs),
+    /// Topics over DDS: list, info, echo, pub, hz.
+    #[command(subcommand)]
+    Topic(topic::TopicCommand),
 }
 
 fn main() {
@@ -44,6 +48,7 @@ fn main() {
         Verb::Interface(cmd) => interface::run(cmd),
         Verb::Launch(args) => launch::run(args),
         Verb::Bag(cmd) => bag::run(cmd),
+        Verb::Topic(cmd) => topic::run(cmd),
     };
     match result {
         Ok(code) => std::process::exit(code),
