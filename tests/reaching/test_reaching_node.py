@@ -178,6 +178,7 @@ def test_a_goal_pixel_is_approached_and_the_hand_target_ends_on_it(dds, procs, f
 def test_unusable_and_unreachable_goals_give_a_logged_reason_and_no_target(dds, procs, frames):
     u, v, _ = goal_pixel(frames, left_goal_world())
     targets = dds.subscribe("reaching/targets", "head_msgs/msg/HandEyeTargets", "reliable", keep=1000)
+    diagnostics = dds.subscribe("reaching/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "reliable")
     goals = dds.publisher("reaching/goal", "geometry_msgs/msg/PointStamped", "reliable")
     with RobotAndCamera(dds, frames["head_link"], depth_m=0.0):  # no valid depth anywhere
         node = start_reaching(procs)
@@ -196,6 +197,15 @@ def test_unusable_and_unreachable_goals_give_a_logged_reason_and_no_target(dds, 
         assert float(line.group(1)) > 1.0
         time.sleep(0.5)
         assert targets.messages == []
+
+        def counts(array):
+            return {kv.key: kv.value for status in array.status for kv in status.values}
+
+        # The drops are counted in the node's diagnostics (one per second).
+        last = diagnostics.wait_for(lambda a: counts(a).get("unreachable") == "1", timeout=5)
+        c = counts(last)
+        assert c["/reaching/goal/dropped/other"] == "2" and c["/reaching/goal/dropped/non_finite"] == "1", c
+        assert c["planned"] == "0", c
 
 
 def test_a_bad_parameter_stops_the_node_with_one_line_and_exit_code_2(procs):

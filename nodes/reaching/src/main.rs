@@ -4,13 +4,17 @@
 use std::sync::Arc;
 
 use futures::{FutureExt, StreamExt};
+use msgs::diagnostic_msgs::msg::{DiagnosticArray, DiagnosticStatus, KeyValue};
 use msgs::geometry_msgs::msg::{PointStamped, PoseStamped};
 use msgs::head_msgs::msg::HandEyeTargets;
 use msgs::sensor_msgs::msg::{CameraInfo, Image, JointState};
+use msgs::std_msgs::msg::Header;
 use node_runtime::{qos, RosNode, Throttle};
 use reaching::{load_model, GoalOutcome, Params, Reacher};
 
 const NODE_NAME: &str = "reaching";
+/// Period of `reaching/diagnostics` (s).
+const DIAGNOSTICS_PERIOD_S: f64 = 1.0;
 
 fn main() {
     let mut node = RosNode::init(NODE_NAME, Params::declare);
@@ -69,6 +73,9 @@ fn run(node: &mut RosNode, reacher: &mut Reacher) -> anyhow::Result<()> {
         qos::sensor(qos::SENSOR_DEFAULT_DEPTH),
     )?;
     let targets = node.create_publisher::<HandEyeTargets>("reaching/targets", qos::reliable())?;
+    let diagnostics =
+        node.create_publisher::<DiagnosticArray>("reaching/diagnostics", qos::reliable())?;
+    let mut last_diagnostics_s = f64::NEG_INFINITY;
     let clock = node.clock().clone();
     let mut rate = node.rate(reacher.params().rate_hz);
     let throttle = Throttle::default();
@@ -162,6 +169,16 @@ fn run(node: &mut RosNode, reacher: &mut Reacher) -> anyhow::Result<()> {
                         return Ok(());
                     }
                     let now_s = clock.now_secs();
+                    if now_s - last_diagnostics_s >= DIAGNOSTICS_PERIOD_S {
+                        last_diagnostics_s = now_s;
+                        let array = DiagnosticArray {
+                            header: Header { stamp: clock.now(), frame_id: String::new() },
+                            status: vec![status(node, reacher, now_s), node.drop_status()],
+                        };
+                        if let Err(e) = diagnostics.publish(array) {
+                            log::warn!("publishing diagnostics failed: {e:?}");
+                        }
+                    }
                     if let Some(message) = reacher.targets_message(now_s, clock.now()) {
                         if let Err(e) = targets.publish(message) {
                             log::warn!("publishing targets failed: {e:?}");
@@ -175,4 +192,41 @@ fn run(node: &mut RosNode, reacher: &mut Reacher) -> anyhow::Result<()> {
             }
         }
     })
+}
+
+/// The reaching state for `reaching/diagnostics`: goal counts and the goal being approached.
+fn status(node: &RosNode, reacher: &Reacher, now_s: f64) -> DiagnosticStatus {
+    let c = reacher.counters();
+    let kv = |key: &str, value: String| KeyValue {
+        key: key.into(),
+        value,
+    };
+    let mut values = vec![
+        kv("goals", c.goals.to_string()),
+        kv("planned", c.planned.to_string()),
+        kv("kept", c.kept.to_string()),
+        kv("unreachable", c.unreachable.to_string()),
+    ];
+    let message = match reacher.active_goal() {
+        Some((p, hand)) => {
+            values.push(kv(
+                "goal_world_m",
+                format!("{:.3} {:.3} {:.3}", p.x, p.y, p.z),
+            ));
+            values.push(kv("hand", hand.as_str().into()));
+            if reacher.approach_finished(now_s) {
+                "holding the reach targets".to_owned()
+            } else {
+                "approaching".to_owned()
+            }
+        }
+        None => "no goal".to_owned(),
+    };
+    DiagnosticStatus {
+        level: DiagnosticStatus::OK,
+        name: format!("{}: reaching", node.fully_qualified_name()),
+        message,
+        hardware_id: node.fully_qualified_name(),
+        values,
+    }
 }
