@@ -109,7 +109,7 @@ fn run(node: &mut RosNode, reacher: &mut Reacher) -> anyhow::Result<()> {
                     }
                 },
                 r = depths.select_next_some() => if let Ok((m, _)) = r {
-                    match reacher.on_depth_image(m) {
+                    match reacher.on_depth_image(m, clock.now_secs()) {
                         Ok(()) => depth_drops.accept(),
                         Err(why) => depth_drops.drop_message(&why),
                     }

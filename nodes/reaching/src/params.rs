@@ -87,6 +87,7 @@ pub struct Params {
     pub reach_tolerance_m: f64,
     pub max_foot_drift_m: f64,
     pub state_timeout_s: f64,
+    pub depth_timeout_s: f64,
     pub image_queue_depth: usize,
     pub ik: IkParams,
 }
@@ -107,6 +108,7 @@ impl Default for Params {
             reach_tolerance_m: 0.01,
             max_foot_drift_m: 0.02,
             state_timeout_s: 0.5,
+            depth_timeout_s: 1.0,
             image_queue_depth: 2,
             ik: IkParams::default(),
         }
@@ -153,6 +155,9 @@ impl Params {
         d.double("state_timeout_s", p.state_timeout_s)
             .range(0.001, 3600.0)
             .description("joint_states and head pose older than this cannot be planned from");
+        d.double("depth_timeout_s", p.depth_timeout_s)
+            .range(0.001, 3600.0)
+            .description("a depth image older than this cannot resolve a pixel goal");
         d.int("image_queue_depth", p.image_queue_depth as i64)
             .range(1.0, 100.0)
             .description("best-effort keep-last depth of the image subscriptions");
@@ -228,6 +233,7 @@ impl Params {
             reach_tolerance_m: f("reach_tolerance_m")?,
             max_foot_drift_m: f("max_foot_drift_m")?,
             state_timeout_s: f("state_timeout_s")?,
+            depth_timeout_s: f("depth_timeout_s")?,
             image_queue_depth: i("image_queue_depth")? as usize,
             ik: IkParams {
                 hand_position_cost: f("ik.hand_position_cost")?,

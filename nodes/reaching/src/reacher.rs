@@ -113,7 +113,7 @@ pub struct Reacher {
     collision: Option<CollisionAvoidanceLimit>,
     camera: Option<PinholeCamera>,
     color_size: Option<(u32, u32)>,
-    depth: Option<DepthImage>,
+    depth: Option<(DepthImage, f64)>,
     joints: DVector<f64>,
     joint_seen: Vec<bool>,
     joints_received_s: Option<f64>,
@@ -198,8 +198,9 @@ impl Reacher {
         Ok(())
     }
 
-    pub fn on_depth_image(&mut self, image: Image) -> Result<(), Invalid> {
-        self.depth = Some(DepthImage::from_image(image)?);
+    /// The latest depth image, received at `now_s`.
+    pub fn on_depth_image(&mut self, image: Image, now_s: f64) -> Result<(), Invalid> {
+        self.depth = Some((DepthImage::from_image(image)?, now_s));
         Ok(())
     }
 
@@ -306,13 +307,14 @@ impl Reacher {
         &self,
         goal: &PointStamped,
         configuration: &Configuration,
+        now_s: f64,
     ) -> Result<Point3<f64>, Invalid> {
         let p = &goal.point;
         check_finite("goal point", &[p.x, p.y, p.z])?;
         let camera_world = *configuration.frame_pose(self.frames.camera);
         let frame = goal.header.frame_id.as_str();
         let camera_point = if frame.is_empty() || frame == self.params.camera_frame {
-            self.deproject_pixel(p.x, p.y)?
+            self.deproject_pixel(p.x, p.y, now_s)?
         } else {
             let frame_world = if frame == self.params.world_frame {
                 Isometry3::identity()
@@ -344,7 +346,7 @@ impl Reacher {
     }
 
     /// A pixel of the color image with the robust depth, in the camera's optical frame.
-    fn deproject_pixel(&self, u: f64, v: f64) -> Result<Point3<f64>, Invalid> {
+    fn deproject_pixel(&self, u: f64, v: f64, now_s: f64) -> Result<Point3<f64>, Invalid> {
         let camera = self
             .camera
             .ok_or_else(|| invalid(DropReason::Other, "pixel goal before any camera_info"))?;
@@ -360,10 +362,20 @@ impl Reacher {
                 ));
             }
         }
-        let depth = self
+        let (depth, received_s) = self
             .depth
             .as_ref()
             .ok_or_else(|| invalid(DropReason::Other, "pixel goal before any depth image"))?;
+        if now_s - received_s > self.params.depth_timeout_s {
+            return Err(invalid(
+                DropReason::StaleStamp,
+                format!(
+                    "latest depth image is {:.3} s old (depth_timeout_s {})",
+                    now_s - received_s,
+                    self.params.depth_timeout_s
+                ),
+            ));
+        }
         // Registered depth at another resolution: same field of view, scaled pixel grid.
         let du = (u + 0.5) * f64::from(depth.width) / f64::from(camera.width) - 0.5;
         let dv = (v + 0.5) * f64::from(depth.height) / f64::from(camera.height) - 0.5;
@@ -415,7 +427,7 @@ impl Reacher {
     pub fn on_goal(&mut self, goal: &PointStamped, now_s: f64) -> Result<GoalOutcome, Invalid> {
         self.counters.goals += 1;
         let start = self.current_configuration(now_s)?;
-        let goal_world = self.goal_in_world(goal, &start)?;
+        let goal_world = self.goal_in_world(goal, &start, now_s)?;
         if let Some(plan) = &self.plan {
             if (plan.goal_world - goal_world).norm() <= self.params.replan_distance_m {
                 self.counters.kept += 1;

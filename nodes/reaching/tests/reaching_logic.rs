@@ -84,6 +84,7 @@ fn scene() -> Scene {
     // Time in these tests runs ahead of the state messages; staleness has its own test.
     scene_with(Params {
         state_timeout_s: 100.0,
+        depth_timeout_s: 1000.0,
         ..Params::default()
     })
 }
@@ -157,7 +158,7 @@ fn a_pixel_with_depth_gives_hand_targets_on_the_goal_approached_smoothly() {
         5 => 9.0,
         _ => z as f32,
     });
-    s.reacher.on_depth_image(depth).unwrap();
+    s.reacher.on_depth_image(depth, 0.0).unwrap();
     let expected = s.deprojected(u, v, z);
 
     let t0 = 100.0;
@@ -278,14 +279,17 @@ fn millimetre_depth_and_a_right_side_goal_pick_the_right_hand() {
     let mm = (z * 1000.0).round() as u16;
     let data = (0..WIDTH * HEIGHT).flat_map(|_| mm.to_le_bytes()).collect();
     s.reacher
-        .on_depth_image(Image {
-            width: WIDTH,
-            height: HEIGHT,
-            encoding: "16UC1".into(),
-            step: WIDTH * 2,
-            data,
-            ..Default::default()
-        })
+        .on_depth_image(
+            Image {
+                width: WIDTH,
+                height: HEIGHT,
+                encoding: "16UC1".into(),
+                step: WIDTH * 2,
+                data,
+                ..Default::default()
+            },
+            0.0,
+        )
         .unwrap();
     let expected = s.deprojected(u, v, f64::from(mm) / 1000.0);
     let outcome = s.reacher.on_goal(&pixel_goal(u, v), 0.0).unwrap();
@@ -395,17 +399,20 @@ fn unusable_goals_are_rejected_and_give_no_target() {
     // Invalid depth around the goal pixel (a hole larger than the median window), valid elsewhere.
     let hole = |x: u32, y: u32| (f64::from(x) - u).abs() <= 4.0 && (f64::from(y) - v).abs() <= 4.0;
     s.reacher
-        .on_depth_image(float_depth_image(WIDTH, HEIGHT, |x, y| {
-            if hole(x, y) {
-                if (x + y) % 2 == 0 {
-                    0.0
+        .on_depth_image(
+            float_depth_image(WIDTH, HEIGHT, |x, y| {
+                if hole(x, y) {
+                    if (x + y) % 2 == 0 {
+                        0.0
+                    } else {
+                        f32::NAN
+                    }
                 } else {
-                    f32::NAN
+                    z as f32
                 }
-            } else {
-                z as f32
-            }
-        }))
+            }),
+            0.0,
+        )
         .unwrap();
     let no_depth = s.reacher.on_goal(&pixel_goal(u, v), 0.0).unwrap_err();
     assert_eq!(no_depth.reason, DropReason::Other);
@@ -414,7 +421,7 @@ fn unusable_goals_are_rejected_and_give_no_target() {
     // Depth beyond depth_max_m is as invalid as none.
     let far = s.reacher.params().depth_max_m as f32 + 1.0;
     s.reacher
-        .on_depth_image(float_depth_image(WIDTH, HEIGHT, |_, _| far))
+        .on_depth_image(float_depth_image(WIDTH, HEIGHT, |_, _| far), 0.0)
         .unwrap();
     assert!(s
         .reacher
@@ -560,4 +567,25 @@ fn parameter_rules() {
         ..Params::default()
     };
     assert_eq!(inverted.validate().unwrap_err().name, "depth_min_m");
+}
+
+#[test]
+fn a_pixel_goal_needs_a_recent_depth_image() {
+    let mut s = scene_with(Params {
+        state_timeout_s: 100.0,
+        depth_timeout_s: 1.0,
+        ..Params::default()
+    });
+    let (u, v, z) = s.pixel_of(&left_goal(&s));
+    s.reacher
+        .on_depth_image(float_depth_image(WIDTH, HEIGHT, |_, _| z as f32), 0.0)
+        .unwrap();
+    let stale = s.reacher.on_goal(&pixel_goal(u, v), 2.0).unwrap_err();
+    assert_eq!(stale.reason, DropReason::StaleStamp);
+    assert!(stale.detail.contains("depth image"), "{stale}");
+    assert!(s.reacher.targets(2.0).is_none());
+    assert!(matches!(
+        s.reacher.on_goal(&pixel_goal(u, v), 0.5).unwrap(),
+        GoalOutcome::Planned { .. }
+    ));
 }
