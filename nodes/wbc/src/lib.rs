@@ -3,6 +3,7 @@
 
 pub mod fk;
 pub mod g1;
+pub mod kinematic_tracker;
 pub mod observation;
 #[cfg(feature = "onnx")]
 pub mod policy;

@@ -1,0 +1,469 @@
+//! `whole_body_controller`: tracks `wbc/targets` (head and hands) and publishes `joint_command`.
+//! Backends: `onnx` (the learned policy, exact deployment I/O) and `ik` (kinematic QP tracker for the
+//! kinematic simulator). Topics, parameters and behaviour: README.md.
+
+use anyhow::{bail, Context as _};
+use futures::{FutureExt, StreamExt};
+use kinematics::{Data, Model};
+use msgs::diagnostic_msgs::msg::{DiagnosticArray, DiagnosticStatus, KeyValue};
+use msgs::geometry_msgs::msg::{Pose, PoseStamped};
+use msgs::head_msgs::msg::{HandEyeTargets, JointCommand};
+use msgs::sensor_msgs::msg::{Imu, JointState};
+use msgs::std_msgs::msg::{Bool, Header};
+use msgs::std_srvs::srv::{SetBoolRequest, SetBoolResponse};
+use nalgebra::Isometry3;
+use node_runtime::{drops, qos, Declarations, DropReason, Invalid, RosNode, Throttle, Wire};
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use wbc::fk::UrdfBodyKinematics;
+use wbc::g1::{DEPLOYED_KD, DEPLOYED_KP, JOINT_NAMES, NUM_JOINTS};
+use wbc::kinematic_tracker::{KinematicTracker, TrackerCosts};
+use wbc::observation::{
+    Normalizer, ObservationBuilder, ObservationConfig, RobotState, SiteTargets,
+};
+use wbc::policy::OnnxPolicy;
+use wbc::targets::TargetInterpolator;
+
+const NODE_NAME: &str = "whole_body_controller";
+const DEFAULT_URDF: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../urdf/g1_29dof.urdf");
+/// Ticks over which lateness percentiles are reported.
+const LATENESS_WINDOW: usize = 600;
+
+fn declare(p: &mut Declarations) {
+    p.string("backend", "onnx")
+        .choices(&["onnx", "ik"])
+        .description("onnx: learned policy; ik: kinematic tracker (simulation only)");
+    p.double("rate_hz", 30.0)
+        .range(1.0, 500.0)
+        .description("control rate");
+    p.string("urdf_path", "")
+        .description("robot description (empty: urdf/g1_29dof.urdf of this repository)");
+    p.string("model_path", "")
+        .description("onnx: the policy (ONNX contract in README.md)");
+    p.string("normalizer_path", "")
+        .description("onnx: state normaliser {mean, var} (YAML/JSON)");
+    p.int("target_history", 5)
+        .range(1.0, 20.0)
+        .description("onnx: targets in the goal (H)");
+    p.int("target_stride", 4)
+        .range(1.0, 20.0)
+        .description("onnx: ticks between goal targets (S)");
+    p.bool("use_angular_velocity", false)
+        .description("onnx: the model takes the IMU angular velocity");
+    p.int("inference_threads", 1)
+        .range(1.0, 16.0)
+        .description("onnx: inference threads");
+    p.double_array("kp", &DEPLOYED_KP)
+        .description("stiffness per motor (motor order), default the deployed gains");
+    p.double_array("kd", &DEPLOYED_KD)
+        .description("damping per motor (motor order)");
+    p.double("target_blend_s", 0.1)
+        .range(0.0, 2.0)
+        .description("time to blend to a new target");
+    p.double("target_timeout_s", 0.5)
+        .range(0.01, 60.0)
+        .description("targets older than this are stale: hold the last good pose");
+    p.double("state_timeout_s", 0.25)
+        .range(0.01, 10.0)
+        .description("no robot state this long: stop publishing");
+    p.bool("start_enabled", true)
+        .description("publish from the start (else wait for wbc/enable)");
+    p.double("sim_check_timeout_s", 5.0)
+        .range(0.1, 60.0)
+        .description("ik: wait this long for the kinematic simulator");
+}
+
+/// Latest robot state pieces and when they arrived (node clock, s).
+#[derive(Default)]
+struct StateCache {
+    joints: Option<([f64; NUM_JOINTS], [f64; NUM_JOINTS], f64)>,
+    imu: Option<([f64; 4], [f64; 3], f64)>,
+    head: Option<(Isometry3<f64>, f64)>,
+}
+
+enum Backend {
+    Onnx {
+        policy: Box<OnnxPolicy>,
+        builder: ObservationBuilder,
+        kin: UrdfBodyKinematics,
+    },
+    Ik {
+        tracker: Option<KinematicTracker>,
+        model: Arc<Model>,
+    },
+}
+
+fn pose_to_isometry(what: &str, p: &Pose) -> Result<Isometry3<f64>, Invalid> {
+    drops::check_pose(what, p)?;
+    p.to_isometry().map_err(|e| Invalid {
+        reason: DropReason::NonFinite,
+        detail: format!("{what}: {e}"),
+    })
+}
+
+fn targets_from_msg(m: &HandEyeTargets) -> Result<SiteTargets, Invalid> {
+    if !(m.header.frame_id.is_empty() || m.header.frame_id == "world") {
+        return Err(Invalid {
+            reason: DropReason::BadFrame,
+            detail: format!("frame '{}' (targets must be in world)", m.header.frame_id),
+        });
+    }
+    Ok(SiteTargets {
+        head: pose_to_isometry("head", &m.head)?,
+        left_hand: pose_to_isometry("left_hand", &m.left_hand)?,
+        right_hand: pose_to_isometry("right_hand", &m.right_hand)?,
+    })
+}
+
+fn joints_in_motor_order(
+    m: &JointState,
+) -> Result<([f64; NUM_JOINTS], [f64; NUM_JOINTS]), Invalid> {
+    let mut q = [0.0; NUM_JOINTS];
+    let mut dq = [0.0; NUM_JOINTS];
+    for (i, name) in JOINT_NAMES.iter().enumerate() {
+        let k = m
+            .name
+            .iter()
+            .position(|n| n == name)
+            .ok_or_else(|| Invalid {
+                reason: DropReason::WrongLength,
+                detail: format!("joint_states has no {name}"),
+            })?;
+        q[i] = *m.position.get(k).ok_or_else(|| Invalid {
+            reason: DropReason::WrongLength,
+            detail: "position shorter than name".into(),
+        })?;
+        dq[i] = m.velocity.get(k).copied().unwrap_or(0.0);
+    }
+    drops::check_finite("position", &q)?;
+    drops::check_finite("velocity", &dq)?;
+    Ok((q, dq))
+}
+
+fn percentile(v: &VecDeque<f64>, p: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mut s: Vec<f64> = v.iter().copied().collect();
+    s.sort_by(f64::total_cmp);
+    s[((s.len() - 1) as f64 * p).round() as usize]
+}
+
+fn main() {
+    let mut node = RosNode::init(NODE_NAME, declare);
+    match run(&mut node) {
+        Ok(()) => {}
+        Err(e) if e.to_string().starts_with("parameter ") => {
+            eprintln!("error: {e:#}");
+            std::process::exit(node_runtime::node::EXIT_USAGE);
+        }
+        Err(e) => {
+            log::error!("{e:#}");
+            std::process::exit(node_runtime::node::EXIT_FAILURE);
+        }
+    }
+}
+
+fn run(node: &mut RosNode) -> anyhow::Result<()> {
+    let backend_name: String = node.param("backend")?;
+    let rate_hz: f64 = node.param("rate_hz")?;
+    let kp: Vec<f64> = node.param("kp")?;
+    let kd: Vec<f64> = node.param("kd")?;
+    for (name, v) in [("kp", &kp), ("kd", &kd)] {
+        if v.len() != NUM_JOINTS || v.iter().any(|g| !(g.is_finite() && *g >= 0.0)) {
+            bail!(
+                "parameter '{name}' needs {NUM_JOINTS} non-negative values in motor order, got {}",
+                v.len()
+            );
+        }
+    }
+    let blend_s: f64 = node.param("target_blend_s")?;
+    let target_timeout_s: f64 = node.param("target_timeout_s")?;
+    let state_timeout_s: f64 = node.param("state_timeout_s")?;
+    let mut enabled: bool = node.param("start_enabled")?;
+    let urdf: String = node.param("urdf_path")?;
+    let urdf = if urdf.is_empty() {
+        DEFAULT_URDF.to_string()
+    } else {
+        urdf
+    };
+    let model = Arc::new(
+        Model::from_urdf_file(&urdf)
+            .and_then(|m| m.with_joint_order(&JOINT_NAMES))
+            .with_context(|| {
+                format!("parameter 'urdf_path': {urdf} is not a G1 29-DoF description")
+            })?,
+    );
+    let mut fk = Data::new(&model);
+    let head_link = model.link("head_link")?;
+    let sites = [
+        model.link("head_track")?,
+        model.link("left_hand_track")?,
+        model.link("right_hand_track")?,
+    ];
+
+    let mut backend = match backend_name.as_str() {
+        "onnx" => {
+            let model_path: String = node.param("model_path")?;
+            let norm_path: String = node.param("normalizer_path")?;
+            if model_path.is_empty() {
+                bail!("parameter 'model_path' is required with backend onnx");
+            }
+            if norm_path.is_empty() {
+                bail!("parameter 'normalizer_path' is required with backend onnx");
+            }
+            let config = ObservationConfig {
+                target_history: node.param::<i64>("target_history")? as usize,
+                target_stride: node.param::<i64>("target_stride")? as usize,
+                use_angular_velocity: node.param("use_angular_velocity")?,
+                ..Default::default()
+            };
+            let normalizer = Normalizer::from_file(std::path::Path::new(&norm_path))
+                .map_err(|e| anyhow::anyhow!("parameter 'normalizer_path': {e}"))?;
+            let threads = node.param::<i64>("inference_threads")? as usize;
+            let policy = OnnxPolicy::load(
+                std::path::Path::new(&model_path),
+                normalizer,
+                config.goal_dim(),
+                threads,
+            )
+            .map_err(|e| anyhow::anyhow!("parameter 'model_path': {e}"))?;
+            let kin = UrdfBodyKinematics::new(Model::from_urdf_file(&urdf)?)?;
+            log::info!(
+                "onnx policy {model_path} loaded (goal {} values)",
+                config.goal_dim()
+            );
+            Backend::Onnx {
+                policy: Box::new(policy),
+                builder: ObservationBuilder::new(config),
+                kin,
+            }
+        }
+        _ => Backend::Ik {
+            tracker: None,
+            model: model.clone(),
+        },
+    };
+
+    let commands = node.create_publisher::<JointCommand>("joint_command", qos::reliable())?;
+    let diagnostics =
+        node.create_publisher::<DiagnosticArray>("wbc/diagnostics", qos::reliable())?;
+    let base_command = match backend {
+        Backend::Ik { .. } => {
+            Some(node.create_publisher::<PoseStamped>("sim/base_pose_command", qos::reliable())?)
+        }
+        Backend::Onnx { .. } => None,
+    };
+    let (targets_sub, target_drops) =
+        node.create_checked_subscription::<HandEyeTargets>("wbc/targets", qos::reliable())?;
+    let (joint_sub, joint_drops) = node.create_checked_subscription::<JointState>(
+        "joint_states",
+        qos::sensor(qos::SENSOR_DEFAULT_DEPTH),
+    )?;
+    let (imu_sub, imu_drops) =
+        node.create_checked_subscription::<Imu>("imu", qos::sensor(qos::SENSOR_DEFAULT_DEPTH))?;
+    let (head_sub, head_drops) = node.create_checked_subscription::<PoseStamped>(
+        "localization/head_pose",
+        qos::sensor(qos::SENSOR_DEFAULT_DEPTH),
+    )?;
+    let estop_sub = node.create_subscription::<Bool>("estop", qos::latched())?;
+    let enable_srv = node.create_service::<SetBoolRequest, SetBoolResponse>("wbc/enable")?;
+
+    if base_command.is_some() {
+        // The ik backend moves the base by decree: only the kinematic simulator accepts that.
+        let topic = node.resolve_name("sim/base_pose_command")?;
+        let deadline = Instant::now() + Duration::from_secs_f64(node.param("sim_check_timeout_s")?);
+        // DDS discovery of readers on the topic (the simulator's), not ROS graph info: no spinner needed.
+        while node.ros_node().subscription_count(&topic) == 0 {
+            if Instant::now() > deadline || !node.ok() {
+                bail!("backend ik drives only the kinematic simulator, and nothing subscribes {topic}: refusing to start (use backend onnx on a robot)");
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    let throttle = Throttle::new(node_runtime::logging::DEFAULT_THROTTLE_PERIOD);
+    let mut cache = StateCache::default();
+    let mut estop = false;
+    let mut interpolator: Option<TargetInterpolator> = None;
+    let mut pending_target: Option<SiteTargets> = None;
+    let mut lateness_s: VecDeque<f64> = VecDeque::with_capacity(LATENESS_WINDOW);
+    let mut compute_s: VecDeque<f64> = VecDeque::with_capacity(LATENESS_WINDOW);
+    let mut last_tick: Option<Instant> = None;
+    let mut ticks = 0u64;
+    let mut published = 0u64;
+    let mut last_diag = Instant::now();
+    let mut hold_reason = String::from("waiting for robot state");
+    let period = Duration::from_secs_f64(1.0 / rate_hz);
+    let mut rate = node.rate(rate_hz);
+    let names: Vec<String> = JOINT_NAMES.iter().map(|s| s.to_string()).collect();
+    log::info!(
+        "backend {backend_name} at {rate_hz} Hz, {}",
+        if enabled {
+            "enabled"
+        } else {
+            "disabled until wbc/enable"
+        }
+    );
+
+    node.run(async {
+        let targets_s = targets_sub.async_stream();
+        let joints_s = joint_sub.async_stream();
+        let imu_s = imu_sub.async_stream();
+        let head_s = head_sub.async_stream();
+        let estop_s = estop_sub.async_stream();
+        let enable_s = enable_srv.receive_request_stream();
+        futures::pin_mut!(targets_s, joints_s, imu_s, head_s, estop_s, enable_s);
+        loop {
+            let now_s = node.now().as_secs_f64();
+            futures::select! {
+                r = targets_s.select_next_some() => if let Ok((m, _)) = r {
+                    match targets_from_msg(&m) {
+                        Ok(t) => { target_drops.accept(); pending_target = Some(t); }
+                        Err(why) => target_drops.drop_message(&why),
+                    }
+                },
+                r = joints_s.select_next_some() => if let Ok((m, _)) = r {
+                    match joints_in_motor_order(&m) {
+                        Ok((q, dq)) => { joint_drops.accept(); cache.joints = Some((q, dq, now_s)); }
+                        Err(why) => joint_drops.drop_message(&why),
+                    }
+                },
+                r = imu_s.select_next_some() => if let Ok((m, _)) = r {
+                    let o = &m.orientation;
+                    match drops::check_quaternion("orientation", o, drops::QUATERNION_NORM_TOLERANCE)
+                        .and_then(|_| drops::check_finite("angular_velocity", &[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z])) {
+                        Ok(()) => { imu_drops.accept(); cache.imu = Some(([o.w, o.x, o.y, o.z], [m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z], now_s)); }
+                        Err(why) => imu_drops.drop_message(&why),
+                    }
+                },
+                r = head_s.select_next_some() => if let Ok((m, _)) = r {
+                    match pose_to_isometry("pose", &m.pose) {
+                        Ok(p) => { head_drops.accept(); cache.head = Some((p, now_s)); }
+                        Err(why) => head_drops.drop_message(&why),
+                    }
+                },
+                r = estop_s.select_next_some() => if let Ok((m, _)) = r {
+                    if m.data && !estop { log::warn!("estop: no more joint commands"); }
+                    estop = m.data;
+                },
+                r = enable_s.select_next_some() => if let Ok((id, Wire(req))) = r {
+                    if req.data && !enabled {
+                        // Start over from the measured state: no stale history or target.
+                        interpolator = None;
+                        if let Backend::Onnx { builder, .. } = &mut backend { builder.reset(); }
+                        if let Backend::Ik { tracker, .. } = &mut backend { *tracker = None; }
+                    }
+                    enabled = req.data;
+                    log::info!("{}", if enabled { "enabled" } else { "disabled" });
+                    let resp = SetBoolResponse { success: true, message: if enabled { "enabled".into() } else { "disabled".into() } };
+                    if let Err(e) = enable_srv.async_send_response(id, Wire(resp)).await { log::warn!("enable response not sent: {e:?}"); }
+                },
+                alive = rate.sleep().fuse() => {
+                    if !alive { break; }
+                    let tick_start = Instant::now();
+                    if let Some(prev) = last_tick {
+                        let late = (tick_start - prev).saturating_sub(period).as_secs_f64();
+                        if lateness_s.len() == LATENESS_WINDOW { lateness_s.pop_front(); }
+                        lateness_s.push_back(late);
+                    }
+                    last_tick = Some(tick_start);
+                    ticks += 1;
+                    let fresh = |t: f64| now_s - t <= state_timeout_s;
+                    let joints = cache.joints.filter(|j| fresh(j.2));
+                    let head = cache.head.filter(|h| fresh(h.1));
+                    let imu = cache.imu.filter(|i| fresh(i.2));
+                    let needs_imu = matches!(backend, Backend::Onnx { .. });
+                    let (Some((q, dq, _)), Some((head_pose, _))) = (joints, head) else {
+                        hold_reason = "robot state (joint_states, localization/head_pose) missing or stale".into();
+                        throttle.log(log::Level::Warn, "state", format_args!("not publishing: {hold_reason}"));
+                        continue;
+                    };
+                    if needs_imu && imu.is_none() {
+                        hold_reason = "imu missing or stale".into();
+                        throttle.log(log::Level::Warn, "state", format_args!("not publishing: {hold_reason}"));
+                        continue;
+                    }
+                    if !enabled || estop {
+                        hold_reason = if estop { "estop".into() } else { "disabled".into() };
+                        continue;
+                    }
+                    // Measured pelvis and tracking frames from the head pose and the joints.
+                    if fk.forward(&model, &Isometry3::identity(), &q).is_err() { continue; }
+                    let pelvis = head_pose * fk.link_pose(head_link).inverse();
+                    let measured = SiteTargets {
+                        head: pelvis * fk.link_pose(sites[0]),
+                        left_hand: pelvis * fk.link_pose(sites[1]),
+                        right_hand: pelvis * fk.link_pose(sites[2]),
+                    };
+                    let interp = interpolator.get_or_insert_with(|| TargetInterpolator::new(measured, now_s, blend_s, target_timeout_s));
+                    if let Some(t) = pending_target.take() { interp.update(t, now_s); }
+                    hold_reason = if interp.is_stale(now_s) { format!("targets stale for {:.2} s: holding", interp.age_s(now_s)) } else { String::new() };
+                    let target = interp.sample(now_s);
+                    let header = Header { stamp: node.now(), frame_id: String::new() };
+                    let positions: Vec<f64> = match &mut backend {
+                        Backend::Onnx { policy, builder, kin } => {
+                            let (imu_q, gyro, _) = imu.expect("checked above");
+                            let state = RobotState { imu_quaternion_wxyz: imu_q, gyroscope: gyro, joint_position: q, joint_velocity: dq, head_link_in_world: head_pose };
+                            let obs = builder.push(kin.as_mut(), &state, &target);
+                            match policy.joint_targets(&obs) {
+                                Ok(p) => p.to_vec(),
+                                Err(e) => { throttle.log(log::Level::Error, "policy", format_args!("{e}: not publishing")); continue; }
+                            }
+                        }
+                        Backend::Ik { tracker, model } => {
+                            if tracker.is_none() {
+                                match KinematicTracker::new(model.clone(), pelvis, &q, TrackerCosts::default()) {
+                                    Ok(t) => *tracker = Some(t),
+                                    Err(e) => { throttle.log(log::Level::Error, "ik", format_args!("{e}")); continue; }
+                                }
+                            }
+                            let t = tracker.as_mut().expect("just set");
+                            if let Err(e) = t.step(&target, period.as_secs_f64()) {
+                                throttle.log(log::Level::Error, "ik", format_args!("IK step failed: {e}"));
+                                continue;
+                            }
+                            if let Some(p) = &base_command {
+                                let _ = p.publish(PoseStamped { header: Header { stamp: header.stamp.clone(), frame_id: "world".into() }, pose: Pose::from_isometry(t.pelvis()) });
+                            }
+                            t.joints().to_vec()
+                        }
+                    };
+                    let cmd = JointCommand { header, name: names.clone(), position: positions, velocity: vec![], effort: vec![], kp: kp.clone(), kd: kd.clone() };
+                    if let Err(e) = commands.publish(cmd) {
+                        throttle.log(log::Level::Warn, "publish", format_args!("joint_command not sent: {e:?}"));
+                    } else {
+                        published += 1;
+                    }
+                    if compute_s.len() == LATENESS_WINDOW { compute_s.pop_front(); }
+                    compute_s.push_back(tick_start.elapsed().as_secs_f64());
+                }
+            }
+            if last_diag.elapsed() >= Duration::from_secs(1) {
+                last_diag = Instant::now();
+                let kv = |k: &str, v: String| KeyValue { key: k.into(), value: v };
+                let level = if hold_reason.is_empty() { DiagnosticStatus::OK } else { DiagnosticStatus::WARN };
+                let status = DiagnosticStatus {
+                    level,
+                    name: format!("{}: control loop", node.fully_qualified_name()),
+                    message: if hold_reason.is_empty() { "tracking".into() } else { hold_reason.clone() },
+                    hardware_id: backend_name.clone(),
+                    values: vec![
+                        kv("ticks", ticks.to_string()),
+                        kv("commands_published", published.to_string()),
+                        kv("lateness_p50_ms", format!("{:.3}", 1e3 * percentile(&lateness_s, 0.5))),
+                        kv("lateness_p99_ms", format!("{:.3}", 1e3 * percentile(&lateness_s, 0.99))),
+                        kv("lateness_max_ms", format!("{:.3}", 1e3 * lateness_s.iter().copied().fold(0.0, f64::max))),
+                        kv("compute_p50_ms", format!("{:.3}", 1e3 * percentile(&compute_s, 0.5))),
+                        kv("compute_p99_ms", format!("{:.3}", 1e3 * percentile(&compute_s, 0.99))),
+                        kv("enabled", enabled.to_string()),
+                        kv("estop", estop.to_string()),
+                    ],
+                };
+                let _ = diagnostics.publish(DiagnosticArray { header: Header { stamp: node.now(), frame_id: String::new() }, status: vec![status, node.drop_status()] });
+            }
+        }
+        Ok(())
+    })
+}
