@@ -173,6 +173,9 @@ def test_a_goal_pixel_is_approached_and_the_hand_target_ends_on_it(dds, procs, f
         # Held afterwards.
         time.sleep(0.5)
         assert hand_error(targets.messages[-1]) <= GOAL_TOLERANCE_M
+        code, took_s = node.stop(timeout=5)
+        assert code == 0 and took_s < 1.0, (code, took_s)
+        assert "stopped: 1 goals (1 planned" in node.output
 
 
 def test_unusable_and_unreachable_goals_give_a_logged_reason_and_no_target(dds, procs, frames):
