@@ -82,6 +82,8 @@ struct StateCache {
     head: Option<(Isometry3<f64>, f64)>,
 }
 
+// One per process: the size difference between the variants costs nothing.
+#[allow(clippy::large_enum_variant)]
 enum Backend {
     Onnx {
         policy: Box<OnnxPolicy>,
@@ -406,7 +408,7 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                         Backend::Onnx { policy, builder, kin } => {
                             let (imu_q, gyro, _) = imu.expect("checked above");
                             let state = RobotState { imu_quaternion_wxyz: imu_q, gyroscope: gyro, joint_position: q, joint_velocity: dq, head_link_in_world: head_pose };
-                            let obs = builder.push(&mut **kin, &state, &target);
+                            let obs = builder.push(kin, &state, &target);
                             match policy.joint_targets(&obs) {
                                 Ok(p) => p.to_vec(),
                                 Err(e) => { throttle.log(log::Level::Error, "policy", format_args!("{e}: not publishing")); continue; }
