@@ -177,7 +177,7 @@ def test_rosbags_bag_plays_with_recorded_timing(tmp_path, procs, dds, bag_cmd, r
     sub = dds.subscribe("/play_test", "std_msgs/msg/String", "default")
     chrt = ["chrt", "-f", str(REALTIME_PRIORITY)] if os.geteuid() == 0 and shutil.which("chrt") else []
     with realtime_threads():
-        player = procs.start(chrt + bag_cmd + ["play", str(bag), "--rate", str(rate), "--delay", "2"], name="player")
+        player = procs.start(chrt + bag_cmd + ["play", str(bag), "--rate", str(rate), "--wait-for-subscribers", "10", "--delay", "0.5"], name="player")
         assert player.wait(timeout=30) == 0, player.output
         try:
             sub.wait_for_count(len(stamps), timeout=5)

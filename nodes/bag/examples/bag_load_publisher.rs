@@ -23,6 +23,8 @@ const IMAGE_WIDTH: u32 = 640;
 const IMAGE_HEIGHT: u32 = 480;
 const RGB8_BYTES_PER_PIXEL: u32 = 3;
 const MATCH_TIMEOUT: Duration = Duration::from_secs(20);
+/// Time between seeing every reader and the first message.
+const MATCH_SETTLE: Duration = Duration::from_millis(1500);
 /// Keep-last depth of the publisher's writers (see the best-effort QoS below).
 const PUBLISHER_DEPTH: i32 = 100;
 
@@ -177,8 +179,9 @@ fn main() -> Result<()> {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    // Matching is seen here a little before the reader side has matched us; give it a moment.
-    std::thread::sleep(Duration::from_millis(300));
+    // Matching is seen here before the reader side has matched us (on a loaded machine, by hundreds of
+    // milliseconds); a best-effort sample sent in between is lost before the recorder can see it.
+    std::thread::sleep(MATCH_SETTLE);
     eprintln!(
         "bag_load_publisher: subscribers matched, publishing for {} s",
         args.duration_s

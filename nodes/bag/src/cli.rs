@@ -85,6 +85,9 @@ pub struct PlayArgs {
     /// Wait this long before the first message (lets subscribers discover the player).
     #[arg(short = 'D', long = "delay", value_name = "S", default_value_t = 0.0)]
     pub delay: f64,
+    /// Before the first message, wait up to S seconds until every played topic has a subscriber.
+    #[arg(long = "wait-for-subscribers", value_name = "S", default_value_t = 0.0)]
+    pub wait_for_subscribers: f64,
 }
 
 #[derive(Debug, Args)]
@@ -182,6 +185,7 @@ pub fn run(cmd: BagCommand) -> Result<()> {
                 remaps: a.remap,
                 start_offset_s: a.start_offset,
                 delay_s: a.delay,
+                wait_for_subscribers_s: a.wait_for_subscribers,
             };
             opts.validate().map_err(|e| BadArgument(e.to_string()))?;
             let stop = stop_on_signals()?;

@@ -27,6 +27,8 @@ pub const DEFAULT_CLOCK_HZ: f64 = 40.0;
 const SPIN_WINDOW: Duration = Duration::from_micros(300);
 /// How often a long wait wakes to check the stop flag.
 const STOP_POLL: Duration = Duration::from_millis(50);
+/// Pause between seeing a subscriber and playing, for its side of the match.
+const SUBSCRIBER_SETTLE: Duration = Duration::from_millis(200);
 
 #[derive(Debug, Clone)]
 pub struct PlayOptions {
@@ -40,6 +42,9 @@ pub struct PlayOptions {
     pub remaps: Vec<(String, String)>,
     pub start_offset_s: f64,
     pub delay_s: f64,
+    /// Before the first message, wait up to this long until every played topic has a subscriber
+    /// (volatile topics do not repeat what was sent before a reader matched).
+    pub wait_for_subscribers_s: f64,
 }
 
 impl PlayOptions {
@@ -57,6 +62,12 @@ impl PlayOptions {
         }
         if !(self.delay_s.is_finite() && self.delay_s >= 0.0) {
             bail!("--delay must be ≥ 0 s, got {}", self.delay_s);
+        }
+        if !(self.wait_for_subscribers_s.is_finite() && self.wait_for_subscribers_s >= 0.0) {
+            bail!(
+                "--wait-for-subscribers must be ≥ 0 s, got {}",
+                self.wait_for_subscribers_s
+            );
         }
         Ok(())
     }
@@ -90,6 +101,42 @@ pub struct PlaySummary {
 
 struct Output {
     writer: DataWriter<RawMessage, RawSerializer>,
+    dds_topic: String,
+}
+
+/// Waits until discovery shows a reader of another participant on every output topic, or `timeout`.
+fn wait_for_subscribers(
+    participant: &rustdds::DomainParticipant,
+    outputs: &BTreeMap<String, Output>,
+    timeout: Duration,
+    stop: &AtomicBool,
+) {
+    use rustdds::RTPSEntity;
+    let own = participant.guid().prefix;
+    let deadline = Instant::now() + timeout;
+    loop {
+        let readers = participant.discovered_readers();
+        let missing: Vec<&str> = outputs
+            .values()
+            .filter(|o| {
+                !readers.iter().any(|r| {
+                    r.subscription_topic_data.topic_name() == &o.dds_topic
+                        && r.reader_proxy.remote_reader_guid.prefix != own
+                })
+            })
+            .map(|o| o.dds_topic.as_str())
+            .collect();
+        if missing.is_empty() {
+            // Discovery on our side comes a moment before the reader has matched us.
+            sleep_until(Instant::now() + SUBSCRIBER_SETTLE, stop);
+            return;
+        }
+        if Instant::now() >= deadline || stop.load(Ordering::Relaxed) {
+            log::warn!("no subscriber after {timeout:?} on {missing:?}; playing anyway");
+            return;
+        }
+        std::thread::sleep(STOP_POLL);
+    }
 }
 
 /// Shared bag time for the clock thread: ns of bag time at the wall instant `anchor`.
@@ -207,7 +254,13 @@ pub fn play(opts: &PlayOptions, stop: Arc<AtomicBool>) -> Result<PlaySummary> {
             profile.reliability,
             profile.durability
         );
-        outputs.insert(ch.topic.clone(), Output { writer });
+        outputs.insert(
+            ch.topic.clone(),
+            Output {
+                writer,
+                dds_topic: types::dds_topic_name(&out_topic),
+            },
+        );
     }
     if outputs.is_empty() {
         bail!(
@@ -235,6 +288,14 @@ pub fn play(opts: &PlayOptions, stop: Arc<AtomicBool>) -> Result<PlaySummary> {
         None => None,
     };
 
+    if opts.wait_for_subscribers_s > 0.0 {
+        wait_for_subscribers(
+            &participant,
+            &outputs,
+            Duration::from_secs_f64(opts.wait_for_subscribers_s),
+            &stop,
+        );
+    }
     if opts.delay_s > 0.0 {
         sleep_until(
             Instant::now() + Duration::from_secs_f64(opts.delay_s),
