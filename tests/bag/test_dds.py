@@ -221,3 +221,21 @@ def test_unknown_type_is_played_as_raw_bytes_with_a_warning(tmp_path, procs, bag
     player = procs.start(bag_cmd + ["play", str(bag)], name="player")
     assert player.wait(timeout=30) == 0, player.output
     assert "unknown to this player" in player.output and "published 3 message(s)" in player.output, player.output
+
+
+def test_play_publishes_clock_with_the_bag_time(tmp_path, procs, dds, bag_cmd):
+    gaps_ms = [100] * 10
+    bag = tmp_path / "clock"
+    stamps = rosbags_timing_bag(bag, gaps_ms)
+    clock = dds.subscribe("/clock", "rosgraph_msgs/msg/Clock", "default")
+    data = dds.subscribe("/play_test", "std_msgs/msg/String", "default")
+    player = procs.start(bag_cmd + ["play", str(bag), "--clock", "50", "--wait-for-subscribers", "10"], name="player")
+    assert player.wait(timeout=30) == 0, player.output
+    data.wait_for_count(len(stamps), timeout=5)
+    times = [m.clock.sec + m.clock.nanosec / 1e9 for m in clock.messages]
+    # About 1 s of bag at 50 Hz; bag time runs from the first message on, never backwards.
+    assert len(times) >= 30, times
+    assert times == sorted(times)
+    assert times[0] >= stamps[0] / 1e9 - 1e-3 and times[-1] <= stamps[-1] / 1e9 + 0.5
+    steps = [b - a for a, b in zip(times, times[1:])]
+    assert sorted(steps)[len(steps) // 2] == pytest.approx(0.02, abs=0.005)
