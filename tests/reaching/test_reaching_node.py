@@ -165,8 +165,10 @@ def test_a_goal_pixel_is_approached_and_the_hand_target_ends_on_it(dds, procs, f
         first = received[0]
         measured = np.array(frames["left_hand_track"]["position"])
         p = first.left_hand.position
-        # The approach starts at the measured hand (one tick of a min-jerk profile later), no jump.
-        assert np.linalg.norm(np.array([p.x, p.y, p.z]) - measured) < 0.03
+        # The approach starts at the measured hand (a tick of a min-jerk profile later: a few mm at
+        # 20 Hz over 1 s, more if the machine stalls the node), not with a jump to the goal.
+        path_m = np.linalg.norm(expected - measured)
+        assert np.linalg.norm(np.array([p.x, p.y, p.z]) - measured) < 0.1 * path_m
         errors = [hand_error(m) for m in received]
         assert errors[0] > 0.2 and all(b <= a + 1e-6 for a, b in zip(errors, errors[1:])), errors
         assert len(received) >= 10  # ~20 Hz over 1 s, not a jump
