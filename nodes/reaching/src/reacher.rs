@@ -26,6 +26,9 @@ use crate::params::{HandChoice, Params};
 
 /// The URDF frame whose world pose `localization/head_pose` gives.
 pub const HEAD_POSE_FRAME: &str = "head_link";
+/// In `hand` = auto, a re-plan switches hands only when the other hand is this much closer (m).
+pub const HAND_SWITCH_MARGIN_M: f64 = 0.1;
+
 /// The torso link (head and reach camera ride on it).
 pub const TORSO_FRAME: &str = "torso_link";
 
@@ -441,10 +444,17 @@ impl Reacher {
                 let distance = |frame: usize| {
                     (start.frame_pose(frame).translation.vector - goal_world.coords).norm()
                 };
-                if distance(self.frames.left_hand) <= distance(self.frames.right_hand) {
-                    Hand::Left
-                } else {
-                    Hand::Right
+                let (left, right) = (
+                    distance(self.frames.left_hand),
+                    distance(self.frames.right_hand),
+                );
+                match self.plan.as_ref().map(|p| p.hand) {
+                    // Re-planning a moving goal: the reaching hand stays unless the other is
+                    // clearly closer (no flip-flopping near the midline).
+                    Some(Hand::Left) if left <= right + HAND_SWITCH_MARGIN_M => Hand::Left,
+                    Some(Hand::Right) if right <= left + HAND_SWITCH_MARGIN_M => Hand::Right,
+                    _ if left <= right => Hand::Left,
+                    _ => Hand::Right,
                 }
             }
         };

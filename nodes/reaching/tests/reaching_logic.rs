@@ -589,3 +589,52 @@ fn a_pixel_goal_needs_a_recent_depth_image() {
         GoalOutcome::Planned { .. }
     ));
 }
+
+#[test]
+fn a_replanned_goal_keeps_its_hand_near_the_midline() {
+    let mut s = scene();
+    // Slightly left of the midline: the left hand; then slightly right: still the left hand.
+    let left = in_world(0.35, 0.03, 0.2);
+    let right = in_world(0.35, -0.03, 0.2);
+    let first = s.reacher.on_goal(&point_goal("world", &left), 0.0).unwrap();
+    assert!(
+        matches!(
+            first,
+            GoalOutcome::Planned {
+                hand: Hand::Left,
+                ..
+            }
+        ),
+        "{first:?}"
+    );
+    let second = s
+        .reacher
+        .on_goal(&point_goal("world", &right), 0.1)
+        .unwrap();
+    assert!(
+        matches!(
+            second,
+            GoalOutcome::Planned {
+                hand: Hand::Left,
+                ..
+            }
+        ),
+        "{second:?}"
+    );
+    // Far on the right: the right hand takes over.
+    let far_right = in_world(0.3, -0.3, 0.2);
+    let third = s
+        .reacher
+        .on_goal(&point_goal("world", &far_right), 0.2)
+        .unwrap();
+    assert!(
+        matches!(
+            third,
+            GoalOutcome::Planned {
+                hand: Hand::Right,
+                ..
+            }
+        ),
+        "{third:?}"
+    );
+}
