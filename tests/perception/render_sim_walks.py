@@ -9,7 +9,11 @@ frame 0 with a rendered depth; each is back-projected to the world and projected
 through the camera's true pose. A point is visible when it lies in the image, in front of the camera,
 and the rendered depth there agrees with its own depth (so furniture and the robot's own hands occlude).
 
-Writes DIR/<trial>/NNNN.png and DIR/<trial>/truth.json:
+Two query sets per walk: `truth.json` with uniformly random pixels (as TAP-Vid samples them; in these flat-shaded
+scenes many land on untextured walls, which no appearance-based tracker can follow) and `truth_textured.json`
+with pixels whose 15x15 neighbourhood has a grey-level standard deviation of at least 8 (what an operator clicks:
+objects, edges, furniture).
+Writes DIR/<trial>/NNNN.png and DIR/<trial>/truth[_textured].json:
   {"name": ..., "fx": ..., "points": [[[x, y, visible], ... per frame], ... per point]}
 Usage: MUJOCO_GL=egl .venv/bin/python tests/perception/render_sim_walks.py [--out DIR] [--frames N]
 """
@@ -44,6 +48,8 @@ MARGIN_PX = 24
 DEPTH_TOL_M = 0.03
 DEPTH_TOL_REL = 0.02
 STOP_SHORT_M = 1.0
+TEXTURE_WINDOW_PX = 7  # half-size
+MIN_TEXTURE_STD = 8.0
 
 
 def walk(sim: Simulator, frames: int):
@@ -84,41 +90,48 @@ def main(argv=None) -> int:
         fx, fy, cx, cy = R.intrinsics(sim.model, cam)
         out = args.out / name
         out.mkdir(parents=True, exist_ok=True)
-        world_points = None
-        truth = []
+        sets = {"truth.json": None, "truth_textured.json": None}
+        truths = {}
         for k in walk(sim, args.frames):
             rgb, depth = renderer.render(sim.data, cam)
             Image.fromarray(rgb).save(out / f"{k:04d}.png")
             pos, rot = R.optical_pose(sim.model, sim.data, cam)
-            if world_points is None:
-                world_points = []
-                for _ in range(10000):
-                    if len(world_points) == POINTS:
-                        break
-                    u = int(rng.integers(MARGIN_PX, 640 - MARGIN_PX))
-                    v = int(rng.integers(MARGIN_PX, 480 - MARGIN_PX))
-                    z = float(depth[v, u])
-                    if not np.isfinite(z) or z <= 0.1:
+            if k == 0:
+                gray = rgb.astype(float).mean(axis=2)
+                for key in sets:
+                    pts = []
+                    for _ in range(20000):
+                        if len(pts) == POINTS:
+                            break
+                        u = int(rng.integers(MARGIN_PX, 640 - MARGIN_PX))
+                        v = int(rng.integers(MARGIN_PX, 480 - MARGIN_PX))
+                        z = float(depth[v, u])
+                        if not np.isfinite(z) or z <= 0.1:
+                            continue
+                        w = TEXTURE_WINDOW_PX
+                        if key == "truth_textured.json" and gray[v - w:v + w + 1, u - w:u + w + 1].std() < MIN_TEXTURE_STD:
+                            continue
+                        p_cam = np.array([(u - cx) / fx * z, (v - cy) / fy * z, z])
+                        pts.append(pos + rot @ p_cam)
+                    sets[key] = pts
+                    truths[key] = [[] for _ in pts]
+            for key, world_points in sets.items():
+                for i, x_w in enumerate(world_points):
+                    p = rot.T @ (x_w - pos)
+                    if p[2] <= 0.05:
+                        truths[key][i].append([None, None, False])
                         continue
-                    p_cam = np.array([(u - cx) / fx * z, (v - cy) / fy * z, z])
-                    world_points.append(pos + rot @ p_cam)
-                truth = [[] for _ in world_points]
-            for i, x_w in enumerate(world_points):
-                p = rot.T @ (x_w - pos)
-                if p[2] <= 0.05:
-                    truth[i].append([float("nan"), float("nan"), False])
-                    continue
-                u, v = fx * p[0] / p[2] + cx, fy * p[1] / p[2] + cy
-                inside = 0 <= u <= 639 and 0 <= v <= 479
-                visible = False
-                if inside:
-                    d = float(depth[int(round(v)), int(round(u))])
-                    visible = bool(np.isfinite(d) and abs(d - p[2]) < DEPTH_TOL_M + DEPTH_TOL_REL * p[2])
-                truth[i].append([float(u), float(v), visible])
+                    u, v = fx * p[0] / p[2] + cx, fy * p[1] / p[2] + cy
+                    visible = False
+                    if 0 <= u <= 639 and 0 <= v <= 479:
+                        d = float(depth[int(round(v)), int(round(u))])
+                        visible = bool(np.isfinite(d) and abs(d - p[2]) < DEPTH_TOL_M + DEPTH_TOL_REL * p[2])
+                    truths[key][i].append([float(u), float(v), visible])
         renderer.close()
-        (out / "truth.json").write_text(json.dumps({"name": name, "fx": fx, "points": truth}))
-        vis = np.mean([[f[2] for f in pt] for pt in truth])
-        print(f"{name}: {args.frames} frames, {len(truth)} points, {100 * vis:.0f}% visible")
+        for key, truth in truths.items():
+            (out / key).write_text(json.dumps({"name": name, "fx": fx, "points": truth}))
+            vis = np.mean([[f[2] for f in pt] for pt in truth])
+            print(f"{name} {key}: {args.frames} frames, {len(truth)} points, {100 * vis:.0f}% visible")
     return 0
 
 

@@ -69,14 +69,24 @@ impl Calibration {
     /// Reads a camera_calibration YAML (`file://` prefix accepted).
     pub fn load(path: &str) -> Result<Self, CameraError> {
         let path = path.strip_prefix("file://").unwrap_or(path);
-        let text = std::fs::read_to_string(path).map_err(|e| CameraError::Calibration { path: path.into(), reason: e.to_string() })?;
+        let text = std::fs::read_to_string(path).map_err(|e| CameraError::Calibration {
+            path: path.into(),
+            reason: e.to_string(),
+        })?;
         Self::parse(path, &text)
     }
 
     pub fn parse(path: &str, text: &str) -> Result<Self, CameraError> {
-        let bad = |reason: String| CameraError::Calibration { path: path.into(), reason };
+        let bad = |reason: String| CameraError::Calibration {
+            path: path.into(),
+            reason,
+        };
         let y: CalibrationYaml = serde_yaml::from_str(text).map_err(|e| bad(e.to_string()))?;
-        let fixed = |name: &str, m: &YamlMatrix, rows: usize, cols: usize| -> Result<Vec<f64>, CameraError> {
+        let fixed = |name: &str,
+                     m: &YamlMatrix,
+                     rows: usize,
+                     cols: usize|
+         -> Result<Vec<f64>, CameraError> {
             if m.rows != rows || m.cols != cols || m.data.len() != rows * cols {
                 return Err(bad(format!(
                     "{name} must be {rows}x{cols} with {} values, is {}x{} with {}",
@@ -94,7 +104,9 @@ impl Calibration {
         let k = fixed("camera_matrix", &y.camera_matrix, 3, 3)?;
         let dc = &y.distortion_coefficients;
         if dc.data.len() != dc.rows * dc.cols || dc.data.iter().any(|v| !v.is_finite()) {
-            return Err(bad("distortion_coefficients: data does not match rows x cols, or is not finite".into()));
+            return Err(bad(
+                "distortion_coefficients: data does not match rows x cols, or is not finite".into(),
+            ));
         }
         let expected = match y.distortion_model.as_str() {
             "plumb_bob" => Some(&[5usize][..]),
@@ -123,7 +135,9 @@ impl Calibration {
         };
         let p = match &y.projection_matrix {
             Some(m) => fixed("projection_matrix", m, 3, 4)?,
-            None => vec![k[0], k[1], k[2], 0.0, k[3], k[4], k[5], 0.0, k[6], k[7], k[8], 0.0],
+            None => vec![
+                k[0], k[1], k[2], 0.0, k[3], k[4], k[5], 0.0, k[6], k[7], k[8], 0.0,
+            ],
         };
         if y.image_width == 0 || y.image_height == 0 {
             return Err(bad("image_width and image_height must be > 0".into()));
@@ -169,7 +183,13 @@ impl Calibration {
 
 /// An uncalibrated camera_info (all matrices zero, as ROS drivers publish without a calibration).
 pub fn uncalibrated_info(header: Header, width: u32, height: u32) -> CameraInfo {
-    CameraInfo { header, width, height, distortion_model: "plumb_bob".into(), ..CameraInfo::default() }
+    CameraInfo {
+        header,
+        width,
+        height,
+        distortion_model: "plumb_bob".into(),
+        ..CameraInfo::default()
+    }
 }
 
 /// Undistortion and rectification maps for one calibration (cv::initUndistortRectifyMap).
@@ -181,8 +201,16 @@ pub struct Rectifier {
 
 impl Rectifier {
     pub fn new(cal: &Calibration) -> Result<Self, CameraError> {
-        let k = Mat::from_slice_2d(&[[cal.k[0], cal.k[1], cal.k[2]], [cal.k[3], cal.k[4], cal.k[5]], [cal.k[6], cal.k[7], cal.k[8]]])?;
-        let r = Mat::from_slice_2d(&[[cal.r[0], cal.r[1], cal.r[2]], [cal.r[3], cal.r[4], cal.r[5]], [cal.r[6], cal.r[7], cal.r[8]]])?;
+        let k = Mat::from_slice_2d(&[
+            [cal.k[0], cal.k[1], cal.k[2]],
+            [cal.k[3], cal.k[4], cal.k[5]],
+            [cal.k[6], cal.k[7], cal.k[8]],
+        ])?;
+        let r = Mat::from_slice_2d(&[
+            [cal.r[0], cal.r[1], cal.r[2]],
+            [cal.r[3], cal.r[4], cal.r[5]],
+            [cal.r[6], cal.r[7], cal.r[8]],
+        ])?;
         let p = Mat::from_slice_2d(&[
             [cal.p[0], cal.p[1], cal.p[2], cal.p[3]],
             [cal.p[4], cal.p[5], cal.p[6], cal.p[7]],
@@ -192,9 +220,27 @@ impl Rectifier {
         let size = Size::new(cal.width as i32, cal.height as i32);
         let (mut map1, mut map2) = (Mat::default(), Mat::default());
         if cal.distortion_model == "equidistant" {
-            calib3d::fisheye_init_undistort_rectify_map(&k, &d, &r, &p, size, opencv::core::CV_16SC2, &mut map1, &mut map2)?;
+            calib3d::fisheye_init_undistort_rectify_map(
+                &k,
+                &d,
+                &r,
+                &p,
+                size,
+                opencv::core::CV_16SC2,
+                &mut map1,
+                &mut map2,
+            )?;
         } else {
-            calib3d::init_undistort_rectify_map(&k, &d, &r, &p, size, opencv::core::CV_16SC2, &mut map1, &mut map2)?;
+            calib3d::init_undistort_rectify_map(
+                &k,
+                &d,
+                &r,
+                &p,
+                size,
+                opencv::core::CV_16SC2,
+                &mut map1,
+                &mut map2,
+            )?;
         }
         Ok(Self { map1, map2, size })
     }
@@ -211,8 +257,20 @@ impl Rectifier {
             )));
         }
         let mut out = Mat::default();
-        let interp = if nearest { imgproc::INTER_NEAREST } else { imgproc::INTER_LINEAR };
-        imgproc::remap(image, &mut out, &self.map1, &self.map2, interp, opencv::core::BORDER_CONSTANT, Default::default())?;
+        let interp = if nearest {
+            imgproc::INTER_NEAREST
+        } else {
+            imgproc::INTER_LINEAR
+        };
+        imgproc::remap(
+            image,
+            &mut out,
+            &self.map1,
+            &self.map2,
+            interp,
+            opencv::core::BORDER_CONSTANT,
+            Default::default(),
+        )?;
         Ok(out)
     }
 }
@@ -266,7 +324,10 @@ pub struct V4l2Source {
 
 impl V4l2Source {
     pub fn new(settings: DeviceSettings) -> Self {
-        Self { settings, capture: None }
+        Self {
+            settings,
+            capture: None,
+        }
     }
 }
 
@@ -282,13 +343,19 @@ impl Source for V4l2Source {
             Ok(index) => videoio::VideoCapture::new(index, videoio::CAP_V4L2)?,
             Err(_) => {
                 if !Path::new(&s.device).exists() {
-                    return Err(CameraError::Unavailable(format!("{} does not exist", s.device)));
+                    return Err(CameraError::Unavailable(format!(
+                        "{} does not exist",
+                        s.device
+                    )));
                 }
                 videoio::VideoCapture::from_file(&s.device, videoio::CAP_V4L2)?
             }
         };
         if !cap.is_opened()? {
-            return Err(CameraError::Unavailable(format!("cannot open {}", s.device)));
+            return Err(CameraError::Unavailable(format!(
+                "cannot open {}",
+                s.device
+            )));
         }
         if s.pixel_format.len() == 4 {
             let c: Vec<char> = s.pixel_format.chars().collect();
@@ -309,16 +376,26 @@ impl Source for V4l2Source {
     }
 
     fn read(&mut self) -> Result<Read, CameraError> {
-        let cap = self.capture.as_mut().ok_or_else(|| CameraError::Unavailable("device not open".into()))?;
+        let cap = self
+            .capture
+            .as_mut()
+            .ok_or_else(|| CameraError::Unavailable("device not open".into()))?;
         let mut frame = Mat::default();
         // grab() returns when the frame has arrived; the stamp is taken before decoding it.
         let grabbed = cap.grab().unwrap_or(false);
         let captured_at = std::time::Instant::now();
         if !grabbed || !cap.retrieve(&mut frame, 0).unwrap_or(false) || frame.empty() {
             self.capture = None;
-            return Err(CameraError::Unavailable(format!("{} delivered no frame", self.settings.device)));
+            return Err(CameraError::Unavailable(format!(
+                "{} delivered no frame",
+                self.settings.device
+            )));
         }
-        Ok(Read::Frame(Captured { color: to_bgr(frame)?, depth: None, captured_at }))
+        Ok(Read::Frame(Captured {
+            color: to_bgr(frame)?,
+            depth: None,
+            captured_at,
+        }))
     }
 
     fn paced_by_node(&self) -> bool {
@@ -334,7 +411,11 @@ pub struct VideoFileSource {
 
 impl VideoFileSource {
     pub fn new(path: PathBuf, looped: bool) -> Self {
-        Self { path, looped, capture: None }
+        Self {
+            path,
+            looped,
+            capture: None,
+        }
     }
 }
 
@@ -346,21 +427,34 @@ impl Source for VideoFileSource {
     fn open(&mut self) -> Result<(), CameraError> {
         self.capture = None;
         if !self.path.is_file() {
-            return Err(CameraError::Unavailable(format!("{} does not exist", self.path.display())));
+            return Err(CameraError::Unavailable(format!(
+                "{} does not exist",
+                self.path.display()
+            )));
         }
         let cap = videoio::VideoCapture::from_file(&self.path, videoio::CAP_ANY)?;
         if !cap.is_opened()? {
-            return Err(CameraError::Unavailable(format!("cannot decode {}", self.path.display())));
+            return Err(CameraError::Unavailable(format!(
+                "cannot decode {}",
+                self.path.display()
+            )));
         }
         self.capture = Some(cap);
         Ok(())
     }
 
     fn read(&mut self) -> Result<Read, CameraError> {
-        let cap = self.capture.as_mut().ok_or_else(|| CameraError::Unavailable("video not open".into()))?;
+        let cap = self
+            .capture
+            .as_mut()
+            .ok_or_else(|| CameraError::Unavailable("video not open".into()))?;
         let mut frame = Mat::default();
         if cap.read(&mut frame)? && !frame.empty() {
-            return Ok(Read::Frame(Captured { color: to_bgr(frame)?, depth: None, captured_at: std::time::Instant::now() }));
+            return Ok(Read::Frame(Captured {
+                color: to_bgr(frame)?,
+                depth: None,
+                captured_at: std::time::Instant::now(),
+            }));
         }
         if !self.looped {
             return Ok(Read::End);
@@ -369,9 +463,16 @@ impl Source for VideoFileSource {
         self.open()?;
         let cap = self.capture.as_mut().expect("just opened");
         if cap.read(&mut frame)? && !frame.empty() {
-            Ok(Read::Frame(Captured { color: to_bgr(frame)?, depth: None, captured_at: std::time::Instant::now() }))
+            Ok(Read::Frame(Captured {
+                color: to_bgr(frame)?,
+                depth: None,
+                captured_at: std::time::Instant::now(),
+            }))
         } else {
-            Err(CameraError::Unavailable(format!("{} has no frames", self.path.display())))
+            Err(CameraError::Unavailable(format!(
+                "{} has no frames",
+                self.path.display()
+            )))
         }
     }
 
@@ -384,16 +485,23 @@ const IMAGE_EXTENSIONS: [&str; 6] = ["png", "jpg", "jpeg", "bmp", "tif", "tiff"]
 const DEPTH_EXTENSIONS: [&str; 3] = ["png", "exr", "npy"];
 
 fn list_files(dir: &Path, extensions: &[&str]) -> Result<Vec<PathBuf>, CameraError> {
-    let entries = std::fs::read_dir(dir).map_err(|e| CameraError::Unavailable(format!("{}: {e}", dir.display())))?;
+    let entries = std::fs::read_dir(dir)
+        .map_err(|e| CameraError::Unavailable(format!("{}: {e}", dir.display())))?;
     let mut files: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
-            p.extension().and_then(|e| e.to_str()).is_some_and(|e| extensions.contains(&e.to_ascii_lowercase().as_str()))
+            p.extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| extensions.contains(&e.to_ascii_lowercase().as_str()))
         })
         .collect();
     files.sort();
     if files.is_empty() {
-        return Err(CameraError::Unavailable(format!("{} holds no {:?} files", dir.display(), extensions)));
+        return Err(CameraError::Unavailable(format!(
+            "{} holds no {:?} files",
+            dir.display(),
+            extensions
+        )));
     }
     Ok(files)
 }
@@ -408,7 +516,12 @@ pub struct ImageDirSource {
 
 impl ImageDirSource {
     pub fn new(dir: PathBuf, looped: bool) -> Self {
-        Self { dir, looped, files: Vec::new(), next: 0 }
+        Self {
+            dir,
+            looped,
+            files: Vec::new(),
+            next: 0,
+        }
     }
 }
 
@@ -433,12 +546,19 @@ impl Source for ImageDirSource {
             self.next = 0;
         }
         let path = &self.files[self.next];
-        let image = imgcodecs::imread(&path, imgcodecs::IMREAD_COLOR)?;
+        let image = imgcodecs::imread(path, imgcodecs::IMREAD_COLOR)?;
         if image.empty() {
-            return Err(CameraError::Unavailable(format!("cannot read {}", path.display())));
+            return Err(CameraError::Unavailable(format!(
+                "cannot read {}",
+                path.display()
+            )));
         }
         self.next += 1;
-        Ok(Read::Frame(Captured { color: image, depth: None, captured_at: std::time::Instant::now() }))
+        Ok(Read::Frame(Captured {
+            color: image,
+            depth: None,
+            captured_at: std::time::Instant::now(),
+        }))
     }
 
     fn paced_by_node(&self) -> bool {
@@ -457,13 +577,23 @@ pub struct RgbdFilesSource {
 
 impl RgbdFilesSource {
     pub fn new(color_dir: PathBuf, depth_dir: PathBuf, looped: bool) -> Self {
-        Self { color_dir, depth_dir, looped, pairs: Vec::new(), next: 0 }
+        Self {
+            color_dir,
+            depth_dir,
+            looped,
+            pairs: Vec::new(),
+            next: 0,
+        }
     }
 }
 
 impl Source for RgbdFilesSource {
     fn describe(&self) -> String {
-        format!("RGB-D files {} + {}", self.color_dir.display(), self.depth_dir.display())
+        format!(
+            "RGB-D files {} + {}",
+            self.color_dir.display(),
+            self.depth_dir.display()
+        )
     }
 
     fn open(&mut self) -> Result<(), CameraError> {
@@ -472,7 +602,12 @@ impl Source for RgbdFilesSource {
         let stem = |p: &Path| p.file_stem().map(|s| s.to_os_string());
         self.pairs = colors
             .into_iter()
-            .filter_map(|c| depths.iter().find(|d| stem(d) == stem(&c)).map(|d| (c.clone(), d.clone())))
+            .filter_map(|c| {
+                depths
+                    .iter()
+                    .find(|d| stem(d) == stem(&c))
+                    .map(|d| (c.clone(), d.clone()))
+            })
             .collect();
         if self.pairs.is_empty() {
             return Err(CameraError::Unavailable(format!(
@@ -495,9 +630,12 @@ impl Source for RgbdFilesSource {
             self.next = 0;
         }
         let (c, d) = &self.pairs[self.next];
-        let color = imgcodecs::imread(&c, imgcodecs::IMREAD_COLOR)?;
+        let color = imgcodecs::imread(c, imgcodecs::IMREAD_COLOR)?;
         if color.empty() {
-            return Err(CameraError::Unavailable(format!("cannot read {}", c.display())));
+            return Err(CameraError::Unavailable(format!(
+                "cannot read {}",
+                c.display()
+            )));
         }
         let depth = read_depth(d)?;
         if depth.cols() != color.cols() || depth.rows() != color.rows() {
@@ -512,7 +650,11 @@ impl Source for RgbdFilesSource {
             )));
         }
         self.next += 1;
-        Ok(Read::Frame(Captured { color, depth: Some(depth), captured_at: std::time::Instant::now() }))
+        Ok(Read::Frame(Captured {
+            color,
+            depth: Some(depth),
+            captured_at: std::time::Instant::now(),
+        }))
     }
 
     fn paced_by_node(&self) -> bool {
@@ -523,21 +665,30 @@ impl Source for RgbdFilesSource {
 /// Reads a depth image: 16-bit PNG (millimetres, CV_16UC1), single-channel EXR or NPY float32
 /// (metres, CV_32FC1).
 pub fn read_depth(path: &Path) -> Result<Mat, CameraError> {
-    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or_default().to_ascii_lowercase();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or_default()
+        .to_ascii_lowercase();
     let unavailable = |why: String| CameraError::Unavailable(format!("{}: {why}", path.display()));
     match ext.as_str() {
         "npy" => {
             let file = std::fs::File::open(path).map_err(|e| unavailable(e.to_string()))?;
-            let array: ndarray::Array2<f32> =
-                ndarray_npy::ReadNpyExt::read_npy(file).map_err(|e| CameraError::Io(format!("{}: {e}", path.display())))?;
+            let array: ndarray::Array2<f32> = ndarray_npy::ReadNpyExt::read_npy(file)
+                .map_err(|e| CameraError::Io(format!("{}: {e}", path.display())))?;
             let (rows, cols) = array.dim();
             let data: Vec<f32> = array.iter().copied().collect();
-            let m = Mat::from_slice(&data)?.reshape(1, rows as i32)?.try_clone()?;
+            let m = Mat::from_slice(&data)?
+                .reshape(1, rows as i32)?
+                .try_clone()?;
             debug_assert_eq!(m.cols(), cols as i32);
             Ok(m)
         }
         _ => {
-            let m = imgcodecs::imread(&path, imgcodecs::IMREAD_ANYDEPTH | imgcodecs::IMREAD_GRAYSCALE)?;
+            let m = imgcodecs::imread(
+                path,
+                imgcodecs::IMREAD_ANYDEPTH | imgcodecs::IMREAD_GRAYSCALE,
+            )?;
             if m.empty() {
                 return Err(unavailable("cannot read".into()));
             }
@@ -665,7 +816,10 @@ projection_matrix:
     #[test]
     fn calibration_yaml_to_camera_info() {
         let cal = Calibration::parse("t.yaml", YAML).unwrap();
-        assert_eq!((cal.width, cal.height, cal.camera_name.as_str()), (640, 480, "nav_camera"));
+        assert_eq!(
+            (cal.width, cal.height, cal.camera_name.as_str()),
+            (640, 480, "nav_camera")
+        );
         let info = cal.to_msg(Header::default(), false);
         assert_eq!(info.k[0], 320.0);
         assert_eq!(info.d, vec![-0.1, 0.01, 0.0, 0.0, 0.0]);
@@ -677,7 +831,11 @@ projection_matrix:
 
     #[test]
     fn bad_calibrations_name_the_field() {
-        let e = Calibration::parse("t.yaml", &YAML.replace("rows: 3\n  cols: 4", "rows: 3\n  cols: 3")).unwrap_err();
+        let e = Calibration::parse(
+            "t.yaml",
+            &YAML.replace("rows: 3\n  cols: 4", "rows: 3\n  cols: 3"),
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("projection_matrix"), "{e}");
         let e = Calibration::parse("t.yaml", &YAML.replace("plumb_bob", "fisheye9")).unwrap_err();
         assert!(e.to_string().contains("distortion_model"), "{e}");
@@ -689,12 +847,19 @@ projection_matrix:
     fn rectification_undistorts_to_the_projection() {
         let cal = Calibration::parse("t.yaml", YAML).unwrap();
         let r = Rectifier::new(&cal).unwrap();
-        let img = Mat::new_rows_cols_with_default(480, 640, CV_8UC3, opencv::core::Scalar::all(100.0)).unwrap();
+        let img =
+            Mat::new_rows_cols_with_default(480, 640, CV_8UC3, opencv::core::Scalar::all(100.0))
+                .unwrap();
         let out = r.apply(&img, false).unwrap();
         assert_eq!((out.cols(), out.rows()), (640, 480));
         // The centre maps to the centre; a wrong size is refused.
-        assert_eq!(*out.at_2d::<opencv::core::Vec3b>(240, 320).unwrap(), opencv::core::Vec3b::from([100, 100, 100]));
-        let small = Mat::new_rows_cols_with_default(10, 10, CV_8UC3, opencv::core::Scalar::all(0.0)).unwrap();
+        assert_eq!(
+            *out.at_2d::<opencv::core::Vec3b>(240, 320).unwrap(),
+            opencv::core::Vec3b::from([100, 100, 100])
+        );
+        let small =
+            Mat::new_rows_cols_with_default(10, 10, CV_8UC3, opencv::core::Scalar::all(0.0))
+                .unwrap();
         assert!(r.apply(&small, false).is_err());
     }
 
@@ -703,7 +868,9 @@ projection_matrix:
         let dir = std::env::temp_dir().join(format!("camera-depth-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         // 16-bit PNG in millimetres.
-        let mut mm = Mat::new_rows_cols_with_default(4, 6, CV_16UC1, opencv::core::Scalar::all(1234.0)).unwrap();
+        let mut mm =
+            Mat::new_rows_cols_with_default(4, 6, CV_16UC1, opencv::core::Scalar::all(1234.0))
+                .unwrap();
         *mm.at_2d_mut::<u16>(1, 2).unwrap() = 4321;
         let png = dir.join("d.png");
         imgcodecs::imwrite_def(&png, &mm).unwrap();
@@ -711,8 +878,14 @@ projection_matrix:
         assert_eq!(m.typ(), CV_16UC1);
         assert_eq!(*m.at_2d::<u16>(1, 2).unwrap(), 4321);
         let msg = depth_msg(Header::default(), &m).unwrap();
-        assert_eq!((msg.encoding.as_str(), msg.step, msg.data.len()), ("16UC1", 12, 48));
-        assert_eq!(u16::from_le_bytes([msg.data[2 * 6 * 1 + 2 * 2], msg.data[2 * 6 + 2 * 2 + 1]]), 4321);
+        assert_eq!(
+            (msg.encoding.as_str(), msg.step, msg.data.len()),
+            ("16UC1", 12, 48)
+        );
+        assert_eq!(
+            u16::from_le_bytes([msg.data[2 * 6 + 2 * 2], msg.data[2 * 6 + 2 * 2 + 1]]),
+            4321
+        );
         // NPY float32 in metres.
         let a = ndarray::Array2::<f32>::from_shape_fn((3, 5), |(r, c)| r as f32 + c as f32 * 0.5);
         let npy = dir.join("d.npy");

@@ -5,8 +5,9 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use camera::{
-    check_receive_buffer, color_msg, depth_msg, uncalibrated_info, Calibration, CameraError, DeviceSettings,
-    ImageDirSource, Read, Rectifier, RgbdFilesSource, Source, V4l2Source, VideoFileSource,
+    check_receive_buffer, color_msg, depth_msg, uncalibrated_info, Calibration, CameraError,
+    DeviceSettings, ImageDirSource, Read, Rectifier, RgbdFilesSource, Source, V4l2Source,
+    VideoFileSource,
 };
 use msgs::builtin_interfaces::msg::Time;
 use msgs::sensor_msgs::msg::{CameraInfo, Image};
@@ -18,23 +19,45 @@ use opencv::prelude::MatTraitConst;
 const NODE_NAME: &str = "camera";
 
 fn declare(d: &mut Declarations) {
-    d.string("camera_name", "camera").description("topic prefix: <camera_name>/image_raw, <camera_name>/camera_info");
-    d.string("source", "v4l2").choices(&["v4l2", "video", "images", "rgbd_files"]);
-    d.string("device", "0").description("V4L2 index or path (/dev/video0, /dev/v4l/by-id/...)");
-    d.string("pixel_format", "").description("V4L2 FOURCC (MJPG, YUYV); empty: driver default");
-    d.int("width", 640).range(0.0, 10000.0).description("V4L2 capture width (0: driver default)");
-    d.int("height", 480).range(0.0, 10000.0).description("V4L2 capture height (0: driver default)");
-    d.double("fps", 30.0).range(0.1, 1000.0).description("V4L2 rate request; publishing rate of file sources");
-    d.string("video_path", "").description("source video: the file");
-    d.string("image_dir", "").description("source images: the directory (name order)");
-    d.string("color_dir", "").description("source rgbd_files: colour images");
-    d.string("depth_dir", "").description("source rgbd_files: depth (16-bit PNG mm, EXR or NPY float32 m), same file stems");
-    d.bool("loop", true).description("file sources start again at the end");
-    d.string("camera_info_url", "").description("ROS camera_calibration YAML (file:// or a path); empty: uncalibrated");
-    d.bool("rectify", false).description("undistort and rectify with the calibration before publishing");
-    d.string("frame_id", "").description("empty: <camera_name>_optical_frame (RGB-D: <camera_name>_color_optical_frame)");
+    d.string("camera_name", "camera")
+        .description("topic prefix: <camera_name>/image_raw, <camera_name>/camera_info");
+    d.string("source", "v4l2")
+        .choices(&["v4l2", "video", "images", "rgbd_files"]);
+    d.string("device", "0")
+        .description("V4L2 index or path (/dev/video0, /dev/v4l/by-id/...)");
+    d.string("pixel_format", "")
+        .description("V4L2 FOURCC (MJPG, YUYV); empty: driver default");
+    d.int("width", 640)
+        .range(0.0, 10000.0)
+        .description("V4L2 capture width (0: driver default)");
+    d.int("height", 480)
+        .range(0.0, 10000.0)
+        .description("V4L2 capture height (0: driver default)");
+    d.double("fps", 30.0)
+        .range(0.1, 1000.0)
+        .description("V4L2 rate request; publishing rate of file sources");
+    d.string("video_path", "")
+        .description("source video: the file");
+    d.string("image_dir", "")
+        .description("source images: the directory (name order)");
+    d.string("color_dir", "")
+        .description("source rgbd_files: colour images");
+    d.string("depth_dir", "").description(
+        "source rgbd_files: depth (16-bit PNG mm, EXR or NPY float32 m), same file stems",
+    );
+    d.bool("loop", true)
+        .description("file sources start again at the end");
+    d.string("camera_info_url", "")
+        .description("ROS camera_calibration YAML (file:// or a path); empty: uncalibrated");
+    d.bool("rectify", false)
+        .description("undistort and rectify with the calibration before publishing");
+    d.string("frame_id", "").description(
+        "empty: <camera_name>_optical_frame (RGB-D: <camera_name>_color_optical_frame)",
+    );
     d.string("encoding", "rgb8").choices(&["rgb8", "bgr8"]);
-    d.double("reconnect_period_s", 1.0).range(0.05, 60.0).description("retry period while the source is unavailable");
+    d.double("reconnect_period_s", 1.0)
+        .range(0.05, 60.0)
+        .description("retry period while the source is unavailable");
 }
 
 struct Config {
@@ -63,14 +86,18 @@ fn config(node: &RosNode) -> Result<Config, String> {
     let fps = node.param::<f64>("fps").map_err(|e| e.to_string())?;
     let camera_name = s("camera_name")?;
     if camera_name.is_empty() || camera_name.starts_with('/') || camera_name.contains("//") {
-        return Err(format!("parameter 'camera_name' = {camera_name:?} must be a relative topic prefix"));
+        return Err(format!(
+            "parameter 'camera_name' = {camera_name:?} must be a relative topic prefix"
+        ));
     }
     let kind = s("source")?;
     let (source, rgbd): (Box<dyn Source>, bool) = match kind.as_str() {
         "v4l2" => {
             let fourcc = s("pixel_format")?;
             if !fourcc.is_empty() && fourcc.chars().count() != 4 {
-                return Err(format!("parameter 'pixel_format' = {fourcc:?} is not a 4-character FOURCC"));
+                return Err(format!(
+                    "parameter 'pixel_format' = {fourcc:?} is not a 4-character FOURCC"
+                ));
             }
             let settings = DeviceSettings {
                 device: s("device")?,
@@ -81,8 +108,20 @@ fn config(node: &RosNode) -> Result<Config, String> {
             };
             (Box::new(V4l2Source::new(settings)), false)
         }
-        "video" => (Box::new(VideoFileSource::new(PathBuf::from(required("video_path", "video")?), looped)), false),
-        "images" => (Box::new(ImageDirSource::new(PathBuf::from(required("image_dir", "images")?), looped)), false),
+        "video" => (
+            Box::new(VideoFileSource::new(
+                PathBuf::from(required("video_path", "video")?),
+                looped,
+            )),
+            false,
+        ),
+        "images" => (
+            Box::new(ImageDirSource::new(
+                PathBuf::from(required("image_dir", "images")?),
+                looped,
+            )),
+            false,
+        ),
         _ => (
             Box::new(RgbdFilesSource::new(
                 PathBuf::from(required("color_dir", "rgbd_files")?),
@@ -100,13 +139,23 @@ fn config(node: &RosNode) -> Result<Config, String> {
     };
     let rectify = node.param::<bool>("rectify").map_err(|e| e.to_string())?;
     let rectifier = match (&calibration, rectify) {
-        (Some(c), true) => Some(Rectifier::new(c).map_err(|e| format!("parameter 'camera_info_url': {e}"))?),
-        (None, true) => return Err("parameter 'rectify' = true needs a calibration in 'camera_info_url'".into()),
+        (Some(c), true) => {
+            Some(Rectifier::new(c).map_err(|e| format!("parameter 'camera_info_url': {e}"))?)
+        }
+        (None, true) => {
+            return Err(
+                "parameter 'rectify' = true needs a calibration in 'camera_info_url'".into(),
+            )
+        }
         _ => None,
     };
     let mut frame_id = s("frame_id")?;
     if frame_id.is_empty() {
-        frame_id = if rgbd { format!("{camera_name}_color_optical_frame") } else { format!("{camera_name}_optical_frame") };
+        frame_id = if rgbd {
+            format!("{camera_name}_color_optical_frame")
+        } else {
+            format!("{camera_name}_optical_frame")
+        };
     }
     Ok(Config {
         camera_name,
@@ -117,7 +166,10 @@ fn config(node: &RosNode) -> Result<Config, String> {
         rectifier,
         frame_id,
         rgb: s("encoding")? == "rgb8",
-        reconnect_period: Duration::from_secs_f64(node.param::<f64>("reconnect_period_s").map_err(|e| e.to_string())?),
+        reconnect_period: Duration::from_secs_f64(
+            node.param::<f64>("reconnect_period_s")
+                .map_err(|e| e.to_string())?,
+        ),
     })
 }
 
@@ -149,7 +201,10 @@ fn run(node: &mut RosNode, mut cfg: Config) -> anyhow::Result<()> {
     let name = cfg.camera_name.clone();
     let sensor = qos::sensor(qos::SENSOR_DEFAULT_DEPTH);
     let (color_topic, depth_topic) = if cfg.rgbd {
-        (format!("{name}/color/image_raw"), Some(format!("{name}/depth/image_raw")))
+        (
+            format!("{name}/color/image_raw"),
+            Some(format!("{name}/depth/image_raw")),
+        )
     } else {
         (format!("{name}/image_raw"), None)
     };
@@ -163,8 +218,15 @@ fn run(node: &mut RosNode, mut cfg: Config) -> anyhow::Result<()> {
         "publishing {} on {}{} at {}",
         cfg.source.describe(),
         node.resolve_name(&color_topic)?,
-        depth_topic.as_deref().map(|t| format!(" and {t}")).unwrap_or_default(),
-        if cfg.source.paced_by_node() { format!("{} Hz", cfg.fps) } else { "the device's rate".into() }
+        depth_topic
+            .as_deref()
+            .map(|t| format!(" and {t}"))
+            .unwrap_or_default(),
+        if cfg.source.paced_by_node() {
+            format!("{} Hz", cfg.fps)
+        } else {
+            "the device's rate".into()
+        }
     );
     let mut size_warned = false;
     let node_ref = &*node;

@@ -4,8 +4,8 @@
 
 pub mod ros;
 
-use node_runtime::{DropReason as RuntimeDrop, Invalid, RosNode};
 use node_runtime::params::Declarations;
+use node_runtime::{DropReason as RuntimeDrop, Invalid, RosNode};
 
 use std::path::PathBuf;
 
@@ -63,7 +63,10 @@ pub struct ParamError {
 }
 
 fn param_err(name: &str, reason: impl Into<String>) -> ParamError {
-    ParamError { name: name.into(), reason: reason.into() }
+    ParamError {
+        name: name.into(),
+        reason: reason.into(),
+    }
 }
 
 impl Params {
@@ -71,38 +74,79 @@ impl Params {
     pub fn declare(d: &mut Declarations) {
         let p = Params::default();
         let lk = &p.lk;
-        d.string("backend", &p.backend).choices(&["lk", "onnx"]).description("tracking backend");
-        d.int("history_length", p.history_length as i64).range(2.0, 600.0).description("images kept for queries about older images");
-        d.double("stamp_tolerance_s", p.stamp_tolerance_s).range(0.0, 0.999).description("a query's stamp matches an image within this");
-        d.int("image_queue_depth", p.image_queue_depth as i64).range(1.0, 100.0).description("best-effort keep-last depth of the image subscription");
-        d.int("lk.window_px", i64::from(lk.window_px)).range(5.0, 101.0).description("LK window edge (odd)");
-        d.int("lk.pyramid_levels", i64::from(lk.pyramid_levels)).range(0.0, 6.0);
-        d.double("lk.fb_threshold_px", lk.fb_threshold_px).range(0.01, 100.0).description("largest forward-backward error");
-        d.int("lk.template_px", i64::from(lk.template_px)).range(5.0, 101.0).description("appearance template edge (odd)");
-        d.double("lk.ncc_threshold", lk.ncc_threshold).range(-1.0, 1.0);
-        d.double("lk.ncc_query_floor", lk.ncc_query_floor).range(-1.0, 1.0);
-        d.double("lk.template_update_threshold", lk.template_update_threshold).range(-1.0, 1.0);
-        d.int("lk.search_radius_px", i64::from(lk.search_radius_px)).range(1.0, 1000.0).description("re-detection window half-size");
-        d.double("lk.redetect_threshold", lk.redetect_threshold).range(-1.0, 1.0);
-        d.double("lk.redetect_margin", lk.redetect_margin).range(0.0, 2.0);
-        d.int("lk.max_iterations", i64::from(lk.max_iterations)).range(1.0, 1000.0);
+        d.string("backend", &p.backend)
+            .choices(&["lk", "onnx"])
+            .description("tracking backend");
+        d.int("history_length", p.history_length as i64)
+            .range(2.0, 600.0)
+            .description("images kept for queries about older images");
+        d.double("stamp_tolerance_s", p.stamp_tolerance_s)
+            .range(0.0, 0.999)
+            .description("a query's stamp matches an image within this");
+        d.int("image_queue_depth", p.image_queue_depth as i64)
+            .range(1.0, 100.0)
+            .description("best-effort keep-last depth of the image subscription");
+        d.int("lk.window_px", i64::from(lk.window_px))
+            .range(5.0, 101.0)
+            .description("LK window edge (odd)");
+        d.int("lk.pyramid_levels", i64::from(lk.pyramid_levels))
+            .range(0.0, 6.0);
+        d.double("lk.fb_threshold_px", lk.fb_threshold_px)
+            .range(0.01, 100.0)
+            .description("largest forward-backward error");
+        d.int("lk.template_px", i64::from(lk.template_px))
+            .range(5.0, 101.0)
+            .description("appearance template edge (odd)");
+        d.double("lk.ncc_threshold", lk.ncc_threshold)
+            .range(-1.0, 1.0);
+        d.double("lk.ncc_query_floor", lk.ncc_query_floor)
+            .range(-1.0, 1.0);
+        d.double("lk.template_update_threshold", lk.template_update_threshold)
+            .range(-1.0, 1.0);
+        d.int("lk.search_radius_px", i64::from(lk.search_radius_px))
+            .range(1.0, 1000.0)
+            .description("re-detection window half-size");
+        d.double("lk.redetect_threshold", lk.redetect_threshold)
+            .range(-1.0, 1.0);
+        d.double("lk.redetect_margin", lk.redetect_margin)
+            .range(0.0, 2.0);
+        d.int("lk.max_iterations", i64::from(lk.max_iterations))
+            .range(1.0, 1000.0);
         d.double("lk.epsilon_px", lk.epsilon_px).range(1e-6, 1.0);
-        d.double("lk.velocity_smoothing", lk.velocity_smoothing).range(0.0, 1.0);
+        d.double("lk.velocity_smoothing", lk.velocity_smoothing)
+            .range(0.0, 1.0);
         d.bool("lk.normalize_brightness", lk.normalize_brightness);
-        d.string("onnx.model_path", &p.onnx_model_path).description("CoTracker3-online-style model (backend onnx)");
-        d.string("onnx.runtime_library", &p.onnx_runtime_library).description("libonnxruntime.so; empty: ORT_DYLIB_PATH");
-        d.int("onnx.window_len", p.onnx_window_len as i64).range(2.0, 600.0);
-        d.double("onnx.visibility_threshold", p.onnx_visibility_threshold).range(0.0, 1.0);
-        d.int("onnx.threads", p.onnx_threads as i64).range(1.0, 64.0);
+        d.string("onnx.model_path", &p.onnx_model_path)
+            .description("CoTracker3-online-style model (backend onnx)");
+        d.string("onnx.runtime_library", &p.onnx_runtime_library)
+            .description("libonnxruntime.so; empty: ORT_DYLIB_PATH");
+        d.int("onnx.window_len", p.onnx_window_len as i64)
+            .range(2.0, 600.0);
+        d.double("onnx.visibility_threshold", p.onnx_visibility_threshold)
+            .range(0.0, 1.0);
+        d.int("onnx.threads", p.onnx_threads as i64)
+            .range(1.0, 64.0);
     }
 
     /// Reads the declared parameters of a started node and checks what the declarations cannot
     /// (odd sizes, cross-parameter rules).
     pub fn from_node(node: &RosNode) -> Result<Self, ParamError> {
-        let get_f = |n: &str| node.param::<f64>(n).map_err(|e| param_err(n, e.to_string()));
-        let get_i = |n: &str| node.param::<i64>(n).map_err(|e| param_err(n, e.to_string()));
-        let get_s = |n: &str| node.param::<String>(n).map_err(|e| param_err(n, e.to_string()));
-        let get_b = |n: &str| node.param::<bool>(n).map_err(|e| param_err(n, e.to_string()));
+        let get_f = |n: &str| {
+            node.param::<f64>(n)
+                .map_err(|e| param_err(n, e.to_string()))
+        };
+        let get_i = |n: &str| {
+            node.param::<i64>(n)
+                .map_err(|e| param_err(n, e.to_string()))
+        };
+        let get_s = |n: &str| {
+            node.param::<String>(n)
+                .map_err(|e| param_err(n, e.to_string()))
+        };
+        let get_b = |n: &str| {
+            node.param::<bool>(n)
+                .map_err(|e| param_err(n, e.to_string()))
+        };
         let p = Params {
             backend: get_s("backend")?,
             history_length: get_i("history_length")? as usize,
@@ -137,16 +181,31 @@ impl Params {
     /// Checks every value; the error names the first bad parameter.
     pub fn validate(&self) -> Result<(), ParamError> {
         if !matches!(self.backend.as_str(), "lk" | "onnx") {
-            return Err(param_err("backend", format!("must be `lk` or `onnx`, got `{}`", self.backend)));
+            return Err(param_err(
+                "backend",
+                format!("must be `lk` or `onnx`, got `{}`", self.backend),
+            ));
         }
         if !(2..=600).contains(&self.history_length) {
-            return Err(param_err("history_length", format!("must be in 2..=600, got {}", self.history_length)));
+            return Err(param_err(
+                "history_length",
+                format!("must be in 2..=600, got {}", self.history_length),
+            ));
         }
-        if !(self.stamp_tolerance_s.is_finite() && self.stamp_tolerance_s >= 0.0 && self.stamp_tolerance_s < 1.0) {
-            return Err(param_err("stamp_tolerance_s", format!("must be in [0, 1), got {}", self.stamp_tolerance_s)));
+        if !(self.stamp_tolerance_s.is_finite()
+            && self.stamp_tolerance_s >= 0.0
+            && self.stamp_tolerance_s < 1.0)
+        {
+            return Err(param_err(
+                "stamp_tolerance_s",
+                format!("must be in [0, 1), got {}", self.stamp_tolerance_s),
+            ));
         }
         if !(1..=100).contains(&self.image_queue_depth) {
-            return Err(param_err("image_queue_depth", format!("must be in 1..=100, got {}", self.image_queue_depth)));
+            return Err(param_err(
+                "image_queue_depth",
+                format!("must be in 1..=100, got {}", self.image_queue_depth),
+            ));
         }
         self.lk.validate().map_err(|e| {
             let field = e.split_whitespace().next().unwrap_or("lk").to_string();
@@ -159,7 +218,10 @@ impl Params {
             if self.onnx_window_len < 2 || self.onnx_window_len > self.history_length {
                 return Err(param_err(
                     "onnx.window_len",
-                    format!("must be in 2..=history_length ({}), got {}", self.history_length, self.onnx_window_len),
+                    format!(
+                        "must be in 2..=history_length ({}), got {}",
+                        self.history_length, self.onnx_window_len
+                    ),
                 ));
             }
             if !(0.0..=1.0).contains(&self.onnx_visibility_threshold) {
@@ -176,7 +238,9 @@ impl Params {
     pub fn make_backend(&self) -> Result<Box<dyn Backend>, ParamError> {
         self.validate()?;
         Ok(match self.backend.as_str() {
-            "lk" => Box::new(LkBackend::new(self.lk.clone()).map_err(|e| param_err("lk", e.to_string()))?),
+            "lk" => Box::new(
+                LkBackend::new(self.lk.clone()).map_err(|e| param_err("lk", e.to_string()))?,
+            ),
             _ => Box::new(
                 OnnxBackend::new(OnnxConfig {
                     model_path: PathBuf::from(&self.onnx_model_path),
@@ -206,7 +270,10 @@ pub struct Counters {
 }
 
 fn invalid(reason: RuntimeDrop, detail: impl Into<String>) -> Invalid {
-    Invalid { reason, detail: detail.into() }
+    Invalid {
+        reason,
+        detail: detail.into(),
+    }
 }
 
 /// Images and queries in, tracks out.
@@ -249,16 +316,29 @@ impl TrackerCore {
 
     fn track_image(&mut self, image: &Image) -> Result<Option<TrackedPoint>, Invalid> {
         let format = PixelFormat::from_ros_encoding(&image.encoding).ok_or_else(|| {
-            invalid(RuntimeDrop::Malformed, format!("encoding `{}` is not rgb8, bgr8 or mono8", image.encoding))
+            invalid(
+                RuntimeDrop::Malformed,
+                format!("encoding `{}` is not rgb8, bgr8 or mono8", image.encoding),
+            )
         })?;
-        let mat = tracking::image::mat_from_bytes(&image.data, image.width, image.height, image.step, format)
-            .map_err(|e| invalid(RuntimeDrop::Malformed, e.to_string()))?;
+        let mat = tracking::image::mat_from_bytes(
+            &image.data,
+            image.width,
+            image.height,
+            image.step,
+            format,
+        )
+        .map_err(|e| invalid(RuntimeDrop::Malformed, e.to_string()))?;
         self.frame_id = image.header.frame_id.clone();
         let stamp_ns = image.header.stamp.as_nanos();
         match self.tracker.push_image(stamp_ns, &mat, format) {
             Ok(Some(update)) => {
                 self.counters.tracks_published += 1;
-                Ok(Some(self.track_msg(&image.header, update.query_id, update.estimate)))
+                Ok(Some(self.track_msg(
+                    &image.header,
+                    update.query_id,
+                    update.estimate,
+                )))
             }
             Ok(None) => Ok(None),
             Err(e) => Err(invalid(RuntimeDrop::Other, format!("tracking failed: {e}"))),
@@ -272,13 +352,21 @@ impl TrackerCore {
         let (x, y) = (query.point.x, query.point.y);
         if !(x.is_finite() && y.is_finite()) {
             self.counters.queries_dropped += 1;
-            return (None, Some(invalid(RuntimeDrop::NonFinite, format!("query pixel ({x}, {y})"))));
+            return (
+                None,
+                Some(invalid(
+                    RuntimeDrop::NonFinite,
+                    format!("query pixel ({x}, {y})"),
+                )),
+            );
         }
         self.counters.queries += 1;
         let stamp_ns = query.header.stamp.as_nanos();
         match self.tracker.query(stamp_ns, PixelPoint::new(x, y)) {
             Ok((query_id, updates)) => {
-                let newest = updates.last().expect("a query answers at least its own image");
+                let newest = updates
+                    .last()
+                    .expect("a query answers at least its own image");
                 log::info!(
                     "query {query_id}: pixel ({x:.1}, {y:.1}) at {:.3} s tracked through {} newer image(s): ({:.1}, {:.1}) visible={}",
                     query.header.stamp.as_secs_f64(),
@@ -292,7 +380,10 @@ impl TrackerCore {
                     frame_id: self.frame_id.clone(),
                 };
                 self.counters.tracks_published += 1;
-                (Some(self.track_msg(&header, query_id, newest.estimate)), None)
+                (
+                    Some(self.track_msg(&header, query_id, newest.estimate)),
+                    None,
+                )
             }
             Err((query_id, why)) => {
                 self.counters.queries_rejected += 1;
@@ -311,8 +402,18 @@ impl TrackerCore {
                     },
                 };
                 self.counters.tracks_published += 1;
-                let track = TrackedPoint { header, x, y, visible: false, confidence: 0.0, query_id };
-                (Some(track), Some(invalid(reason, format!("query {query_id}: {why}"))))
+                let track = TrackedPoint {
+                    header,
+                    x,
+                    y,
+                    visible: false,
+                    confidence: 0.0,
+                    query_id,
+                };
+                (
+                    Some(track),
+                    Some(invalid(reason, format!("query {query_id}: {why}"))),
+                )
             }
         }
     }

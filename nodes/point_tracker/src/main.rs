@@ -15,7 +15,8 @@ fn main() {
     let mut node = RosNode::init(NODE_NAME, Params::declare);
     // Rules the declarations cannot express, and loading the backend (model file): a bad value
     // stops the node with one line naming the parameter, like the declared checks.
-    let core = Params::from_node(&node).and_then(|params| TrackerCore::new(&params).map(|core| (params, core)));
+    let core = Params::from_node(&node)
+        .and_then(|params| TrackerCore::new(&params).map(|core| (params, core)));
     let (params, mut core) = match core {
         Ok(pc) => pc,
         Err(e) => {
@@ -41,11 +42,17 @@ fn main() {
 }
 
 fn run(node: &mut RosNode, params: &Params, core: &mut TrackerCore) -> anyhow::Result<()> {
-    let (images, image_drops) =
-        node.create_checked_subscription::<Image>("nav_camera/image_raw", qos::sensor(params.image_queue_depth))?;
-    let (queries, query_drops) = node.create_checked_subscription::<PointStamped>("point_tracker/query", qos::reliable())?;
+    let (images, image_drops) = node.create_checked_subscription::<Image>(
+        "nav_camera/image_raw",
+        qos::sensor(params.image_queue_depth),
+    )?;
+    let (queries, query_drops) =
+        node.create_checked_subscription::<PointStamped>("point_tracker/query", qos::reliable())?;
     // Tracks follow every image: best effort like the image stream they annotate.
-    let tracks = node.create_publisher::<TrackedPoint>("point_tracker/track", qos::sensor(qos::SENSOR_DEFAULT_DEPTH))?;
+    let tracks = node.create_publisher::<TrackedPoint>(
+        "point_tracker/track",
+        qos::sensor(qos::SENSOR_DEFAULT_DEPTH),
+    )?;
     let reset = node.create_service::<TriggerRequest, TriggerResponse>("point_tracker/reset")?;
     log::info!(
         "tracking with backend {} over {} images of history; waiting for images and queries",

@@ -13,4 +13,3 @@ pub fn check_receive_buffer() {
         None => log::warn!("cannot read net.core.rmem_max; raw images need at least {MIN_RMEM_MAX_BYTES} bytes"),
     }
 }
-

@@ -10,10 +10,10 @@ use msgs::head_msgs::msg::TrackedPoint;
 use msgs::sensor_msgs::msg::Image;
 use msgs::std_msgs::msg::Header;
 use msgs::std_srvs::srv::{TriggerRequest, TriggerResponse};
+use node_runtime::{InitOptions, NetworkConfig, RosNode, Wire};
 use opencv::core::{Mat, Scalar, Size};
 use opencv::imgproc;
 use opencv::prelude::*;
-use node_runtime::{InitOptions, NetworkConfig, RosNode, Wire};
 use rand::SeedableRng;
 
 const IN_NETNS: &str = "POINT_TRACKER_TEST_IN_NETNS";
@@ -33,7 +33,10 @@ fn reexec_in_netns(test: &str) -> bool {
         .env(IN_NETNS, "1")
         .status()
         .expect("unshare (util-linux) must be available");
-    assert!(status.success(), "{test} failed inside the network namespace");
+    assert!(
+        status.success(),
+        "{test} failed inside the network namespace"
+    );
     true
 }
 
@@ -47,8 +50,11 @@ impl Drop for Node {
 
 fn spawn_node(domain: u16, extra: &[&str]) -> Node {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_point_tracker"));
-    cmd.args(["--ros-args", "-p", "history_length:=20"]).args(extra);
-    cmd.env("ROS_DOMAIN_ID", domain.to_string()).env("ROS_LOCALHOST_ONLY", "1").stdout(Stdio::null());
+    cmd.args(["--ros-args", "-p", "history_length:=20"])
+        .args(extra);
+    cmd.env("ROS_DOMAIN_ID", domain.to_string())
+        .env("ROS_LOCALHOST_ONLY", "1")
+        .stdout(Stdio::null());
     Node(cmd.spawn().expect("point_tracker binary"))
 }
 
@@ -65,9 +71,21 @@ fn frame(texture: &Mat, k: i64) -> Image {
     let (dx, dy) = (SHIFT_PX.0 * k as f64, SHIFT_PX.1 * k as f64);
     let m = Mat::from_slice_2d(&[[1.0, 0.0, dx - 150.0], [0.0, 1.0, dy - 150.0]]).unwrap();
     let mut out = Mat::default();
-    imgproc::warp_affine(texture, &mut out, &m, Size::new(320, 240), imgproc::INTER_LINEAR, opencv::core::BORDER_REFLECT, Scalar::all(0.0)).unwrap();
+    imgproc::warp_affine(
+        texture,
+        &mut out,
+        &m,
+        Size::new(320, 240),
+        imgproc::INTER_LINEAR,
+        opencv::core::BORDER_REFLECT,
+        Scalar::all(0.0),
+    )
+    .unwrap();
     Image {
-        header: Header { stamp: Time::from_nanos(1_000_000_000 + k * PERIOD_NS), frame_id: "nav_camera_optical_frame".into() },
+        header: Header {
+            stamp: Time::from_nanos(1_000_000_000 + k * PERIOD_NS),
+            frame_id: "nav_camera_optical_frame".into(),
+        },
         height: 240,
         width: 320,
         encoding: "mono8".into(),
@@ -78,7 +96,13 @@ fn frame(texture: &Mat, k: i64) -> Image {
 }
 
 fn query(stamp: Time, x: f64, y: f64) -> PointStamped {
-    PointStamped { header: Header { stamp, frame_id: String::new() }, point: Point { x, y, z: 0.0 } }
+    PointStamped {
+        header: Header {
+            stamp,
+            frame_id: String::new(),
+        },
+        point: Point { x, y, z: 0.0 },
+    }
 }
 
 #[test]
@@ -94,7 +118,10 @@ fn queries_over_dds() {
             name: "point_tracker_test".into(),
             namespace: "/".into(),
             args: vec![],
-            network: NetworkConfig { domain_id: domain, localhost_only: true },
+            network: NetworkConfig {
+                domain_id: domain,
+                localhost_only: true,
+            },
             handle_signals: false,
             install_logger: false,
         },
@@ -102,10 +129,18 @@ fn queries_over_dds() {
     )
     .unwrap();
     let sensor = node_runtime::qos::sensor(5);
-    let images = me.create_publisher::<Image>("nav_camera/image_raw", sensor.clone()).unwrap();
-    let queries = me.create_publisher::<PointStamped>("point_tracker/query", node_runtime::qos::reliable()).unwrap();
-    let tracks = me.create_subscription::<TrackedPoint>("point_tracker/track", sensor).unwrap();
-    let reset = me.create_client::<TriggerRequest, TriggerResponse>("point_tracker/reset").unwrap();
+    let images = me
+        .create_publisher::<Image>("nav_camera/image_raw", sensor.clone())
+        .unwrap();
+    let queries = me
+        .create_publisher::<PointStamped>("point_tracker/query", node_runtime::qos::reliable())
+        .unwrap();
+    let tracks = me
+        .create_subscription::<TrackedPoint>("point_tracker/track", sensor)
+        .unwrap();
+    let reset = me
+        .create_client::<TriggerRequest, TriggerResponse>("point_tracker/reset")
+        .unwrap();
 
     let tex = texture();
     let drain = |received: &mut Vec<TrackedPoint>| {
@@ -120,11 +155,16 @@ fn queries_over_dds() {
     let deadline = Instant::now() + Duration::from_secs(15);
     let mut k: i64 = 0;
     while received.is_empty() {
-        assert!(Instant::now() < deadline, "no track from point_tracker within 15 s");
+        assert!(
+            Instant::now() < deadline,
+            "no track from point_tracker within 15 s"
+        );
         images.publish(frame(&tex, k)).unwrap();
         std::thread::sleep(Duration::from_millis(33));
         if k % 10 == 5 {
-            queries.publish(query(frame(&tex, k).header.stamp, 160.0, 120.0)).unwrap();
+            queries
+                .publish(query(frame(&tex, k).header.stamp, 160.0, 120.0))
+                .unwrap();
         }
         drain(&mut received);
         k += 1;
@@ -141,7 +181,11 @@ fn queries_over_dds() {
     std::thread::sleep(Duration::from_millis(200));
     drain(&mut received);
     let held: Vec<i64> = received.iter().map(|t| t.header.stamp.as_nanos()).collect();
-    assert!(held.len() >= 11, "only {} of 15 images answered", held.len());
+    assert!(
+        held.len() >= 11,
+        "only {} of 15 images answered",
+        held.len()
+    );
     let newest_ns = *held.last().unwrap();
     let old_ns = held[held.len() - 11]; // 10 images before the newest
     let frames_between = (newest_ns - old_ns) / PERIOD_NS;
@@ -149,22 +193,38 @@ fn queries_over_dds() {
 
     // A query about the image 10 frames old lands on the right point in the newest image.
     let (qx, qy) = (150.0, 110.0);
-    queries.publish(query(Time::from_nanos(old_ns), qx, qy)).unwrap();
+    queries
+        .publish(query(Time::from_nanos(old_ns), qx, qy))
+        .unwrap();
     let answer = wait_for(&tracks, |t| t.query_id > last_id);
-    assert_eq!(answer.header.stamp.as_nanos(), newest_ns, "answered on the newest image");
-    let truth = (qx + SHIFT_PX.0 * frames_between as f64, qy + SHIFT_PX.1 * frames_between as f64);
+    assert_eq!(
+        answer.header.stamp.as_nanos(),
+        newest_ns,
+        "answered on the newest image"
+    );
+    let truth = (
+        qx + SHIFT_PX.0 * frames_between as f64,
+        qy + SHIFT_PX.1 * frames_between as f64,
+    );
     let err = ((answer.x - truth.0).powi(2) + (answer.y - truth.1).powi(2)).sqrt();
-    assert!(answer.visible && err < 1.0, "track {answer:?} is {err:.2} px from {truth:?} ({frames_between} frames later)");
+    assert!(
+        answer.visible && err < 1.0,
+        "track {answer:?} is {err:.2} px from {truth:?} ({frames_between} frames later)"
+    );
     let good_id = answer.query_id;
 
     // A pixel outside the image: refused with a visible = false track.
-    queries.publish(query(Time::from_nanos(newest_ns), 320.0, 50.0)).unwrap();
+    queries
+        .publish(query(Time::from_nanos(newest_ns), 320.0, 50.0))
+        .unwrap();
     let refused = wait_for(&tracks, |t| t.query_id > good_id);
     assert!(!refused.visible, "{refused:?}");
     assert_eq!((refused.x, refused.y), (320.0, 50.0));
 
     // An image no longer in the history (20 kept): refused the same way.
-    queries.publish(query(Time::from_nanos(1_000_000_000), 100.0, 100.0)).unwrap();
+    queries
+        .publish(query(Time::from_nanos(1_000_000_000), 100.0, 100.0))
+        .unwrap();
     let old = wait_for(&tracks, |t| t.query_id > refused.query_id);
     assert!(!old.visible && old.confidence == 0.0, "{old:?}");
 
@@ -231,6 +291,9 @@ fn a_bad_parameter_stops_the_node_with_exit_code_2() {
             .unwrap();
         assert_eq!(out.status.code(), Some(2), "{arg}");
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains(name) && err.lines().count() == 1, "{arg}: {err}");
+        assert!(
+            err.contains(name) && err.lines().count() == 1,
+            "{arg}: {err}"
+        );
     }
 }

@@ -96,7 +96,8 @@ pub fn mat_from_bytes(
             data.len()
         )));
     }
-    let mut mat = Mat::new_rows_cols_with_default(height as i32, width as i32, format.cv_type(), 0.into())?;
+    let mut mat =
+        Mat::new_rows_cols_with_default(height as i32, width as i32, format.cv_type(), 0.into())?;
     let out = mat.data_bytes_mut()?;
     for row in 0..height as usize {
         out[row * row_bytes..(row + 1) * row_bytes]

@@ -37,12 +37,24 @@ pub enum TrackError {
 /// Why a query was refused. The caller reports a `visible = false` track for it.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum QueryRejection {
-    #[error("query pixel ({x:.1}, {y:.1}) is not a finite pixel inside the {width}x{height} image")]
-    OutsideImage { x: f64, y: f64, width: i32, height: i32 },
+    #[error(
+        "query pixel ({x:.1}, {y:.1}) is not a finite pixel inside the {width}x{height} image"
+    )]
+    OutsideImage {
+        x: f64,
+        y: f64,
+        width: i32,
+        height: i32,
+    },
     #[error(
         "no image with stamp {stamp_ns} ns in the history (it holds {len} images, stamps {oldest_ns}..={newest_ns} ns)"
     )]
-    NotInHistory { stamp_ns: i64, len: usize, oldest_ns: i64, newest_ns: i64 },
+    NotInHistory {
+        stamp_ns: i64,
+        len: usize,
+        oldest_ns: i64,
+        newest_ns: i64,
+    },
     #[error("the history is empty: no image received yet")]
     EmptyHistory,
     #[error("tracking failed: {0}")]
@@ -111,7 +123,11 @@ pub struct History {
 
 impl History {
     pub fn new(capacity: usize) -> Self {
-        Self { frames: VecDeque::with_capacity(capacity + 1), capacity: capacity.max(1), next_seq: 0 }
+        Self {
+            frames: VecDeque::with_capacity(capacity + 1),
+            capacity: capacity.max(1),
+            next_seq: 0,
+        }
     }
     pub fn len(&self) -> usize {
         self.frames.len()
@@ -147,7 +163,12 @@ impl History {
         (idx < self.frames.len()).then_some(idx)
     }
     fn push(&mut self, stamp_ns: i64, gray: Mat, rgb: Mat) {
-        let frame = Frame { seq: self.next_seq, stamp_ns, gray, rgb };
+        let frame = Frame {
+            seq: self.next_seq,
+            stamp_ns,
+            gray,
+            rgb,
+        };
         self.next_seq += 1;
         self.frames.push_back(frame);
         while self.frames.len() > self.capacity {
@@ -190,9 +211,14 @@ pub struct TrackUpdate {
 
 enum QueryState {
     Idle,
-    Tracking { query_id: u32 },
+    Tracking {
+        query_id: u32,
+    },
     /// A refused query keeps answering `visible = false` at its pixel until the next query or reset.
-    Rejected { query_id: u32, point: PixelPoint },
+    Rejected {
+        query_id: u32,
+        point: PixelPoint,
+    },
 }
 
 /// The online tracker: history + backend + the active query.
@@ -232,7 +258,11 @@ impl PointTracker {
         format: PixelFormat,
     ) -> Result<Option<TrackUpdate>, TrackError> {
         let gray = image::to_gray(image, format)?;
-        let rgb = if self.backend.needs_color() { image::to_rgb(image, format)? } else { Mat::default() };
+        let rgb = if self.backend.needs_color() {
+            image::to_rgb(image, format)?
+        } else {
+            Mat::default()
+        };
         if let Some(newest) = self.history.newest() {
             if newest.width() != gray.cols() || newest.height() != gray.rows() {
                 // A new image size invalidates every kept frame and the track.
@@ -246,7 +276,10 @@ impl PointTracker {
                 self.history.clear();
                 self.backend.reset();
                 if let QueryState::Tracking { query_id } = self.state {
-                    self.state = QueryState::Rejected { query_id, point: PixelPoint::new(f64::NAN, f64::NAN) };
+                    self.state = QueryState::Rejected {
+                        query_id,
+                        point: PixelPoint::new(f64::NAN, f64::NAN),
+                    };
                 }
             }
         }
@@ -256,11 +289,19 @@ impl PointTracker {
             QueryState::Rejected { query_id, point } => Ok(Some(TrackUpdate {
                 stamp_ns,
                 query_id,
-                estimate: Estimate { point, visible: false, confidence: 0.0 },
+                estimate: Estimate {
+                    point,
+                    visible: false,
+                    confidence: 0.0,
+                },
             })),
             QueryState::Tracking { query_id } => {
                 let estimate = self.backend.advance(&self.history)?;
-                Ok(Some(TrackUpdate { stamp_ns, query_id, estimate }))
+                Ok(Some(TrackUpdate {
+                    stamp_ns,
+                    query_id,
+                    estimate,
+                }))
             }
         }
     }
@@ -300,9 +341,15 @@ impl PointTracker {
             (Some(o), Some(n)) => (o.stamp_ns, n.stamp_ns),
             _ => return Err(QueryRejection::EmptyHistory),
         };
-        let index = self.history.index_of_stamp(stamp_ns, self.stamp_tolerance_ns).ok_or(
-            QueryRejection::NotInHistory { stamp_ns, len: self.history.len(), oldest_ns: oldest, newest_ns: newest },
-        )?;
+        let index = self
+            .history
+            .index_of_stamp(stamp_ns, self.stamp_tolerance_ns)
+            .ok_or(QueryRejection::NotInHistory {
+                stamp_ns,
+                len: self.history.len(),
+                oldest_ns: oldest,
+                newest_ns: newest,
+            })?;
         let frame = &self.history.get(index).expect("index from index_of_stamp");
         if !frame.contains(&point) {
             return Err(QueryRejection::OutsideImage {
@@ -319,13 +366,29 @@ impl PointTracker {
         // The query image itself is answered with the query pixel (exact by definition).
         let mut updates = Vec::with_capacity(estimates.len() + 1);
         updates.push(TrackUpdate {
-            stamp_ns: self.history.get(index).map(|f| f.stamp_ns).unwrap_or(stamp_ns),
+            stamp_ns: self
+                .history
+                .get(index)
+                .map(|f| f.stamp_ns)
+                .unwrap_or(stamp_ns),
             query_id,
-            estimate: Estimate { point, visible: true, confidence: 1.0 },
+            estimate: Estimate {
+                point,
+                visible: true,
+                confidence: 1.0,
+            },
         });
         for (k, estimate) in estimates.into_iter().enumerate() {
-            let stamp = self.history.get(index + 1 + k).map(|f| f.stamp_ns).unwrap_or_default();
-            updates.push(TrackUpdate { stamp_ns: stamp, query_id, estimate });
+            let stamp = self
+                .history
+                .get(index + 1 + k)
+                .map(|f| f.stamp_ns)
+                .unwrap_or_default();
+            updates.push(TrackUpdate {
+                stamp_ns: stamp,
+                query_id,
+                estimate,
+            });
         }
         Ok(updates)
     }
@@ -341,7 +404,9 @@ impl PointTracker {
     pub fn current_query_id(&self) -> Option<u32> {
         match self.state {
             QueryState::Idle => None,
-            QueryState::Tracking { query_id } | QueryState::Rejected { query_id, .. } => Some(query_id),
+            QueryState::Tracking { query_id } | QueryState::Rejected { query_id, .. } => {
+                Some(query_id)
+            }
         }
     }
 }

@@ -10,7 +10,9 @@
 //! the motion-predicted position on every following frame, re-acquiring when the best match scores
 //! at least `redetect_threshold`.
 
-use opencv::core::{no_array, Mat, Point, Point2f, Rect, Size, TermCriteria, TermCriteria_Type, Vector, CV_32F};
+use opencv::core::{
+    no_array, Mat, Point, Point2f, Rect, Size, TermCriteria, TermCriteria_Type, Vector, CV_32F,
+};
 use opencv::imgproc;
 use opencv::prelude::*;
 use opencv::video;
@@ -77,16 +79,28 @@ impl LkConfig {
     pub fn validate(&self) -> Result<(), String> {
         let odd_at_least = |v: i32, min: i32| v >= min && v % 2 == 1;
         if !odd_at_least(self.window_px, 5) {
-            return Err(format!("window_px must be odd and >= 5, got {}", self.window_px));
+            return Err(format!(
+                "window_px must be odd and >= 5, got {}",
+                self.window_px
+            ));
         }
         if !(0..=6).contains(&self.pyramid_levels) {
-            return Err(format!("pyramid_levels must be in 0..=6, got {}", self.pyramid_levels));
+            return Err(format!(
+                "pyramid_levels must be in 0..=6, got {}",
+                self.pyramid_levels
+            ));
         }
         if !(self.fb_threshold_px.is_finite() && self.fb_threshold_px > 0.0) {
-            return Err(format!("fb_threshold_px must be > 0, got {}", self.fb_threshold_px));
+            return Err(format!(
+                "fb_threshold_px must be > 0, got {}",
+                self.fb_threshold_px
+            ));
         }
         if !odd_at_least(self.template_px, 5) {
-            return Err(format!("template_px must be odd and >= 5, got {}", self.template_px));
+            return Err(format!(
+                "template_px must be odd and >= 5, got {}",
+                self.template_px
+            ));
         }
         for (name, v) in [
             ("ncc_threshold", self.ncc_threshold),
@@ -100,13 +114,19 @@ impl LkConfig {
             }
         }
         if self.search_radius_px < 1 {
-            return Err(format!("search_radius_px must be >= 1, got {}", self.search_radius_px));
+            return Err(format!(
+                "search_radius_px must be >= 1, got {}",
+                self.search_radius_px
+            ));
         }
-        if self.max_iterations < 1 || !(self.epsilon_px > 0.0) {
+        if self.max_iterations < 1 || self.epsilon_px.is_nan() || self.epsilon_px <= 0.0 {
             return Err("max_iterations must be >= 1 and epsilon_px > 0".into());
         }
         if !(0.0..=1.0).contains(&self.velocity_smoothing) {
-            return Err(format!("velocity_smoothing must be in [0, 1], got {}", self.velocity_smoothing));
+            return Err(format!(
+                "velocity_smoothing must be in [0, 1], got {}",
+                self.velocity_smoothing
+            ));
         }
         Ok(())
     }
@@ -138,7 +158,11 @@ pub struct LkBackend {
 impl LkBackend {
     pub fn new(config: LkConfig) -> Result<Self, TrackError> {
         config.validate().map_err(TrackError::BadImage)?;
-        Ok(Self { config, track: None, cached_pyramid: None })
+        Ok(Self {
+            config,
+            track: None,
+            cached_pyramid: None,
+        })
     }
 
     fn pyramid(&self, frame: &Frame) -> Result<Vector<Mat>, TrackError> {
@@ -147,8 +171,17 @@ impl LkBackend {
             let mut mean = opencv::core::Scalar::default();
             let mut std = opencv::core::Scalar::default();
             opencv::core::mean_std_dev(&frame.gray, &mut mean, &mut std, &no_array())?;
-            let alpha = if std[0] > 1.0 { NORMALIZED_STD / std[0] } else { 1.0 };
-            frame.gray.convert_to(&mut normalized, -1, alpha, NORMALIZED_MEAN - alpha * mean[0])?;
+            let alpha = if std[0] > 1.0 {
+                NORMALIZED_STD / std[0]
+            } else {
+                1.0
+            };
+            frame.gray.convert_to(
+                &mut normalized,
+                -1,
+                alpha,
+                NORMALIZED_MEAN - alpha * mean[0],
+            )?;
             &normalized
         } else {
             &frame.gray
@@ -167,7 +200,13 @@ impl LkBackend {
         Ok(pyr)
     }
 
-    fn lk(&self, from: &Vector<Mat>, to: &Vector<Mat>, p: Point2f, guess: Point2f) -> Result<Option<Point2f>, TrackError> {
+    fn lk(
+        &self,
+        from: &Vector<Mat>,
+        to: &Vector<Mat>,
+        p: Point2f,
+        guess: Point2f,
+    ) -> Result<Option<Point2f>, TrackError> {
         let prev = Vector::<Point2f>::from_iter([p]);
         let mut next = Vector::<Point2f>::from_iter([guess]);
         let mut status = Vector::<u8>::new();
@@ -210,7 +249,12 @@ impl LkBackend {
     }
 
     /// One tracking step from the previous frame (pyramid `prev`) onto `frame`.
-    fn step(&mut self, prev_pyr: &Vector<Mat>, next_pyr: &Vector<Mat>, frame: &Frame) -> Result<Estimate, TrackError> {
+    fn step(
+        &mut self,
+        prev_pyr: &Vector<Mat>,
+        next_pyr: &Vector<Mat>,
+        frame: &Frame,
+    ) -> Result<Estimate, TrackError> {
         let cfg = self.config.clone();
         let track = self.track.as_ref().expect("step needs a track");
         let p = track.position;
@@ -222,7 +266,8 @@ impl LkBackend {
             let guess = Point2f::new(prediction.x as f32, prediction.y as f32);
             if let Some(q) = self.lk(prev_pyr, next_pyr, p32, guess)? {
                 if let Some(back) = self.lk(next_pyr, prev_pyr, q, p32)? {
-                    let fb_err = f64::from(((back.x - p32.x).powi(2) + (back.y - p32.y).powi(2)).sqrt());
+                    let fb_err =
+                        f64::from(((back.x - p32.x).powi(2) + (back.y - p32.y).powi(2)).sqrt());
                     let qp = PixelPoint::new(f64::from(q.x), f64::from(q.y));
                     if fb_err <= cfg.fb_threshold_px && frame.contains(&qp) {
                         let patch = self.patch(&frame.gray, qp)?;
@@ -231,7 +276,8 @@ impl LkBackend {
                         let ncc_recent = ncc(&patch, &track.recent_template)?;
                         let score = ncc_query.max(ncc_recent);
                         if score >= cfg.ncc_threshold && ncc_query >= cfg.ncc_query_floor {
-                            let confidence = score.clamp(0.0, 1.0) * (1.0 - 0.5 * fb_err / cfg.fb_threshold_px);
+                            let confidence =
+                                score.clamp(0.0, 1.0) * (1.0 - 0.5 * fb_err / cfg.fb_threshold_px);
                             accepted = Some((qp, score, confidence));
                         }
                     }
@@ -248,7 +294,10 @@ impl LkBackend {
                 let v = (q.x - p.x, q.y - p.y);
                 let a = cfg.velocity_smoothing;
                 track.velocity = if track.visible {
-                    (a * v.0 + (1.0 - a) * track.velocity.0, a * v.1 + (1.0 - a) * track.velocity.1)
+                    (
+                        a * v.0 + (1.0 - a) * track.velocity.0,
+                        a * v.1 + (1.0 - a) * track.velocity.1,
+                    )
                 } else {
                     (0.0, 0.0)
                 };
@@ -265,14 +314,25 @@ impl LkBackend {
                     )?;
                     track.recent_template = patch;
                 }
-                Estimate { point: q, visible: true, confidence: confidence as f32 }
+                Estimate {
+                    point: q,
+                    visible: true,
+                    confidence: confidence as f32,
+                }
             }
             None => {
                 // Coast on the damped velocity so the search window follows the motion.
                 track.position = prediction;
-                track.velocity = (track.velocity.0 * (1.0 - cfg.velocity_smoothing), track.velocity.1 * (1.0 - cfg.velocity_smoothing));
+                track.velocity = (
+                    track.velocity.0 * (1.0 - cfg.velocity_smoothing),
+                    track.velocity.1 * (1.0 - cfg.velocity_smoothing),
+                );
                 track.visible = false;
-                Estimate { point: prediction, visible: false, confidence: 0.0 }
+                Estimate {
+                    point: prediction,
+                    visible: false,
+                    confidence: 0.0,
+                }
             }
         };
         track.last_seq = frame.seq;
@@ -280,7 +340,11 @@ impl LkBackend {
     }
 
     /// Searches both templates around `center`; returns the best location when it scores enough.
-    fn redetect(&self, gray: &Mat, center: PixelPoint) -> Result<Option<(PixelPoint, f64, f64)>, TrackError> {
+    fn redetect(
+        &self,
+        gray: &Mat,
+        center: PixelPoint,
+    ) -> Result<Option<(PixelPoint, f64, f64)>, TrackError> {
         let track = self.track.as_ref().expect("track");
         let half_t = self.config.template_px / 2;
         let r = self.config.search_radius_px + half_t;
@@ -299,10 +363,23 @@ impl LkBackend {
         let mut best: Option<(PixelPoint, f64)> = None;
         for template in [&track.query_template, &track.recent_template] {
             let mut result = Mat::default();
-            imgproc::match_template(&region_f, template, &mut result, imgproc::TM_CCOEFF_NORMED, &no_array())?;
+            imgproc::match_template(
+                &region_f,
+                template,
+                &mut result,
+                imgproc::TM_CCOEFF_NORMED,
+                &no_array(),
+            )?;
             let mut max_val = 0.0;
             let mut max_loc = Point::default();
-            opencv::core::min_max_loc(&result, None, Some(&mut max_val), None, Some(&mut max_loc), &no_array())?;
+            opencv::core::min_max_loc(
+                &result,
+                None,
+                Some(&mut max_val),
+                None,
+                Some(&mut max_loc),
+                &no_array(),
+            )?;
             if !max_val.is_finite() || max_val < self.config.redetect_threshold {
                 continue;
             }
@@ -312,7 +389,8 @@ impl LkBackend {
             let t = self.config.template_px;
             let blank = Rect::new(max_loc.x - t / 2, max_loc.y - t / 2, t, t)
                 & Rect::new(0, 0, rivals.cols(), rivals.rows());
-            Mat::roi_mut(&mut rivals, blank)?.set_to(&opencv::core::Scalar::all(-1.0), &no_array())?;
+            Mat::roi_mut(&mut rivals, blank)?
+                .set_to(&opencv::core::Scalar::all(-1.0), &no_array())?;
             let mut rival = -1.0;
             opencv::core::min_max_loc(&rivals, None, Some(&mut rival), None, None, &no_array())?;
             if max_val - rival < self.config.redetect_margin {
@@ -326,19 +404,26 @@ impl LkBackend {
                 best = Some((p, max_val));
             }
         }
-        Ok(best.filter(|(_, s)| *s >= self.config.redetect_threshold).map(|(p, s)| {
-            // Only the query template's own score may refresh the recent template.
-            (p, 0.0, s.clamp(0.0, 1.0))
-        }))
+        Ok(best
+            .filter(|(_, s)| *s >= self.config.redetect_threshold)
+            .map(|(p, s)| {
+                // Only the query template's own score may refresh the recent template.
+                (p, 0.0, s.clamp(0.0, 1.0))
+            }))
     }
 }
 
 /// Parabolic sub-pixel offset of a correlation peak (zero at the border of the map).
 fn subpixel_peak(result: &Mat, at: Point) -> Result<(f64, f64), TrackError> {
-    let v = |x: i32, y: i32| -> Result<f64, TrackError> { Ok(f64::from(*result.at_2d::<f32>(y, x)?)) };
+    let v =
+        |x: i32, y: i32| -> Result<f64, TrackError> { Ok(f64::from(*result.at_2d::<f32>(y, x)?)) };
     let offset = |a: f64, b: f64, c: f64| {
         let denom = a - 2.0 * b + c;
-        if denom.abs() > 1e-9 { (0.5 * (a - c) / denom).clamp(-0.5, 0.5) } else { 0.0 }
+        if denom.abs() > 1e-9 {
+            (0.5 * (a - c) / denom).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        }
     };
     let dx = if at.x > 0 && at.x + 1 < result.cols() {
         offset(v(at.x - 1, at.y)?, v(at.x, at.y)?, v(at.x + 1, at.y)?)
@@ -361,7 +446,9 @@ pub fn ncc(a: &Mat, b: &Mat) -> Result<f64, TrackError> {
         return Ok(0.0);
     }
     let n = a.len() as f64;
-    let (sa, sb) = a.iter().zip(b).fold((0.0f64, 0.0f64), |(sa, sb), (x, y)| (sa + f64::from(*x), sb + f64::from(*y)));
+    let (sa, sb) = a.iter().zip(b).fold((0.0f64, 0.0f64), |(sa, sb), (x, y)| {
+        (sa + f64::from(*x), sb + f64::from(*y))
+    });
     let (ma, mb) = (sa / n, sb / n);
     let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
     for (x, y) in a.iter().zip(b) {
@@ -383,8 +470,15 @@ impl Backend for LkBackend {
         "lk"
     }
 
-    fn start(&mut self, history: &History, query_index: usize, point: PixelPoint) -> Result<Vec<Estimate>, TrackError> {
-        let frame = history.get(query_index).ok_or_else(|| TrackError::BadImage("query frame not in history".into()))?;
+    fn start(
+        &mut self,
+        history: &History,
+        query_index: usize,
+        point: PixelPoint,
+    ) -> Result<Vec<Estimate>, TrackError> {
+        let frame = history
+            .get(query_index)
+            .ok_or_else(|| TrackError::BadImage("query frame not in history".into()))?;
         let template = self.patch(&frame.gray, point)?;
         self.track = Some(Track {
             recent_template: template.clone(),
@@ -402,13 +496,18 @@ impl Backend for LkBackend {
             out.push(self.step(&prev_pyr, &next_pyr, next)?);
             prev_pyr = next_pyr;
         }
-        let last_seq = history.get(history.len() - 1).map(|f| f.seq).unwrap_or(frame.seq);
+        let last_seq = history
+            .get(history.len() - 1)
+            .map(|f| f.seq)
+            .unwrap_or(frame.seq);
         self.cached_pyramid = Some((last_seq, prev_pyr));
         Ok(out)
     }
 
     fn advance(&mut self, history: &History) -> Result<Estimate, TrackError> {
-        let newest = history.newest().ok_or_else(|| TrackError::BadImage("empty history".into()))?;
+        let newest = history
+            .newest()
+            .ok_or_else(|| TrackError::BadImage("empty history".into()))?;
         let Some(track) = &self.track else {
             return Err(TrackError::BadImage("no active track".into()));
         };

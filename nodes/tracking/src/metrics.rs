@@ -48,7 +48,11 @@ impl Counts {
             if g.visible == p.visible {
                 self.occlusion_correct += 1;
             }
-            let dist = if g.visible { ((g.x - p.point.x).powi(2) + (g.y - p.point.y).powi(2)).sqrt() } else { f64::INFINITY };
+            let dist = if g.visible {
+                ((g.x - p.point.x).powi(2) + (g.y - p.point.y).powi(2)).sqrt()
+            } else {
+                f64::INFINITY
+            };
             if g.visible {
                 self.visible_frames += 1;
             }
@@ -84,7 +88,13 @@ impl Counts {
     }
 
     pub fn summary(&self) -> Summary {
-        let ratio = |a: u64, b: u64| if b == 0 { f64::NAN } else { a as f64 / b as f64 };
+        let ratio = |a: u64, b: u64| {
+            if b == 0 {
+                f64::NAN
+            } else {
+                a as f64 / b as f64
+            }
+        };
         let mut delta = [0.0; 5];
         let mut jaccard = [0.0; 5];
         for k in 0..5 {
@@ -108,12 +118,27 @@ mod tests {
     use crate::PixelPoint;
 
     fn est(x: f64, y: f64, visible: bool) -> Estimate {
-        Estimate { point: PixelPoint::new(x, y), visible, confidence: 1.0 }
+        Estimate {
+            point: PixelPoint::new(x, y),
+            visible,
+            confidence: 1.0,
+        }
     }
 
     #[test]
     fn perfect_predictions_score_one() {
-        let truth = vec![GroundTruth { x: 1.0, y: 2.0, visible: true }, GroundTruth { x: 3.0, y: 4.0, visible: false }];
+        let truth = vec![
+            GroundTruth {
+                x: 1.0,
+                y: 2.0,
+                visible: true,
+            },
+            GroundTruth {
+                x: 3.0,
+                y: 4.0,
+                visible: false,
+            },
+        ];
         let mut c = Counts::default();
         c.add(&truth, &[est(1.0, 2.0, true), est(0.0, 0.0, false)]);
         let s = c.summary();
@@ -125,7 +150,18 @@ mod tests {
     #[test]
     fn errors_count_per_threshold() {
         // 3 px off: outside 1 and 2, inside 4, 8, 16. A false "visible" on an occluded frame is an FP.
-        let truth = vec![GroundTruth { x: 0.0, y: 0.0, visible: true }, GroundTruth { x: 0.0, y: 0.0, visible: false }];
+        let truth = vec![
+            GroundTruth {
+                x: 0.0,
+                y: 0.0,
+                visible: true,
+            },
+            GroundTruth {
+                x: 0.0,
+                y: 0.0,
+                visible: false,
+            },
+        ];
         let mut c = Counts::default();
         c.add(&truth, &[est(3.0, 0.0, true), est(0.0, 0.0, true)]);
         let s = c.summary();

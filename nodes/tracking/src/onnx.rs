@@ -81,7 +81,8 @@ pub struct OnnxBackend {
 
 /// Loads ONNX Runtime once per process (one environment is allowed per process).
 fn load_runtime(library: Option<&Path>) -> Result<ort::environment::Environment, TrackError> {
-    static LOADED: std::sync::OnceLock<Result<ort::environment::Environment, String>> = std::sync::OnceLock::new();
+    static LOADED: std::sync::OnceLock<Result<ort::environment::Environment, String>> =
+        std::sync::OnceLock::new();
     LOADED
         .get_or_init(|| {
             let path = match library {
@@ -104,14 +105,22 @@ impl OnnxBackend {
     /// Loads the model and checks its inputs and outputs against the contract.
     pub fn new(config: OnnxConfig) -> Result<Self, TrackError> {
         if config.window_len < 2 {
-            return Err(TrackError::BadModel(format!("window_len must be >= 2, got {}", config.window_len)));
+            return Err(TrackError::BadModel(format!(
+                "window_len must be >= 2, got {}",
+                config.window_len
+            )));
         }
         if !(0.0..=1.0).contains(&config.visibility_threshold) {
-            return Err(TrackError::BadModel("visibility_threshold must be in [0, 1]".into()));
+            return Err(TrackError::BadModel(
+                "visibility_threshold must be in [0, 1]".into(),
+            ));
         }
         let environment = load_runtime(config.runtime_library.as_deref())?;
         if !config.model_path.is_file() {
-            return Err(TrackError::BadModel(format!("model {} does not exist", config.model_path.display())));
+            return Err(TrackError::BadModel(format!(
+                "model {} does not exist",
+                config.model_path.display()
+            )));
         }
         let session = Session::builder(&environment)
             .map_err(ort_err)?
@@ -127,29 +136,54 @@ impl OnnxBackend {
                 .find(|o| o.name() == name)
                 .ok_or_else(|| TrackError::BadModel(format!("model has no input `{name}`")))?;
             match outlet.dtype() {
-                ValueType::Tensor { ty: ort::value::TensorElementType::Float32, shape, .. } => Ok(shape.to_vec()),
-                other => Err(TrackError::BadModel(format!("input `{name}` must be a float32 tensor, is {other:?}"))),
+                ValueType::Tensor {
+                    ty: ort::value::TensorElementType::Float32,
+                    shape,
+                    ..
+                } => Ok(shape.to_vec()),
+                other => Err(TrackError::BadModel(format!(
+                    "input `{name}` must be a float32 tensor, is {other:?}"
+                ))),
             }
         };
         let video = input_shape(INPUT_VIDEO)?;
         let queries = input_shape(INPUT_QUERIES)?;
         if video.len() != 5 || (video[2] != 3 && video[2] != -1) {
-            return Err(TrackError::BadModel(format!("input `video` must be [B, T, 3, H, W], is {video:?}")));
+            return Err(TrackError::BadModel(format!(
+                "input `video` must be [B, T, 3, H, W], is {video:?}"
+            )));
         }
         if queries.len() != 3 || (queries[2] != 3 && queries[2] != -1) {
-            return Err(TrackError::BadModel(format!("input `queries` must be [B, N, 3], is {queries:?}")));
+            return Err(TrackError::BadModel(format!(
+                "input `queries` must be [B, N, 3], is {queries:?}"
+            )));
         }
         for name in [OUTPUT_TRACKS, OUTPUT_VISIBILITY] {
             if !session.outputs().iter().any(|o| o.name() == name) {
-                return Err(TrackError::BadModel(format!("model has no output `{name}`")));
+                return Err(TrackError::BadModel(format!(
+                    "model has no output `{name}`"
+                )));
             }
         }
-        let has_confidence = session.outputs().iter().any(|o| o.name() == OUTPUT_CONFIDENCE);
+        let has_confidence = session
+            .outputs()
+            .iter()
+            .any(|o| o.name() == OUTPUT_CONFIDENCE);
         let static_window = (video[1] > 0).then_some(video[1] as usize);
-        let model_h = if video[3] > 0 { video[3] as i32 } else { config.input_size.1 };
-        let model_w = if video[4] > 0 { video[4] as i32 } else { config.input_size.0 };
+        let model_h = if video[3] > 0 {
+            video[3] as i32
+        } else {
+            config.input_size.1
+        };
+        let model_w = if video[4] > 0 {
+            video[4] as i32
+        } else {
+            config.input_size.0
+        };
         if model_w < 8 || model_h < 8 {
-            return Err(TrackError::BadModel(format!("model input size {model_w}x{model_h} is too small")));
+            return Err(TrackError::BadModel(format!(
+                "model input size {model_w}x{model_h} is too small"
+            )));
         }
         Ok(Self {
             session,
@@ -178,7 +212,14 @@ impl OnnxBackend {
             return Ok(data.clone());
         }
         let mut small = Mat::default();
-        imgproc::resize(rgb, &mut small, Size::new(self.model_w, self.model_h), 0.0, 0.0, imgproc::INTER_AREA)?;
+        imgproc::resize(
+            rgb,
+            &mut small,
+            Size::new(self.model_w, self.model_h),
+            0.0,
+            0.0,
+            imgproc::INTER_AREA,
+        )?;
         let mut small_f = Mat::default();
         small.convert_to(&mut small_f, CV_32F, 1.0, 0.0)?;
         let hwc = small_f.data_typed::<opencv::core::Vec3f>()?;
@@ -204,8 +245,14 @@ impl OnnxBackend {
         let (w, h) = (newest.width(), newest.height());
 
         // Re-anchor when the anchor frame is no longer inside the window.
-        let anchor = self.anchor.as_ref().ok_or_else(|| TrackError::BadModel("no active track".into()))?;
-        let anchor_index = match history.index_of_seq(anchor.seq).filter(|i| *i >= first && *i < index) {
+        let anchor = self
+            .anchor
+            .as_ref()
+            .ok_or_else(|| TrackError::BadModel("no active track".into()))?;
+        let anchor_index = match history
+            .index_of_seq(anchor.seq)
+            .filter(|i| *i >= first && *i < index)
+        {
             Some(i) => i,
             None => {
                 let candidates: Vec<usize> = (first..index).collect();
@@ -214,8 +261,17 @@ impl OnnxBackend {
                     .iter()
                     .copied()
                     .find(|i| self.estimates.get(&seqs(*i)).is_some_and(|e| e.visible))
-                    .or_else(|| candidates.iter().copied().find(|i| self.estimates.contains_key(&seqs(*i))))
-                    .ok_or_else(|| TrackError::BadModel("track history lost: no estimate inside the window".into()))?;
+                    .or_else(|| {
+                        candidates
+                            .iter()
+                            .copied()
+                            .find(|i| self.estimates.contains_key(&seqs(*i)))
+                    })
+                    .ok_or_else(|| {
+                        TrackError::BadModel(
+                            "track history lost: no estimate inside the window".into(),
+                        )
+                    })?;
                 let seq = seqs(pick);
                 let point = self.estimates[&seq].point;
                 self.anchor = Some(Anchor { seq, point });
@@ -243,12 +299,19 @@ impl OnnxBackend {
             let data = self.resized(frame.seq, &frame.rgb)?;
             video.extend_from_slice(&data);
         }
-        let video = Array::from_shape_vec((1, t_len, 3, self.model_h as usize, self.model_w as usize), video)
-            .map_err(ort_err)?
-            .into_dimensionality::<Ix5>()
-            .map_err(ort_err)?;
-        let (sx, sy) = (f64::from(self.model_w) / f64::from(w), f64::from(self.model_h) / f64::from(h));
-        let query_t = (anchor_index - first + if self.static_window.is_some() { pad } else { 0 }) as f32;
+        let video = Array::from_shape_vec(
+            (1, t_len, 3, self.model_h as usize, self.model_w as usize),
+            video,
+        )
+        .map_err(ort_err)?
+        .into_dimensionality::<Ix5>()
+        .map_err(ort_err)?;
+        let (sx, sy) = (
+            f64::from(self.model_w) / f64::from(w),
+            f64::from(self.model_h) / f64::from(h),
+        );
+        let query_t =
+            (anchor_index - first + if self.static_window.is_some() { pad } else { 0 }) as f32;
         // Half-pixel-centre mapping, the same convention as cv::resize.
         let qx = ((anchor_point.x + 0.5) * sx - 0.5) as f32;
         let qy = ((anchor_point.y + 0.5) * sy - 0.5) as f32;
@@ -261,8 +324,12 @@ impl OnnxBackend {
             .session
             .run(ort::inputs![INPUT_VIDEO => video_t, INPUT_QUERIES => queries_t])
             .map_err(ort_err)?;
-        let tracks: ArrayViewD<f32> = outputs[OUTPUT_TRACKS].try_extract_array::<f32>().map_err(ort_err)?;
-        let vis: ArrayViewD<f32> = outputs[OUTPUT_VISIBILITY].try_extract_array::<f32>().map_err(ort_err)?;
+        let tracks: ArrayViewD<f32> = outputs[OUTPUT_TRACKS]
+            .try_extract_array::<f32>()
+            .map_err(ort_err)?;
+        let vis: ArrayViewD<f32> = outputs[OUTPUT_VISIBILITY]
+            .try_extract_array::<f32>()
+            .map_err(ort_err)?;
         if tracks.shape() != [1, t_len, 1, 2] || vis.shape() != [1, t_len, 1] {
             return Err(TrackError::BadModel(format!(
                 "outputs must be tracks [1, {t_len}, 1, 2] and visibility [1, {t_len}, 1], got {:?} and {:?}",
@@ -275,14 +342,17 @@ impl OnnxBackend {
         let my = f64::from(tracks[[0, last, 0, 1]]);
         let p_vis = vis[[0, last, 0]];
         let p_conf = if has_conf {
-            let c: ArrayViewD<f32> = outputs[OUTPUT_CONFIDENCE].try_extract_array::<f32>().map_err(ort_err)?;
+            let c: ArrayViewD<f32> = outputs[OUTPUT_CONFIDENCE]
+                .try_extract_array::<f32>()
+                .map_err(ort_err)?;
             c.get([0, last, 0]).copied().unwrap_or(p_vis)
         } else {
             p_vis
         };
         let point = PixelPoint::new((mx + 0.5) / sx - 0.5, (my + 0.5) / sy - 0.5);
         let finite = point.x.is_finite() && point.y.is_finite() && p_vis.is_finite();
-        let visible = finite && p_vis >= self.config.visibility_threshold && newest.contains(&point);
+        let visible =
+            finite && p_vis >= self.config.visibility_threshold && newest.contains(&point);
         let estimate = Estimate {
             point,
             visible,
@@ -304,11 +374,28 @@ impl Backend for OnnxBackend {
         true
     }
 
-    fn start(&mut self, history: &History, query_index: usize, point: PixelPoint) -> Result<Vec<Estimate>, TrackError> {
-        let frame = history.get(query_index).ok_or_else(|| TrackError::BadImage("query frame not in history".into()))?;
+    fn start(
+        &mut self,
+        history: &History,
+        query_index: usize,
+        point: PixelPoint,
+    ) -> Result<Vec<Estimate>, TrackError> {
+        let frame = history
+            .get(query_index)
+            .ok_or_else(|| TrackError::BadImage("query frame not in history".into()))?;
         self.estimates.clear();
-        self.anchor = Some(Anchor { seq: frame.seq, point });
-        self.estimates.insert(frame.seq, Estimate { point, visible: true, confidence: 1.0 });
+        self.anchor = Some(Anchor {
+            seq: frame.seq,
+            point,
+        });
+        self.estimates.insert(
+            frame.seq,
+            Estimate {
+                point,
+                visible: true,
+                confidence: 1.0,
+            },
+        );
         let mut out = Vec::new();
         for i in query_index + 1..history.len() {
             out.push(self.step(history, i)?);
@@ -317,7 +404,9 @@ impl Backend for OnnxBackend {
     }
 
     fn advance(&mut self, history: &History) -> Result<Estimate, TrackError> {
-        let index = history.newest_index().ok_or_else(|| TrackError::BadImage("empty history".into()))?;
+        let index = history
+            .newest_index()
+            .ok_or_else(|| TrackError::BadImage("empty history".into()))?;
         self.step(history, index)
     }
 

@@ -41,10 +41,19 @@ pub struct Sequence {
 pub enum Motion {
     /// One textured plane under a smooth homography: pan (px/frame), rotation amplitude (rad),
     /// scale amplitude, perspective amplitude.
-    Homography { pan_px: (f64, f64), rotation_rad: f64, scale: f64, perspective: f64 },
+    Homography {
+        pan_px: (f64, f64),
+        rotation_rad: f64,
+        scale: f64,
+        perspective: f64,
+    },
     /// Several planes at different depths seen by a camera translating (m/frame) and yawing
     /// sinusoidally (amplitude, rad).
-    Camera3d { velocity_m: (f64, f64, f64), yaw_rad: f64, pitch_rad: f64 },
+    Camera3d {
+        velocity_m: (f64, f64, f64),
+        yaw_rad: f64,
+        pitch_rad: f64,
+    },
 }
 
 /// Everything that defines a sequence.
@@ -85,16 +94,29 @@ pub fn intrinsics() -> Matrix3<f64> {
 
 /// A colour texture with detail at every scale (multi-octave noise plus random shapes).
 pub fn texture(rng: &mut StdRng, width: i32, height: i32) -> Result<Mat, TrackError> {
-    let mut acc = Mat::new_rows_cols_with_default(height, width, opencv::core::CV_32FC3, Scalar::all(0.0))?;
+    let mut acc =
+        Mat::new_rows_cols_with_default(height, width, opencv::core::CV_32FC3, Scalar::all(0.0))?;
     let mut total_weight = 0.0;
     for octave_px in [4, 8, 16, 32, 64, 128] {
         let (w, h) = ((width / octave_px).max(2), (height / octave_px).max(2));
-        let mut small = Mat::new_rows_cols_with_default(h, w, opencv::core::CV_32FC3, Scalar::all(0.0))?;
+        let mut small =
+            Mat::new_rows_cols_with_default(h, w, opencv::core::CV_32FC3, Scalar::all(0.0))?;
         for v in small.data_typed_mut::<opencv::core::Vec3f>()? {
-            *v = opencv::core::Vec3f::from([rng.gen_range(0.0..255.0), rng.gen_range(0.0..255.0), rng.gen_range(0.0..255.0)]);
+            *v = opencv::core::Vec3f::from([
+                rng.gen_range(0.0..255.0),
+                rng.gen_range(0.0..255.0),
+                rng.gen_range(0.0..255.0),
+            ]);
         }
         let mut big = Mat::default();
-        imgproc::resize(&small, &mut big, Size::new(width, height), 0.0, 0.0, imgproc::INTER_CUBIC)?;
+        imgproc::resize(
+            &small,
+            &mut big,
+            Size::new(width, height),
+            0.0,
+            0.0,
+            imgproc::INTER_CUBIC,
+        )?;
         let weight = (octave_px as f64).sqrt();
         let mut sum = Mat::default();
         opencv::core::add_weighted(&acc, 1.0, &big, weight, 0.0, &mut sum, -1)?;
@@ -106,7 +128,12 @@ pub fn texture(rng: &mut StdRng, width: i32, height: i32) -> Result<Mat, TrackEr
     acc.convert_to(&mut tex, CV_8UC3, 2.2 / total_weight, -0.6 * 255.0)?;
     let shapes = (width * height / 6000).max(8);
     for _ in 0..shapes {
-        let color = Scalar::new(rng.gen_range(0.0..255.0), rng.gen_range(0.0..255.0), rng.gen_range(0.0..255.0), 0.0);
+        let color = Scalar::new(
+            rng.gen_range(0.0..255.0),
+            rng.gen_range(0.0..255.0),
+            rng.gen_range(0.0..255.0),
+            0.0,
+        );
         let c = Point::new(rng.gen_range(0..width), rng.gen_range(0..height));
         let r = rng.gen_range(3..18);
         if rng.gen_bool(0.5) {
@@ -120,7 +147,11 @@ pub fn texture(rng: &mut StdRng, width: i32, height: i32) -> Result<Mat, TrackEr
 }
 
 fn to_cv(m: &Matrix3<f64>) -> Result<Mat, TrackError> {
-    let rows = [[m[(0, 0)], m[(0, 1)], m[(0, 2)]], [m[(1, 0)], m[(1, 1)], m[(1, 2)]], [m[(2, 0)], m[(2, 1)], m[(2, 2)]]];
+    let rows = [
+        [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
+        [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
+        [m[(2, 0)], m[(2, 1)], m[(2, 2)]],
+    ];
     Ok(Mat::from_slice_2d(&rows)?)
 }
 
@@ -139,7 +170,15 @@ fn apply(h: &Matrix3<f64>, q: Vector2<f64>) -> Option<Vector2<f64>> {
 }
 
 fn homography_layers(rng: &mut StdRng, spec: &SequenceSpec) -> Result<Vec<Layer>, TrackError> {
-    let Motion::Homography { pan_px, rotation_rad, scale, perspective } = spec.motion else { unreachable!() };
+    let Motion::Homography {
+        pan_px,
+        rotation_rad,
+        scale,
+        perspective,
+    } = spec.motion
+    else {
+        unreachable!()
+    };
     let (tw, th) = (1600, 1200);
     let tex = texture(rng, tw, th)?;
     let phase: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
@@ -155,16 +194,38 @@ fn homography_layers(rng: &mut StdRng, spec: &SequenceSpec) -> Result<Vec<Layer>
         let ty = pan_px.1 * t as f64;
         let px = perspective * (w).sin() / 640.0;
         let py = perspective * (w + 1.0).cos() / 480.0;
-        let to_tex_centre = Matrix3::new(1.0, 0.0, -f64::from(tw) / 2.0, 0.0, 1.0, -f64::from(th) / 2.0, 0.0, 0.0, 1.0);
+        let to_tex_centre = Matrix3::new(
+            1.0,
+            0.0,
+            -f64::from(tw) / 2.0,
+            0.0,
+            1.0,
+            -f64::from(th) / 2.0,
+            0.0,
+            0.0,
+            1.0,
+        );
         let a = Matrix3::new(c, -si, tx, si, c, ty, px, py, 1.0);
         let to_image_centre = Matrix3::new(1.0, 0.0, 319.5, 0.0, 1.0, 239.5, 0.0, 0.0, 1.0);
         hs.push(to_image_centre * a * to_tex_centre);
     }
-    Ok(vec![Layer { texture: tex, depths: vec![1.0; spec.frames], in_front: vec![true; spec.frames], homographies: hs }])
+    Ok(vec![Layer {
+        texture: tex,
+        depths: vec![1.0; spec.frames],
+        in_front: vec![true; spec.frames],
+        homographies: hs,
+    }])
 }
 
 fn camera3d_layers(rng: &mut StdRng, spec: &SequenceSpec) -> Result<Vec<Layer>, TrackError> {
-    let Motion::Camera3d { velocity_m, yaw_rad, pitch_rad } = spec.motion else { unreachable!() };
+    let Motion::Camera3d {
+        velocity_m,
+        yaw_rad,
+        pitch_rad,
+    } = spec.motion
+    else {
+        unreachable!()
+    };
     let k = intrinsics();
     // Planes: (centre, yaw of the plane's normal, half width, half height, texture px per m).
     let mut planes = vec![(Vector3::new(0.0, 0.0, 7.0), 0.0, 9.0, 7.0, 110.0)];
@@ -192,7 +253,11 @@ fn camera3d_layers(rng: &mut StdRng, spec: &SequenceSpec) -> Result<Vec<Layer>, 
             let s = t as f64 / spec.frames as f64;
             let w = std::f64::consts::TAU * s;
             let cam_c = Vector3::new(velocity_m.0, velocity_m.1, velocity_m.2) * t as f64;
-            let r_wc = Rotation3::from_euler_angles(pitch_rad * (w + phase).cos(), yaw_rad * (w + phase).sin(), 0.0);
+            let r_wc = Rotation3::from_euler_angles(
+                pitch_rad * (w + phase).cos(),
+                yaw_rad * (w + phase).sin(),
+                0.0,
+            );
             let r_cw = r_wc.inverse();
             let to_cam = |x: Vector3<f64>| r_cw * (x - cam_c);
             let su = r_cw * (u / px_per_m);
@@ -201,10 +266,20 @@ fn camera3d_layers(rng: &mut StdRng, spec: &SequenceSpec) -> Result<Vec<Layer>, 
             let m = Matrix3::from_columns(&[su, sv, o]);
             hs.push(k * m);
             depths.push(to_cam(centre).z);
-            let corners = [origin, origin + u * 2.0 * hw, origin + v * 2.0 * hh, origin + u * 2.0 * hw + v * 2.0 * hh];
+            let corners = [
+                origin,
+                origin + u * 2.0 * hw,
+                origin + v * 2.0 * hh,
+                origin + u * 2.0 * hw + v * 2.0 * hh,
+            ];
             fronts.push(corners.iter().all(|c| to_cam(*c).z > 0.2));
         }
-        layers.push(Layer { texture: tex, homographies: hs, depths, in_front: fronts });
+        layers.push(Layer {
+            texture: tex,
+            homographies: hs,
+            depths,
+            in_front: fronts,
+        });
     }
     Ok(layers)
 }
@@ -221,17 +296,41 @@ pub fn render(spec: &SequenceSpec) -> Result<Sequence, TrackError> {
     let mut labels = Vec::with_capacity(spec.frames);
     for t in 0..spec.frames {
         let mut canvas = Mat::new_rows_cols_with_default(HEIGHT, WIDTH, CV_8UC3, Scalar::all(0.0))?;
-        let mut label = Mat::new_rows_cols_with_default(HEIGHT, WIDTH, CV_8UC1, Scalar::all(255.0))?;
-        let mut order: Vec<usize> = (0..layers.len()).filter(|l| layers[*l].in_front[t]).collect();
+        let mut label =
+            Mat::new_rows_cols_with_default(HEIGHT, WIDTH, CV_8UC1, Scalar::all(255.0))?;
+        let mut order: Vec<usize> = (0..layers.len())
+            .filter(|l| layers[*l].in_front[t])
+            .collect();
         order.sort_by(|a, b| layers[*b].depths[t].total_cmp(&layers[*a].depths[t]));
         for l in order {
             let layer = &layers[l];
             let h = to_cv(&layer.homographies[t])?;
             let mut warped = Mat::default();
-            imgproc::warp_perspective(&layer.texture, &mut warped, &h, size, imgproc::INTER_LINEAR, opencv::core::BORDER_CONSTANT, Scalar::all(0.0))?;
-            let ones = Mat::new_rows_cols_with_default(layer.texture.rows(), layer.texture.cols(), CV_8UC1, Scalar::all(255.0))?;
+            imgproc::warp_perspective(
+                &layer.texture,
+                &mut warped,
+                &h,
+                size,
+                imgproc::INTER_LINEAR,
+                opencv::core::BORDER_CONSTANT,
+                Scalar::all(0.0),
+            )?;
+            let ones = Mat::new_rows_cols_with_default(
+                layer.texture.rows(),
+                layer.texture.cols(),
+                CV_8UC1,
+                Scalar::all(255.0),
+            )?;
             let mut mask = Mat::default();
-            imgproc::warp_perspective(&ones, &mut mask, &h, size, imgproc::INTER_NEAREST, opencv::core::BORDER_CONSTANT, Scalar::all(0.0))?;
+            imgproc::warp_perspective(
+                &ones,
+                &mut mask,
+                &h,
+                size,
+                imgproc::INTER_NEAREST,
+                opencv::core::BORDER_CONSTANT,
+                Scalar::all(0.0),
+            )?;
             warped.copy_to_masked(&mut canvas, &mask)?;
             label.set_to(&Scalar::all(l as f64), &mask)?;
         }
@@ -261,7 +360,9 @@ pub fn render(spec: &SequenceSpec) -> Result<Sequence, TrackError> {
         if !uniform {
             continue;
         }
-        let h_inv = layers[l].homographies[0].try_inverse().expect("homography is invertible");
+        let h_inv = layers[l].homographies[0]
+            .try_inverse()
+            .expect("homography is invertible");
         let q = apply(&h_inv, Vector2::new(f64::from(x), f64::from(y))).expect("in front");
         points.push((l, q));
     }
@@ -274,15 +375,26 @@ pub fn render(spec: &SequenceSpec) -> Result<Sequence, TrackError> {
                     let layer = &layers[*l];
                     match apply(&layer.homographies[t], *q).filter(|_| layer.in_front[t]) {
                         Some(p) => {
-                            let inside = p.x >= 0.0 && p.y >= 0.0 && p.x <= f64::from(WIDTH - 1) && p.y <= f64::from(HEIGHT - 1);
+                            let inside = p.x >= 0.0
+                                && p.y >= 0.0
+                                && p.x <= f64::from(WIDTH - 1)
+                                && p.y <= f64::from(HEIGHT - 1);
                             let front = inside
                                 && labels[t]
                                     .at_2d::<u8>(p.y.round() as i32, p.x.round() as i32)
                                     .map(|v| *v as usize == *l)
                                     .unwrap_or(false);
-                            GroundTruth { x: p.x, y: p.y, visible: front }
+                            GroundTruth {
+                                x: p.x,
+                                y: p.y,
+                                visible: front,
+                            }
                         }
-                        None => GroundTruth { x: f64::NAN, y: f64::NAN, visible: false },
+                        None => GroundTruth {
+                            x: f64::NAN,
+                            y: f64::NAN,
+                            visible: false,
+                        },
                     }
                 })
                 .collect()
@@ -291,9 +403,20 @@ pub fn render(spec: &SequenceSpec) -> Result<Sequence, TrackError> {
 
     if let Some((radius, start, end)) = spec.occluder {
         // The disc crosses the first point's track at the middle of [start, end).
-        let occ_tex = texture(&mut rng, (radius * 2.0) as i32 + 2, (radius * 2.0) as i32 + 2)?;
+        let occ_tex = texture(
+            &mut rng,
+            (radius * 2.0) as i32 + 2,
+            (radius * 2.0) as i32 + 2,
+        )?;
         let mid = (start + end) / 2;
-        let target = truth.first().map(|g| g[mid.min(spec.frames - 1)]).unwrap_or(GroundTruth { x: 320.0, y: 240.0, visible: true });
+        let target = truth
+            .first()
+            .map(|g| g[mid.min(spec.frames - 1)])
+            .unwrap_or(GroundTruth {
+                x: 320.0,
+                y: 240.0,
+                visible: true,
+            });
         let span = (end - start).max(1) as f64;
         let dir: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
         let travel = 4.0 * radius;
@@ -301,11 +424,38 @@ pub fn render(spec: &SequenceSpec) -> Result<Sequence, TrackError> {
             let s = (t as f64 - start as f64) / span - 0.5;
             let cx = target.x + dir.cos() * travel * s;
             let cy = target.y + dir.sin() * travel * s;
-            let mut disc = Mat::new_rows_cols_with_default(HEIGHT, WIDTH, CV_8UC1, Scalar::all(0.0))?;
-            imgproc::circle(&mut disc, Point::new(cx.round() as i32, cy.round() as i32), radius as i32, Scalar::all(255.0), -1, imgproc::LINE_8, 0)?;
-            let shift = Matrix3::new(1.0, 0.0, cx - radius - 1.0, 0.0, 1.0, cy - radius - 1.0, 0.0, 0.0, 1.0);
+            let mut disc =
+                Mat::new_rows_cols_with_default(HEIGHT, WIDTH, CV_8UC1, Scalar::all(0.0))?;
+            imgproc::circle(
+                &mut disc,
+                Point::new(cx.round() as i32, cy.round() as i32),
+                radius as i32,
+                Scalar::all(255.0),
+                -1,
+                imgproc::LINE_8,
+                0,
+            )?;
+            let shift = Matrix3::new(
+                1.0,
+                0.0,
+                cx - radius - 1.0,
+                0.0,
+                1.0,
+                cy - radius - 1.0,
+                0.0,
+                0.0,
+                1.0,
+            );
             let mut warped = Mat::default();
-            imgproc::warp_perspective(&occ_tex, &mut warped, &to_cv(&shift)?, size, imgproc::INTER_LINEAR, opencv::core::BORDER_REFLECT, Scalar::all(0.0))?;
+            imgproc::warp_perspective(
+                &occ_tex,
+                &mut warped,
+                &to_cv(&shift)?,
+                size,
+                imgproc::INTER_LINEAR,
+                opencv::core::BORDER_REFLECT,
+                Scalar::all(0.0),
+            )?;
             warped.copy_to_masked(&mut frames[t], &disc)?;
             for g in truth.iter_mut() {
                 let p = &mut g[t];
@@ -322,8 +472,14 @@ pub fn render(spec: &SequenceSpec) -> Result<Sequence, TrackError> {
         let c = f64::from(length - 1) / 2.0;
         imgproc::line(
             &mut kernel,
-            Point::new((c - angle.cos() * c).round() as i32, (c - angle.sin() * c).round() as i32),
-            Point::new((c + angle.cos() * c).round() as i32, (c + angle.sin() * c).round() as i32),
+            Point::new(
+                (c - angle.cos() * c).round() as i32,
+                (c - angle.sin() * c).round() as i32,
+            ),
+            Point::new(
+                (c + angle.cos() * c).round() as i32,
+                (c + angle.sin() * c).round() as i32,
+            ),
             Scalar::all(1.0),
             1,
             imgproc::LINE_AA,
@@ -334,7 +490,15 @@ pub fn render(spec: &SequenceSpec) -> Result<Sequence, TrackError> {
         kernel.convert_to(&mut kernel_n, CV_32F, 1.0 / sum, 0.0)?;
         for frame in frames.iter_mut().take(end.min(spec.frames)).skip(start) {
             let mut out = Mat::default();
-            imgproc::filter_2d(frame, &mut out, -1, &kernel_n, Point::new(-1, -1), 0.0, opencv::core::BORDER_REFLECT)?;
+            imgproc::filter_2d(
+                frame,
+                &mut out,
+                -1,
+                &kernel_n,
+                Point::new(-1, -1),
+                0.0,
+                opencv::core::BORDER_REFLECT,
+            )?;
             *frame = out;
         }
     }
@@ -354,7 +518,11 @@ pub fn render(spec: &SequenceSpec) -> Result<Sequence, TrackError> {
         imgproc::cvt_color_def(frame, &mut rgb, imgproc::COLOR_BGR2RGB)?;
         *frame = rgb;
     }
-    Ok(Sequence { name: spec.name.clone(), frames, truth })
+    Ok(Sequence {
+        name: spec.name.clone(),
+        frames,
+        truth,
+    })
 }
 
 /// The benchmark's sequences: (tuning set, held-out set). Held-out sequences use other seeds and
@@ -366,7 +534,11 @@ pub fn benchmark_specs() -> (Vec<SequenceSpec>, Vec<SequenceSpec>) {
         scale,
         perspective: persp,
     };
-    let c3 = |v: (f64, f64, f64), yaw: f64, pitch: f64| Motion::Camera3d { velocity_m: v, yaw_rad: yaw, pitch_rad: pitch };
+    let c3 = |v: (f64, f64, f64), yaw: f64, pitch: f64| Motion::Camera3d {
+        velocity_m: v,
+        yaw_rad: yaw,
+        pitch_rad: pitch,
+    };
     let mut tuning = vec![
         SequenceSpec::new("h-pan", 11, h((3.0, 1.5), 0.05, 0.05, 0.0)),
         SequenceSpec::new("h-rot-zoom", 12, h((1.0, -1.0), 0.25, 0.2, 0.1)),
@@ -385,14 +557,22 @@ pub fn benchmark_specs() -> (Vec<SequenceSpec>, Vec<SequenceSpec>) {
     tuning.push(bright);
 
     let mut held_out = Vec::new();
-    let mut a = SequenceSpec::new("ho-3d-occluder-blur", 101, c3((-0.015, 0.003, 0.02), 0.1, 0.04));
+    let mut a = SequenceSpec::new(
+        "ho-3d-occluder-blur",
+        101,
+        c3((-0.015, 0.003, 0.02), 0.1, 0.04),
+    );
     a.occluder = Some((36.0, 10, 24));
     a.blur = Some((9, 30, 34));
     held_out.push(a);
     let mut b = SequenceSpec::new("ho-h-fast-brightness", 102, h((5.0, -3.0), 0.15, 0.15, 0.2));
     b.brightness = Some((0.3, -20.0));
     held_out.push(b);
-    let mut c = SequenceSpec::new("ho-3d-orbit-brightness", 103, c3((0.025, -0.004, 0.0), 0.2, 0.05));
+    let mut c = SequenceSpec::new(
+        "ho-3d-orbit-brightness",
+        103,
+        c3((0.025, -0.004, 0.0), 0.2, 0.05),
+    );
     c.brightness = Some((0.25, 15.0));
     held_out.push(c);
     let mut d = SequenceSpec::new("ho-h-occluder-zoom", 104, h((0.5, 1.0), 0.2, 0.25, 0.15));

@@ -21,8 +21,17 @@ fn runtime_library() -> PathBuf {
     let capi = repo_root().join(".venv/lib/python3.11/site-packages/onnxruntime/capi");
     std::fs::read_dir(&capi)
         .ok()
-        .and_then(|d| d.filter_map(|e| e.ok()).map(|e| e.path()).find(|p| p.to_string_lossy().contains("libonnxruntime.so.1")))
-        .unwrap_or_else(|| panic!("no ONNX Runtime: set ORT_DYLIB_PATH or install onnxruntime in {}", capi.display()))
+        .and_then(|d| {
+            d.filter_map(|e| e.ok())
+                .map(|e| e.path())
+                .find(|p| p.to_string_lossy().contains("libonnxruntime.so.1"))
+        })
+        .unwrap_or_else(|| {
+            panic!(
+                "no ONNX Runtime: set ORT_DYLIB_PATH or install onnxruntime in {}",
+                capi.display()
+            )
+        })
 }
 
 fn backend(window_len: usize) -> OnnxBackend {
@@ -57,7 +66,9 @@ fn outputs_map_back_to_image_pixels_with_rgb_order_and_query_time() {
     let mut tracker = PointTracker::new(Box::new(backend(6)), 10, 1_000);
     let (r, g, b) = (51.0, 204.0, 102.0);
     for k in 0..3i64 {
-        tracker.push_image(k, &solid(r, g, b, PixelFormat::Bgr8), PixelFormat::Bgr8).unwrap();
+        tracker
+            .push_image(k, &solid(r, g, b, PixelFormat::Bgr8), PixelFormat::Bgr8)
+            .unwrap();
     }
     let q = PixelPoint::new(100.0, 50.0);
     // Query about frame 0: the window is frames 0..=2, query t = 0.
@@ -66,8 +77,16 @@ fn outputs_map_back_to_image_pixels_with_rgb_order_and_query_time() {
     let e = updates[2].estimate;
     let expected_x = q.x + 10.0 * (0.0 + 10.0 * r / 255.0);
     let expected_y = q.y + 10.0 * (10.0 * b / 255.0);
-    assert!((e.point.x - expected_x).abs() < 1e-3, "x {} vs {expected_x}", e.point.x);
-    assert!((e.point.y - expected_y).abs() < 1e-3, "y {} vs {expected_y}", e.point.y);
+    assert!(
+        (e.point.x - expected_x).abs() < 1e-3,
+        "x {} vs {expected_x}",
+        e.point.x
+    );
+    assert!(
+        (e.point.y - expected_y).abs() < 1e-3,
+        "y {} vs {expected_y}",
+        e.point.y
+    );
     assert!(e.visible, "green mean 0.8 >= threshold 0.5");
     assert!((e.confidence - (r / 255.0) as f32).abs() < 1e-5);
 }
@@ -77,12 +96,17 @@ fn the_anchor_moves_when_the_query_frame_leaves_the_window() {
     let window = 4;
     let mut tracker = PointTracker::new(Box::new(backend(window)), 10, 1_000);
     let (r, g, b) = (51.0, 204.0, 0.0); // dx = 2 model px (20 image px), dy = 0
-    tracker.push_image(0, &solid(r, g, b, PixelFormat::Rgb8), PixelFormat::Rgb8).unwrap();
+    tracker
+        .push_image(0, &solid(r, g, b, PixelFormat::Rgb8), PixelFormat::Rgb8)
+        .unwrap();
     let q = PixelPoint::new(200.0, 100.0);
     tracker.query(0, q).unwrap();
     let mut xs = Vec::new();
     for k in 1..=8i64 {
-        let u = tracker.push_image(k, &solid(r, g, b, PixelFormat::Rgb8), PixelFormat::Rgb8).unwrap().unwrap();
+        let u = tracker
+            .push_image(k, &solid(r, g, b, PixelFormat::Rgb8), PixelFormat::Rgb8)
+            .unwrap()
+            .unwrap();
         assert!(u.estimate.visible);
         xs.push(u.estimate.point.x);
     }
@@ -98,9 +122,22 @@ fn the_anchor_moves_when_the_query_frame_leaves_the_window() {
 #[test]
 fn low_visibility_is_reported_invisible() {
     let mut tracker = PointTracker::new(Box::new(backend(4)), 10, 1_000);
-    tracker.push_image(0, &solid(0.0, 204.0, 0.0, PixelFormat::Rgb8), PixelFormat::Rgb8).unwrap();
+    tracker
+        .push_image(
+            0,
+            &solid(0.0, 204.0, 0.0, PixelFormat::Rgb8),
+            PixelFormat::Rgb8,
+        )
+        .unwrap();
     tracker.query(0, PixelPoint::new(320.0, 240.0)).unwrap();
-    let u = tracker.push_image(1, &solid(0.0, 51.0, 0.0, PixelFormat::Rgb8), PixelFormat::Rgb8).unwrap().unwrap();
+    let u = tracker
+        .push_image(
+            1,
+            &solid(0.0, 51.0, 0.0, PixelFormat::Rgb8),
+            PixelFormat::Rgb8,
+        )
+        .unwrap()
+        .unwrap();
     assert!(!u.estimate.visible, "green mean 0.2 < 0.5");
     assert_eq!(u.estimate.confidence, 0.0);
 }

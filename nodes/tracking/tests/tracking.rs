@@ -11,14 +11,27 @@ use tracking::{PixelFormat, PixelPoint, PointTracker, QueryRejection};
 const PERIOD_NS: i64 = 33_333_333;
 
 fn lk_tracker(history: usize) -> PointTracker {
-    PointTracker::new(Box::new(LkBackend::new(LkConfig::default()).unwrap()), history, 1_000)
+    PointTracker::new(
+        Box::new(LkBackend::new(LkConfig::default()).unwrap()),
+        history,
+        1_000,
+    )
 }
 
 /// A textured 640×480 RGB image translated by (dx, dy) pixels (sub-pixel, bilinear).
 fn shifted(texture: &Mat, dx: f64, dy: f64) -> Mat {
     let m = Mat::from_slice_2d(&[[1.0, 0.0, dx - 100.0], [0.0, 1.0, dy - 100.0]]).unwrap();
     let mut out = Mat::default();
-    imgproc::warp_affine(texture, &mut out, &m, Size::new(640, 480), imgproc::INTER_LINEAR, opencv::core::BORDER_REFLECT, Scalar::all(0.0)).unwrap();
+    imgproc::warp_affine(
+        texture,
+        &mut out,
+        &m,
+        Size::new(640, 480),
+        imgproc::INTER_LINEAR,
+        opencv::core::BORDER_REFLECT,
+        Scalar::all(0.0),
+    )
+    .unwrap();
     out
 }
 
@@ -28,14 +41,22 @@ fn a_point_under_a_known_shift_lands_within_one_pixel() {
     let texture = synth::texture(&mut rng, 900, 700).unwrap();
     let step = (3.7, -2.3);
     let mut tracker = lk_tracker(30);
-    tracker.push_image(0, &shifted(&texture, 0.0, 0.0), PixelFormat::Rgb8).unwrap();
+    tracker
+        .push_image(0, &shifted(&texture, 0.0, 0.0), PixelFormat::Rgb8)
+        .unwrap();
     let start = PixelPoint::new(301.0, 222.0);
     tracker.query(0, start).unwrap();
     let mut last = None;
     for k in 1..=20 {
         let (dx, dy) = (step.0 * k as f64, step.1 * k as f64);
-        let update = tracker.push_image(k * PERIOD_NS, &shifted(&texture, dx, dy), PixelFormat::Rgb8).unwrap().unwrap();
-        assert!(update.estimate.visible, "frame {k}: lost under a pure shift");
+        let update = tracker
+            .push_image(k * PERIOD_NS, &shifted(&texture, dx, dy), PixelFormat::Rgb8)
+            .unwrap()
+            .unwrap();
+        assert!(
+            update.estimate.visible,
+            "frame {k}: lost under a pure shift"
+        );
         last = Some((update, PixelPoint::new(start.x + dx, start.y + dy)));
     }
     let (update, truth) = last.unwrap();
@@ -49,7 +70,12 @@ fn points_under_a_known_homography_land_within_one_pixel() {
     let mut spec = SequenceSpec::new(
         "test-homography",
         5,
-        Motion::Homography { pan_px: (2.0, 1.0), rotation_rad: 0.08, scale: 0.08, perspective: 0.1 },
+        Motion::Homography {
+            pan_px: (2.0, 1.0),
+            rotation_rad: 0.08,
+            scale: 0.08,
+            perspective: 0.1,
+        },
     );
     spec.frames = 24;
     spec.points = 6;
@@ -60,9 +86,13 @@ fn points_under_a_known_homography_land_within_one_pixel() {
         let mut tracker = lk_tracker(30);
         let mut last = None;
         for (t, frame) in seq.frames.iter().enumerate() {
-            let u = tracker.push_image(t as i64 * PERIOD_NS, frame, PixelFormat::Rgb8).unwrap();
+            let u = tracker
+                .push_image(t as i64 * PERIOD_NS, frame, PixelFormat::Rgb8)
+                .unwrap();
             if t == 0 {
-                tracker.query(0, PixelPoint::new(truth[0].x, truth[0].y)).unwrap();
+                tracker
+                    .query(0, PixelPoint::new(truth[0].x, truth[0].y))
+                    .unwrap();
             } else {
                 last = u;
             }
@@ -78,7 +108,10 @@ fn points_under_a_known_homography_land_within_one_pixel() {
         }
     }
     assert!(total >= 4, "the sequence should keep most points in view");
-    assert_eq!(within, total, "{within} of {total} visible points within 1 px after 24 frames");
+    assert_eq!(
+        within, total,
+        "{within} of {total} visible points within 1 px after 24 frames"
+    );
 }
 
 #[test]
@@ -87,7 +120,16 @@ fn an_occluded_point_is_invisible_and_reacquired_after_the_occluder_leaves() {
     let texture = synth::texture(&mut rng, 900, 700).unwrap();
     let mut occluder_tex = synth::texture(&mut rng, 200, 200).unwrap();
     // A flat-ish, different patch: the occluder has its own texture.
-    imgproc::circle(&mut occluder_tex, opencv::core::Point::new(100, 100), 30, Scalar::new(20.0, 200.0, 40.0, 0.0), -1, imgproc::LINE_8, 0).unwrap();
+    imgproc::circle(
+        &mut occluder_tex,
+        opencv::core::Point::new(100, 100),
+        30,
+        Scalar::new(20.0, 200.0, 40.0, 0.0),
+        -1,
+        imgproc::LINE_8,
+        0,
+    )
+    .unwrap();
     let point = PixelPoint::new(320.0, 240.0);
     let mut tracker = lk_tracker(30);
     let occluded_frames = 8..14;
@@ -98,12 +140,19 @@ fn an_occluded_point_is_invisible_and_reacquired_after_the_occluder_leaves() {
         let mut frame = shifted(&texture, dx, dy);
         if occluded_frames.contains(&k) {
             // A 60×60 square of other texture over the point (moving a little).
-            let roi = opencv::core::Rect::new((point.x + dx) as i32 - 30 + (k as i32 - 8), (point.y + dy) as i32 - 30, 60, 60);
+            let roi = opencv::core::Rect::new(
+                (point.x + dx) as i32 - 30 + (k as i32 - 8),
+                (point.y + dy) as i32 - 30,
+                60,
+                60,
+            );
             let src = Mat::roi(&occluder_tex, opencv::core::Rect::new(40, 40, 60, 60)).unwrap();
             let mut dst = Mat::roi_mut(&mut frame, roi).unwrap();
             src.copy_to(&mut dst).unwrap();
         }
-        let u = tracker.push_image(k * PERIOD_NS, &frame, PixelFormat::Rgb8).unwrap();
+        let u = tracker
+            .push_image(k * PERIOD_NS, &frame, PixelFormat::Rgb8)
+            .unwrap();
         if k == 0 {
             tracker.query(0, point).unwrap();
             continue;
@@ -111,19 +160,32 @@ fn an_occluded_point_is_invisible_and_reacquired_after_the_occluder_leaves() {
         let e = u.unwrap().estimate;
         let truth = PixelPoint::new(point.x + dx, point.y + dy);
         if occluded_frames.contains(&k) {
-            assert!(!e.visible || e.point.distance(&truth) < 2.0, "frame {k}: visible but off the point: {e:?} vs {truth:?}");
+            assert!(
+                !e.visible || e.point.distance(&truth) < 2.0,
+                "frame {k}: visible but off the point: {e:?} vs {truth:?}"
+            );
             if !e.visible {
                 saw_hidden += 1;
                 assert_eq!(e.confidence, 0.0);
             }
         } else if k >= occluded_frames.end && e.visible && reacquired_at.is_none() {
-            assert!(e.point.distance(&truth) < 1.5, "re-acquired off the point: {:?} vs {truth:?}", e.point);
+            assert!(
+                e.point.distance(&truth) < 1.5,
+                "re-acquired off the point: {:?} vs {truth:?}",
+                e.point
+            );
             reacquired_at = Some(k);
         }
     }
-    assert!(saw_hidden >= 5, "only {saw_hidden} of 6 fully occluded frames reported invisible");
+    assert!(
+        saw_hidden >= 5,
+        "only {saw_hidden} of 6 fully occluded frames reported invisible"
+    );
     let at = reacquired_at.expect("never re-acquired after the occluder left");
-    assert!(at <= occluded_frames.end + 2, "re-acquired only at frame {at}");
+    assert!(
+        at <= occluded_frames.end + 2,
+        "re-acquired only at frame {at}"
+    );
 }
 
 #[test]
@@ -132,7 +194,13 @@ fn a_query_about_an_older_image_is_tracked_to_the_newest() {
     let texture = synth::texture(&mut rng, 900, 700).unwrap();
     let mut tracker = lk_tracker(20);
     for k in 0..15i64 {
-        tracker.push_image(k * PERIOD_NS, &shifted(&texture, 2.0 * k as f64, -1.0 * k as f64), PixelFormat::Rgb8).unwrap();
+        tracker
+            .push_image(
+                k * PERIOD_NS,
+                &shifted(&texture, 2.0 * k as f64, -(k as f64)),
+                PixelFormat::Rgb8,
+            )
+            .unwrap();
     }
     // Query about frame 4 (10 frames old).
     let q = PixelPoint::new(250.0, 200.0);
@@ -142,7 +210,11 @@ fn a_query_about_an_older_image_is_tracked_to_the_newest() {
     assert_eq!(newest.stamp_ns, 14 * PERIOD_NS);
     assert_eq!(newest.query_id, id);
     let truth = PixelPoint::new(q.x + 2.0 * 10.0, q.y - 10.0);
-    assert!(newest.estimate.visible && newest.estimate.point.distance(&truth) < 1.0, "{:?} vs {truth:?}", newest.estimate);
+    assert!(
+        newest.estimate.visible && newest.estimate.point.distance(&truth) < 1.0,
+        "{:?} vs {truth:?}",
+        newest.estimate
+    );
 }
 
 #[test]
@@ -150,36 +222,73 @@ fn bad_queries_are_refused_and_answered_invisible() {
     let mut rng = rand::rngs::StdRng::seed_from_u64(4);
     let texture = synth::texture(&mut rng, 900, 700).unwrap();
     let mut tracker = lk_tracker(5);
-    assert!(matches!(tracker.query(0, PixelPoint::new(1.0, 1.0)), Err((1, QueryRejection::EmptyHistory))));
+    assert!(matches!(
+        tracker.query(0, PixelPoint::new(1.0, 1.0)),
+        Err((1, QueryRejection::EmptyHistory))
+    ));
     for k in 0..8i64 {
-        tracker.push_image(k * PERIOD_NS, &shifted(&texture, k as f64, 0.0), PixelFormat::Rgb8).unwrap();
+        tracker
+            .push_image(
+                k * PERIOD_NS,
+                &shifted(&texture, k as f64, 0.0),
+                PixelFormat::Rgb8,
+            )
+            .unwrap();
     }
     // Frame 1 fell out of the 5-image history.
     match tracker.query(PERIOD_NS, PixelPoint::new(100.0, 100.0)) {
         Err((2, QueryRejection::NotInHistory { len: 5, .. })) => {}
         other => panic!("expected NotInHistory, got {other:?}"),
     }
-    for bad in [PixelPoint::new(640.0, 10.0), PixelPoint::new(-0.5, 10.0), PixelPoint::new(f64::NAN, 3.0)] {
+    for bad in [
+        PixelPoint::new(640.0, 10.0),
+        PixelPoint::new(-0.5, 10.0),
+        PixelPoint::new(f64::NAN, 3.0),
+    ] {
         match tracker.query(7 * PERIOD_NS, bad) {
-            Err((_, QueryRejection::OutsideImage { width: 640, height: 480, .. })) => {}
+            Err((
+                _,
+                QueryRejection::OutsideImage {
+                    width: 640,
+                    height: 480,
+                    ..
+                },
+            )) => {}
             other => panic!("expected OutsideImage for {bad:?}, got {other:?}"),
         }
     }
     // The refused query keeps answering visible = false on new images.
-    let u = tracker.push_image(8 * PERIOD_NS, &shifted(&texture, 8.0, 0.0), PixelFormat::Rgb8).unwrap().unwrap();
+    let u = tracker
+        .push_image(
+            8 * PERIOD_NS,
+            &shifted(&texture, 8.0, 0.0),
+            PixelFormat::Rgb8,
+        )
+        .unwrap()
+        .unwrap();
     assert!(!u.estimate.visible);
     assert_eq!(u.query_id, 5);
     // A reset forgets it: no answers until the next query.
     tracker.reset();
-    assert!(tracker.push_image(9 * PERIOD_NS, &shifted(&texture, 9.0, 0.0), PixelFormat::Rgb8).unwrap().is_none());
+    assert!(tracker
+        .push_image(
+            9 * PERIOD_NS,
+            &shifted(&texture, 9.0, 0.0),
+            PixelFormat::Rgb8
+        )
+        .unwrap()
+        .is_none());
 }
 
 #[test]
 fn wrongly_typed_images_are_errors_not_panics() {
     let mut tracker = lk_tracker(5);
-    let gray = Mat::new_rows_cols_with_default(48, 64, opencv::core::CV_8UC1, Scalar::all(0.0)).unwrap();
+    let gray =
+        Mat::new_rows_cols_with_default(48, 64, opencv::core::CV_8UC1, Scalar::all(0.0)).unwrap();
     assert!(tracker.push_image(0, &gray, PixelFormat::Rgb8).is_err());
-    assert!(tracker.push_image(0, &Mat::default(), PixelFormat::Mono8).is_err());
+    assert!(tracker
+        .push_image(0, &Mat::default(), PixelFormat::Mono8)
+        .is_err());
     assert!(tracking::image::mat_from_bytes(&[0u8; 10], 4, 4, 4, PixelFormat::Mono8).is_err());
     let m = tracking::image::mat_from_bytes(&[7u8; 20], 4, 4, 5, PixelFormat::Mono8).unwrap();
     assert_eq!((m.cols(), m.rows()), (4, 4));

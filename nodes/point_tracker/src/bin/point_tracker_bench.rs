@@ -38,7 +38,11 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 }
 
 fn main() -> anyhow::Result<()> {
-    let frames: usize = std::env::args().nth(1).map(|s| s.parse()).transpose()?.unwrap_or(600);
+    let frames: usize = std::env::args()
+        .nth(1)
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(600);
     if std::env::var_os(IN_NETNS).is_none() {
         let status = Command::new("unshare")
             .args(["-n", "sh", "-c", "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec \"$0\" \"$@\""])
@@ -63,7 +67,10 @@ fn main() -> anyhow::Result<()> {
             name: "point_tracker_bench".into(),
             namespace: "/".into(),
             args: vec![],
-            network: NetworkConfig { domain_id: DOMAIN, localhost_only: true },
+            network: NetworkConfig {
+                domain_id: DOMAIN,
+                localhost_only: true,
+            },
             handle_signals: false,
             install_logger: false,
         },
@@ -71,7 +78,8 @@ fn main() -> anyhow::Result<()> {
     )?;
     let sensor = node_runtime::qos::sensor(5);
     let images = me.create_publisher::<Image>("nav_camera/image_raw", sensor.clone())?;
-    let queries = me.create_publisher::<PointStamped>("point_tracker/query", node_runtime::qos::reliable())?;
+    let queries =
+        me.create_publisher::<PointStamped>("point_tracker/query", node_runtime::qos::reliable())?;
     let image_sub = me.create_subscription::<Image>("nav_camera/image_raw", sensor.clone())?;
     let track_sub = me.create_subscription::<TrackedPoint>("point_tracker/track", sensor)?;
 
@@ -100,9 +108,20 @@ fn main() -> anyhow::Result<()> {
         let dx = 40.0 * (k as f64 * 0.05).sin();
         let m = Mat::from_slice_2d(&[[1.0, 0.0, dx - 100.0], [0.0, 1.0, -100.0]])?;
         let mut out = Mat::default();
-        imgproc::warp_affine(&texture, &mut out, &m, Size::new(640, 480), imgproc::INTER_LINEAR, opencv::core::BORDER_REFLECT, Scalar::all(0.0))?;
+        imgproc::warp_affine(
+            &texture,
+            &mut out,
+            &m,
+            Size::new(640, 480),
+            imgproc::INTER_LINEAR,
+            opencv::core::BORDER_REFLECT,
+            Scalar::all(0.0),
+        )?;
         Ok(Image {
-            header: Header { stamp: Time::from_nanos(1_000_000_000 + k as i64 * 33_333_333), frame_id: "nav_camera_optical_frame".into() },
+            header: Header {
+                stamp: Time::from_nanos(1_000_000_000 + k as i64 * 33_333_333),
+                frame_id: "nav_camera_optical_frame".into(),
+            },
             height: 480,
             width: 640,
             encoding: "rgb8".into(),
@@ -119,14 +138,27 @@ fn main() -> anyhow::Result<()> {
     let mut k = 0usize;
     let mut answered = false;
     while !answered {
-        anyhow::ensure!(start.elapsed() < Duration::from_secs(20), "point_tracker did not answer within 20 s");
+        anyhow::ensure!(
+            start.elapsed() < Duration::from_secs(20),
+            "point_tracker did not answer within 20 s"
+        );
         let mut img = sequence[k % sequence.len()].clone();
         img.header.stamp = Time::from_nanos(1_000_000_000 + k as i64 * 33_333_333);
         let stamp = img.header.stamp.clone();
         images.publish(img).map_err(|e| anyhow::anyhow!("{e:?}"))?;
         if k % 10 == 5 {
             queries
-                .publish(PointStamped { header: Header { stamp, frame_id: String::new() }, point: Point { x: 320.0, y: 240.0, z: 0.0 } })
+                .publish(PointStamped {
+                    header: Header {
+                        stamp,
+                        frame_id: String::new(),
+                    },
+                    point: Point {
+                        x: 320.0,
+                        y: 240.0,
+                        z: 0.0,
+                    },
+                })
                 .map_err(|e| anyhow::anyhow!("{e:?}"))?;
         }
         std::thread::sleep(Duration::from_millis(33));
@@ -205,7 +237,11 @@ fn main() -> anyhow::Result<()> {
         image_at.len().min(frames),
         track_at.len().min(frames)
     );
-    for (name, v) in [("image transport (publish -> image in)", &transport), ("end to end (publish -> track out)", &end_to_end), ("added by the node (image in -> track out)", &added)] {
+    for (name, v) in [
+        ("image transport (publish -> image in)", &transport),
+        ("end to end (publish -> track out)", &end_to_end),
+        ("added by the node (image in -> track out)", &added),
+    ] {
         if v.is_empty() {
             continue;
         }
@@ -218,6 +254,9 @@ fn main() -> anyhow::Result<()> {
         );
     }
     let p99 = percentile(&added, 0.99);
-    println!("added latency p99 {p99:.2} ms vs goal {GOAL_P99_MS} ms: ratio {:.2}", p99 / GOAL_P99_MS);
+    println!(
+        "added latency p99 {p99:.2} ms vs goal {GOAL_P99_MS} ms: ratio {:.2}",
+        p99 / GOAL_P99_MS
+    );
     Ok(())
 }

@@ -49,8 +49,14 @@ fn make_backend(args: &Args) -> Result<Box<dyn Backend>> {
     Ok(match args.backend.as_str() {
         "lk" => Box::new(LkBackend::new(LkConfig::default())?),
         "onnx" => {
-            let model = args.model.clone().context("--model is required for the onnx backend")?;
-            Box::new(OnnxBackend::new(OnnxConfig { model_path: model, ..OnnxConfig::default() })?)
+            let model = args
+                .model
+                .clone()
+                .context("--model is required for the onnx backend")?;
+            Box::new(OnnxBackend::new(OnnxConfig {
+                model_path: model,
+                ..OnnxConfig::default()
+            })?)
         }
         other => anyhow::bail!("unknown backend `{other}` (lk, onnx)"),
     })
@@ -61,7 +67,10 @@ fn run_sequence(args: &Args, seq: &Sequence) -> Result<Counts> {
     let mut counts = Counts::default();
     for truth in &seq.truth {
         let mut tracker = PointTracker::new(make_backend(args)?, args.history, 1_000);
-        let delay = args.query_delay.min(seq.frames.len() - 1).min(args.history - 1);
+        let delay = args
+            .query_delay
+            .min(seq.frames.len() - 1)
+            .min(args.history - 1);
         let mut predicted: Vec<Estimate> = Vec::new();
         for (t, frame) in seq.frames.iter().enumerate() {
             let stamp = t as i64 * FRAME_PERIOD_NS;
@@ -70,7 +79,9 @@ fn run_sequence(args: &Args, seq: &Sequence) -> Result<Counts> {
             }
             if t == delay {
                 let q = tracking::PixelPoint::new(truth[0].x, truth[0].y);
-                let (_, updates) = tracker.query(0, q).map_err(|(_, e)| anyhow::anyhow!("query refused: {e}"))?;
+                let (_, updates) = tracker
+                    .query(0, q)
+                    .map_err(|(_, e)| anyhow::anyhow!("query refused: {e}"))?;
                 predicted.extend(updates.iter().skip(1).map(|u| u.estimate));
             }
         }
@@ -80,9 +91,13 @@ fn run_sequence(args: &Args, seq: &Sequence) -> Result<Counts> {
 }
 
 fn row(name: &str, s: &Summary) {
-    let d: Vec<String> = s.delta.iter().map(|v| format!("{:6.1}", 100.0 * v)).collect();
+    let d: Vec<String> = s
+        .delta
+        .iter()
+        .map(|v| format!("{:6.1}", 100.0 * v))
+        .collect();
     println!(
-        "{name:<26} {} {:7.1} {:7.1} {:7.1} {:7}",
+        "{name:<34} {} {:7.1} {:7.1} {:7.1} {:7}",
         d.join(" "),
         100.0 * s.delta_avg,
         100.0 * s.occlusion_accuracy,
@@ -91,23 +106,26 @@ fn row(name: &str, s: &Summary) {
     );
 }
 
-/// Sequences rendered along robot walks: DIR/<trial>/NNNN.png + truth.json.
-fn load_sim_walks(dir: &std::path::Path) -> Result<Vec<Sequence>> {
+/// Sequences rendered along robot walks: DIR/<trial>/NNNN.png + `truth_file` (truth.json or truth_textured.json).
+fn load_sim_walks(dir: &std::path::Path, truth_file: &str, suffix: &str) -> Result<Vec<Sequence>> {
+    /// One point in one frame: x, y (null when behind the camera), visible.
+    type PointFrame = (Option<f64>, Option<f64>, bool);
     #[derive(serde::Deserialize)]
     struct Truth {
         name: String,
-        points: Vec<Vec<(Option<f64>, Option<f64>, bool)>>,
+        points: Vec<Vec<PointFrame>>,
     }
     let mut out = Vec::new();
     let mut subdirs: Vec<PathBuf> = std::fs::read_dir(dir)
         .with_context(|| format!("--sim-dir {}", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.join("truth.json").is_file())
+        .filter(|p| p.join(truth_file).is_file())
         .collect();
     subdirs.sort();
     for sub in subdirs {
-        let text = std::fs::read_to_string(sub.join("truth.json"))?;
-        let truth: Truth = serde_json::from_str(&text).with_context(|| format!("{}/truth.json", sub.display()))?;
+        let text = std::fs::read_to_string(sub.join(truth_file))?;
+        let truth: Truth = serde_json::from_str(&text)
+            .with_context(|| format!("{}/{truth_file}", sub.display()))?;
         let mut pngs: Vec<PathBuf> = std::fs::read_dir(&sub)?
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|p| p.extension().is_some_and(|e| e == "png"))
@@ -115,7 +133,7 @@ fn load_sim_walks(dir: &std::path::Path) -> Result<Vec<Sequence>> {
         pngs.sort();
         let mut frames = Vec::new();
         for p in &pngs {
-            let bgr = opencv::imgcodecs::imread(&p, opencv::imgcodecs::IMREAD_COLOR)?;
+            let bgr = opencv::imgcodecs::imread(p, opencv::imgcodecs::IMREAD_COLOR)?;
             let mut rgb = opencv::core::Mat::default();
             opencv::imgproc::cvt_color_def(&bgr, &mut rgb, opencv::imgproc::COLOR_BGR2RGB)?;
             frames.push(rgb);
@@ -127,13 +145,25 @@ fn load_sim_walks(dir: &std::path::Path) -> Result<Vec<Sequence>> {
             .map(|pt| {
                 pt.iter()
                     .take(frames.len())
-                    .map(|(x, y, v)| synth::GroundTruth { x: x.unwrap_or(f64::NAN), y: y.unwrap_or(f64::NAN), visible: *v })
+                    .map(|(x, y, v)| synth::GroundTruth {
+                        x: x.unwrap_or(f64::NAN),
+                        y: y.unwrap_or(f64::NAN),
+                        visible: *v,
+                    })
                     .collect()
             })
             .collect();
-        out.push(Sequence { name: format!("sim-{}", truth.name), frames, truth: gt });
+        out.push(Sequence {
+            name: format!("sim-{}{suffix}", truth.name),
+            frames,
+            truth: gt,
+        });
     }
-    anyhow::ensure!(!out.is_empty(), "no rendered walks in {}", dir.display());
+    anyhow::ensure!(
+        !out.is_empty(),
+        "no rendered walks with {truth_file} in {}",
+        dir.display()
+    );
     Ok(out)
 }
 
@@ -161,18 +191,41 @@ fn report_set(args: &Args, set_name: &str, sequences: Vec<Sequence>) -> Result<(
 
 fn accuracy(args: &Args) -> Result<()> {
     let (tuning, held_out) = synth::benchmark_specs();
-    let header: Vec<String> = THRESHOLDS_PX.iter().map(|t| format!("{:>6}", format!("<{t}px"))).collect();
+    let header: Vec<String> = THRESHOLDS_PX
+        .iter()
+        .map(|t| format!("{:>6}", format!("<{t}px")))
+        .collect();
     println!(
         "backend {} · 640x480 · query given {} frames late · percentages (TAP-Vid query-first, thresholds in 640x480 px)",
         args.backend, args.query_delay
     );
-    println!("{:<26} {} {:>7} {:>7} {:>7} {:>7}", "sequence", header.join(" "), "δ_avg", "OA", "AJ", "frames");
+    println!(
+        "{:<34} {} {:>7} {:>7} {:>7} {:>7}",
+        "sequence",
+        header.join(" "),
+        "δ_avg",
+        "OA",
+        "AJ",
+        "frames"
+    );
     for (set_name, specs) in [("tuning set", &tuning), ("held-out set", &held_out)] {
-        let sequences = specs.iter().map(synth::render).collect::<Result<Vec<_>, _>>()?;
+        let sequences = specs
+            .iter()
+            .map(synth::render)
+            .collect::<Result<Vec<_>, _>>()?;
         report_set(args, set_name, sequences)?;
     }
     if let Some(dir) = &args.sim_dir {
-        report_set(args, "sim walks (held out)", load_sim_walks(dir)?)?;
+        // Random query pixels (TAP-Vid's sampling; many on untextured walls in these scenes) and
+        // textured ones (what an operator clicks), both held out.
+        report_set(
+            args,
+            "sim walks, random points",
+            load_sim_walks(dir, "truth.json", "")?,
+        )?;
+        if let Ok(textured) = load_sim_walks(dir, "truth_textured.json", "-tex") {
+            report_set(args, "sim walks, textured points", textured)?;
+        }
     }
     Ok(())
 }
@@ -180,13 +233,20 @@ fn accuracy(args: &Args) -> Result<()> {
 fn speed(args: &Args) -> Result<()> {
     // One core: OpenCV's own thread pool off.
     opencv::core::set_num_threads(1)?;
-    let spec = synth::SequenceSpec { frames: 60, points: 1, ..synth::benchmark_specs().0[0].clone() };
+    let spec = synth::SequenceSpec {
+        frames: 60,
+        points: 1,
+        ..synth::benchmark_specs().0[0].clone()
+    };
     let seq = synth::render(&spec)?;
     let mut tracker = PointTracker::new(make_backend(args)?, args.history, 1_000);
     let n = seq.frames.len();
     tracker.push_image(0, &seq.frames[0], PixelFormat::Rgb8)?;
     tracker
-        .query(0, tracking::PixelPoint::new(seq.truth[0][0].x, seq.truth[0][0].y))
+        .query(
+            0,
+            tracking::PixelPoint::new(seq.truth[0][0].x, seq.truth[0][0].y),
+        )
         .map_err(|(_, e)| anyhow::anyhow!("query refused: {e}"))?;
     let mut per_frame_us = Vec::with_capacity(args.speed_frames);
     let start = Instant::now();
@@ -195,7 +255,11 @@ fn speed(args: &Args) -> Result<()> {
         let k = i % (2 * n - 2);
         let idx = if k < n { k } else { 2 * n - 2 - k };
         let t0 = Instant::now();
-        tracker.push_image((i as i64 + 1) * FRAME_PERIOD_NS, &seq.frames[idx], PixelFormat::Rgb8)?;
+        tracker.push_image(
+            (i as i64 + 1) * FRAME_PERIOD_NS,
+            &seq.frames[idx],
+            PixelFormat::Rgb8,
+        )?;
         per_frame_us.push(t0.elapsed().as_secs_f64() * 1e6);
     }
     let total_s = start.elapsed().as_secs_f64();
