@@ -9,13 +9,11 @@ use anyhow::{anyhow, Context, Result};
 use msgs::RosMessage;
 
 /// A message type chosen at run time: conversions between its text forms (JSON, YAML) and CDR bytes.
+/// The YAML ↔ CDR pair serves the tests today and the `bag` verbs planned next.
+#[allow(dead_code)]
 pub trait MessageType: Send + Sync {
     /// `pkg/msg/Name`.
     fn type_name(&self) -> &'static str;
-    /// `pkg`, `Name` as ros2-client's `MessageTypeName` wants them.
-    fn package_and_name(&self) -> (&'static str, &'static str);
-    /// The DDS type name, e.g. `geometry_msgs::msg::dds_::Pose_`.
-    fn dds_type_name(&self) -> String;
     /// The full ros2msg definition (nested types appended, rosbag2 style).
     fn definition(&self) -> &'static str;
     /// JSON value → CDR bytes with the encapsulation header. Errors name the field path.
@@ -44,12 +42,6 @@ struct Typed<T>(PhantomData<fn() -> T>);
 impl<T: RosMessage> MessageType for Typed<T> {
     fn type_name(&self) -> &'static str {
         T::TYPE_NAME
-    }
-    fn package_and_name(&self) -> (&'static str, &'static str) {
-        (T::PACKAGE, T::NAME)
-    }
-    fn dds_type_name(&self) -> String {
-        T::dds_type_name()
     }
     fn definition(&self) -> &'static str {
         T::DEFINITION
@@ -87,6 +79,7 @@ fn encode<T: RosMessage>(msg: &T) -> Result<Vec<u8>, FieldError> {
     })
 }
 
+#[allow(dead_code)] // see MessageType
 /// Parses YAML into `T`; an empty document is the default message (`ros2 topic pub /t T ''` does that).
 pub fn parse_yaml<T: RosMessage>(yaml: &str) -> Result<T, FieldError> {
     if yaml.trim().is_empty() {

@@ -154,12 +154,15 @@ pub fn cli_node(context: &Context, verb: &str) -> Result<Node> {
 #[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
 pub enum ReliabilityArg {
     Reliable,
+    /// Spelled as ros2 topic spells it.
+    #[value(name = "best_effort", alias = "best-effort")]
     BestEffort,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
 pub enum DurabilityArg {
     Volatile,
+    #[value(name = "transient_local", alias = "transient-local")]
     TransientLocal,
 }
 

@@ -310,7 +310,7 @@ mod tests {
         );
         let err = parse_values::<HandEyeTargets>("{head: {pos: {}}}").unwrap_err();
         assert!(
-            err.to_string().contains("head: unknown field `pos`"),
+            err.to_string().starts_with("head.pos: unknown field `pos`"),
             "{err}"
         );
         let err = parse_values::<HandEyeTargets>("{head: [").unwrap_err();
