@@ -87,7 +87,11 @@ def test_recording_holds_every_published_message(tmp_path, procs, bag_cmd, examp
     for topic, s in sent.items():
         assert s["sent"] > 0
         recorded = got.get(topic, [])
-        assert len(recorded) == s["sent"], f"{topic}: {len(recorded)} recorded of {s['sent']} sent"
+        if len(recorded) != s["sent"]:
+            have = {zlib.crc32(raw[:n]) for raw, n in zip(recorded, s["len"])}
+            missing = [i for i, c in enumerate(s["crc32"]) if c not in have]
+            raise AssertionError(f"{topic}: {len(recorded)} recorded of {s['sent']} sent; missing {missing[:20]}\n"
+                                 f"recorder: {rec.output}\npublisher: {load.output}")
         assert same_payloads(recorded, s) == [], f"{topic}: payloads differ"
         assert conns[topic].msgtype == s["type"]
     assert re.search(r"dropped 0\b", rec.output), rec.output

@@ -25,6 +25,8 @@ const RGB8_BYTES_PER_PIXEL: u32 = 3;
 const MATCH_TIMEOUT: Duration = Duration::from_secs(20);
 /// Time between seeing every reader and the first message.
 const MATCH_SETTLE: Duration = Duration::from_millis(1500);
+/// How long a writer stays after its last sample (see `stream`).
+const LINGER: Duration = Duration::from_millis(300);
 /// Keep-last depth of the publisher's writers (see the best-effort QoS below).
 const PUBLISHER_DEPTH: i32 = 100;
 
@@ -115,6 +117,9 @@ where
     }
     // A reliable writer keeps what was not acknowledged yet; give the reader the time to fetch it.
     let _ = writer.wait_for_acknowledgments(Duration::from_secs(2));
+    // RustDDS sends from its event-loop thread: a best-effort sample written just before the writer is
+    // dropped may never leave the process. Linger so the last samples are on the wire.
+    std::thread::sleep(LINGER);
     Ok(report)
 }
 

@@ -27,6 +27,8 @@ pub const DEFAULT_CLOCK_HZ: f64 = 40.0;
 const SPIN_WINDOW: Duration = Duration::from_micros(300);
 /// How often a long wait wakes to check the stop flag.
 const STOP_POLL: Duration = Duration::from_millis(50);
+/// How long writers stay after the last message (see the end of [`play`]).
+const END_LINGER: Duration = Duration::from_millis(200);
 /// Pause between seeing a subscriber and playing, for its side of the match.
 const SUBSCRIBER_SETTLE: Duration = Duration::from_millis(200);
 
@@ -355,12 +357,15 @@ pub fn play(opts: &PlayOptions, stop: Arc<AtomicBool>) -> Result<PlaySummary> {
             break;
         }
     }
-    // Let reliable readers fetch what is still in the writers' histories before they go.
+    // Let reliable readers fetch what is still in the writers' histories before they go, and give the
+    // DDS event-loop thread the time to send the last best-effort samples (they are lost if the writer is
+    // dropped first).
     for out in outputs.values() {
         let _ = out
             .writer
             .wait_for_acknowledgments(Duration::from_millis(500));
     }
+    std::thread::sleep(END_LINGER);
     stop.store(true, Ordering::Relaxed);
     if let Some(t) = clock_thread {
         let _ = t.join();
