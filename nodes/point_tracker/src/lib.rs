@@ -13,6 +13,8 @@ use msgs::geometry_msgs::msg::PointStamped;
 use msgs::head_msgs::msg::TrackedPoint;
 use msgs::sensor_msgs::msg::Image;
 use msgs::std_msgs::msg::Header;
+use opencv::core::Mat;
+use opencv::prelude::*;
 use tracking::lk::{LkBackend, LkConfig};
 use tracking::onnx::{OnnxBackend, OnnxConfig};
 use tracking::{Backend, PixelFormat, PixelPoint, PointTracker, QueryRejection};
@@ -321,17 +323,35 @@ impl TrackerCore {
                 format!("encoding `{}` is not rgb8, bgr8 or mono8", image.encoding),
             )
         })?;
-        let mat = tracking::image::mat_from_bytes(
-            &image.data,
-            image.width,
-            image.height,
-            image.step,
-            format,
-        )
-        .map_err(|e| invalid(RuntimeDrop::Malformed, e.to_string()))?;
-        self.frame_id = image.header.frame_id.clone();
+        let row_bytes = image.width as usize * format.channels() as usize;
         let stamp_ns = image.header.stamp.as_nanos();
-        match self.tracker.push_image(stamp_ns, &mat, format) {
+        let pushed = if image.step as usize == row_bytes
+            && image.height > 0
+            && image.width > 0
+            && image.data.len() == row_bytes * image.height as usize
+        {
+            // Tightly packed (the usual case): track on a view of the message buffer, no copy.
+            let malformed = |e: opencv::Error| invalid(RuntimeDrop::Malformed, e.to_string());
+            let flat =
+                Mat::new_rows_cols_with_data(image.height as i32, row_bytes as i32, &image.data)
+                    .map_err(malformed)?;
+            let shaped = flat
+                .reshape(format.channels(), image.height as i32)
+                .map_err(malformed)?;
+            self.tracker.push_image(stamp_ns, &shaped, format)
+        } else {
+            let mat = tracking::image::mat_from_bytes(
+                &image.data,
+                image.width,
+                image.height,
+                image.step,
+                format,
+            )
+            .map_err(|e| invalid(RuntimeDrop::Malformed, e.to_string()))?;
+            self.tracker.push_image(stamp_ns, &mat, format)
+        };
+        self.frame_id = image.header.frame_id.clone();
+        match pushed {
             Ok(Some(update)) => {
                 self.counters.tracks_published += 1;
                 Ok(Some(self.track_msg(

@@ -38,7 +38,11 @@ impl PixelFormat {
     }
 }
 
-fn check(image: &Mat, format: PixelFormat) -> Result<(), TrackError> {
+/// What the conversions accept: an owned Mat or a view of a borrowed buffer.
+pub trait ImageView: MatTraitConst + opencv::core::ToInputArray {}
+impl<T: MatTraitConst + opencv::core::ToInputArray> ImageView for T {}
+
+fn check(image: &impl ImageView, format: PixelFormat) -> Result<(), TrackError> {
     if image.empty() {
         return Err(TrackError::BadImage("empty image".into()));
     }
@@ -52,7 +56,7 @@ fn check(image: &Mat, format: PixelFormat) -> Result<(), TrackError> {
 }
 
 /// A CV_8UC1 copy of the image.
-pub fn to_gray(image: &Mat, format: PixelFormat) -> Result<Mat, TrackError> {
+pub fn to_gray(image: &impl ImageView, format: PixelFormat) -> Result<Mat, TrackError> {
     check(image, format)?;
     let mut gray = Mat::default();
     match format {
@@ -64,7 +68,7 @@ pub fn to_gray(image: &Mat, format: PixelFormat) -> Result<Mat, TrackError> {
 }
 
 /// A CV_8UC3 RGB copy of the image.
-pub fn to_rgb(image: &Mat, format: PixelFormat) -> Result<Mat, TrackError> {
+pub fn to_rgb(image: &impl ImageView, format: PixelFormat) -> Result<Mat, TrackError> {
     check(image, format)?;
     let mut rgb = Mat::default();
     match format {

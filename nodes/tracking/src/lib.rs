@@ -254,7 +254,7 @@ impl PointTracker {
     pub fn push_image(
         &mut self,
         stamp_ns: i64,
-        image: &Mat,
+        image: &impl image::ImageView,
         format: PixelFormat,
     ) -> Result<Option<TrackUpdate>, TrackError> {
         let gray = image::to_gray(image, format)?;
