@@ -16,6 +16,9 @@ const DEFAULT_DEPTH: usize = 10;
 const DEFAULT_TYPE_DISCOVERY_TIMEOUT_S: f64 = 5.0;
 /// How often the receive loop looks at the stop flag and the timeout.
 const RECEIVE_POLL: Duration = Duration::from_millis(50);
+/// After `--once`, stay a moment so the reader can acknowledge the sample: a reliable publisher such as
+/// `headctl topic pub --once` waits for that acknowledgement before it exits.
+const ONCE_ACK_LINGER: Duration = Duration::from_millis(300);
 
 #[derive(Debug, Args)]
 pub struct EchoArgs {
@@ -122,6 +125,7 @@ impl msgs::TypeVisitor for Echo {
                     writeln!(out, "{}---", to_yaml(&msg, self.no_arr)?)?;
                     out.flush()?;
                     if self.once {
+                        std::thread::sleep(ONCE_ACK_LINGER);
                         return Ok(0);
                     }
                 }

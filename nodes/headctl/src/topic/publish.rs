@@ -23,6 +23,10 @@ const DEFAULT_MAX_WAIT_S: f64 = 30.0;
 const DEFAULT_KEEP_ALIVE_S: f64 = 5.0;
 /// After the last best-effort message nothing can be confirmed: give the DDS thread time to send it.
 const BEST_EFFORT_LINGER: Duration = Duration::from_millis(200);
+/// Pause between seeing the subscriptions match and the first message. RustDDS reports the match on the
+/// writer's side before the reader's side has matched the writer; a sample written in between is
+/// acknowledged by a volatile reader but never delivered (2 of 6 `--once` round trips lost it without).
+const MATCH_SETTLE: Duration = Duration::from_millis(300);
 /// Exit status for a value that does not fit the type (a usage error).
 pub const EXIT_BAD_VALUE: i32 = 2;
 
@@ -205,6 +209,7 @@ impl msgs::TypeVisitor for Publish {
                 }
                 std::thread::sleep(dds::DISCOVERY_POLL);
             }
+            std::thread::sleep(MATCH_SETTLE);
         }
         if !self.quiet {
             println!("publisher: beginning loop");
