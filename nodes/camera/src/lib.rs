@@ -896,4 +896,59 @@ projection_matrix:
         assert_eq!(depth_msg(Header::default(), &m).unwrap().encoding, "32FC1");
         std::fs::remove_dir_all(&dir).unwrap();
     }
+
+    #[test]
+    fn a_video_file_removed_mid_run_is_unavailable_not_a_panic() {
+        let dir = std::env::temp_dir().join(format!("camera-video-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("clip.avi");
+        let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
+        let mut writer =
+            videoio::VideoWriter::new(&path, fourcc, 10.0, Size::new(64, 48), true).unwrap();
+        assert!(
+            writer.is_opened().unwrap(),
+            "OpenCV cannot write MJPG AVI here"
+        );
+        for i in 0..3 {
+            let m = Mat::new_rows_cols_with_default(
+                48,
+                64,
+                CV_8UC3,
+                opencv::core::Scalar::all(60.0 * i as f64),
+            )
+            .unwrap();
+            writer.write(&m).unwrap();
+        }
+        writer.release().unwrap();
+
+        let mut source = VideoFileSource::new(path.clone(), true);
+        source.open().unwrap();
+        for _ in 0..3 {
+            match source.read().unwrap() {
+                Read::Frame(c) => assert_eq!((c.color.cols(), c.color.rows()), (64, 48)),
+                Read::End => panic!("looping source ended"),
+            }
+        }
+        // The file disappears while open; at the end the loop cannot rewind: unavailable, no panic.
+        std::fs::remove_file(&path).unwrap();
+        let mut outcome = None;
+        for _ in 0..5 {
+            match source.read() {
+                Ok(Read::Frame(_)) => continue,
+                other => {
+                    outcome = Some(other);
+                    break;
+                }
+            }
+        }
+        assert!(
+            matches!(outcome, Some(Err(CameraError::Unavailable(_)))),
+            "expected Unavailable"
+        );
+        assert!(matches!(source.open(), Err(CameraError::Unavailable(_))));
+        // Without loop the end is reported as such.
+        let mut once = VideoFileSource::new(dir.join("missing.avi"), false);
+        assert!(matches!(once.open(), Err(CameraError::Unavailable(_))));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
