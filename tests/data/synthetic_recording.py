@@ -34,6 +34,8 @@ CLIPS = [("walk_a", 0.0, 3.0), ("walk_b", 2.0, 4.9)]
 
 # ---------------------------------------------------------------------------------------------- geometry
 def quat_to_matrix(w, x, y, z):
+    """Rotation of a quaternion, normalised first (as the readers do with Aria's rounded quaternions)."""
+    w, x, y, z = np.array([w, x, y, z]) / np.linalg.norm([w, x, y, z])
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
@@ -256,7 +258,7 @@ def main():
         t_us = i * 1_000_000 // TRAJECTORY_RATE_HZ
         m = device_pose(t_us * 1e-6)
         w, x, y, z = matrix_to_quat(m[:3, :3])
-        rows.append(f"g0,{t_us},{t_us * 1000},{m[0, 3]!r},{m[1, 3]!r},{m[2, 3]!r},{x!r},{y!r},{z!r},{w!r},"
+        rows.append(f"g0,{t_us},{t_us * 1000},{float(m[0, 3])!r},{float(m[1, 3])!r},{float(m[2, 3])!r},{float(x)!r},{float(y)!r},{float(z)!r},{float(w)!r},"
                     "0,0,0,0,0,0,0,0,-9.81,1")
     (out / "mps" / "closed_loop_trajectory.csv").write_text("\n".join(rows) + "\n")
 
@@ -267,9 +269,9 @@ def main():
     with gzip.open(out / "mps" / "semidense_points.csv.gz", "wt") as f:
         f.write("uid,graph_uid,px_world,py_world,pz_world,inv_dist_std,dist_std\n")
         for i, p in enumerate(good):
-            f.write(f"{i},g0,{p[0]!r},{p[1]!r},{p[2]!r},0.0001,0.001\n")
+            f.write(f"{i},g0,{float(p[0])!r},{float(p[1])!r},{float(p[2])!r},0.0001,0.001\n")
         for j, p in enumerate(decoys):
-            f.write(f"{len(good) + j},g0,{p[0]!r},{p[1]!r},{p[2]!r},0.05,0.2\n")
+            f.write(f"{len(good) + j},g0,{float(p[0])!r},{float(p[1])!r},{float(p[2])!r},0.05,0.2\n")
 
     # gaze at the target
     gaze_rows = []
@@ -279,10 +281,10 @@ def main():
         d = cpf[:3, :3].T @ (TARGET_WORLD - cpf[:3, 3])
         yaw, pitch, depth = np.arctan(d[0] / d[2]), np.arctan(d[1] / d[2]), np.linalg.norm(d)
         if a.gaze_format == "old":
-            gaze_rows.append(f"{t_us},{yaw!r},{pitch!r},{depth!r},{yaw!r},{pitch!r},{yaw!r},{pitch!r}")
+            gaze_rows.append(f"{t_us},{float(yaw)!r},{float(pitch)!r},{float(depth)!r},{float(yaw)!r},{float(pitch)!r},{float(yaw)!r},{float(pitch)!r}")
         else:
-            gaze_rows.append(f"{t_us},{yaw!r},{yaw!r},{pitch!r},{depth!r},{yaw!r},{yaw!r},{pitch!r},{yaw!r},{yaw!r},"
-                             f"{pitch!r},0.0315,0,0,-0.0315,0,0,synthetic")
+            gaze_rows.append(f"{t_us},{float(yaw)!r},{float(yaw)!r},{float(pitch)!r},{float(depth)!r},{float(yaw)!r},{float(yaw)!r},{float(pitch)!r},{float(yaw)!r},{float(yaw)!r},"
+                             f"{float(pitch)!r},0.0315,0,0,-0.0315,0,0,synthetic")
     header = ("tracking_timestamp_us,yaw_rads_cpf,pitch_rads_cpf,depth_m,yaw_low_rads_cpf,pitch_low_rads_cpf,"
               "yaw_high_rads_cpf,pitch_high_rads_cpf" if a.gaze_format == "old" else
               "tracking_timestamp_us,left_yaw_rads_cpf,right_yaw_rads_cpf,pitch_rads_cpf,depth_m,left_yaw_low_rads_cpf,"

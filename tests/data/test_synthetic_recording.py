@@ -90,3 +90,29 @@ def test_images_previews_and_manifest_are_written(tmp_path):
     manifest = json.loads((ds / "manifest.json").read_text())
     assert manifest["robot_camera"]["fx"] == pytest.approx(320.0)
     assert manifest["config"]["robot_speed_ratio"] == 7.0
+
+
+def test_bad_parameter_exits_2_naming_it(tmp_path):
+    from aria_helpers import aria_data_bin
+    rec = tmp_path / "rec"
+    make_recording(rec, "--no-images")
+    done = subprocess.run([aria_data_bin(), "aria", str(rec), "--out", str(tmp_path / "ds"), "--future-step-s", "0"],
+                          capture_output=True, text=True)
+    assert done.returncode == 2
+    assert "future_step_s" in done.stderr and len(done.stderr.strip().splitlines()) == 1
+
+
+def test_broken_mps_file_is_reported_with_file_line_and_column(tmp_path):
+    from aria_helpers import aria_data_bin
+    rec = tmp_path / "rec"
+    make_recording(rec, "--no-images")
+    traj = rec / "mps" / "closed_loop_trajectory.csv"
+    lines = traj.read_text().splitlines()
+    fields = lines[5].split(",")
+    fields[5] = "oops"   # tz_world_device
+    lines[5] = ",".join(fields)
+    traj.write_text("\n".join(lines) + "\n")
+    done = subprocess.run([aria_data_bin(), "aria", str(rec), "--out", str(tmp_path / "ds"), "--no-images"],
+                          capture_output=True, text=True)
+    assert done.returncode == 1
+    assert "closed_loop_trajectory.csv:6 column 'tz_world_device'" in done.stderr, done.stderr

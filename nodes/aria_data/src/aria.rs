@@ -67,8 +67,9 @@ pub struct AriaConfig {
     pub max_dist_std_m: f64,
     /// Write the augmented images (off: table only, for fast goal checks).
     pub write_images: bool,
-    /// Eye height used to draw the future path on the floor in previews (m).
-    pub preview_eye_height_m: f64,
+    /// Previews draw the future eye path this far below the eye, so that it shows in front of the camera
+    /// (the path itself is at eye height, on the horizon line) (m).
+    pub preview_path_drop_m: f64,
 }
 
 impl Default for AriaConfig {
@@ -90,7 +91,7 @@ impl Default for AriaConfig {
             max_inv_dist_std: mps::DEFAULT_MAX_INV_DIST_STD,
             max_dist_std_m: mps::DEFAULT_MAX_DIST_STD_M,
             write_images: true,
-            preview_eye_height_m: 1.5,
+            preview_path_drop_m: 0.3,
         }
     }
 }
@@ -555,7 +556,7 @@ fn write_image(path: &Path, image: &opencv::core::Mat) -> Result<(), DataError> 
     }
 }
 
-/// The augmented image with the goal (circle) and the future path dropped to the floor (polyline).
+/// The augmented image with the goal (red circle) and the future eye path, lowered by `preview_path_drop_m` (polyline).
 fn draw_preview(
     image: &opencv::core::Mat,
     camera: &Pinhole,
@@ -567,7 +568,7 @@ fn draw_preview(
     use opencv::core::{Point, Scalar};
     use opencv::imgproc;
     let mut canvas = image.clone();
-    let floor_drop = goal::world_up() * config.preview_eye_height_m;
+    let floor_drop = goal::world_up() * config.preview_path_drop_m;
     let mut previous: Option<Point> = None;
     for pose in future {
         let foot = pose.translation.vector - floor_drop;

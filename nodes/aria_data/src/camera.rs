@@ -238,7 +238,7 @@ impl Fisheye624 {
             }
         }
         // Rounding can keep the last step just above the tolerance; anything this small has converged.
-        if !(last_step < NEWTON_ACCEPT_TOLERANCE) {
+        if last_step.is_nan() || last_step >= NEWTON_ACCEPT_TOLERANCE {
             return None;
         }
         let theta_d = uv_radial.norm();
