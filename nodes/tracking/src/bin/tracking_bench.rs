@@ -38,6 +38,14 @@ struct Args {
     /// Skip the speed figure.
     #[arg(long)]
     accuracy_only: bool,
+    /// Override LK defaults (for tuning on the tuning set): template update threshold.
+    #[arg(long)]
+    lk_template_update: Option<f64>,
+    /// Override LK defaults: window edge (odd) and template edge (odd).
+    #[arg(long)]
+    lk_window: Option<i32>,
+    #[arg(long)]
+    lk_template: Option<i32>,
     /// Also evaluate simulator walks rendered by tests/perception/render_sim_walks.py into DIR.
     #[arg(long)]
     sim_dir: Option<PathBuf>,
@@ -47,7 +55,19 @@ const FRAME_PERIOD_NS: i64 = 33_333_333;
 
 fn make_backend(args: &Args) -> Result<Box<dyn Backend>> {
     Ok(match args.backend.as_str() {
-        "lk" => Box::new(LkBackend::new(LkConfig::default())?),
+        "lk" => {
+            let mut c = LkConfig::default();
+            if let Some(v) = args.lk_template_update {
+                c.template_update_threshold = v;
+            }
+            if let Some(v) = args.lk_window {
+                c.window_px = v;
+            }
+            if let Some(v) = args.lk_template {
+                c.template_px = v;
+            }
+            Box::new(LkBackend::new(c)?)
+        }
         "onnx" => {
             let model = args
                 .model
