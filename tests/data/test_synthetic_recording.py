@@ -116,3 +116,15 @@ def test_broken_mps_file_is_reported_with_file_line_and_column(tmp_path):
                           capture_output=True, text=True)
     assert done.returncode == 1
     assert "closed_loop_trajectory.csv:6 column 'tz_world_device'" in done.stderr, done.stderr
+
+
+def test_without_clip_marks_walking_is_split_automatically(tmp_path):
+    rec, ds = tmp_path / "rec", tmp_path / "ds"
+    make_recording(rec, "--no-images")
+    (rec / "clips.yaml").unlink()
+    run_aria_data("aria", rec, "--out", ds, "--no-images", "--goal-gaze", "horizon-end")
+    manifest = json.loads((ds / "manifest.json").read_text())
+    assert [c["name"] for c in manifest["clips"]] == ["auto_000"]   # 5 s of walking: one 4 s clip
+    assert manifest["counts"]["samples"] > 30
+    for s in read_samples(ds):   # the person looks at the target throughout, so every goal is the target
+        assert np.allclose(s["goal_world"], json.loads((rec / "truth.json").read_text())["target_world"])

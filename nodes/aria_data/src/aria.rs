@@ -27,6 +27,13 @@ use crate::goal::{self, GoalRejection};
 use crate::mps::{self, EyeGaze, TrajectoryPose};
 use crate::undistort::{warp_homography, Undistorter};
 
+/// Automatic clips: walking means at least this horizontal speed (m/s) ...
+pub const AUTO_CLIP_MIN_SPEED_MPS: f64 = 0.4;
+/// ... for at least this long (s) ...
+pub const AUTO_CLIP_MIN_DURATION_S: f64 = 2.0;
+/// ... cut into clips of at most this length (s), the paper's ~4 s human clips.
+pub const AUTO_CLIP_MAX_DURATION_S: f64 = 4.0;
+
 /// Which gaze defines the goal of a sample.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
@@ -178,6 +185,65 @@ pub fn read_clips(path: &Path) -> Result<Vec<ClipMark>, DataError> {
     Ok(clips.clips)
 }
 
+/// Automatic clip marks where the device walks: horizontal speed (over `window_s`) at least
+/// `min_speed_mps` for at least `min_duration_s`; long walks are cut into clips of `max_duration_s`
+/// (the paper's human clips last about 4 s). Times are seconds from `t0_us`.
+pub fn split_on_walking(
+    poses: &[TrajectoryPose],
+    t0_us: i64,
+    min_speed_mps: f64,
+    min_duration_s: f64,
+    max_duration_s: f64,
+) -> Vec<ClipMark> {
+    const WINDOW_US: i64 = 200_000;
+    let (Some(first), Some(last)) = (poses.first(), poses.last()) else {
+        return Vec::new();
+    };
+    let horizontal = |t_us: i64| {
+        mps::interpolate_pose(poses, t_us).map(|p| {
+            let v = p.translation.vector;
+            Vector2::new(v.x, v.y)
+        })
+    };
+    let mut runs: Vec<(i64, i64)> = Vec::new();
+    let mut run_start: Option<i64> = None;
+    let mut t = first.tracking_timestamp_us;
+    while t + WINDOW_US <= last.tracking_timestamp_us {
+        let speed = match (horizontal(t), horizontal(t + WINDOW_US)) {
+            (Some(a), Some(b)) => (b - a).norm() / (WINDOW_US as f64 * 1e-6),
+            _ => 0.0,
+        };
+        match (speed >= min_speed_mps, run_start) {
+            (true, None) => run_start = Some(t),
+            (false, Some(s)) => {
+                runs.push((s, t));
+                run_start = None;
+            }
+            _ => {}
+        }
+        t += WINDOW_US;
+    }
+    if let Some(s) = run_start {
+        runs.push((s, t));
+    }
+    let mut clips = Vec::new();
+    let max_us = (max_duration_s * 1e6) as i64;
+    let min_us = (min_duration_s * 1e6) as i64;
+    for (start, end) in runs {
+        let mut s = start;
+        while end - s >= min_us {
+            let e = (s + max_us).min(end);
+            clips.push(ClipMark {
+                name: format!("auto_{:03}", clips.len()),
+                start_s: (s - t0_us) as f64 * 1e-6,
+                end_s: (e - t0_us) as f64 * 1e-6,
+            });
+            s = e;
+        }
+    }
+    clips
+}
+
 /// One RGB frame: device capture time and image file.
 #[derive(Debug, Clone)]
 pub struct Frame {
@@ -226,7 +292,8 @@ pub struct RecordingPaths {
     pub trajectory: PathBuf,
     pub semidense_points: PathBuf,
     pub eye_gaze: PathBuf,
-    pub clips: PathBuf,
+    /// Clip marks; `None`: split automatically on walking motion.
+    pub clips: Option<PathBuf>,
 }
 
 impl RecordingPaths {
@@ -256,7 +323,7 @@ impl RecordingPaths {
                 "mps/eye_gaze/general_eye_gaze.csv",
                 "mps/general_eye_gaze.csv",
             ]),
-            clips: root.join("clips.yaml"),
+            clips: Some(root.join("clips.yaml")).filter(|p| p.exists()),
         }
     }
 }
@@ -339,7 +406,6 @@ pub fn convert(
         "{}: no frames",
         paths.frames_csv.display()
     );
-    let clips = read_clips(&paths.clips)?;
     let factory = read_camera_calibration(&paths.calibration, "camera-rgb")?;
     let first_image = read_image(&frames[0].file)?;
     let size = first_image.size()?;
@@ -360,6 +426,16 @@ pub fn convert(
         frames,
     };
     counts.frames = recording.frames.len();
+    let clips = match &paths.clips {
+        Some(file) => read_clips(file)?,
+        None => split_on_walking(
+            &recording.poses,
+            us(recording.frames[0].timestamp_ns),
+            AUTO_CLIP_MIN_SPEED_MPS,
+            AUTO_CLIP_MIN_DURATION_S,
+            AUTO_CLIP_MAX_DURATION_S,
+        ),
+    };
     counts.clips = clips.len();
 
     std::fs::create_dir_all(out.join("images")).with_context(|| out.display().to_string())?;
@@ -683,7 +759,15 @@ fn write_manifest(
             paths.semidense_points.display().to_string(),
         ),
         ("eye_gaze", paths.eye_gaze.display().to_string()),
-        ("clips", paths.clips.display().to_string()),
+        (
+            "clips",
+            paths
+                .clips
+                .as_ref()
+                .map_or("automatic (walking motion)".into(), |c| {
+                    c.display().to_string()
+                }),
+        ),
     ]);
     let manifest = Manifest {
         format: "head-nav-samples/1",
@@ -707,4 +791,35 @@ fn write_manifest(
         serde_json::to_string_pretty(&manifest)?,
     )?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+
+    #[test]
+    fn walking_is_split_into_clips_and_standing_is_not() {
+        // 1 s standing, 6 s walking at 1 m/s, 2 s standing; 100 Hz
+        let poses: Vec<TrajectoryPose> = (0..=900)
+            .map(|i| {
+                let t_s = i as f64 * 0.01;
+                let x = (t_s - 1.0).clamp(0.0, 6.0);
+                TrajectoryPose {
+                    tracking_timestamp_us: i * 10_000,
+                    t_world_device: Isometry3::from_parts(
+                        Translation3::new(x, 0.0, 1.6),
+                        UnitQuaternion::identity(),
+                    ),
+                }
+            })
+            .collect();
+        let clips = split_on_walking(&poses, 0, 0.4, 2.0, 4.0);
+        assert_eq!(clips.len(), 2, "{clips:?}");
+        assert!(
+            (clips[0].start_s - 1.0).abs() < 0.21
+                && (clips[0].end_s - clips[0].start_s - 4.0).abs() < 1e-9
+        );
+        assert!((clips[1].end_s - 7.0).abs() < 0.21);
+    }
 }

@@ -58,7 +58,7 @@ pub struct AriaArgs {
     /// Override the calibration file.
     #[arg(long)]
     pub calibration: Option<PathBuf>,
-    /// Override the clips file.
+    /// Override the clips file (default: REC/clips.yaml; without one, clips are split on walking motion).
     #[arg(long)]
     pub clips: Option<PathBuf>,
     #[arg(long, default_value_t = AriaConfig::default().horizon)]
@@ -130,7 +130,7 @@ pub fn run_aria(args: &AriaArgs) -> anyhow::Result<i32> {
         paths.calibration = c.clone();
     }
     if let Some(c) = &args.clips {
-        paths.clips = c.clone();
+        paths.clips = Some(c.clone());
     }
     let report = convert(&paths, &config, &args.out)?;
     let c = &report.counts;
