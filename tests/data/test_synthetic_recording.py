@@ -83,9 +83,14 @@ def test_images_previews_and_manifest_are_written(tmp_path):
     run_aria_data("aria", rec, "--out", ds, "--frame-stride", "5")
     samples = read_samples(ds)
     from PIL import Image
+    assert len(samples) > 10
     for s in samples:
         with Image.open(ds / s["image"]) as im:
             assert im.size == (640, 480)
+            # The goal is the red target cube's centre: in the undistorted, upright, re-pitched image the
+            # goal pixel must show the cube (checks rotation, undistortion and homography against the goal).
+            r, g, b = np.asarray(im.convert("RGB"))[int(round(s["goal_px"][1])), int(round(s["goal_px"][0]))]
+            assert r > 140 and g < 90 and b < 90, (s["image"], (r, g, b))
     assert sorted(p.name for p in (ds / "previews").iterdir()) == ["walk_a.png", "walk_b.png"]
     manifest = json.loads((ds / "manifest.json").read_text())
     assert manifest["robot_camera"]["fx"] == pytest.approx(320.0)
