@@ -26,7 +26,7 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, List, Mapping, Optional, Union
 
-from cyclonedds.core import Listener, Policy, Qos
+from cyclonedds.core import DDSException, Listener, Policy, Qos
 from cyclonedds.domain import Domain, DomainParticipant
 from cyclonedds.idl import IdlMeta, IdlStruct
 from cyclonedds.idl import types as idl_types
@@ -121,6 +121,8 @@ class Subscription:
         #: At most this many messages are kept (the oldest go first); :attr:`count` counts them all.
         self.keep = keep
         self.count = 0
+        #: Set by Client.close before the reader is deleted; the listener then does nothing.
+        self.closed = False
         cls = msgs.get(type_name)
         self._topic = client._topic(dds_topic, cls)
         listener = Listener(on_data_available=self._on_data)
@@ -131,11 +133,16 @@ class Subscription:
 
     def _on_data(self, reader: Optional[DataReader]) -> None:
         reader = reader or getattr(self, "reader", None)
-        if reader is None:
+        if reader is None or self.closed:
             return
         with self._cond:
             while True:
-                samples = reader.take(N=256)
+                try:
+                    samples = reader.take(N=256)
+                except DDSException:
+                    if self.closed:  # the listener fired while the client was being closed
+                        return
+                    raise
                 if not samples:
                     break
                 now = time.monotonic()
@@ -299,6 +306,7 @@ class ServiceClient:
         base = name.lstrip("/")
         self._guid = random.getrandbits(64)
         self._settled = False
+        self.closed = False
         self._seq = itertools.count(1)
         self._lock = threading.Condition()
         self._replies: Dict[int, Any] = {}
@@ -312,10 +320,16 @@ class ServiceClient:
 
     def _on_reply(self, reader: Optional[DataReader]) -> None:
         reader = reader or getattr(self, "reader", None)
-        if reader is None:
+        if reader is None or self.closed:
             return
         with self._lock:
-            for s in reader.take(N=64):
+            try:
+                samples = reader.take(N=64)
+            except DDSException:
+                if self.closed:
+                    return
+                raise
+            for s in samples:
                 # Replies to every client of this service arrive here; keep ours.
                 if isinstance(s, self._resp_cls) and s.rmw_guid == self._guid:
                     self._replies[s.rmw_seq] = _payload(s)
@@ -370,6 +384,7 @@ class ServiceServer:
         self._req_cls = _wrapper_class(msgs.get(self.request_type), req_def.dds_type_name, f"{req_def.name}_wire")
         self._resp_cls = _wrapper_class(msgs.get(self.response_type), resp_def.dds_type_name, f"{resp_def.name}_wire")
         self.handler = handler
+        self.closed = False
         self.requests: List[Any] = []
         self.errors: List[BaseException] = []
         base = name.lstrip("/")
@@ -381,9 +396,15 @@ class ServiceServer:
 
     def _on_request(self, reader: Optional[DataReader]) -> None:
         reader = reader or getattr(self, "reader", None)
-        if reader is None or not hasattr(self, "writer"):
+        if reader is None or not hasattr(self, "writer") or self.closed:
             return
-        for s in reader.take(N=64):
+        try:
+            samples = reader.take(N=64)
+        except DDSException:
+            if self.closed:
+                return
+            raise
+        for s in samples:
             if not isinstance(s, self._req_cls):
                 continue
             request = _payload(s)
@@ -520,6 +541,8 @@ class Client:
         """Deletes every DDS entity of this client (cyclonedds keeps them alive until deleted)."""
         if self.participant is None:
             return
+        for owner in self.subscriptions + list(self._services.values()) + self.servers:
+            owner.closed = True
         endpoints = []
         for sub in self.subscriptions:
             endpoints.append(sub.reader)
