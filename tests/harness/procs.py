@@ -25,12 +25,18 @@ DEFAULT_STOP_TIMEOUT_S = 3.0
 #: ROS 2 domain ids are 0..232 (the ports of 233 and above overflow).
 MAX_DOMAIN_ID = 232
 
-_domain_counter = itertools.count((os.getpid() * 7) % 100)
+#: Domain ids handed to tests: [FIRST_TEST_DOMAIN_ID, FIRST_TEST_DOMAIN_ID + TEST_DOMAIN_IDS).
+#: They stay below 100: a domain's discovery port is 7400 + 250 * id, and from id 102 on it falls in
+#: Linux's ephemeral port range, where another participant's socket may already hold it.
+FIRST_TEST_DOMAIN_ID = 20
+TEST_DOMAIN_IDS = 80
+
+_domain_counter = itertools.count((os.getpid() * 7) % TEST_DOMAIN_IDS)
 
 
 def next_domain_id() -> int:
-    """A domain id not used by earlier tests of this run (wraps after 200)."""
-    return 20 + next(_domain_counter) % 200
+    """A domain id not used by the previous tests of this run (wraps after TEST_DOMAIN_IDS)."""
+    return FIRST_TEST_DOMAIN_ID + next(_domain_counter) % TEST_DOMAIN_IDS
 
 
 def bin_dirs() -> List[Path]:

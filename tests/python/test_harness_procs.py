@@ -64,9 +64,11 @@ def test_executables_are_found_in_head_bin_dir(tmp_path, monkeypatch):
     assert find_executable("not_there") is None
 
 
-def test_domain_ids_differ_and_are_valid():
+def test_domain_ids_differ_and_keep_their_ports_out_of_the_ephemeral_range():
     ids = [next_domain_id() for _ in range(50)]
-    assert len(set(ids)) == 50 and all(0 <= i <= 232 for i in ids)
+    assert len(set(ids)) == 50
+    # Discovery ports 7400 + 250 * id (+ a few) stay below Linux's ephemeral range (32768 and up).
+    assert all(0 <= i and 7400 + 250 * i + 250 < 32768 for i in ids)
 
 
 def test_netns_has_only_a_multicast_loopback():
