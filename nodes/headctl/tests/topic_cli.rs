@@ -171,7 +171,7 @@ fn hz_reports_the_publishing_rate() {
     let last_rate: f64 = text
         .lines()
         .filter_map(|l| l.strip_prefix("average rate: "))
-        .last()
+        .next_back()
         .unwrap_or_else(|| panic!("no rate in {text}"))
         .parse()
         .unwrap();

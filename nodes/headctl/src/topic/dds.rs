@@ -172,7 +172,7 @@ pub struct QosArgs {
     /// Reliability (default: echo/hz match the discovered publishers, pub is reliable).
     #[arg(long, value_enum)]
     pub qos_reliability: Option<ReliabilityArg>,
-    /// Durability (default: echo/hz match the discovered publishers, pub is volatile).
+    /// Durability (default: echo/hz match the discovered publishers, pub is transient_local).
     #[arg(long, value_enum)]
     pub qos_durability: Option<DurabilityArg>,
     /// History depth (keep last N).

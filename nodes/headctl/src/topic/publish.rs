@@ -83,7 +83,9 @@ pub fn run(a: PubArgs) -> Result<i32> {
     let wait_for = a
         .wait_matching_subscriptions
         .unwrap_or(if count.is_some() { 1 } else { 0 });
-    let qos = a.qos.apply(node_runtime::qos::reliable());
+    // Transient local (depth 1), so a subscriber asking for it gets the message even when its side of
+    // the match completes after the write; volatile subscribers match it too.
+    let qos = a.qos.apply(node_runtime::qos::latched());
     let job = Publish {
         topic,
         values: a.values,
