@@ -253,7 +253,8 @@ struct FileTop {
 
 enum Action {
     Arg(Arg),
-    Node(ConditionalNode),
+    // Boxed: a node is large, an arg carries nothing (its value went into the scope).
+    Node(Box<ConditionalNode>),
 }
 
 /// One list entry: a map with exactly one key naming the action, as in ros2 launch's YAML frontend.
@@ -274,7 +275,7 @@ impl<'de> Deserialize<'de> for Action {
             RawAction {
                 arg: None,
                 node: Some(n),
-            } => Ok(Action::Node(n)),
+            } => Ok(Action::Node(Box::new(n))),
             _ => Err(de::Error::custom(
                 "each entry of `launch` is one action: `- arg: {...}` or `- node: {...}`",
             )),

@@ -172,8 +172,10 @@ mod tests {
 
     #[test]
     fn no_arr_replaces_sequences_by_their_length() {
-        let mut j = msgs::sensor_msgs::msg::JointState::default();
-        j.position = vec![1.0, 2.0, 3.0];
+        let j = msgs::sensor_msgs::msg::JointState {
+            position: vec![1.0, 2.0, 3.0],
+            ..Default::default()
+        };
         let y = to_yaml(&j, true).unwrap();
         assert!(y.contains("position: '<sequence length: 3>'"), "{y}");
         assert!(y.contains("name: '<sequence length: 0>'"), "{y}");
