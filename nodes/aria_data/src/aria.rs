@@ -363,11 +363,17 @@ impl ConversionCounts {
     }
 }
 
-/// What a conversion did.
-#[derive(Debug, Clone)]
+/// What a conversion did, with the time spent per stage (s).
+#[derive(Debug, Clone, Default)]
 pub struct ConversionReport {
     pub counts: ConversionCounts,
     pub seconds: f64,
+    /// Reading the MPS files, calibration and frame list.
+    pub load_s: f64,
+    pub image_read_s: f64,
+    /// Undistortion remap and homography warp.
+    pub image_warp_s: f64,
+    pub image_write_s: f64,
 }
 
 fn us(timestamp_ns: i64) -> i64 {
@@ -400,6 +406,7 @@ pub fn convert(
     config.validate().map_err(anyhow::Error::msg)?;
     let started = Instant::now();
     let mut counts = ConversionCounts::default();
+    let mut report = ConversionReport::default();
     let frames = read_frames(&paths.frames_csv)?;
     anyhow::ensure!(
         !frames.is_empty(),
@@ -426,6 +433,7 @@ pub fn convert(
         frames,
     };
     counts.frames = recording.frames.len();
+    report.load_s = started.elapsed().as_secs_f64();
     let clips = match &paths.clips {
         Some(file) => read_clips(file)?,
         None => split_on_walking(
@@ -578,9 +586,10 @@ pub fn convert(
         }
     }
     table.flush()?;
-    let seconds = started.elapsed().as_secs_f64();
     write_manifest(out, paths, config, &recording.calibration, &clips, &counts)?;
-    Ok(ConversionReport { counts, seconds })
+    report.seconds = started.elapsed().as_secs_f64();
+    report.counts = counts;
+    Ok(report)
 }
 
 /// The goal point in the world for the gaze at `time_us`, or the reason there is none.

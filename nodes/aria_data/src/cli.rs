@@ -145,6 +145,10 @@ pub fn run_aria(args: &AriaArgs) -> anyhow::Result<i32> {
         c.semidense_points,
         c.semidense_points_filtered
     );
+    println!(
+        "time: load {:.2} s, image read {:.2} s, undistort+homography {:.2} s, image write {:.2} s",
+        report.load_s, report.image_read_s, report.image_warp_s, report.image_write_s
+    );
     Ok(0)
 }
 
