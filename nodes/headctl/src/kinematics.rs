@@ -28,7 +28,10 @@ pub fn run(cmd: KinematicsCommand) -> Result<i32> {
         KinematicsCommand::Ik { urdf } => ik::cli::run_ik(&urdf, stdin, stdout)?,
     };
     if summary.errors > 0 {
-        eprintln!("{} of {} lines could not be used (see their \"error\")", summary.errors, summary.lines);
+        eprintln!(
+            "{} of {} lines could not be used (see their \"error\")",
+            summary.errors, summary.lines
+        );
         return Ok(1);
     }
     Ok(0)

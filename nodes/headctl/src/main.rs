@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 
 mod bag;
 mod interface;
+mod kinematics;
 mod launch;
 mod msg;
 mod topic;
@@ -39,6 +40,9 @@ enum Verb {
     /// Topics over DDS: list, info, echo, pub, hz.
     #[command(subcommand)]
     Topic(topic::TopicCommand),
+    /// Forward and inverse kinematics of a URDF over JSON lines.
+    #[command(subcommand)]
+    Kinematics(kinematics::KinematicsCommand),
 }
 
 fn main() {
@@ -49,6 +53,7 @@ fn main() {
         Verb::Launch(args) => launch::run(args),
         Verb::Bag(cmd) => bag::run(cmd),
         Verb::Topic(cmd) => topic::run(cmd),
+        Verb::Kinematics(cmd) => kinematics::run(cmd),
     };
     match result {
         Ok(code) => std::process::exit(code),
