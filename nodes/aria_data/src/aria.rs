@@ -546,7 +546,10 @@ pub fn convert(
             let image_rel = format!("images/{}/{index:06}.png", clip.name);
             let image = match &undistorter {
                 Some(undistorter) => {
+                    let stage = Instant::now();
                     let fisheye = read_image(&frame.file)?;
+                    report.image_read_s += stage.elapsed().as_secs_f64();
+                    let stage = Instant::now();
                     let upright_view = undistorter.apply(&fisheye)?;
                     let h = goal::pitch_homography(
                         &undistorted_view,
@@ -555,7 +558,10 @@ pub fn convert(
                         robot_elevation_rad,
                     );
                     let augmented = warp_homography(&upright_view, &h, robot.width, robot.height)?;
+                    report.image_warp_s += stage.elapsed().as_secs_f64();
+                    let stage = Instant::now();
                     write_image(&out.join(&image_rel), &augmented)?;
+                    report.image_write_s += stage.elapsed().as_secs_f64();
                     if preview.is_none() {
                         preview = Some(draw_preview(
                             &augmented, &robot, &goal_px, &current, &future, config,
