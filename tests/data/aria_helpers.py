@@ -72,6 +72,11 @@ def aria_data_bin(release=False):
     (dev profile for tests, whose dependencies are optimised anyway; release for the benchmark)."""
     if os.environ.get("ARIA_DATA_BIN"):
         return os.environ["ARIA_DATA_BIN"]
+    # The binary scripts/setup built (`cargo build --release --workspace`): no rebuild inside the tests'
+    # network namespace, where cargo cannot reach the registry.
+    built = Path(os.environ.get("HEAD_BIN_DIR", str(REPO / "target" / "release"))) / "aria-data"
+    if built.exists():
+        return str(built)
     target = os.environ.get("CARGO_TARGET_DIR", str(REPO / "target"))
     profile = ["--release"] if release else []
     subprocess.run(["cargo", "build", *profile, "-q", "-p", "aria-data", "--bin", "aria-data"],
