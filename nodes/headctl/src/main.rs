@@ -43,6 +43,9 @@ enum Verb {
     /// Forward and inverse kinematics of a URDF over JSON lines.
     #[command(subcommand)]
     Kinematics(kinematics::KinematicsCommand),
+    /// Human data: Aria recordings to goal-conditioned navigation samples, camera-model tools.
+    #[command(subcommand)]
+    Data(aria_data::cli::DataCommand),
 }
 
 fn main() {
@@ -54,6 +57,7 @@ fn main() {
         Verb::Bag(cmd) => bag::run(cmd),
         Verb::Topic(cmd) => topic::run(cmd),
         Verb::Kinematics(cmd) => kinematics::run(cmd),
+        Verb::Data(cmd) => aria_data::cli::run(cmd),
     };
     match result {
         Ok(code) => std::process::exit(code),

@@ -12,7 +12,11 @@ pub enum MsgCommand {
     /// Read JSON lines `{"type": "geometry_msgs/msg/Pose", "value": {...}}` on stdin and print, for each,
     /// one line: the CDR bytes (encapsulation header included) as lowercase hex, or `error: <why>`.
     /// Exit status 1 when any line failed (every line is still answered, in order).
-    Encode,
+    Encode {
+        /// Set Unitree's CRC of unitree_hg LowCmd / LowState values before encoding (the `crc` given is replaced).
+        #[arg(long)]
+        seal: bool,
+    },
     /// Print the message in HEX (CDR with its 4-byte header) as one JSON line. Without HEX, decode every
     /// hex line of stdin.
     Decode {
@@ -25,7 +29,9 @@ pub enum MsgCommand {
 
 pub fn run(cmd: MsgCommand) -> Result<i32> {
     match cmd {
-        MsgCommand::Encode => encode_lines(std::io::stdin().lock(), &mut std::io::stdout().lock()),
+        MsgCommand::Encode { seal } => {
+            encode_lines(std::io::stdin().lock(), &mut std::io::stdout().lock(), seal)
+        }
         MsgCommand::Decode { type_name, hex } => {
             let ty = types::lookup(&type_name)?;
             let mut out = std::io::stdout().lock();
@@ -68,14 +74,14 @@ struct EncodeRequest {
 }
 
 /// One answer line per input line; flushed after each so a caller can drive it as a co-process.
-pub fn encode_lines(input: impl BufRead, out: &mut impl Write) -> Result<i32> {
+pub fn encode_lines(input: impl BufRead, out: &mut impl Write, seal: bool) -> Result<i32> {
     let mut failed = false;
     for line in input.lines() {
         let line = line.context("reading stdin")?;
         if line.trim().is_empty() {
             continue;
         }
-        match encode_one(&line) {
+        match encode_one(&line, seal) {
             Ok(bytes) => writeln!(out, "{}", to_hex(&bytes))?,
             Err(e) => {
                 failed = true;
@@ -87,7 +93,7 @@ pub fn encode_lines(input: impl BufRead, out: &mut impl Write) -> Result<i32> {
     Ok(i32::from(failed))
 }
 
-fn encode_one(line: &str) -> Result<Vec<u8>> {
+fn encode_one(line: &str, seal: bool) -> Result<Vec<u8>> {
     let req: EncodeRequest =
         serde_json::from_str(line).context("not a JSON object {\"type\": ..., \"value\": ...}")?;
     let ty = types::lookup(&req.type_name)?;
@@ -96,7 +102,29 @@ fn encode_one(line: &str) -> Result<Vec<u8>> {
     } else {
         req.value
     };
-    Ok(ty.json_to_cdr(value)?)
+    if !seal {
+        return Ok(ty.json_to_cdr(value)?);
+    }
+    // Check the value against the type first (errors name the field), then seal the typed message.
+    ty.json_to_cdr(value.clone())?;
+    use msgs::unitree_hg::msg::{LowCmd, LowState};
+    let name = msgs::canonical_type_name(&req.type_name).unwrap_or_default();
+    let bytes = match name.as_str() {
+        "unitree_hg/msg/LowCmd" => {
+            let mut m: LowCmd = serde_json::from_value(value)?;
+            m.seal();
+            msgs::cdr::to_bytes(&m)?
+        }
+        "unitree_hg/msg/LowState" => {
+            let mut m: LowState = serde_json::from_value(value)?;
+            m.seal();
+            msgs::cdr::to_bytes(&m)?
+        }
+        other => bail!(
+            "--seal: {other} carries no Unitree CRC (only unitree_hg/msg/LowCmd and LowState do)"
+        ),
+    };
+    Ok(bytes)
 }
 
 pub fn to_hex(bytes: &[u8]) -> String {
@@ -131,7 +159,7 @@ mod tests {
 
     fn encode(input: &str) -> (String, i32) {
         let mut out = Vec::new();
-        let code = encode_lines(input.as_bytes(), &mut out).unwrap();
+        let code = encode_lines(input.as_bytes(), &mut out, false).unwrap();
         (String::from_utf8(out).unwrap(), code)
     }
 
