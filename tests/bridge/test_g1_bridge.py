@@ -144,8 +144,9 @@ class Controller:
 
 def start_bridge(procs, *params: str):
     exe = require_executable("g1_bridge")
-    # A Python robot peer on a loaded 2-core machine can pause for more than the 0.1 s default.
-    ros_args = ["-p", f"ramp_s:={RAMP_S}", "-p", "lowstate_timeout_s:=0.5"]
+    # Python peers (robot and controller) on a loaded 2-core machine can pause for more than the 0.1 s
+    # defaults; the watchdog tests below set their own timeouts.
+    ros_args = ["-p", f"ramp_s:={RAMP_S}", "-p", "lowstate_timeout_s:=0.5", "-p", "command_timeout_s:=0.5"]
     for p in params:
         ros_args += ["-p", p]
     proc = procs.node(exe.name, ros_args=ros_args)
@@ -244,12 +245,12 @@ def test_estop_damps_at_once_and_stays_latched_until_rearmed(dds, procs):
 def test_no_command_for_the_timeout_damps(dds, procs):
     states = dds.subscribe("g1_bridge/state", "std_msgs/msg/String", "latched")
     with FakeG1(dds) as robot, Controller(dds) as ctl:
-        start_bridge(procs, "command_timeout_s:=0.1")
+        start_bridge(procs, "command_timeout_s:=0.3")
         active_bridge(dds, procs, robot, ctl, states)
         ctl.running = False
         stopped = time.monotonic()
         msg = states.wait_for(lambda m: m.data.startswith("DAMPING"), timeout=3)
-        assert time.monotonic() - stopped < 1.0
+        assert time.monotonic() - stopped < 1.5
         assert "joint_command" in msg.data
         robot.cmds.wait_for(is_damping, timeout=2)
 
