@@ -415,7 +415,12 @@ fn generate(structs: &[Struct]) -> String {
             }
             writeln!(code, "}}\n").unwrap();
         }
-        writeln!(code, "#[allow(clippy::derivable_impls)]\nimpl Default for {} {{", s.rust_name).unwrap();
+        writeln!(
+            code,
+            "#[allow(clippy::derivable_impls)]\nimpl Default for {} {{",
+            s.rust_name
+        )
+        .unwrap();
         writeln!(code, "    fn default() -> Self {{").unwrap();
         writeln!(code, "        Self {{").unwrap();
         for f in &s.fields {
