@@ -352,9 +352,16 @@ fn action_round_trip_goal_feedback_result() {
     goal.pixel.point.x = 320.0;
     goal.pixel.point.y = 200.0;
     let (status, result) = smol::block_on(async {
+        // An action is three services and two topics, matched independently: a result request sent
+        // before the server's result reader has matched the client's writer is lost (volatile QoS),
+        // so wait for both services the client uses, as `ros2 action send_goal` does.
         futures::select! {
             _ = client.goal_client().wait_for_service(client_node.ros_node()).fuse() => {}
             _ = smol::Timer::after(TIMEOUT).fuse() => panic!("action server not discovered"),
+        }
+        futures::select! {
+            _ = client.result_client().wait_for_service(client_node.ros_node()).fuse() => {}
+            _ = smol::Timer::after(TIMEOUT).fuse() => panic!("action result service not discovered"),
         }
         let (goal_id, response) = futures::select! {
             r = client.async_send_goal(Wire(goal)).fuse() => r.unwrap(),
