@@ -25,11 +25,12 @@ DEFAULT_STOP_TIMEOUT_S = 3.0
 #: ROS 2 domain ids are 0..232 (the ports of 233 and above overflow).
 MAX_DOMAIN_ID = 232
 
+#: Domain ids 1-29 belong to the Rust integration tests (cargo test), which run in the same namespace.
 #: Domain ids handed to tests: [FIRST_TEST_DOMAIN_ID, FIRST_TEST_DOMAIN_ID + TEST_DOMAIN_IDS).
 #: They stay below 100: a domain's discovery port is 7400 + 250 * id, and from id 102 on it falls in
 #: Linux's ephemeral port range, where another participant's socket may already hold it.
-FIRST_TEST_DOMAIN_ID = 20
-TEST_DOMAIN_IDS = 80
+FIRST_TEST_DOMAIN_ID = 30
+TEST_DOMAIN_IDS = 70
 
 _domain_counter = itertools.count((os.getpid() * 7) % TEST_DOMAIN_IDS)
 
