@@ -1,0 +1,349 @@
+#!/usr/bin/env python3
+"""One HEAD delivery in the simulator, end to end, as an operator would run it.
+
+Starts the whole graph with ``headctl launch`` (default ``launch_configs/sim.yaml``: the MuJoCo simulator in kinematic
+mode, g1_bridge, the ``ik`` whole-body controller, point_tracker, navigation, reaching, arbiter), arms the bridge, plays
+the operator: picks the target's pixel in the current navigation image (the simulator's ground truth projected through
+``nav_camera/camera_info``: the pixel a person would click), sends the ``deliver`` action, prints every phase as it
+happens and the result, and writes into ``--out``:
+
+- ``result.json``: the trial's outcome as the benchmark counts it, judged from the simulator's ground truth and not
+  from what the arbiter claims (a hand within ``success_radius_m`` of the target's surface before the time budget,
+  and no robot link touching furniture), next to the action's own result;
+- ``bag/``: a rosbag2 MCAP bag of the run (``headctl bag record -a``), which ``ros2 bag play`` and Foxglove read;
+- ``video.mp4``: the egocentric navigation video with the tracked goal and the phase drawn on it;
+- ``topdown.png``: a top-down plot of the room, the path of the head, the hands and the planned eye poses.
+
+Usage (inside a private network namespace, as ``scripts/demo`` does)::
+
+    PYTHONPATH=tests .venv/bin/python -m harness.netns -- .venv/bin/python tests/e2e/delivery.py \
+        --scenario kitchen_l1_counter_back --out out/delivery
+
+Everything it measures comes from DDS topics, so the same runner drives any graph that implements the topics of
+DESIGN.md (see ``--launch``: the plug-in navigation of ``launch_configs/sim_plugin_navigation.yaml``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import sys
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Dict, List, Optional
+
+import numpy as np
+
+TESTS_DIR = Path(__file__).resolve().parents[1]
+REPO_ROOT = TESTS_DIR.parent
+for p in (TESTS_DIR, TESTS_DIR / "sim", TESTS_DIR / "e2e"):
+    if str(p) not in sys.path:
+        sys.path.insert(0, str(p))
+
+from harness import procs  # noqa: E402
+from harness.dds import Client  # noqa: E402
+
+from headsim import scenario as scenarios  # noqa: E402
+from headsim import model as sim_model  # noqa: E402
+
+#: DeliveryStatus.phase / Deliver feedback phase values (msgs/head_msgs/msg/DeliveryStatus.msg).
+PHASES = ["IDLE", "NAVIGATING", "TRANSITION", "REACHING", "SUCCEEDED", "FAILED", "STOPPED"]
+#: The frames the simulator's ground truth names (tests/sim/README.md).
+NAV_OPTICAL = "nav_camera_optical_frame"
+HAND_FRAMES = ("left_hand_track", "right_hand_track")
+HEAD_FRAME = "head_track"
+#: Wall-clock allowance on top of the trial's sim-time budget: the simulator may run slower than real time.
+DEFAULT_WALL_FACTOR = 4.0
+#: Seconds to wait for the graph to come up (discovery, first images, the bridge reaching ACTIVE).
+STARTUP_TIMEOUT_S = 60.0
+#: How often the runner samples the ground truth while the trial runs, seconds (wall clock).
+POLL_S = 0.05
+
+
+@dataclass
+class TrialResult:
+    scenario: str
+    room: str
+    layout: str
+    target: str
+    success: bool = False
+    outcome: str = "not run"  # success | miss | collision | error
+    reason: str = ""
+    time_to_reach_s: Optional[float] = None  # sim time from the goal to the first ground-truth touch
+    duration_s: float = 0.0  # sim time from the goal to the action's end
+    final_hand_error_m: Optional[float] = None  # closest hand to the target's surface at the end, metres
+    min_hand_error_m: Optional[float] = None
+    collisions: List[str] = field(default_factory=list)  # "link/furniture geom" pairs that touched
+    action_success: Optional[bool] = None
+    action_reason: str = ""
+    action_hand_error_m: Optional[float] = None
+    phases: List[List] = field(default_factory=list)  # [sim time since the goal, phase name, detail]
+    goal_pixel: List[float] = field(default_factory=list)
+    path_xy: List[List[float]] = field(default_factory=list)  # head_track in world, sampled
+    wall_s: float = 0.0
+
+
+def quat_to_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def frames_of(tf_message) -> Dict[str, tuple]:
+    """child_frame_id → (position (3,), rotation (3, 3)) of a tf2_msgs/TFMessage."""
+    out = {}
+    for t in tf_message.transforms:
+        tr, q = t.transform.translation, t.transform.rotation
+        out[t.child_frame_id] = (np.array([tr.x, tr.y, tr.z]), quat_to_matrix(q.x, q.y, q.z, q.w))
+    return out
+
+
+def stamp_s(header) -> float:
+    return header.stamp.sec + header.stamp.nanosec * 1e-9
+
+
+def project(k: np.ndarray, cam_pos: np.ndarray, cam_rot: np.ndarray, point: np.ndarray):
+    """Pixel (u, v) and depth of a world point in an optical frame (z forward, x right, y down)."""
+    p = cam_rot.T @ (point - cam_pos)
+    if p[2] <= 1e-6:
+        return None, p[2]
+    return np.array([k[0, 0] * p[0] / p[2] + k[0, 2], k[1, 1] * p[1] / p[2] + k[1, 2]]), p[2]
+
+
+class GroundTruth:
+    """The simulator's ground truth, sampled in a background of the DDS listener threads."""
+
+    def __init__(self, client: Client, target_name: str, target_radius_m: float):
+        self.links = client.subscribe("sim/ground_truth/links", "tf2_msgs/msg/TFMessage", "sensor", keep=4)
+        self.targets = client.subscribe("sim/ground_truth/targets", "tf2_msgs/msg/TFMessage", "sensor", keep=4)
+        self.contacts = client.subscribe("sim/ground_truth/contacts", "diagnostic_msgs/msg/DiagnosticArray",
+                                         "sensor", keep=10000)
+        self.target_frame = f"target/{target_name}"
+        self.target_radius_m = target_radius_m
+
+    def latest(self):
+        links = self.links.messages
+        targets = self.targets.messages
+        if not links or not targets:
+            return None
+        tf = frames_of(targets[-1])
+        if self.target_frame not in tf:
+            return None
+        return stamp_s(links[-1].header), frames_of(links[-1]), tf[self.target_frame][0]
+
+    def hand_error_m(self, frames: Dict[str, tuple], target: np.ndarray) -> float:
+        """Distance from the closer hand's tracking site to the target's surface (0 when inside)."""
+        d = min(float(np.linalg.norm(frames[h][0] - target)) for h in HAND_FRAMES if h in frames)
+        return max(0.0, d - self.target_radius_m)
+
+    def collisions_since(self, start: int) -> List[str]:
+        pairs = set()
+        for r in self.contacts.received[max(0, start - (self.contacts.count - len(self.contacts.received))):]:
+            for s in r.message.status:
+                pairs.add(f"{s.name}/{s.hardware_id}")
+        return sorted(pairs)
+
+
+def pick_goal_pixel(client: Client, gt: GroundTruth, timeout_s: float):
+    """What the operator clicks: the target's centre in the newest navigation image, with that image's stamp."""
+    info_sub = client.subscribe("nav_camera/camera_info", "sensor_msgs/msg/CameraInfo", "sensor", keep=2)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        infos = info_sub.messages
+        now = gt.latest()
+        if infos and now is not None:
+            info = infos[-1]
+            _, frames, target = now
+            if NAV_OPTICAL in frames:
+                k = np.array(info.k, dtype=float).reshape(3, 3)
+                pixel, depth = project(k, *frames[NAV_OPTICAL], target)
+                if pixel is None or not (0 <= pixel[0] < info.width and 0 <= pixel[1] < info.height):
+                    raise RuntimeError(f"the target {gt.target_frame} is not in the navigation image at the start "
+                                       f"(pixel {pixel}, depth {depth:.2f} m): the scenario's start pose does not "
+                                       "face it")
+                return pixel, info.header
+        time.sleep(0.05)
+    raise TimeoutError("no nav_camera/camera_info and ground truth from the simulator within "
+                       f"{timeout_s:.0f} s: is the simulator running?")
+
+
+def arm_bridge(client: Client, timeout_s: float) -> None:
+    state = client.subscribe("g1_bridge/state", "std_msgs/msg/String", "latched", keep=50)
+    state.wait_for(lambda m: m.data in ("PASSIVE", "ACTIVE", "RAMP"), timeout=timeout_s)
+    if state.messages[-1].data != "ACTIVE":
+        deadline = time.monotonic() + timeout_s
+        while True:  # the first service call may race discovery: retry until the bridge answers
+            try:
+                reply = client.service_call("g1_bridge/arm", "std_srvs/srv/SetBool", {"data": True}, timeout=5.0)
+                if reply.success:
+                    break
+                raise RuntimeError(f"g1_bridge refused to arm: {reply.message}")
+            except TimeoutError:
+                if time.monotonic() > deadline:
+                    raise
+    state.wait_for(lambda m: m.data == "ACTIVE", timeout=timeout_s)
+
+
+def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str] = (), record_bag: bool = True,
+              video: bool = True, plot: bool = True, domain_id: Optional[int] = None, quiet: bool = False,
+              wall_factor: float = DEFAULT_WALL_FACTOR) -> TrialResult:
+    trial = scenarios.load(name)
+    room = sim_model.load_room(trial.room)
+    target_spec = next(t for t in sim_model.layout_targets(room, trial.layout) if t.name == trial.target)
+    result = TrialResult(scenario=trial.name, room=trial.room, layout=trial.layout, target=trial.target)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    domain_id = domain_id if domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "42"))
+
+    def say(text: str) -> None:
+        if not quiet:
+            print(f"[delivery] {text}", flush=True)
+
+    wall_start = time.monotonic()
+    group = procs.ProcessGroup(domain_id)
+    client = Client(domain_id)
+    recorder = None
+    try:
+        say(f"{trial.name}: {trial.room} {trial.layout}, target {trial.target} "
+            f"(centre z {target_spec.pos[2]:.2f} m), budget {trial.time_budget_s:.0f} s sim time")
+        launcher = group.launch(launch_file, f"scenario:={trial.name}", *launch_args)
+        gt = GroundTruth(client, trial.target, target_spec.radius_m)
+        status = client.subscribe("arbiter/status", "head_msgs/msg/DeliveryStatus", "reliable", keep=1000)
+        arm_bridge(client, STARTUP_TIMEOUT_S)
+        say("g1_bridge ACTIVE")
+        if record_bag:
+            bag_dir = out_dir / "bag"
+            if bag_dir.exists():
+                shutil.rmtree(bag_dir)
+            recorder = group.start([group.executable("headctl"), "bag", "record", "-a", "-o", str(bag_dir),
+                                    "--exclude", "reach_camera/depth"], name="bag")
+            recorder.wait_for_output(r"(?i)recording|subscribed", timeout=STARTUP_TIMEOUT_S)
+        pixel, image_header = pick_goal_pixel(client, gt, STARTUP_TIMEOUT_S)
+        result.goal_pixel = [float(pixel[0]), float(pixel[1])]
+        action = client.action_client("deliver", "head_msgs/action/Deliver")
+        action.send_goal_service.wait_for_service(STARTUP_TIMEOUT_S)
+        action.get_result_service.wait_for_service(STARTUP_TIMEOUT_S)
+        contacts_start = gt.contacts.count
+        goal = {"pixel": {"header": {"stamp": {"sec": image_header.stamp.sec,
+                                               "nanosec": image_header.stamp.nanosec},
+                                     "frame_id": image_header.frame_id or NAV_OPTICAL},
+                          "point": {"x": float(pixel[0]), "y": float(pixel[1]), "z": 0.0}},
+                "timeout_s": float(trial.time_budget_s)}
+        accepted, goal_id = action.send_goal(goal, timeout=10.0)
+        if not accepted:
+            raise RuntimeError("the arbiter rejected the deliver goal")
+        t_goal = gt.latest()[0]
+        say(f"goal sent: pixel ({pixel[0]:.1f}, {pixel[1]:.1f}) in the image of t={stamp_s(image_header):.2f} s")
+
+        reply: Dict[str, object] = {}
+
+        def wait_result() -> None:
+            try:
+                reply["response"] = action.get_result(goal_id, timeout=trial.time_budget_s * wall_factor + 30)
+            except Exception as e:  # noqa: BLE001 - reported as the trial's error below
+                reply["error"] = e
+
+        waiter = threading.Thread(target=wait_result, daemon=True)
+        waiter.start()
+        seen_status = status.count
+        wall_deadline = time.monotonic() + trial.time_budget_s * wall_factor + 30
+        last_path_t = -1.0
+        min_err = math.inf
+        while waiter.is_alive() and time.monotonic() < wall_deadline:
+            for r in status.received[max(0, seen_status - (status.count - len(status.received))):]:
+                m = r.message
+                name_ = PHASES[m.phase] if m.phase < len(PHASES) else str(m.phase)
+                t_rel = stamp_s(m.header) - t_goal
+                if not result.phases or result.phases[-1][1] != name_:
+                    result.phases.append([round(t_rel, 2), name_, m.detail])
+                    say(f"t={t_rel:6.1f} s  {name_:<10} {m.detail}  (distance {m.distance_m:.2f} m)")
+            seen_status = status.count
+            now = gt.latest()
+            if now is not None:
+                t, frames, target = now
+                err = gt.hand_error_m(frames, target)
+                if err < min_err:
+                    min_err = err
+                if result.time_to_reach_s is None and err <= trial.success_radius_m:
+                    result.time_to_reach_s = round(t - t_goal, 2)
+                if HEAD_FRAME in frames and t - last_path_t >= 0.2:
+                    result.path_xy.append([round(float(v), 4) for v in frames[HEAD_FRAME][0][:2]])
+                    last_path_t = t
+            if not launcher.running:
+                raise RuntimeError(f"the launch ended (exit code {launcher.returncode}):\n{launcher._tail(30)}")
+            time.sleep(POLL_S)
+        waiter.join(timeout=1.0)
+        if "error" in reply:
+            raise reply["error"]
+        if "response" not in reply:
+            raise TimeoutError(f"no action result within {trial.time_budget_s * wall_factor + 30:.0f} s wall clock")
+        response = reply["response"]
+        for r in status.received[max(0, seen_status - (status.count - len(status.received))):]:
+            m = r.message
+            name_ = PHASES[m.phase] if m.phase < len(PHASES) else str(m.phase)
+            if not result.phases or result.phases[-1][1] != name_:
+                result.phases.append([round(stamp_s(m.header) - t_goal, 2), name_, m.detail])
+                say(f"t={stamp_s(m.header) - t_goal:6.1f} s  {name_:<10} {m.detail}")
+        now = gt.latest()
+        result.duration_s = round(now[0] - t_goal, 2)
+        result.final_hand_error_m = round(gt.hand_error_m(now[1], now[2]), 4)
+        result.min_hand_error_m = round(min(min_err, result.final_hand_error_m), 4)
+        time.sleep(0.2)  # the last contact report
+        result.collisions = gt.collisions_since(contacts_start)
+        result.action_success = bool(response.result.success)
+        result.action_reason = response.result.reason
+        result.action_hand_error_m = round(float(response.result.hand_error_m), 4)
+        reached = result.time_to_reach_s is not None and result.time_to_reach_s <= trial.time_budget_s
+        if result.collisions:
+            result.outcome, result.reason = "collision", "touched " + ", ".join(result.collisions)
+        elif reached:
+            result.outcome, result.reason = "success", ""
+        else:
+            result.outcome = "miss"
+            result.reason = result.action_reason or f"closest hand {result.min_hand_error_m:.2f} m from the target"
+        result.success = result.outcome == "success"
+    except Exception as e:  # noqa: BLE001 - a trial that cannot run is reported, the benchmark goes on
+        result.outcome, result.reason = "error", f"{type(e).__name__}: {e}"
+        say(f"error: {result.reason}")
+    finally:
+        if recorder is not None:
+            recorder.stop(timeout=10.0)
+        client.close()
+        group.stop_all(timeout=5.0)
+        result.wall_s = round(time.monotonic() - wall_start, 1)
+    (out_dir / "result.json").write_text(json.dumps(asdict(result), indent=2) + "\n")
+    verdict = "SUCCESS" if result.success else result.outcome.upper()
+    say(f"result: {verdict}  time to reach {result.time_to_reach_s} s, final hand error "
+        f"{result.final_hand_error_m} m, collisions {len(result.collisions)}; arbiter: "
+        f"success={result.action_success} {result.action_reason!r}  ({result.wall_s:.0f} s wall)")
+    if record_bag and (out_dir / "bag").is_dir() and (video or plot):
+        from media import write_media  # noqa: PLC0415 - matplotlib/imageio only when media are asked for
+
+        for path in write_media(out_dir / "bag", out_dir, trial, result, video=video, plot=plot):
+            say(f"wrote {path}")
+    return result
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default="kitchen_l1_counter_back", help="trial name (tests/sim/scenarios)")
+    parser.add_argument("--out", type=Path, default=REPO_ROOT / "out" / "delivery")
+    parser.add_argument("--launch", type=Path, default=REPO_ROOT / "launch_configs" / "sim.yaml")
+    parser.add_argument("--no-bag", action="store_true", help="no bag, hence no video and no plot")
+    parser.add_argument("--no-video", action="store_true")
+    parser.add_argument("launch_args", nargs="*", help="extra name:=value arguments for the launch file")
+    args = parser.parse_args(argv)
+    if args.scenario not in scenarios.names():
+        parser.error(f"unknown scenario {args.scenario!r}; one of: {', '.join(scenarios.names())}")
+    result = run_trial(args.scenario, args.out, args.launch, args.launch_args, record_bag=not args.no_bag,
+                       video=not args.no_video)
+    return 0 if result.success else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
