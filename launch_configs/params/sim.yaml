@@ -1,0 +1,39 @@
+# Parameters of the HEAD graph on the simulator (launch_configs/sim.yaml, sim_plugin_navigation.yaml).
+# ROS 2 parameter YAML: one section per node name. There is deliberately no `/**` section: the simulator
+# (tests/sim/headsim) rejects parameters it does not know, and `use_sim_time` is given to each node by the
+# launch file instead (its `use_sim_time` argument).
+# Values the launch files pass as `-p` (backends, scenario, mode) win over this file.
+
+g1_bridge:
+  ros__parameters:
+    # The bridge's watchdogs run on the wall clock (right for the robot). The simulator on this 2-core
+    # machine runs at 0.5-1x real time and pauses up to ~0.1 s while it renders, so the robot defaults
+    # (0.1 s) would damp the simulated robot for nothing; 1 s still catches a dead controller or simulator.
+    command_timeout_s: 1.0
+    lowstate_timeout_s: 1.0
+    arm_command_max_age_s: 2.0
+    ramp_s: 2.0
+    # The simulator shares the ROS graph's DDS participant (rt/lowcmd, rt/lowstate on the same domain).
+    robot_domain_id: -1
+
+whole_body_controller:
+  ros__parameters:
+    rate_hz: 30.0
+    # The ik backend refuses to start unless the kinematic simulator subscribes sim/base_pose_command
+    # within this time (wall clock); loading the MuJoCo scene takes 5-20 s on a loaded 2-core machine.
+    sim_check_timeout_s: 60.0
+    target_timeout_s: 0.5
+    state_timeout_s: 0.5
+
+point_tracker:
+  ros__parameters:
+    history_length: 30      # at the simulator's 10 Hz: 3 s of images a query may refer to
+    image_queue_depth: 2
+
+reaching:
+  ros__parameters:
+    hand: auto
+    approach_s: 2.0
+    rate_hz: 30.0
+    state_timeout_s: 0.5
+    depth_timeout_s: 1.0

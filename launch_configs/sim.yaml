@@ -1,0 +1,110 @@
+# The whole HEAD graph on the MuJoCo simulator (tests/sim/headsim), one process per node.
+#
+#   headctl launch launch_configs/sim.yaml                                  # kitchen trial, kinematic mode
+#   headctl launch launch_configs/sim.yaml scenario:=lab_l2_chair_seat navigation_backend:=geometric
+#   headctl launch launch_configs/sim.yaml --print                          # each node's command line
+#
+# What runs (DESIGN.md's node table):
+#   headsim                the simulator: rt/lowstate, both cameras, /clock, localization/head_pose (its
+#                          ground truth stands in for the mocap), sim/ground_truth/*; takes rt/lowcmd and,
+#                          in kinematic mode, sim/base_pose_command
+#   g1_bridge              joint_command -> rt/lowcmd with the safety chain; starts PASSIVE: nothing moves
+#                          until something calls the service g1_bridge/arm (std_srvs/SetBool true), e.g.
+#                          the delivery runner, or by hand once the controller runs
+#   whole_body_controller  wbc/targets -> joint_command (backend ik: kinematic tracker that also drives the
+#                          simulated pelvis; backend onnx: the learned policy, needs mode:=physics)
+#   point_tracker          follows the operator's pixel over nav_camera/image_raw
+#   reaching               the reach camera's RGB-D goal -> whole-body reach targets
+#   navigation             the tracked goal -> navigation/plan and navigation/targets
+#   arbiter                the `deliver` action: chooses which targets go to wbc/targets
+#
+# Every node runs on the simulator's clock (use_sim_time, /clock). The simulator is started with the
+# project's virtual environment (.venv, made by scripts/setup) by path, relative to this file.
+# A node that fails ends the whole launch (headctl's policy); point_tracker respawns (fault tests kill it).
+launch:
+- arg: {name: scenario, default: kitchen_l2_table_mid, description: "trial (tests/sim/scenarios/<name>.yaml) or a path"}
+- arg: {name: mode, default: kinematic, description: "simulator mode: kinematic (joints and pelvis set directly) or physics"}
+- arg: {name: controller_backend, default: ik, description: "whole_body_controller backend: ik (kinematic mode) or onnx (physics mode)"}
+- arg: {name: model_path, default: "", description: "onnx backend: the policy file"}
+- arg: {name: normalizer_path, default: "", description: "onnx backend: the policy's state normaliser"}
+- arg: {name: navigation_backend, default: geometric, description: "navigation planner backend"}
+- arg: {name: tracker_backend, default: lk, description: "point_tracker backend: lk or onnx"}
+- arg: {name: use_sim_time, default: "true", description: "every node follows the simulator's /clock"}
+- arg: {name: max_real_time_factor, default: "1.0", description: "simulator: 1 never runs ahead of the wall clock, 0 as fast as it can"}
+- arg: {name: nav_camera_rate_hz, default: "10.0", description: "simulator: navigation camera rate (rendering costs ~15 ms of CPU a frame)"}
+- arg: {name: reach_camera_rate_hz, default: "10.0", description: "simulator: reach RGB-D camera rate"}
+- arg: {name: params_file, default: "$(dirname)/params/sim.yaml", description: "parameters of the project's nodes"}
+
+- node:
+    pkg: headsim
+    exec: $(dirname)/../.venv/bin/python
+    args: $(dirname)/../tests/sim/headsim/__main__.py
+    name: headsim
+    param:
+    - {name: mode, value: $(var mode)}
+    - {name: scenario, value: $(var scenario)}
+    - {name: max_real_time_factor, value: $(var max_real_time_factor)}
+    - {name: nav_camera_rate_hz, value: $(var nav_camera_rate_hz)}
+    - {name: reach_camera_rate_hz, value: $(var reach_camera_rate_hz)}
+    output: screen
+
+- node:
+    pkg: g1_bridge
+    exec: g1_bridge
+    name: g1_bridge
+    param:
+    - {from: $(var params_file)}
+    - {name: use_sim_time, value: $(var use_sim_time)}
+    output: screen
+
+- node:
+    pkg: whole_body_controller
+    exec: whole_body_controller
+    name: whole_body_controller
+    param:
+    - {from: $(var params_file)}
+    - {name: use_sim_time, value: $(var use_sim_time)}
+    - {name: backend, value: $(var controller_backend)}
+    - {name: model_path, value: $(var model_path)}
+    - {name: normalizer_path, value: $(var normalizer_path)}
+    output: screen
+
+- node:
+    pkg: point_tracker
+    exec: point_tracker
+    name: point_tracker
+    param:
+    - {from: $(var params_file)}
+    - {name: use_sim_time, value: $(var use_sim_time)}
+    - {name: backend, value: $(var tracker_backend)}
+    respawn: true
+    respawn_delay: 0.5
+    output: screen
+
+- node:
+    pkg: reaching
+    exec: reaching
+    name: reaching
+    param:
+    - {from: $(var params_file)}
+    - {name: use_sim_time, value: $(var use_sim_time)}
+    output: screen
+
+- node:
+    pkg: navigation
+    exec: navigation
+    name: navigation
+    param:
+    - {from: $(var params_file)}
+    - {name: use_sim_time, value: $(var use_sim_time)}
+    - {name: backend, value: $(var navigation_backend)}
+    output: screen
+
+- node:
+    pkg: arbiter
+    exec: arbiter
+    name: arbiter
+    param:
+    - {from: $(var params_file)}
+    - {name: use_sim_time, value: $(var use_sim_time)}
+    output: screen

@@ -1,0 +1,95 @@
+# The HEAD graph on the simulator with `navigation` replaced by a Python node: plug-in replacement.
+#
+#   headctl launch launch_configs/sim_plugin_navigation.yaml scenario:=lab_l1_table_mid
+#
+# Identical to sim.yaml (same nodes, arguments and parameters; tests/e2e/test_launch_configs.py checks it)
+# except for the `navigation` node: tests/e2e/plugin_navigation.py, a goal-bearing walker over the test
+# harness's Cyclone DDS client that subscribes and publishes exactly the topics of the Rust node
+# (point_tracker/track, localization/head_pose, nav_camera/camera_info -> navigation/targets, navigation/plan).
+# It keeps the node name `navigation`, so the rest of the graph cannot tell the difference.
+# headctl has no include action, hence the copy; edit both files together.
+launch:
+- arg: {name: scenario, default: kitchen_l2_table_mid, description: "trial (tests/sim/scenarios/<name>.yaml) or a path"}
+- arg: {name: mode, default: kinematic, description: "simulator mode: kinematic (joints and pelvis set directly) or physics"}
+- arg: {name: controller_backend, default: ik, description: "whole_body_controller backend: ik (kinematic mode) or onnx (physics mode)"}
+- arg: {name: model_path, default: "", description: "onnx backend: the policy file"}
+- arg: {name: normalizer_path, default: "", description: "onnx backend: the policy's state normaliser"}
+- arg: {name: tracker_backend, default: lk, description: "point_tracker backend: lk or onnx"}
+- arg: {name: use_sim_time, default: "true", description: "every node follows the simulator's /clock"}
+- arg: {name: max_real_time_factor, default: "1.0", description: "simulator: 1 never runs ahead of the wall clock, 0 as fast as it can"}
+- arg: {name: nav_camera_rate_hz, default: "10.0", description: "simulator: navigation camera rate (rendering costs ~15 ms of CPU a frame)"}
+- arg: {name: reach_camera_rate_hz, default: "10.0", description: "simulator: reach RGB-D camera rate"}
+- arg: {name: params_file, default: "$(dirname)/params/sim.yaml", description: "parameters of the project's nodes"}
+
+- node:
+    pkg: headsim
+    exec: $(dirname)/../.venv/bin/python
+    args: $(dirname)/../tests/sim/headsim/__main__.py
+    name: headsim
+    param:
+    - {name: mode, value: $(var mode)}
+    - {name: scenario, value: $(var scenario)}
+    - {name: max_real_time_factor, value: $(var max_real_time_factor)}
+    - {name: nav_camera_rate_hz, value: $(var nav_camera_rate_hz)}
+    - {name: reach_camera_rate_hz, value: $(var reach_camera_rate_hz)}
+    output: screen
+
+- node:
+    pkg: g1_bridge
+    exec: g1_bridge
+    name: g1_bridge
+    param:
+    - {from: $(var params_file)}
+    - {name: use_sim_time, value: $(var use_sim_time)}
+    output: screen
+
+- node:
+    pkg: whole_body_controller
+    exec: whole_body_controller
+    name: whole_body_controller
+    param:
+    - {from: $(var params_file)}
+    - {name: use_sim_time, value: $(var use_sim_time)}
+    - {name: backend, value: $(var controller_backend)}
+    - {name: model_path, value: $(var model_path)}
+    - {name: normalizer_path, value: $(var normalizer_path)}
+    output: screen
+
+- node:
+    pkg: point_tracker
+    exec: point_tracker
+    name: point_tracker
+    param:
+    - {from: $(var params_file)}
+    - {name: use_sim_time, value: $(var use_sim_time)}
+    - {name: backend, value: $(var tracker_backend)}
+    respawn: true
+    respawn_delay: 0.5
+    output: screen
+
+- node:
+    pkg: reaching
+    exec: reaching
+    name: reaching
+    param:
+    - {from: $(var params_file)}
+    - {name: use_sim_time, value: $(var use_sim_time)}
+    output: screen
+
+- node:
+    pkg: head_tests
+    exec: $(dirname)/../.venv/bin/python
+    args: $(dirname)/../tests/e2e/plugin_navigation.py
+    name: navigation
+    param:
+    - {name: use_sim_time, value: $(var use_sim_time)}
+    output: screen
+
+- node:
+    pkg: arbiter
+    exec: arbiter
+    name: arbiter
+    param:
+    - {from: $(var params_file)}
+    - {name: use_sim_time, value: $(var use_sim_time)}
+    output: screen
