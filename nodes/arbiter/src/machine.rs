@@ -1,0 +1,696 @@
+//! The delivery state machine: IDLE → NAVIGATING → TRANSITION → REACHING → SUCCEEDED / FAILED /
+//! STOPPED, driven by messages and a periodic tick, with no DDS in it (the node wires it up).
+
+use std::collections::VecDeque;
+
+use msgs::builtin_interfaces::msg::Time;
+use msgs::geometry_msgs::msg::{Point, PointStamped, PoseStamped};
+use msgs::head_msgs::action::DeliverGoal;
+use msgs::head_msgs::msg::{DeliveryStatus, HandEyeTargets, TrackedPoint};
+use msgs::sensor_msgs::msg::{CameraInfo, Image};
+use msgs::std_msgs::msg::Header;
+use nalgebra::{Isometry3, Point3};
+use node_runtime::drops::{check_finite, check_pose_stamped, DropReason, Invalid};
+
+use crate::params::{Params, SuccessCheck};
+use crate::robot::{DepthImage, Pinhole};
+use crate::targets::{isometry_to_pose, pose_to_isometry, Forwarded, Mux, MuxParams, Source, Targets};
+use crate::transfer::{GreyImage, TransferError, Transferred};
+
+/// A navigation image and a track refer to the same image when their stamps agree this closely.
+pub const STAMP_MATCH_S: f64 = 1e-3;
+/// Feedback `distance_m` while the goal's distance is not known yet.
+pub const DISTANCE_UNKNOWN_M: f32 = -1.0;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    Idle,
+    Navigating,
+    Transition,
+    Reaching,
+    Succeeded,
+    Failed,
+    Stopped,
+}
+
+impl Phase {
+    pub fn wire(self) -> u8 {
+        match self {
+            Phase::Idle => DeliveryStatus::PHASE_IDLE,
+            Phase::Navigating => DeliveryStatus::PHASE_NAVIGATING,
+            Phase::Transition => DeliveryStatus::PHASE_TRANSITION,
+            Phase::Reaching => DeliveryStatus::PHASE_REACHING,
+            Phase::Succeeded => DeliveryStatus::PHASE_SUCCEEDED,
+            Phase::Failed => DeliveryStatus::PHASE_FAILED,
+            Phase::Stopped => DeliveryStatus::PHASE_STOPPED,
+        }
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Phase::Idle => "IDLE",
+            Phase::Navigating => "NAVIGATING",
+            Phase::Transition => "TRANSITION",
+            Phase::Reaching => "REACHING",
+            Phase::Succeeded => "SUCCEEDED",
+            Phase::Failed => "FAILED",
+            Phase::Stopped => "STOPPED",
+        }
+    }
+
+    /// A delivery is under way.
+    pub fn is_active(self) -> bool {
+        matches!(self, Phase::Navigating | Phase::Transition | Phase::Reaching)
+    }
+
+    /// The source this phase forwards (None: hold).
+    pub fn source(self) -> Option<Source> {
+        match self {
+            Phase::Navigating => Some(Source::Navigation),
+            Phase::Reaching => Some(Source::Reaching),
+            _ => None,
+        }
+    }
+}
+
+/// How an action goal ended (maps to GoalEndStatus).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EndStatus {
+    Succeeded,
+    Aborted,
+    Canceled,
+}
+
+/// The result of a goal.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outcome {
+    pub status: EndStatus,
+    pub success: bool,
+    pub reason: String,
+    /// Last known hand-goal distance (m); -1 when never known.
+    pub hand_error_m: f32,
+}
+
+/// Messages the node must send after a call.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Effect {
+    /// To point_tracker/query.
+    Query(PointStamped),
+    /// To reaching/goal.
+    ReachingGoal(PointStamped),
+    /// The active goal ended: send its action result.
+    Finished(Outcome),
+}
+
+/// A transfer for the node to run off the control loop ([`crate::transfer::transfer`]), then
+/// hand back with [`Arbiter::on_transfer_result`].
+#[derive(Debug, Clone)]
+pub struct TransferJob {
+    pub id: u64,
+    pub nav: GreyImage,
+    pub goal_px: (f64, f64),
+    pub reach: GreyImage,
+}
+
+/// What the arbiter keeps of a job it handed out, to place the transferred pixel in 3D.
+struct PendingTransfer {
+    id: u64,
+    reach_stamp: Time,
+    reach_size: (u32, u32),
+    depth: DepthImage,
+    camera: Pinhole,
+    camera_world: Isometry3<f64>,
+    head_world: Isometry3<f64>,
+}
+
+struct ActiveGoal {
+    start_s: f64,
+    budget_s: f64,
+    /// Tracks with this query id answer an earlier query.
+    ignore_query_id: Option<u32>,
+    last_visible_s: f64,
+    /// The newest visible track point and the stamp of its image.
+    track: Option<((f64, f64), Time)>,
+    goal_world: Option<Point3<f64>>,
+    distance_m: f32,
+    reaching_goal_sent_s: Option<f64>,
+    last_transfer_error: Option<String>,
+}
+
+/// Counts for diagnostics.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Counters {
+    pub goals: u64,
+    pub rejected: u64,
+    pub succeeded: u64,
+    pub failed: u64,
+    pub stopped: u64,
+    pub transfers: u64,
+    pub transfers_ok: u64,
+    pub transfer_time_s_total: f64,
+}
+
+pub struct Arbiter {
+    params: Params,
+    camera_in_head: Isometry3<f64>,
+    phase: Phase,
+    detail: String,
+    changed: bool,
+    goal: Option<ActiveGoal>,
+    mux: Mux,
+    estop: bool,
+    head: Option<(Isometry3<f64>, f64)>,
+    hands: Option<((Point3<f64>, Point3<f64>), f64)>,
+    nav_images: VecDeque<Image>,
+    nav_size: Option<(u32, u32)>,
+    reach_color: Option<(Image, f64)>,
+    reach_depth: Option<(Image, f64)>,
+    camera: Option<Pinhole>,
+    newest_query_id: Option<u32>,
+    next_transfer_id: u64,
+    pending: Option<PendingTransfer>,
+    last_transfer_try_s: f64,
+    counters: Counters,
+    effects: Vec<Effect>,
+}
+
+fn stamp_s(t: &Time) -> f64 {
+    f64::from(t.sec) + f64::from(t.nanosec) * 1e-9
+}
+
+fn other(detail: impl Into<String>) -> Invalid {
+    Invalid {
+        reason: DropReason::Other,
+        detail: detail.into(),
+    }
+}
+
+impl Arbiter {
+    /// `camera_in_head`: the reach camera's optical frame in the head frame (from the URDF).
+    pub fn new(params: Params, camera_in_head: Isometry3<f64>) -> Self {
+        let mux = Mux::new(MuxParams {
+            source_timeout_s: params.source_timeout_s,
+            teleop_timeout_s: params.teleop_timeout_s,
+            handover_s: params.handover_s,
+            max_head_step_m: params.max_head_step_m,
+        });
+        Arbiter {
+            params,
+            camera_in_head,
+            phase: Phase::Idle,
+            detail: "waiting for a goal".into(),
+            changed: true,
+            goal: None,
+            mux,
+            estop: false,
+            head: None,
+            hands: None,
+            nav_images: VecDeque::new(),
+            nav_size: None,
+            reach_color: None,
+            reach_depth: None,
+            camera: None,
+            newest_query_id: None,
+            next_transfer_id: 1,
+            pending: None,
+            last_transfer_try_s: f64::NEG_INFINITY,
+            counters: Counters::default(),
+            effects: Vec::new(),
+        }
+    }
+
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+    pub fn detail(&self) -> &str {
+        &self.detail
+    }
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+    pub fn mux(&self) -> &Mux {
+        &self.mux
+    }
+    pub fn estop(&self) -> bool {
+        self.estop
+    }
+    /// The goal point in world, once the reach camera has placed it.
+    pub fn goal_world(&self) -> Option<Point3<f64>> {
+        self.goal.as_ref().and_then(|g| g.goal_world)
+    }
+    pub fn distance_m(&self) -> f32 {
+        self.goal.as_ref().map_or(DISTANCE_UNKNOWN_M, |g| g.distance_m)
+    }
+
+    /// The effects of the calls since the last drain, in order.
+    pub fn drain_effects(&mut self) -> Vec<Effect> {
+        std::mem::take(&mut self.effects)
+    }
+
+    /// True once after every phase or detail change (publish arbiter/status and feedback now).
+    pub fn take_changed(&mut self) -> bool {
+        std::mem::replace(&mut self.changed, false)
+    }
+
+    pub fn status_message(&self, stamp: Time) -> DeliveryStatus {
+        DeliveryStatus {
+            header: Header {
+                stamp,
+                frame_id: self.params.world_frame.clone(),
+            },
+            phase: self.phase.wire(),
+            detail: self.detail.clone(),
+            distance_m: self.distance_m(),
+        }
+    }
+
+    fn set_phase(&mut self, phase: Phase, detail: impl Into<String>) {
+        let detail = detail.into();
+        if phase != self.phase || detail != self.detail {
+            if phase != self.phase {
+                log::info!("{} -> {}: {detail}", self.phase.as_str(), phase.as_str());
+            }
+            self.phase = phase;
+            self.detail = detail;
+            self.changed = true;
+        }
+    }
+
+    /// Ends the active goal in a terminal phase and emits its result.
+    fn finish(&mut self, phase: Phase, status: EndStatus, reason: String, hand_error_m: Option<f64>) {
+        let hand_error_m = hand_error_m.map_or(DISTANCE_UNKNOWN_M, |e| e as f32);
+        match phase {
+            Phase::Succeeded => self.counters.succeeded += 1,
+            Phase::Failed => self.counters.failed += 1,
+            _ => self.counters.stopped += 1,
+        }
+        self.pending = None;
+        self.set_phase(phase, reason.clone());
+        self.effects.push(Effect::Finished(Outcome {
+            status,
+            success: status == EndStatus::Succeeded,
+            reason,
+            hand_error_m,
+        }));
+    }
+
+    /// A new goal. Err: rejected with this reason (nothing changes). Ok(Some): the goal it
+    /// preempted, whose result the node must send before taking the new one.
+    pub fn on_goal(&mut self, goal: &DeliverGoal, now_s: f64) -> Result<Option<Outcome>, String> {
+        let (x, y) = (goal.pixel.point.x, goal.pixel.point.y);
+        let refuse = |this: &mut Self, why: String| {
+            this.counters.rejected += 1;
+            Err(why)
+        };
+        if self.estop {
+            return refuse(self, "estop is active".into());
+        }
+        if !x.is_finite() || !y.is_finite() {
+            return refuse(self, format!("goal pixel ({x}, {y}) is not finite"));
+        }
+        if let Some((w, h)) = self.nav_size {
+            if !(x >= -0.5 && y >= -0.5 && x < f64::from(w) - 0.5 && y < f64::from(h) - 0.5) {
+                return refuse(self, format!("goal pixel ({x:.1}, {y:.1}) is outside the {w}x{h} navigation image"));
+            }
+        }
+        let timeout_s = f64::from(goal.timeout_s);
+        if !timeout_s.is_finite() || timeout_s < 0.0 {
+            return refuse(self, format!("timeout_s {timeout_s} must be >= 0 (0: the default)"));
+        }
+        let preempted = if self.phase.is_active() {
+            let hand_error = self.hand_error();
+            self.finish(Phase::Stopped, EndStatus::Aborted, "preempted by a new goal".into(), hand_error);
+            match self.effects.pop() {
+                Some(Effect::Finished(o)) => Some(o),
+                _ => None,
+            }
+        } else {
+            None
+        };
+        self.counters.goals += 1;
+        let budget_s = if timeout_s > 0.0 { timeout_s } else { self.params.default_timeout_s };
+        self.goal = Some(ActiveGoal {
+            start_s: now_s,
+            budget_s,
+            ignore_query_id: self.newest_query_id,
+            last_visible_s: now_s,
+            // The goal pixel itself, on the image it names, until the tracker answers.
+            track: Some(((x, y), goal.pixel.header.stamp.clone())),
+            goal_world: None,
+            distance_m: DISTANCE_UNKNOWN_M,
+            reaching_goal_sent_s: None,
+            last_transfer_error: None,
+        });
+        self.pending = None;
+        self.last_transfer_try_s = f64::NEG_INFINITY;
+        self.effects.push(Effect::Query(PointStamped {
+            header: goal.pixel.header.clone(),
+            point: Point { x, y, z: 0.0 },
+        }));
+        self.set_phase(Phase::Navigating, format!("navigating to pixel ({x:.1}, {y:.1}) of the navigation image"));
+        Ok(preempted)
+    }
+
+    /// The client cancelled the active goal: STOPPED, holding the pose.
+    pub fn on_cancel(&mut self) -> bool {
+        if !self.phase.is_active() {
+            return false;
+        }
+        let hand_error = self.hand_error();
+        self.finish(Phase::Stopped, EndStatus::Canceled, "canceled by the client".into(), hand_error);
+        true
+    }
+
+    pub fn on_estop(&mut self, on: bool) {
+        if on && !self.estop {
+            log::warn!("estop: holding the targets");
+        }
+        self.estop = on;
+        if on && self.phase.is_active() {
+            let hand_error = self.hand_error();
+            self.finish(Phase::Stopped, EndStatus::Aborted, "estop".into(), hand_error);
+        }
+    }
+
+    pub fn on_targets(&mut self, source: Source, msg: &HandEyeTargets, now_s: f64) -> Result<(), Invalid> {
+        if !msg.header.frame_id.is_empty() && msg.header.frame_id != self.params.world_frame {
+            return Err(Invalid {
+                reason: DropReason::BadFrame,
+                detail: format!("frame {} (expected {})", msg.header.frame_id, self.params.world_frame),
+            });
+        }
+        let targets = Targets::from_message(msg)?;
+        self.mux.on_sample(source, targets, now_s);
+        Ok(())
+    }
+
+    pub fn on_track(&mut self, msg: &TrackedPoint, now_s: f64) -> Result<(), Invalid> {
+        if msg.visible {
+            check_finite("track", &[msg.x, msg.y])?;
+        }
+        self.newest_query_id = Some(msg.query_id);
+        if let Some(goal) = self.goal.as_mut() {
+            if Some(msg.query_id) == goal.ignore_query_id {
+                return Ok(());
+            }
+            if msg.visible {
+                goal.last_visible_s = now_s;
+                goal.track = Some(((msg.x, msg.y), msg.header.stamp.clone()));
+            }
+        }
+        Ok(())
+    }
+
+    pub fn on_head_pose(&mut self, msg: &PoseStamped, now_s: f64) -> Result<(), Invalid> {
+        check_pose_stamped(msg)?;
+        if !msg.header.frame_id.is_empty() && msg.header.frame_id != self.params.world_frame {
+            return Err(Invalid {
+                reason: DropReason::BadFrame,
+                detail: format!("frame {} (expected {})", msg.header.frame_id, self.params.world_frame),
+            });
+        }
+        self.head = Some((pose_to_isometry(&msg.pose), now_s));
+        Ok(())
+    }
+
+    /// The newest head pose, when fresh.
+    pub fn head_pose(&self, now_s: f64) -> Option<Isometry3<f64>> {
+        self.head.filter(|(_, t)| now_s - t <= self.params.state_timeout_s).map(|(p, _)| p)
+    }
+
+    /// Hand positions by forward kinematics (the node computes them from joint_states).
+    pub fn on_hands(&mut self, left: Point3<f64>, right: Point3<f64>, now_s: f64) {
+        self.hands = Some(((left, right), now_s));
+    }
+
+    pub fn on_nav_image(&mut self, msg: Image) -> Result<(), Invalid> {
+        if msg.width == 0 || msg.height == 0 {
+            return Err(Invalid {
+                reason: DropReason::WrongLength,
+                detail: "empty image".into(),
+            });
+        }
+        self.nav_size = Some((msg.width, msg.height));
+        self.nav_images.push_back(msg);
+        while self.nav_images.len() > self.params.nav_history {
+            self.nav_images.pop_front();
+        }
+        Ok(())
+    }
+
+    pub fn on_reach_color(&mut self, msg: Image, now_s: f64) -> Result<(), Invalid> {
+        if msg.width == 0 || msg.height == 0 {
+            return Err(Invalid {
+                reason: DropReason::WrongLength,
+                detail: "empty image".into(),
+            });
+        }
+        self.reach_color = Some((msg, now_s));
+        Ok(())
+    }
+
+    pub fn on_reach_depth(&mut self, msg: Image, now_s: f64) -> Result<(), Invalid> {
+        if !matches!(msg.encoding.as_str(), "32FC1" | "16UC1" | "mono16") {
+            return Err(Invalid {
+                reason: DropReason::Malformed,
+                detail: format!("depth encoding {}", msg.encoding),
+            });
+        }
+        self.reach_depth = Some((msg, now_s));
+        Ok(())
+    }
+
+    pub fn on_camera_info(&mut self, msg: &CameraInfo) -> Result<(), Invalid> {
+        self.camera = Some(Pinhole::from_camera_info(msg)?);
+        Ok(())
+    }
+
+    /// The next transfer to run, when one is due: navigating, none pending, the period since
+    /// the last try elapsed, and a track, its navigation image, a fresh reach color + depth
+    /// pair, camera_info and the head pose are all there.
+    pub fn transfer_job(&mut self, now_s: f64) -> Option<TransferJob> {
+        if self.phase != Phase::Navigating || self.pending.is_some() {
+            return None;
+        }
+        if now_s - self.last_transfer_try_s < self.params.transfer_period_s {
+            return None;
+        }
+        let fresh = |t: f64| now_s - t <= self.params.state_timeout_s;
+        let goal = self.goal.as_ref()?;
+        let ((gx, gy), stamp) = goal.track.clone()?;
+        let nav = self
+            .nav_images
+            .iter()
+            .rev()
+            .find(|m| (stamp_s(&m.header.stamp) - stamp_s(&stamp)).abs() <= STAMP_MATCH_S)?;
+        let (color, color_t) = self.reach_color.as_ref()?;
+        let (depth, depth_t) = self.reach_depth.as_ref()?;
+        if !fresh(*color_t) || !fresh(*depth_t) {
+            return None;
+        }
+        let camera = self.camera?;
+        let head_world = self.head_pose(now_s)?;
+        self.last_transfer_try_s = now_s;
+        let result = (|| -> Result<TransferJob, Invalid> {
+            let nav = GreyImage::from_image(nav)?;
+            let reach = GreyImage::from_image(color)?;
+            let depth = DepthImage::from_image(depth)?;
+            if (camera.width, camera.height) != (reach.width, reach.height) {
+                return Err(other(format!(
+                    "camera_info {}x{} does not match the color image {}x{}",
+                    camera.width, camera.height, reach.width, reach.height
+                )));
+            }
+            let id = self.next_transfer_id;
+            self.next_transfer_id += 1;
+            self.pending = Some(PendingTransfer {
+                id,
+                reach_stamp: color.header.stamp.clone(),
+                reach_size: (reach.width, reach.height),
+                depth,
+                camera,
+                camera_world: head_world * self.camera_in_head,
+                head_world,
+            });
+            Ok(TransferJob {
+                id,
+                nav,
+                goal_px: (gx, gy),
+                reach,
+            })
+        })();
+        match result {
+            Ok(job) => Some(job),
+            Err(why) => {
+                if let Some(goal) = self.goal.as_mut() {
+                    goal.last_transfer_error = Some(why.to_string());
+                }
+                None
+            }
+        }
+    }
+
+    /// The outcome of a [`TransferJob`]: a pixel with valid depth within `reach_distance_m` of
+    /// the head starts the transition (reaching/goal is sent).
+    pub fn on_transfer_result(&mut self, id: u64, result: Result<Transferred, TransferError>, took_s: f64, now_s: f64) {
+        let Some(pending) = self.pending.take_if(|p| p.id == id) else {
+            return;
+        };
+        self.counters.transfers += 1;
+        self.counters.transfer_time_s_total += took_s;
+        if self.phase != Phase::Navigating {
+            return;
+        }
+        let p = &self.params;
+        let outcome = result.map_err(|e| e.to_string()).and_then(|t| {
+            let (u, v) = t.pixel;
+            let z = pending
+                .depth
+                .median_at(u, v, pending.reach_size, p.depth_window_px, (p.depth_min_m, p.depth_max_m))
+                .ok_or_else(|| format!("no valid depth at ({u:.1}, {v:.1})"))?;
+            let world = pending.camera_world * Point3::from(pending.camera.deproject(u, v, z));
+            let head = pending.head_world.translation.vector;
+            let horizontal = ((world.x - head.x).powi(2) + (world.y - head.y).powi(2)).sqrt();
+            Ok((t, world, horizontal))
+        });
+        let Some(goal) = self.goal.as_mut() else { return };
+        match outcome {
+            Err(why) => goal.last_transfer_error = Some(why),
+            Ok((t, world, horizontal)) => {
+                self.counters.transfers_ok += 1;
+                goal.goal_world = Some(world);
+                goal.distance_m = horizontal as f32;
+                goal.last_transfer_error = None;
+                if horizontal <= self.params.reach_distance_m {
+                    goal.reaching_goal_sent_s = Some(now_s);
+                    self.effects.push(Effect::ReachingGoal(PointStamped {
+                        header: Header {
+                            stamp: pending.reach_stamp,
+                            frame_id: self.params.camera_frame.clone(),
+                        },
+                        point: Point {
+                            x: t.pixel.0,
+                            y: t.pixel.1,
+                            z: 0.0,
+                        },
+                    }));
+                    self.set_phase(
+                        Phase::Transition,
+                        format!(
+                            "goal at ({:.1}, {:.1}) in the reach image ({} inliers), {horizontal:.2} m away: reaching/goal sent",
+                            t.pixel.0, t.pixel.1, t.inliers
+                        ),
+                    );
+                }
+            }
+        }
+    }
+
+    /// Distance from the hand closest to the goal, by `success_check`.
+    fn hand_error(&self) -> Option<f64> {
+        let goal = self.goal.as_ref()?.goal_world?;
+        let hands = match self.params.success_check {
+            SuccessCheck::Measured => self.hands.map(|(h, _)| h)?,
+            SuccessCheck::Commanded => {
+                let last = self.mux.last()?;
+                if last.forwarded != Forwarded::Source(Source::Reaching) {
+                    return None;
+                }
+                let p = |t: &Isometry3<f64>| Point3::from(t.translation.vector);
+                (p(&last.targets.left_hand), p(&last.targets.right_hand))
+            }
+        };
+        Some((hands.0 - goal).norm().min((hands.1 - goal).norm()))
+    }
+
+    /// One control period: phase rules, then the mux. Returns the wbc/targets message to send.
+    pub fn tick(&mut self, now_s: f64, stamp: Time) -> Option<HandEyeTargets> {
+        self.step_phase(now_s);
+        let output = self.mux.tick(self.phase.source(), !self.estop, now_s)?;
+        if self.phase == Phase::Reaching {
+            self.check_success(now_s);
+        }
+        Some(HandEyeTargets {
+            header: Header {
+                stamp,
+                frame_id: self.params.world_frame.clone(),
+            },
+            head: isometry_to_pose(&output.targets.head),
+            left_hand: isometry_to_pose(&output.targets.left_hand),
+            right_hand: isometry_to_pose(&output.targets.right_hand),
+            source: output.forwarded.wire(),
+        })
+    }
+
+    fn step_phase(&mut self, now_s: f64) {
+        if !self.phase.is_active() {
+            return;
+        }
+        let Some(goal) = self.goal.as_ref() else { return };
+        let elapsed_s = now_s - goal.start_s;
+        if elapsed_s > goal.budget_s {
+            let mut reason = format!(
+                "time budget of {:.1} s exceeded while {}",
+                goal.budget_s,
+                self.phase.as_str().to_lowercase()
+            );
+            if let Some(e) = &goal.last_transfer_error {
+                reason.push_str(&format!(" (last transfer: {e})"));
+            }
+            let hand_error = self.hand_error();
+            self.finish(Phase::Failed, EndStatus::Aborted, reason, hand_error);
+            return;
+        }
+        match self.phase {
+            Phase::Navigating => {
+                let lost_s = now_s - goal.last_visible_s;
+                if lost_s > self.params.lost_timeout_s {
+                    let reason = format!("track lost for {lost_s:.1} s");
+                    self.finish(Phase::Stopped, EndStatus::Aborted, reason, None);
+                }
+            }
+            Phase::Transition => {
+                let sent_s = goal.reaching_goal_sent_s.unwrap_or(goal.start_s);
+                let answered = self.mux.received_s(Source::Reaching).is_some_and(|t| t >= sent_s)
+                    && self.mux.fresh(Source::Reaching, now_s).is_some();
+                if answered {
+                    self.set_phase(Phase::Reaching, "reaching: handing over from navigation");
+                } else if now_s - sent_s > self.params.transition_timeout_s {
+                    let reason = format!(
+                        "reaching gave no targets within {:.1} s of reaching/goal",
+                        self.params.transition_timeout_s
+                    );
+                    self.finish(Phase::Failed, EndStatus::Aborted, reason, None);
+                }
+            }
+            Phase::Reaching => {
+                let stale_s = self.mux.received_s(Source::Reaching).map_or(f64::INFINITY, |t| now_s - t);
+                if stale_s > self.params.transition_timeout_s {
+                    let reason = format!("reaching targets stale for {stale_s:.1} s");
+                    let hand_error = self.hand_error();
+                    self.finish(Phase::Failed, EndStatus::Aborted, reason, hand_error);
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn check_success(&mut self, now_s: f64) {
+        if self.params.success_check == SuccessCheck::Measured
+            && self.hands.is_none_or(|(_, t)| now_s - t > self.params.state_timeout_s)
+        {
+            return;
+        }
+        let Some(error) = self.hand_error() else { return };
+        if let Some(goal) = self.goal.as_mut() {
+            goal.distance_m = error as f32;
+        }
+        if error <= self.params.success_radius_m {
+            let reason = format!("hand within {:.3} m of the goal", error);
+            self.finish(Phase::Succeeded, EndStatus::Succeeded, reason, Some(error));
+        }
+    }
+}

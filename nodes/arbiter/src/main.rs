@@ -1,0 +1,376 @@
+//! `arbiter`: the `deliver` action, the delivery state machine and the mux to `wbc/targets`.
+//! Topics, parameters and behaviour: README.md.
+
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use anyhow::Context;
+use arbiter::machine::{Effect, EndStatus, Outcome};
+use arbiter::robot::Robot;
+use arbiter::{make_matcher, transfer, Arbiter, Matcher, Params, Phase, Source, SuccessCheck};
+use futures::stream::FuturesUnordered;
+use futures::{FutureExt, StreamExt};
+use msgs::diagnostic_msgs::msg::{DiagnosticArray, DiagnosticStatus, KeyValue};
+use msgs::geometry_msgs::msg::{PointStamped, PoseStamped};
+use msgs::head_msgs::action::{DeliverFeedback, DeliverGoal, DeliverResult};
+use msgs::head_msgs::msg::{DeliveryStatus, HandEyeTargets, TrackedPoint};
+use msgs::sensor_msgs::msg::{CameraInfo, Image, JointState};
+use msgs::std_msgs::msg::{Bool, Header};
+use node_runtime::ros2_client::action::{AsyncActionServer, ExecutingGoalHandle, GoalEndStatus};
+use node_runtime::{qos, RosNode, Wire};
+
+const NODE_NAME: &str = "arbiter";
+/// Period of `arbiter/diagnostics` (s).
+const DIAGNOSTICS_PERIOD_S: f64 = 1.0;
+
+type Handle = ExecutingGoalHandle<Wire<DeliverGoal>>;
+
+fn main() {
+    let mut node = RosNode::init(NODE_NAME, Params::declare);
+    let setup = Params::from_node(&node).map_err(anyhow::Error::from).and_then(|params| {
+        let robot = Robot::load(&params.urdf_path, &params.head_frame, &params.camera_frame)?;
+        let matcher = make_matcher(&params.transfer).map_err(|e| {
+            let name = if params.transfer.matcher == arbiter::MatcherKind::Onnx {
+                "transfer.onnx.model_path"
+            } else {
+                "transfer.matcher"
+            };
+            anyhow::anyhow!("parameter '{name}': {e}")
+        })?;
+        Ok((params, robot, matcher))
+    });
+    let (params, robot, matcher) = match setup {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::exit(node_runtime::node::EXIT_USAGE);
+        }
+    };
+    let mut arbiter = Arbiter::new(params, robot.camera_in_head());
+    if let Err(e) = run(&mut node, &mut arbiter, robot, matcher) {
+        log::error!("{e:#}");
+        std::process::exit(node_runtime::node::EXIT_FAILURE);
+    }
+    let c = arbiter.counters();
+    log::info!(
+        "stopped: {} goals ({} succeeded, {} failed, {} stopped, {} rejected), {} messages dropped",
+        c.goals,
+        c.succeeded,
+        c.failed,
+        c.stopped,
+        c.rejected,
+        node.drops().total_dropped()
+    );
+}
+
+fn end_status(s: EndStatus) -> GoalEndStatus {
+    match s {
+        EndStatus::Succeeded => GoalEndStatus::Succeeded,
+        EndStatus::Aborted => GoalEndStatus::Aborted,
+        EndStatus::Canceled => GoalEndStatus::Canceled,
+    }
+}
+
+fn result_of(o: &Outcome) -> Wire<DeliverResult> {
+    Wire(DeliverResult {
+        success: o.success,
+        reason: o.reason.clone(),
+        hand_error_m: o.hand_error_m,
+    })
+}
+
+fn run(
+    node: &mut RosNode,
+    arbiter: &mut Arbiter,
+    mut robot: Robot,
+    matcher: Box<dyn Matcher>,
+) -> anyhow::Result<()> {
+    let p = arbiter.params().clone();
+    let depth_q = p.image_queue_depth;
+    let (nav_images, nav_drops) = node.create_checked_subscription::<Image>("nav_camera/image_raw", qos::sensor(depth_q))?;
+    let (colors, color_drops) =
+        node.create_checked_subscription::<Image>("reach_camera/color/image_raw", qos::sensor(depth_q))?;
+    let (depths, depth_drops) =
+        node.create_checked_subscription::<Image>("reach_camera/depth/image_raw", qos::sensor(depth_q))?;
+    let (infos, info_drops) = node
+        .create_checked_subscription::<CameraInfo>("reach_camera/camera_info", qos::sensor(qos::SENSOR_DEFAULT_DEPTH))?;
+    let (tracks, track_drops) = node
+        .create_checked_subscription::<TrackedPoint>("point_tracker/track", qos::sensor(qos::SENSOR_DEFAULT_DEPTH))?;
+    let (nav_targets, nav_target_drops) =
+        node.create_checked_subscription::<HandEyeTargets>("navigation/targets", qos::reliable())?;
+    let (reach_targets, reach_target_drops) =
+        node.create_checked_subscription::<HandEyeTargets>("reaching/targets", qos::reliable())?;
+    let (teleop_targets, teleop_drops) =
+        node.create_checked_subscription::<HandEyeTargets>("teleop/targets", qos::reliable())?;
+    let (estops, _estop_drops) = node.create_checked_subscription::<Bool>("estop", qos::latched())?;
+    let (heads, head_drops) = node
+        .create_checked_subscription::<PoseStamped>("localization/head_pose", qos::sensor(qos::SENSOR_DEFAULT_DEPTH))?;
+    let (joints, joint_drops) =
+        node.create_checked_subscription::<JointState>("joint_states", qos::sensor(qos::SENSOR_DEFAULT_DEPTH))?;
+    let wbc = node.create_publisher::<HandEyeTargets>("wbc/targets", qos::reliable())?;
+    let status_pub = node.create_publisher::<DeliveryStatus>("arbiter/status", qos::reliable())?;
+    let reaching_goal = node.create_publisher::<PointStamped>("reaching/goal", qos::reliable())?;
+    let query = node.create_publisher::<PointStamped>("point_tracker/query", qos::reliable())?;
+    let diagnostics = node.create_publisher::<DiagnosticArray>("arbiter/diagnostics", qos::reliable())?;
+    let server = AsyncActionServer::new(
+        node.create_action_server::<DeliverGoal, DeliverResult, DeliverFeedback>("deliver")
+            .context("creating the deliver action server")?,
+    );
+    let matcher: Arc<Mutex<Box<dyn Matcher>>> = Arc::new(Mutex::new(matcher));
+    let clock = node.clock().clone();
+    let mut rate = node.rate(p.rate_hz);
+    let status_period_s = 1.0 / p.status_rate_hz;
+    let mut last_status_s = f64::NEG_INFINITY;
+    let mut last_diagnostics_s = f64::NEG_INFINITY;
+    let mut latest_joints: Option<(JointState, f64)> = None;
+    log::info!(
+        "arbiter ready: deliver action, {} transfer, {} Hz to wbc/targets; waiting for a goal",
+        p.transfer.matcher.as_str(),
+        p.rate_hz
+    );
+    let server = &server;
+    node.run(async {
+        let nav_images = nav_images.async_stream();
+        let colors = colors.async_stream();
+        let depths = depths.async_stream();
+        let infos = infos.async_stream();
+        let tracks = tracks.async_stream();
+        let nav_targets = nav_targets.async_stream();
+        let reach_targets = reach_targets.async_stream();
+        let teleop_targets = teleop_targets.async_stream();
+        let estops = estops.async_stream();
+        let heads = heads.async_stream();
+        let joints = joints.async_stream();
+        futures::pin_mut!(nav_images, colors, depths, infos, tracks, nav_targets, reach_targets, teleop_targets, estops, heads, joints);
+        let mut active: Option<Handle> = None;
+        let mut results = FuturesUnordered::new();
+        let mut transfers = FuturesUnordered::new();
+        loop {
+            let tick = rate.sleep().fuse();
+            let new_goal = server.receive_new_goal().fuse();
+            let cancel = server.receive_cancel_request().fuse();
+            futures::pin_mut!(tick, new_goal, cancel);
+            let now_s = clock.now_secs();
+            futures::select! {
+                r = nav_images.select_next_some() => if let Ok((m, _)) = r {
+                    match arbiter.on_nav_image(m) { Ok(()) => nav_drops.accept(), Err(why) => nav_drops.drop_message(&why) }
+                },
+                r = colors.select_next_some() => if let Ok((m, _)) = r {
+                    match arbiter.on_reach_color(m, now_s) { Ok(()) => color_drops.accept(), Err(why) => color_drops.drop_message(&why) }
+                },
+                r = depths.select_next_some() => if let Ok((m, _)) = r {
+                    match arbiter.on_reach_depth(m, now_s) { Ok(()) => depth_drops.accept(), Err(why) => depth_drops.drop_message(&why) }
+                },
+                r = infos.select_next_some() => if let Ok((m, _)) = r {
+                    match arbiter.on_camera_info(&m) { Ok(()) => info_drops.accept(), Err(why) => info_drops.drop_message(&why) }
+                },
+                r = tracks.select_next_some() => if let Ok((m, _)) = r {
+                    match arbiter.on_track(&m, now_s) { Ok(()) => track_drops.accept(), Err(why) => track_drops.drop_message(&why) }
+                },
+                r = nav_targets.select_next_some() => if let Ok((m, _)) = r {
+                    match arbiter.on_targets(Source::Navigation, &m, now_s) { Ok(()) => nav_target_drops.accept(), Err(why) => nav_target_drops.drop_message(&why) }
+                },
+                r = reach_targets.select_next_some() => if let Ok((m, _)) = r {
+                    match arbiter.on_targets(Source::Reaching, &m, now_s) { Ok(()) => reach_target_drops.accept(), Err(why) => reach_target_drops.drop_message(&why) }
+                },
+                r = teleop_targets.select_next_some() => if let Ok((m, _)) = r {
+                    match arbiter.on_targets(Source::Teleop, &m, now_s) { Ok(()) => teleop_drops.accept(), Err(why) => teleop_drops.drop_message(&why) }
+                },
+                r = estops.select_next_some() => if let Ok((m, _)) = r {
+                    arbiter.on_estop(m.data);
+                },
+                r = heads.select_next_some() => if let Ok((m, _)) = r {
+                    match arbiter.on_head_pose(&m, now_s) { Ok(()) => head_drops.accept(), Err(why) => head_drops.drop_message(&why) }
+                },
+                r = joints.select_next_some() => if let Ok((m, _)) = r {
+                    if m.name.len() == m.position.len() {
+                        joint_drops.accept();
+                        latest_joints = Some((m, now_s));
+                    } else {
+                        joint_drops.drop_message(&node_runtime::Invalid {
+                            reason: node_runtime::DropReason::WrongLength,
+                            detail: format!("{} names, {} positions", m.name.len(), m.position.len()),
+                        });
+                    }
+                },
+                r = new_goal => match r {
+                    Ok(handle) => {
+                        let goal = server.get_new_goal(handle.clone()).map(|w| w.0).unwrap_or_default();
+                        match arbiter.on_goal(&goal, now_s) {
+                            Err(why) => {
+                                log::warn!("goal rejected: {why}");
+                                if let Err(e) = server.reject_goal(handle).await {
+                                    log::warn!("rejecting a goal failed: {e:?}");
+                                }
+                            }
+                            Ok(preempted) => {
+                                if let (Some(outcome), Some(old)) = (preempted, active.take()) {
+                                    results.push(finish(server, old, outcome));
+                                }
+                                match server.accept_goal(handle).await {
+                                    Ok(accepted) => match server.start_executing_goal(accepted).await {
+                                        Ok(exec) => active = Some(exec),
+                                        Err(e) => log::warn!("starting a goal failed: {e:?}"),
+                                    },
+                                    Err(e) => log::warn!("accepting a goal failed: {e:?}"),
+                                }
+                            }
+                        }
+                    }
+                    Err(e) => log::warn!("goal request not received: {e:?}"),
+                },
+                r = cancel => match r {
+                    Ok(request) => {
+                        let ours: Vec<_> = request
+                            .goals()
+                            .filter(|id| active.as_ref().is_some_and(|a| a.goal_id() == *id))
+                            .collect();
+                        if let Err(e) = server.respond_to_cancel_requests(&request, ours.iter().copied()).await {
+                            log::warn!("answering a cancel request failed: {e:?}");
+                        }
+                        if !ours.is_empty() {
+                            arbiter.on_cancel();
+                        }
+                    }
+                    Err(e) => log::warn!("cancel request not received: {e:?}"),
+                },
+                r = transfers.select_next_some() => {
+                    let (id, result, took_s) = r;
+                    if let Err(e) = &result {
+                        log::debug!("transfer {id}: {e}");
+                    }
+                    arbiter.on_transfer_result(id, result, took_s, clock.now_secs());
+                },
+                r = results.select_next_some() => {
+                    if let Err(e) = r {
+                        log::warn!("sending a goal result failed: {e:?}");
+                    }
+                },
+                ok = tick => {
+                    if !ok {
+                        return Ok(());
+                    }
+                    if arbiter.phase() == Phase::Reaching && p.success_check == SuccessCheck::Measured {
+                        if let (Some((j, t)), Some(head)) = (latest_joints.as_ref(), arbiter.head_pose(now_s)) {
+                            if now_s - t <= p.state_timeout_s {
+                                match robot.hand_positions(j, &head) {
+                                    Ok((l, r)) => arbiter.on_hands(l, r, *t),
+                                    Err(why) => joint_drops.drop_message(&why),
+                                }
+                            }
+                        }
+                    }
+                    if let Some(msg) = arbiter.tick(now_s, clock.now()) {
+                        if let Err(e) = wbc.publish(msg) {
+                            log::warn!("publishing wbc/targets failed: {e:?}");
+                        }
+                    }
+                    if let Some(job) = arbiter.transfer_job(now_s) {
+                        let matcher = matcher.clone();
+                        let tp = p.transfer.clone();
+                        transfers.push(smol::unblock(move || {
+                            let started = Instant::now();
+                            let mut m = matcher.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+                            let r = transfer(m.as_mut(), &job.nav, job.goal_px, &job.reach, &tp);
+                            (job.id, r, started.elapsed().as_secs_f64())
+                        }));
+                    }
+                    if now_s - last_diagnostics_s >= DIAGNOSTICS_PERIOD_S {
+                        last_diagnostics_s = now_s;
+                        let array = DiagnosticArray {
+                            header: Header { stamp: clock.now(), frame_id: String::new() },
+                            status: vec![status(node, arbiter), node.drop_status()],
+                        };
+                        if let Err(e) = diagnostics.publish(array) {
+                            log::warn!("publishing diagnostics failed: {e:?}");
+                        }
+                    }
+                },
+            }
+            // Effects of whatever happened: queries, reaching goals, results.
+            for effect in arbiter.drain_effects() {
+                match effect {
+                    Effect::Query(q) => {
+                        if let Err(e) = query.publish(q) {
+                            log::warn!("publishing point_tracker/query failed: {e:?}");
+                        }
+                    }
+                    Effect::ReachingGoal(g) => {
+                        log::info!("reaching/goal: pixel ({:.1}, {:.1}) of the reach image", g.point.x, g.point.y);
+                        if let Err(e) = reaching_goal.publish(g) {
+                            log::warn!("publishing reaching/goal failed: {e:?}");
+                        }
+                    }
+                    Effect::Finished(outcome) => {
+                        log::info!("goal ended: {} ({})", if outcome.success { "succeeded" } else { "not succeeded" }, outcome.reason);
+                        if let Some(handle) = active.take() {
+                            results.push(finish(server, handle, outcome));
+                        }
+                    }
+                }
+            }
+            let now_s = clock.now_secs();
+            let changed = arbiter.take_changed();
+            if changed || now_s - last_status_s >= status_period_s {
+                last_status_s = now_s;
+                if let Err(e) = status_pub.publish(arbiter.status_message(clock.now())) {
+                    log::warn!("publishing arbiter/status failed: {e:?}");
+                }
+                if let Some(handle) = active.as_ref() {
+                    let feedback = DeliverFeedback { phase: arbiter.phase().wire(), distance_m: arbiter.distance_m() };
+                    if let Err(e) = server.publish_feedback(handle.clone(), Wire(feedback)).await {
+                        log::warn!("publishing feedback failed: {e:?}");
+                    }
+                }
+            }
+        }
+    })
+}
+
+/// Sends a goal's result (resolves once the client asked for it).
+fn finish<'a>(
+    server: &'a AsyncActionServer<Wire<DeliverGoal>, Wire<DeliverResult>, Wire<DeliverFeedback>>,
+    handle: Handle,
+    outcome: Outcome,
+) -> futures::future::BoxFuture<'a, Result<(), String>> {
+    async move {
+        server
+            .send_result_response(handle, end_status(outcome.status), result_of(&outcome))
+            .await
+            .map_err(|e| format!("{e:?}"))
+    }
+    .boxed()
+}
+
+/// The arbiter's state for arbiter/diagnostics.
+fn status(node: &RosNode, arbiter: &Arbiter) -> DiagnosticStatus {
+    let c = arbiter.counters();
+    let kv = |key: &str, value: String| KeyValue { key: key.into(), value };
+    let forwarded = arbiter.mux().forwarded_counts();
+    let mean_transfer_ms = if c.transfers > 0 { c.transfer_time_s_total / c.transfers as f64 * 1e3 } else { 0.0 };
+    let values = vec![
+        kv("phase", arbiter.phase().as_str().into()),
+        kv("detail", arbiter.detail().into()),
+        kv("estop", arbiter.estop().to_string()),
+        kv("goals", c.goals.to_string()),
+        kv("rejected", c.rejected.to_string()),
+        kv("succeeded", c.succeeded.to_string()),
+        kv("failed", c.failed.to_string()),
+        kv("stopped", c.stopped.to_string()),
+        kv("transfers", c.transfers.to_string()),
+        kv("transfers_ok", c.transfers_ok.to_string()),
+        kv("transfer_mean_ms", format!("{mean_transfer_ms:.1}")),
+        kv("forwarded_navigation", forwarded[0].to_string()),
+        kv("forwarded_reaching", forwarded[1].to_string()),
+        kv("forwarded_teleop", forwarded[2].to_string()),
+        kv("holds", forwarded[3].to_string()),
+        kv("head_steps_clamped", arbiter.mux().head_steps_clamped().to_string()),
+    ];
+    DiagnosticStatus {
+        level: if arbiter.estop() { DiagnosticStatus::WARN } else { DiagnosticStatus::OK },
+        name: format!("{}: arbiter", node.fully_qualified_name()),
+        message: format!("{}: {}", arbiter.phase().as_str(), arbiter.detail()),
+        hardware_id: node.fully_qualified_name(),
+        values,
+    }
+}
