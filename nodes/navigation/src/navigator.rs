@@ -1,0 +1,864 @@
+//! The `navigation` node's logic on message types, without DDS: messages in (validated, dropped
+//! with a reason when unusable), plans and hand-eye targets out. `main.rs` wires it to topics.
+//!
+//! Behaviour (README.md, "Behaviour"):
+//! - **Waiting** until a usable track, head pose and camera_info (and, for `onnx`, an image) have
+//!   arrived: nothing is published.
+//! - **Navigating**: every `replan_period_s` (onnx: on each new image, as fast as inference allows)
+//!   a plan of T eye poses is made from the measured eye pose; the head target follows it in time
+//!   starting from the eye pose being commanded at that moment (so a new plan never makes the
+//!   targets jump), the hands carried with the head.
+//! - **Holding**: when the track is lost (not visible, below `min_confidence`) or stale, or the head
+//!   pose (or, for onnx, the image) goes stale, the targets being commanded at that moment are frozen
+//!   and re-published with `source = SOURCE_HOLD` until the inputs are usable again; navigation then
+//!   resumes from the frozen pose.
+
+use std::collections::VecDeque;
+
+use msgs::geometry_msgs::msg::PoseStamped;
+use msgs::head_msgs::msg::{HandEyeTargets, TrackedPoint};
+use msgs::sensor_msgs::msg::{CameraInfo, Image};
+use nalgebra::{Isometry3, UnitQuaternion, Vector2};
+use node_runtime::drops::{check_finite, check_pose};
+use node_runtime::{DropReason, Invalid};
+
+use crate::camera::{PinholeCamera, Ray};
+use crate::depth::{camera_for, distance_along_ray, DepthImage, RayMarch};
+use crate::frames::HeadFrames;
+use crate::goal::{GoalEstimator, GoalEstimatorConfig};
+use crate::obstacles::{ObstacleConfig, ObstacleMap};
+use crate::onnx_model::Prediction;
+use crate::planner::{GeometricPlanner, GoalInfo, PlanStatus, PlannerConfig};
+use crate::targets::{CarryPose, HandEye, PlanFollower};
+
+/// Head poses kept for matching a track or image to the pose at its stamp (s).
+const POSE_HISTORY_S: f64 = 2.0;
+/// A ray whose horizontal part is shorter than this has no bearing (the goal straight below).
+const MIN_HORIZONTAL_RAY: f64 = 1e-3;
+
+fn invalid(reason: DropReason, detail: impl Into<String>) -> Invalid {
+    Invalid {
+        reason,
+        detail: detail.into(),
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BackendKind {
+    Geometric,
+    Onnx,
+}
+
+impl BackendKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            BackendKind::Geometric => "geometric",
+            BackendKind::Onnx => "onnx",
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct NavigatorConfig {
+    pub backend: BackendKind,
+    pub world_frame: String,
+    /// Planner settings; `planner.step_s` is the plan's time step for both backends.
+    pub planner: PlannerConfig,
+    pub obstacles: ObstacleConfig,
+    pub goal: GoalEstimatorConfig,
+    pub ray_march: RayMarch,
+    /// Use the reach camera's depth (obstacles, goal distance).
+    pub use_depth: bool,
+    pub track_timeout_s: f64,
+    pub head_pose_timeout_s: f64,
+    pub image_timeout_s: f64,
+    pub depth_timeout_s: f64,
+    /// A visible track below this confidence counts as lost.
+    pub min_confidence: f64,
+    /// Shortest time between two plans (s).
+    pub replan_period_s: f64,
+    /// A new plan starts from the measured eye instead of the commanded one when they are further apart (m).
+    pub restart_distance_m: f64,
+    pub carry: CarryPose,
+}
+
+impl Default for NavigatorConfig {
+    fn default() -> Self {
+        NavigatorConfig {
+            backend: BackendKind::Geometric,
+            world_frame: "world".into(),
+            planner: PlannerConfig {
+                step_s: 0.5,
+                ..PlannerConfig::default()
+            },
+            obstacles: ObstacleConfig::default(),
+            goal: GoalEstimatorConfig::default(),
+            ray_march: RayMarch::default(),
+            use_depth: true,
+            track_timeout_s: 0.5,
+            head_pose_timeout_s: 0.5,
+            image_timeout_s: 1.0,
+            depth_timeout_s: 1.0,
+            min_confidence: 0.0,
+            replan_period_s: 0.2,
+            restart_distance_m: 0.5,
+            carry: CarryPose::default(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Track {
+    x: f64,
+    y: f64,
+    visible: bool,
+    confidence: f64,
+    query_id: u32,
+    stamp_s: f64,
+    received_s: f64,
+}
+
+struct LatestImage {
+    rgb: Vec<u8>,
+    width: u32,
+    height: u32,
+    stamp_s: f64,
+    received_s: f64,
+    seq: u64,
+}
+
+/// Where the goal distance of a geometric plan came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DistanceSource {
+    /// Where the goal ray meets the reach camera's depth.
+    Depth,
+    /// Rays from several poses.
+    Triangulated,
+    /// Only the bearing is known: walking at the speed limit.
+    Unknown,
+}
+
+impl DistanceSource {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            DistanceSource::Depth => "depth",
+            DistanceSource::Triangulated => "triangulated",
+            DistanceSource::Unknown => "unknown",
+        }
+    }
+}
+
+/// The navigation state, for logs and diagnostics.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Mode {
+    Waiting(String),
+    Navigating,
+    Holding(String),
+}
+
+/// A plan in world, as published on `navigation/plan`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanRecord {
+    pub made_s: f64,
+    pub step_s: f64,
+    /// `nav_camera_link` poses in world, `step_s` apart after `made_s`.
+    pub eye_poses: Vec<Isometry3<f64>>,
+    /// Geometric only.
+    pub status: Option<PlanStatus>,
+    pub distance_m: Option<f64>,
+    pub distance_source: Option<DistanceSource>,
+}
+
+/// What the ONNX worker must run: the image, the goal in it and the camera pose at its stamp.
+#[derive(Debug, Clone)]
+pub struct OnnxRequest {
+    pub rgb: Vec<u8>,
+    pub width: u32,
+    pub height: u32,
+    pub goal_px: (f64, f64),
+    pub camera_in_world: Isometry3<f64>,
+    pub image_seq: u64,
+}
+
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Counters {
+    pub plans: u64,
+    pub holds: u64,
+    pub plan_failures: u64,
+    /// Time of the last plan's computation (s): the geometric planner, or ONNX preprocessing + inference.
+    pub last_plan_compute_s: f64,
+    pub max_plan_compute_s: f64,
+    pub total_plan_compute_s: f64,
+}
+
+/// The targets of one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickTargets {
+    pub targets: HandEye,
+    /// `HandEyeTargets::SOURCE_NAVIGATION` or `SOURCE_HOLD`.
+    pub source: u8,
+}
+
+pub struct Navigator {
+    config: NavigatorConfig,
+    frames: HeadFrames,
+    planner: GeometricPlanner,
+    nav_camera: Option<PinholeCamera>,
+    reach_camera: Option<PinholeCamera>,
+    /// (stamp_s, received_s, head_link in world), oldest first.
+    head_poses: VecDeque<(f64, f64, Isometry3<f64>)>,
+    track: Option<Track>,
+    image: Option<LatestImage>,
+    image_seq: u64,
+    depth: Option<(DepthImage, f64)>,
+    obstacles: ObstacleMap,
+    goal: GoalEstimator,
+    follower: Option<PlanFollower>,
+    held: Option<HandEye>,
+    /// The eye pose last commanded (through the published head target).
+    commanded_eye: Option<Isometry3<f64>>,
+    last_plan_s: f64,
+    /// The image of the last ONNX request (a new plan needs a newer image).
+    requested_seq: u64,
+    onnx_busy: bool,
+    plan: Option<PlanRecord>,
+    new_plan: bool,
+    mode: Mode,
+    counters: Counters,
+}
+
+fn stamp_secs(t: &msgs::builtin_interfaces::msg::Time) -> f64 {
+    t.as_secs_f64()
+}
+
+impl Navigator {
+    pub fn new(config: NavigatorConfig, frames: HeadFrames) -> Self {
+        Navigator {
+            planner: GeometricPlanner::new(config.planner.clone()),
+            obstacles: ObstacleMap::new(config.obstacles.clone()),
+            goal: GoalEstimator::new(config.goal.clone()),
+            config,
+            frames,
+            nav_camera: None,
+            reach_camera: None,
+            head_poses: VecDeque::new(),
+            track: None,
+            image: None,
+            image_seq: 0,
+            depth: None,
+            follower: None,
+            held: None,
+            commanded_eye: None,
+            last_plan_s: f64::NEG_INFINITY,
+            requested_seq: 0,
+            onnx_busy: false,
+            plan: None,
+            new_plan: false,
+            mode: Mode::Waiting("no track yet".into()),
+            counters: Counters::default(),
+        }
+    }
+
+    pub fn config(&self) -> &NavigatorConfig {
+        &self.config
+    }
+
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    pub fn mode(&self) -> &Mode {
+        &self.mode
+    }
+
+    pub fn plan(&self) -> Option<&PlanRecord> {
+        self.plan.as_ref()
+    }
+
+    pub fn obstacle_cells(&self) -> usize {
+        self.obstacles.len()
+    }
+
+    /// A plan made since the last call (for `navigation/plan`).
+    pub fn take_new_plan(&mut self) -> Option<PlanRecord> {
+        if std::mem::take(&mut self.new_plan) {
+            self.plan.clone()
+        } else {
+            None
+        }
+    }
+
+    // ---- inputs -------------------------------------------------------------------------
+
+    pub fn on_nav_camera_info(&mut self, info: &CameraInfo) -> Result<(), Invalid> {
+        self.nav_camera = Some(camera_from_info(info)?);
+        Ok(())
+    }
+
+    pub fn on_reach_camera_info(&mut self, info: &CameraInfo) -> Result<(), Invalid> {
+        self.reach_camera = Some(camera_from_info(info)?);
+        Ok(())
+    }
+
+    pub fn on_head_pose(&mut self, msg: &PoseStamped, now_s: f64) -> Result<(), Invalid> {
+        if !msg.header.frame_id.is_empty() && msg.header.frame_id != self.config.world_frame {
+            return Err(invalid(
+                DropReason::BadFrame,
+                format!(
+                    "head pose in '{}', expected '{}'",
+                    msg.header.frame_id, self.config.world_frame
+                ),
+            ));
+        }
+        check_pose("pose", &msg.pose)?;
+        let pose = msg
+            .pose
+            .to_isometry()
+            .map_err(|e| invalid(DropReason::NonFinite, e.to_string()))?;
+        let stamp = stamp_secs(&msg.header.stamp);
+        let stamp = if msg.header.stamp.is_zero() {
+            now_s
+        } else {
+            stamp
+        };
+        self.head_poses.push_back((stamp, now_s, pose));
+        while self
+            .head_poses
+            .front()
+            .is_some_and(|(_, received, _)| now_s - received > POSE_HISTORY_S)
+            && self.head_poses.len() > 1
+        {
+            self.head_poses.pop_front();
+        }
+        Ok(())
+    }
+
+    /// The navigation image: kept (as rgb8) only for the onnx backend.
+    pub fn on_image(&mut self, msg: &Image, now_s: f64) -> Result<(), Invalid> {
+        let channels_bgr = match msg.encoding.as_str() {
+            "rgb8" => false,
+            "bgr8" => true,
+            other => {
+                return Err(invalid(
+                    DropReason::Malformed,
+                    format!("encoding '{other}' is neither rgb8 nor bgr8"),
+                ))
+            }
+        };
+        let row = msg.width as usize * 3;
+        let h = msg.height as usize;
+        if msg.width == 0
+            || h == 0
+            || (msg.step as usize) < row
+            || msg.data.len() < msg.step as usize * (h - 1) + row
+        {
+            return Err(invalid(
+                DropReason::WrongLength,
+                format!(
+                    "{}x{} image with step {} has {} bytes",
+                    msg.width,
+                    msg.height,
+                    msg.step,
+                    msg.data.len()
+                ),
+            ));
+        }
+        if let Some(cam) = &self.nav_camera {
+            if cam.width != msg.width || cam.height != msg.height {
+                return Err(invalid(
+                    DropReason::WrongLength,
+                    format!(
+                        "image is {}x{}, camera_info says {}x{}",
+                        msg.width, msg.height, cam.width, cam.height
+                    ),
+                ));
+            }
+        }
+        if self.config.backend != BackendKind::Onnx {
+            return Ok(());
+        }
+        let mut rgb = Vec::with_capacity(row * h);
+        for v in 0..h {
+            let r = &msg.data[v * msg.step as usize..v * msg.step as usize + row];
+            if channels_bgr {
+                rgb.extend(r.chunks_exact(3).flat_map(|p| [p[2], p[1], p[0]]));
+            } else {
+                rgb.extend_from_slice(r);
+            }
+        }
+        self.image_seq += 1;
+        self.image = Some(LatestImage {
+            rgb,
+            width: msg.width,
+            height: msg.height,
+            stamp_s: if msg.header.stamp.is_zero() {
+                now_s
+            } else {
+                stamp_secs(&msg.header.stamp)
+            },
+            received_s: now_s,
+            seq: self.image_seq,
+        });
+        Ok(())
+    }
+
+    pub fn on_track(&mut self, msg: &TrackedPoint, now_s: f64) -> Result<(), Invalid> {
+        check_finite("track pixel", &[msg.x, msg.y])?;
+        if !msg.confidence.is_finite() {
+            return Err(invalid(DropReason::NonFinite, "confidence is not finite"));
+        }
+        if msg.visible {
+            if let Some(cam) = &self.nav_camera {
+                if !cam.contains(msg.x, msg.y) {
+                    return Err(invalid(
+                        DropReason::OutsideImage,
+                        format!(
+                            "visible track ({}, {}) outside the {}x{} image",
+                            msg.x, msg.y, cam.width, cam.height
+                        ),
+                    ));
+                }
+            }
+        }
+        let stamp_s = if msg.header.stamp.is_zero() {
+            now_s
+        } else {
+            stamp_secs(&msg.header.stamp)
+        };
+        if self.track.is_some_and(|t| t.query_id != msg.query_id) {
+            // A new operator query: the rays of the old goal say nothing about the new one.
+            self.goal.clear();
+        }
+        let track = Track {
+            x: msg.x,
+            y: msg.y,
+            visible: msg.visible,
+            confidence: f64::from(msg.confidence),
+            query_id: msg.query_id,
+            stamp_s,
+            received_s: now_s,
+        };
+        self.track = Some(track);
+        if self.track_usable(&track) {
+            if let (Some(cam), Some(head)) = (self.nav_camera, self.head_pose_at(stamp_s)) {
+                let optical = head * self.frames.nav_optical_in_head;
+                self.goal
+                    .add(Ray::through_pixel(&cam, &optical, msg.x, msg.y));
+            }
+        }
+        Ok(())
+    }
+
+    pub fn on_depth(&mut self, msg: &Image, now_s: f64) -> Result<(), Invalid> {
+        let depth = DepthImage::decode(
+            &msg.encoding,
+            msg.width,
+            msg.height,
+            msg.step,
+            msg.is_bigendian != 0,
+            &msg.data,
+        )
+        .map_err(|e| {
+            let reason = match e {
+                crate::depth::DepthError::Encoding(_) => DropReason::Malformed,
+                crate::depth::DepthError::Size { .. } => DropReason::WrongLength,
+            };
+            invalid(reason, e.to_string())
+        })?;
+        if !self.config.use_depth {
+            return Ok(());
+        }
+        let stamp_s = if msg.header.stamp.is_zero() {
+            now_s
+        } else {
+            stamp_secs(&msg.header.stamp)
+        };
+        if let (Some(info), Some(head)) = (self.reach_camera, self.head_pose_at(stamp_s)) {
+            let camera = camera_for(&info, &depth);
+            let optical = head * self.frames.reach_optical_in_head;
+            self.obstacles
+                .add_depth(&camera, &optical, &depth.depth_m, now_s);
+        }
+        self.depth = Some((depth, now_s));
+        Ok(())
+    }
+
+    // ---- state --------------------------------------------------------------------------
+
+    fn track_usable(&self, t: &Track) -> bool {
+        t.visible && t.confidence >= self.config.min_confidence
+    }
+
+    /// The head pose nearest `stamp_s` among the recent ones.
+    fn head_pose_at(&self, stamp_s: f64) -> Option<Isometry3<f64>> {
+        self.head_poses
+            .iter()
+            .min_by(|a, b| {
+                (a.0 - stamp_s)
+                    .abs()
+                    .partial_cmp(&(b.0 - stamp_s).abs())
+                    .unwrap_or(std::cmp::Ordering::Equal)
+            })
+            .map(|(_, _, p)| *p)
+    }
+
+    fn latest_head_pose(&self) -> Option<(Isometry3<f64>, f64)> {
+        self.head_poses.back().map(|(_, r, p)| (*p, *r))
+    }
+
+    /// Why navigation cannot go on now, or `None` when every input is usable.
+    fn blocker(&self, now_s: f64) -> Option<String> {
+        let c = &self.config;
+        if self.nav_camera.is_none() {
+            return Some("no nav_camera/camera_info yet".into());
+        }
+        let Some(track) = &self.track else {
+            return Some("no track yet".into());
+        };
+        if now_s - track.received_s > c.track_timeout_s {
+            return Some(format!(
+                "track stale ({:.2} s old, track_timeout_s {})",
+                now_s - track.received_s,
+                c.track_timeout_s
+            ));
+        }
+        if !track.visible {
+            return Some("track lost (not visible)".into());
+        }
+        if track.confidence < c.min_confidence {
+            return Some(format!(
+                "track confidence {:.2} below min_confidence {}",
+                track.confidence, c.min_confidence
+            ));
+        }
+        let Some((_, received)) = self.latest_head_pose() else {
+            return Some("no head pose yet".into());
+        };
+        if now_s - received > c.head_pose_timeout_s {
+            return Some(format!(
+                "head pose stale ({:.2} s old, head_pose_timeout_s {})",
+                now_s - received,
+                c.head_pose_timeout_s
+            ));
+        }
+        if c.backend == BackendKind::Onnx {
+            match &self.image {
+                None => return Some("no navigation image yet".into()),
+                Some(img) if now_s - img.received_s > c.image_timeout_s => {
+                    return Some(format!(
+                        "navigation image stale ({:.2} s old, image_timeout_s {})",
+                        now_s - img.received_s,
+                        c.image_timeout_s
+                    ))
+                }
+                Some(_) => {}
+            }
+        }
+        None
+    }
+
+    /// The eye pose the next plan starts from: the one being commanded (no jump in the targets),
+    /// unless it is more than `restart_distance_m` from the measured one (the robot was moved while
+    /// holding, a simulator reset): then the measured one.
+    fn start_eye(&self, measured_eye: &Isometry3<f64>) -> Isometry3<f64> {
+        match self.commanded_eye {
+            Some(c)
+                if (c.translation.vector - measured_eye.translation.vector).norm()
+                    <= self.config.restart_distance_m =>
+            {
+                c
+            }
+            _ => *measured_eye,
+        }
+    }
+
+    fn goal_info(&self, eye: &Isometry3<f64>, now_s: f64) -> Option<(GoalInfo, DistanceSource)> {
+        let track = self.track?;
+        let cam = self.nav_camera?;
+        let head = self.head_pose_at(track.stamp_s)?;
+        let optical = head * self.frames.nav_optical_in_head;
+        let ray = Ray::through_pixel(&cam, &optical, track.x, track.y);
+        let d = ray.direction.into_inner();
+        let horizontal = Vector2::new(d.x, d.y);
+        let horizontal_norm = horizontal.norm();
+        let bearing = if horizontal_norm > MIN_HORIZONTAL_RAY {
+            horizontal / horizontal_norm
+        } else {
+            let x = eye.rotation * nalgebra::Vector3::x();
+            Vector2::new(x.x, x.y).try_normalize(1e-9)?
+        };
+        // Distances are horizontal, from the current eye.
+        let eye_xy = Vector2::new(eye.translation.x, eye.translation.y);
+        let from_depth = self.depth.as_ref().and_then(|(depth, received)| {
+            if !self.config.use_depth || now_s - received > self.config.depth_timeout_s {
+                return None;
+            }
+            let info = self.reach_camera?;
+            let (head_now, _) = self.latest_head_pose()?;
+            let reach = head_now * self.frames.reach_optical_in_head;
+            let s = distance_along_ray(
+                &ray,
+                &camera_for(&info, depth),
+                &reach,
+                depth,
+                &self.config.ray_march,
+            )?;
+            let hit = ray.at(s);
+            Some((Vector2::new(hit.x, hit.y) - eye_xy).norm())
+        });
+        let (distance_m, source) = match from_depth {
+            Some(d) => (Some(d), DistanceSource::Depth),
+            None => match self.goal.estimate() {
+                Some(e) => (
+                    Some((Vector2::new(e.position.x, e.position.y) - eye_xy).norm()),
+                    DistanceSource::Triangulated,
+                ),
+                None => (None, DistanceSource::Unknown),
+            },
+        };
+        Some((
+            GoalInfo {
+                bearing,
+                distance_m,
+            },
+            source,
+        ))
+    }
+
+    fn install_plan(&mut self, record: PlanRecord, measured_eye: &Isometry3<f64>, compute_s: f64) {
+        let start = self.start_eye(measured_eye);
+        self.follower = Some(PlanFollower::new(
+            record.made_s,
+            record.step_s,
+            start,
+            record.eye_poses.clone(),
+            self.frames.eye_to_head_track(),
+            self.config.carry,
+        ));
+        self.held = None;
+        self.plan = Some(record);
+        self.new_plan = true;
+        let c = &mut self.counters;
+        c.plans += 1;
+        c.last_plan_compute_s = compute_s;
+        c.max_plan_compute_s = c.max_plan_compute_s.max(compute_s);
+        c.total_plan_compute_s += compute_s;
+    }
+
+    fn plan_geometric(&mut self, now_s: f64) {
+        let Some((head, _)) = self.latest_head_pose() else {
+            return;
+        };
+        let eye = head * self.frames.nav_camera_in_head;
+        let started = std::time::Instant::now();
+        let Some((goal, source)) = self.goal_info(&eye, now_s) else {
+            self.counters.plan_failures += 1;
+            return;
+        };
+        let plan = self.planner.plan(&eye, &goal, &self.obstacles);
+        let compute_s = started.elapsed().as_secs_f64();
+        let record = PlanRecord {
+            made_s: now_s,
+            step_s: self.config.planner.step_s,
+            eye_poses: plan.poses,
+            status: Some(plan.status),
+            distance_m: goal.distance_m,
+            distance_source: Some(source),
+        };
+        self.install_plan(record, &eye, compute_s);
+    }
+
+    /// For the onnx backend: the next inference to run, when one is due and none is running.
+    pub fn onnx_request(&mut self, now_s: f64) -> Option<OnnxRequest> {
+        if self.config.backend != BackendKind::Onnx
+            || self.onnx_busy
+            || self.blocker(now_s).is_some()
+            || now_s - self.last_plan_s < self.config.replan_period_s
+        {
+            return None;
+        }
+        let image = self.image.as_ref()?;
+        if image.seq <= self.requested_seq {
+            return None;
+        }
+        let track = self.track?;
+        let head = self.head_pose_at(image.stamp_s)?;
+        let request = OnnxRequest {
+            rgb: image.rgb.clone(),
+            width: image.width,
+            height: image.height,
+            goal_px: (track.x, track.y),
+            camera_in_world: head * self.frames.nav_camera_in_head,
+            image_seq: image.seq,
+        };
+        self.requested_seq = image.seq;
+        self.onnx_busy = true;
+        self.last_plan_s = now_s;
+        Some(request)
+    }
+
+    /// The result of an [`OnnxRequest`]; `Err` = the inference failed (counted, the plan kept).
+    pub fn on_onnx_result(
+        &mut self,
+        request: &OnnxRequest,
+        result: Result<(Prediction, f64), String>,
+        now_s: f64,
+    ) -> Result<(), String> {
+        self.onnx_busy = false;
+        let (prediction, compute_s) = match result {
+            Ok(r) => r,
+            Err(e) => {
+                self.counters.plan_failures += 1;
+                return Err(e);
+            }
+        };
+        if self.blocker(now_s).is_some() {
+            // The inputs went bad while the model ran: the hold stands.
+            return Ok(());
+        }
+        let limited = limit_steps(
+            &prediction.relative,
+            self.config.planner.max_speed_m_s * self.config.planner.step_s,
+            self.config.planner.max_yaw_rate_rad_s * self.config.planner.step_s,
+        );
+        let eye_poses = crate::onnx_model::compose(&request.camera_in_world, &limited);
+        let record = PlanRecord {
+            made_s: now_s,
+            step_s: self.config.planner.step_s,
+            eye_poses,
+            status: None,
+            distance_m: None,
+            distance_source: None,
+        };
+        self.install_plan(record, &request.camera_in_world, compute_s);
+        Ok(())
+    }
+
+    /// One controller tick at `now_s`: re-plans when due (geometric) and returns the targets to
+    /// publish, if any.
+    pub fn tick(&mut self, now_s: f64) -> Option<TickTargets> {
+        match self.blocker(now_s) {
+            Some(why) => {
+                if let Some(f) = self.follower.take() {
+                    // Freeze what is being commanded now.
+                    self.held = Some(f.targets_at(now_s));
+                    self.commanded_eye = Some(f.eye_at(now_s));
+                    self.counters.holds += 1;
+                }
+                if self.held.is_some() {
+                    self.mode = Mode::Holding(why);
+                } else {
+                    self.mode = Mode::Waiting(why);
+                }
+                self.held.map(|targets| TickTargets {
+                    targets,
+                    source: HandEyeTargets::SOURCE_HOLD,
+                })
+            }
+            None => {
+                if self.config.backend == BackendKind::Geometric
+                    && now_s - self.last_plan_s >= self.config.replan_period_s
+                {
+                    self.last_plan_s = now_s;
+                    self.plan_geometric(now_s);
+                }
+                match &self.follower {
+                    Some(f) => {
+                        self.mode = Mode::Navigating;
+                        let targets = f.targets_at(now_s);
+                        self.commanded_eye = Some(f.eye_at(now_s));
+                        Some(TickTargets {
+                            targets,
+                            source: HandEyeTargets::SOURCE_NAVIGATION,
+                        })
+                    }
+                    None => {
+                        // onnx: the first inference is still running; a hold from before still stands.
+                        self.mode = match self.held {
+                            Some(_) => Mode::Holding("waiting for the first plan".into()),
+                            None => Mode::Waiting("waiting for the first plan".into()),
+                        };
+                        self.held.map(|targets| TickTargets {
+                            targets,
+                            source: HandEyeTargets::SOURCE_HOLD,
+                        })
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn camera_from_info(info: &CameraInfo) -> Result<PinholeCamera, Invalid> {
+    check_finite("k", &info.k)?;
+    PinholeCamera::from_k(&info.k, info.width, info.height)
+        .map_err(|e| invalid(DropReason::Malformed, e.to_string()))
+}
+
+/// Speed and turn-rate limits on a predicted plan: a step's translation is shortened to
+/// `max_step_m` (direction kept) and its rotation to `max_turn_rad` (same axis).
+pub fn limit_steps(
+    relative: &[Isometry3<f64>],
+    max_step_m: f64,
+    max_turn_rad: f64,
+) -> Vec<Isometry3<f64>> {
+    relative
+        .iter()
+        .map(|d| {
+            let mut out = *d;
+            let t = d.translation.vector.norm();
+            if t > max_step_m && t > 0.0 {
+                out.translation.vector *= max_step_m / t;
+            }
+            let angle = d.rotation.angle();
+            if angle > max_turn_rad && angle > 0.0 {
+                out.rotation = UnitQuaternion::identity()
+                    .try_slerp(&d.rotation, max_turn_rad / angle, 1e-12)
+                    .unwrap_or(d.rotation);
+            }
+            out
+        })
+        .collect()
+}
+
+/// A `HandEyeTargets` message of a tick.
+pub fn targets_message(
+    t: &TickTargets,
+    frame_id: &str,
+    stamp: msgs::builtin_interfaces::msg::Time,
+) -> HandEyeTargets {
+    use msgs::geometry_msgs::msg::Pose;
+    HandEyeTargets {
+        header: msgs::std_msgs::msg::Header {
+            stamp,
+            frame_id: frame_id.to_owned(),
+        },
+        head: Pose::from_isometry(&t.targets.head),
+        left_hand: Pose::from_isometry(&t.targets.left_hand),
+        right_hand: Pose::from_isometry(&t.targets.right_hand),
+        source: t.source,
+    }
+}
+
+/// The `navigation/plan` message of a plan: `nav_camera_link` poses stamped `step_s` apart.
+pub fn path_message(plan: &PlanRecord, frame_id: &str) -> msgs::nav_msgs::msg::Path {
+    use msgs::builtin_interfaces::msg::Time;
+    use msgs::geometry_msgs::msg::Pose;
+    use msgs::std_msgs::msg::Header;
+    let header = |t: f64| Header {
+        stamp: Time::from_secs_f64(t),
+        frame_id: frame_id.to_owned(),
+    };
+    msgs::nav_msgs::msg::Path {
+        header: header(plan.made_s),
+        poses: plan
+            .eye_poses
+            .iter()
+            .enumerate()
+            .map(|(k, p)| PoseStamped {
+                header: header(plan.made_s + (k + 1) as f64 * plan.step_s),
+                pose: Pose::from_isometry(p),
+            })
+            .collect(),
+    }
+}

@@ -1,0 +1,271 @@
+//! The `navigation` node's parameters: declarations (type, range, description), reading them from a
+//! started node, and the rules between them. A bad value stops the node with one line naming the
+//! parameter (exit code 2).
+
+use node_runtime::{Declarations, RosNode};
+
+use crate::depth::RayMarch;
+use crate::goal::GoalEstimatorConfig;
+use crate::navigator::{BackendKind, NavigatorConfig};
+use crate::obstacles::ObstacleConfig;
+use crate::planner::PlannerConfig;
+use crate::targets::CarryPose;
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("parameter '{name}': {reason}")]
+pub struct ParamError {
+    pub name: String,
+    pub reason: String,
+}
+
+fn param_err(name: &str, reason: impl Into<String>) -> ParamError {
+    ParamError {
+        name: name.into(),
+        reason: reason.into(),
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Params {
+    pub navigator: NavigatorConfig,
+    pub model_path: String,
+    pub onnx_threads: usize,
+    /// libonnxruntime.so; empty: `ORT_DYLIB_PATH`.
+    pub ort_library: String,
+    pub urdf_path: String,
+    pub rate_hz: f64,
+    pub image_queue_depth: usize,
+}
+
+impl Params {
+    pub fn declare(d: &mut Declarations) {
+        let n = NavigatorConfig::default();
+        let p = &n.planner;
+        let o = &n.obstacles;
+        let g = &n.goal;
+        d.string("backend", "auto")
+            .choices(&["auto", "geometric", "onnx"])
+            .description("planner: auto = onnx when model_path is set, else geometric");
+        d.string("model_path", "")
+            .description("ONNX navigation model (contract v1, see README)");
+        d.int("onnx_threads", 1)
+            .range(1.0, 64.0)
+            .description("ONNX Runtime intra-op threads");
+        d.string("ort_library", "")
+            .description("libonnxruntime.so (empty: the ORT_DYLIB_PATH environment variable)");
+        d.string("urdf_path", "")
+            .description("robot description (empty: urdf/g1_29dof.urdf of this repository)");
+        d.string("world_frame", &n.world_frame)
+            .description("frame of localization/head_pose, the plan and the targets");
+        d.double("rate_hz", 30.0)
+            .range(1.0, 1000.0)
+            .description("publish rate of navigation/targets (the controller's rate)");
+        d.double("step_s", p.step_s)
+            .range(0.01, 10.0)
+            .description("time between plan poses (robot time; the onnx model's step)");
+        d.int("horizon", p.horizon as i64)
+            .range(1.0, 100.0)
+            .description("poses per geometric plan (onnx: always the model's 10)");
+        d.double("replan_period_s", n.replan_period_s)
+            .range(0.0, 60.0)
+            .description("shortest time between plans");
+        d.double("max_speed_m_s", p.max_speed_m_s)
+            .range(0.0, 3.0)
+            .description("walking speed limit (the G1 walks about 7x slower than a person)");
+        d.double("max_yaw_rate_rad_s", p.max_yaw_rate_rad_s)
+            .range(0.0, 10.0)
+            .description("turning rate limit of the eye");
+        d.double("stop_distance_m", p.stop_distance_m)
+            .range(0.0, 10.0)
+            .description("horizontal distance from the goal where walking stops (geometric)");
+        d.double("slow_down_distance_m", p.slow_down_distance_m)
+            .range(0.001, 20.0)
+            .description("distance over which the speed ramps down before stop_distance_m");
+        d.double("robot_radius_m", p.robot_radius_m)
+            .range(0.0, 2.0)
+            .description("footprint radius kept clear of obstacles");
+        d.double("comfort_clearance_m", p.comfort_clearance_m)
+            .range(0.0, 5.0)
+            .description("extra clearance scored as uncomfortable");
+        d.int("candidates", p.candidates as i64)
+            .range(1.0, 1001.0)
+            .description("walking directions tried around the goal bearing");
+        d.double("max_deviation_rad", p.max_deviation_rad)
+            .range(0.0, std::f64::consts::PI)
+            .description("largest walking direction away from the bearing");
+        d.double("goal_support_radius_m", p.goal_support_radius_m)
+            .range(0.0, 5.0)
+            .description("obstacles this close to the goal hold it and are not avoided");
+        d.double("deviation_weight", p.deviation_weight)
+            .range(0.0, 1e6);
+        d.double("clearance_weight", p.clearance_weight)
+            .range(0.0, 1e6);
+        d.double("track_timeout_s", n.track_timeout_s)
+            .range(0.001, 3600.0)
+            .description("an older track counts as lost: hold");
+        d.double("head_pose_timeout_s", n.head_pose_timeout_s)
+            .range(0.001, 3600.0)
+            .description("an older head pose cannot be planned from: hold");
+        d.double("image_timeout_s", n.image_timeout_s)
+            .range(0.001, 3600.0)
+            .description("onnx: an older image cannot be planned from: hold");
+        d.double("depth_timeout_s", n.depth_timeout_s)
+            .range(0.001, 3600.0)
+            .description("an older reach depth image gives no goal distance");
+        d.double("min_confidence", n.min_confidence)
+            .range(0.0, 1.0)
+            .description("a visible track below this confidence counts as lost");
+        d.double("restart_distance_m", n.restart_distance_m)
+            .range(0.0, 100.0)
+            .description(
+                "a plan starts from the measured eye when the commanded one is further away",
+            );
+        d.bool("use_depth", n.use_depth)
+            .description("use reach_camera depth for obstacles and the goal distance");
+        d.double("obstacles.floor_z_m", o.floor_z_m)
+            .range(-100.0, 100.0);
+        d.double("obstacles.min_height_m", o.min_height_m)
+            .range(0.0, 10.0)
+            .description("lower points are floor");
+        d.double("obstacles.max_height_m", o.max_height_m)
+            .range(0.0, 10.0)
+            .description("higher points are overhead");
+        d.double("obstacles.max_range_m", o.max_range_m)
+            .range(0.01, 100.0);
+        d.int("obstacles.pixel_stride", o.pixel_stride as i64)
+            .range(1.0, 64.0);
+        d.double("obstacles.cell_m", o.cell_m).range(0.005, 1.0);
+        d.double("obstacles.memory_s", o.memory_s)
+            .range(0.0, 3600.0)
+            .description("how long an obstacle out of view is remembered");
+        d.int("goal.max_rays", g.max_rays as i64)
+            .range(2.0, 100000.0);
+        d.double("goal.min_baseline_m", g.min_baseline_m)
+            .range(0.0, 100.0);
+        d.double("goal.min_parallax_rad", g.min_parallax_rad)
+            .range(0.0, 3.0);
+        d.double("goal.max_residual_m", g.max_residual_m)
+            .range(0.0, 100.0);
+        d.int("image_queue_depth", 2)
+            .range(1.0, 100.0)
+            .description("best-effort keep-last depth of the image subscriptions");
+    }
+
+    pub fn from_node(node: &RosNode) -> Result<Self, ParamError> {
+        let f = |n: &str| {
+            node.param::<f64>(n)
+                .map_err(|e| param_err(n, e.to_string()))
+        };
+        let i = |n: &str| {
+            node.param::<i64>(n)
+                .map_err(|e| param_err(n, e.to_string()))
+        };
+        let s = |n: &str| {
+            node.param::<String>(n)
+                .map_err(|e| param_err(n, e.to_string()))
+        };
+        let b = |n: &str| {
+            node.param::<bool>(n)
+                .map_err(|e| param_err(n, e.to_string()))
+        };
+        let model_path = s("model_path")?;
+        let backend = match s("backend")?.as_str() {
+            "auto" if model_path.is_empty() => BackendKind::Geometric,
+            "auto" | "onnx" => BackendKind::Onnx,
+            "geometric" => BackendKind::Geometric,
+            other => {
+                return Err(param_err(
+                    "backend",
+                    format!("'{other}' is not auto, geometric or onnx"),
+                ))
+            }
+        };
+        let params = Params {
+            navigator: NavigatorConfig {
+                backend,
+                world_frame: s("world_frame")?,
+                planner: PlannerConfig {
+                    horizon: i("horizon")? as usize,
+                    step_s: f("step_s")?,
+                    max_speed_m_s: f("max_speed_m_s")?,
+                    max_yaw_rate_rad_s: f("max_yaw_rate_rad_s")?,
+                    stop_distance_m: f("stop_distance_m")?,
+                    slow_down_distance_m: f("slow_down_distance_m")?,
+                    robot_radius_m: f("robot_radius_m")?,
+                    comfort_clearance_m: f("comfort_clearance_m")?,
+                    candidates: i("candidates")? as usize,
+                    max_deviation_rad: f("max_deviation_rad")?,
+                    goal_support_radius_m: f("goal_support_radius_m")?,
+                    deviation_weight: f("deviation_weight")?,
+                    clearance_weight: f("clearance_weight")?,
+                },
+                obstacles: ObstacleConfig {
+                    floor_z_m: f("obstacles.floor_z_m")?,
+                    min_height_m: f("obstacles.min_height_m")?,
+                    max_height_m: f("obstacles.max_height_m")?,
+                    max_range_m: f("obstacles.max_range_m")?,
+                    pixel_stride: i("obstacles.pixel_stride")? as usize,
+                    cell_m: f("obstacles.cell_m")?,
+                    memory_s: f("obstacles.memory_s")?,
+                },
+                goal: GoalEstimatorConfig {
+                    max_rays: i("goal.max_rays")? as usize,
+                    min_baseline_m: f("goal.min_baseline_m")?,
+                    min_parallax_rad: f("goal.min_parallax_rad")?,
+                    max_residual_m: f("goal.max_residual_m")?,
+                },
+                ray_march: RayMarch {
+                    max_m: f("obstacles.max_range_m")?,
+                    ..RayMarch::default()
+                },
+                use_depth: b("use_depth")?,
+                track_timeout_s: f("track_timeout_s")?,
+                head_pose_timeout_s: f("head_pose_timeout_s")?,
+                image_timeout_s: f("image_timeout_s")?,
+                depth_timeout_s: f("depth_timeout_s")?,
+                min_confidence: f("min_confidence")?,
+                replan_period_s: f("replan_period_s")?,
+                restart_distance_m: f("restart_distance_m")?,
+                carry: CarryPose::default(),
+            },
+            model_path,
+            onnx_threads: i("onnx_threads")? as usize,
+            ort_library: s("ort_library")?,
+            urdf_path: s("urdf_path")?,
+            rate_hz: f("rate_hz")?,
+            image_queue_depth: i("image_queue_depth")? as usize,
+        };
+        params.validate()?;
+        Ok(params)
+    }
+
+    /// The rules between parameters.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let n = &self.navigator;
+        if n.backend == BackendKind::Onnx && self.model_path.is_empty() {
+            return Err(param_err(
+                "model_path",
+                "backend onnx needs a model (an ONNX file of the navigation contract v1)",
+            ));
+        }
+        if !self.model_path.is_empty() && !std::path::Path::new(&self.model_path).is_file() {
+            return Err(param_err(
+                "model_path",
+                format!("{} does not exist", self.model_path),
+            ));
+        }
+        if n.obstacles.min_height_m >= n.obstacles.max_height_m {
+            return Err(param_err(
+                "obstacles.min_height_m",
+                format!(
+                    "{} must be below obstacles.max_height_m {}",
+                    n.obstacles.min_height_m, n.obstacles.max_height_m
+                ),
+            ));
+        }
+        if n.world_frame.is_empty() {
+            return Err(param_err("world_frame", "must not be empty"));
+        }
+        Ok(())
+    }
+}
