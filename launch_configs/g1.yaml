@@ -41,6 +41,7 @@ launch:
 - arg: {name: navigation_backend, default: geometric, description: "navigation planner backend"}
 - arg: {name: tracker_backend, default: lk, description: "point_tracker backend: lk or onnx"}
 - arg: {name: params_file, default: "$(dirname)/params/g1.yaml", description: "parameters of the nodes"}
+- arg: {name: operator_view, default: "false", description: "also start the relay for rviz2/Foxglove (launch_configs/views/README.md)"}
 
 # The robot link. rt/lowcmd and rt/lowstate on the robot's domain 0, on network_interface only.
 - node:
@@ -137,4 +138,14 @@ launch:
     name: arbiter
     param:
     - {from: $(var params_file)}
+    output: screen
+
+# Optional: wbc/targets as tf frames and a PoseArray, the navigation image with the tracked goal drawn on it
+# (operator_view/nav_image), for the viewer layouts of launch_configs/views/.
+- node:
+    pkg: head_tests
+    exec: $(dirname)/../.venv/bin/python
+    args: $(dirname)/../tests/e2e/operator_view/relay.py
+    name: operator_view
+    if: $(var operator_view)
     output: screen

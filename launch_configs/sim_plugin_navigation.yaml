@@ -20,6 +20,7 @@ launch:
 - arg: {name: nav_camera_rate_hz, default: "10.0", description: "simulator: navigation camera rate (rendering costs ~15 ms of CPU a frame)"}
 - arg: {name: reach_camera_rate_hz, default: "10.0", description: "simulator: reach RGB-D camera rate"}
 - arg: {name: params_file, default: "$(dirname)/params/sim.yaml", description: "parameters of the project's nodes"}
+- arg: {name: operator_view, default: "false", description: "also start the relay for rviz2/Foxglove (launch_configs/views/README.md)"}
 
 - node:
     pkg: headsim
@@ -92,4 +93,14 @@ launch:
     param:
     - {from: $(var params_file)}
     - {name: use_sim_time, value: $(var use_sim_time)}
+    output: screen
+
+# Optional: wbc/targets as tf frames and a PoseArray, the navigation image with the tracked goal drawn on it
+# (operator_view/nav_image), for the viewer layouts of launch_configs/views/.
+- node:
+    pkg: head_tests
+    exec: $(dirname)/../.venv/bin/python
+    args: $(dirname)/../tests/e2e/operator_view/relay.py
+    name: operator_view
+    if: $(var operator_view)
     output: screen

@@ -168,6 +168,10 @@ def test_sim_graph(headctl_exe):
     assert params_of(by_name["headsim"])["mode"] == "physics"
     assert params_of(by_name["whole_body_controller"])["backend"] == "onnx"
     assert params_of(by_name["reaching"])["use_sim_time"] == "false"
+    assert "operator_view" not in by_name  # the viewer relay only on request
+    _, nodes = print_nodes(headctl_exe, "sim.yaml", ["operator_view:=true"])
+    relay = {node_name(argv): argv for _, argv in nodes}["operator_view"]
+    assert relay[0].endswith("tests/e2e/operator_view/relay.py")
 
 
 def test_plugin_launch_is_sim_with_only_navigation_replaced(headctl_exe):

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 import subprocess
+import time
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -231,3 +232,80 @@ def test_command_line_refuses_a_missing_bag(tmp_path):
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and "no such bag" in r.stderr
     assert not (tmp_path / "x.png").exists()
+
+
+# --------------------------------------------------------------------------------------------------------
+# The relay that feeds rviz2 / Foxglove what they cannot display themselves
+
+RELAY = HERE / "operator_view" / "relay.py"
+
+
+def test_image_cdr_parser_reads_what_the_harness_writes():
+    from harness import msgs
+
+    from operator_view import relay
+
+    img = nav_image(1.0)
+    raw = msgs.to_cdr(msgs.from_dict("sensor_msgs/msg/Image", {
+        "header": {"stamp": {"sec": 5, "nanosec": 7}, "frame_id": "nav_camera_optical_frame"}, "height": H,
+        "width": W, "encoding": "bgr8", "step": W * 3, "data": img[:, :, ::-1].tobytes()}))
+    sec, nsec, frame, h, w, enc, step, data = relay.parse_image_cdr(raw)
+    assert (sec, nsec, frame, h, w, enc, step) == (5, 7, "nav_camera_optical_frame", H, W, "bgr8", W * 3)
+    np.testing.assert_array_equal(relay.image_rgb(h, w, enc, step, data), img)
+    with pytest.raises(relay.ImageError):
+        relay.parse_image_cdr(raw[:100])
+
+
+@pytest.mark.dds
+def test_relay_turns_targets_into_tf_and_draws_the_track(dds, procs):
+    from harness import qos as Q
+
+    node = procs.start([sys.executable, str(RELAY)], name="operator_view_relay")
+    targets = dds.publisher("wbc/targets", "head_msgs/msg/HandEyeTargets", Q.RELIABLE)
+    track = dds.publisher("point_tracker/track", "head_msgs/msg/TrackedPoint", Q.SENSOR)
+    image = dds.publisher("nav_camera/image_raw", "sensor_msgs/msg/Image", Q.SENSOR)
+    tf = dds.subscribe("/tf", "tf2_msgs/msg/TFMessage", Q.RELIABLE.with_depth(100))
+    poses = dds.subscribe("operator_view/targets", "geometry_msgs/msg/PoseArray", Q.RELIABLE)
+    out = dds.subscribe("operator_view/nav_image", "sensor_msgs/msg/Image", Q.SENSOR)
+    tf.wait_for_publishers(1, timeout=30)
+    out.wait_for_publishers(1, timeout=30)
+    targets.wait_for_subscribers(1, timeout=30)
+    head = {"position": {"x": 1.0, "y": 2.0, "z": 1.24}, "orientation": yaw_q(0.5)}
+    left = {"position": {"x": 1.2, "y": 2.2, "z": 0.7}, "orientation": {"w": 1.0}}
+    right = {"position": {"x": 1.2, "y": 1.8, "z": 0.7}, "orientation": {"w": 1.0}}
+    bad = {"position": {"x": math.nan}, "orientation": {"w": 1.0}}
+    t = 42.5
+    u, v = goal_pixel(1.0)
+    deadline = time.monotonic() + 20
+    while (not tf.messages or not out.messages) and time.monotonic() < deadline:
+        targets.publish({"header": {"stamp": stamp(t), "frame_id": "world"}, "head": bad, "left_hand": left,
+                         "right_hand": right, "source": 1})
+        targets.publish({"header": {"stamp": stamp(t), "frame_id": "world"}, "head": head, "left_hand": left,
+                         "right_hand": right, "source": 1})
+        track.publish({"header": {"stamp": stamp(t), "frame_id": "nav_camera_optical_frame"}, "x": u, "y": v,
+                       "visible": True, "confidence": 0.8, "query_id": 2})
+        time.sleep(0.05)
+        image.publish({"header": {"stamp": stamp(t), "frame_id": "nav_camera_optical_frame"}, "height": H,
+                       "width": W, "encoding": "rgb8", "step": W * 3, "data": nav_image(1.0).tobytes()})
+        time.sleep(0.2)
+    assert tf.messages and out.messages, node.output
+    m = tf.messages[-1]
+    frames = {x.child_frame_id: x for x in m.transforms}
+    assert set(frames) == {"wbc_target/head", "wbc_target/left_hand", "wbc_target/right_hand"}
+    h = frames["wbc_target/head"]
+    assert h.header.frame_id == "world"
+    assert (h.transform.translation.x, h.transform.translation.y, h.transform.translation.z) == (1.0, 2.0, 1.24)
+    assert h.transform.rotation.z == pytest.approx(math.sin(0.25))
+    for msg in tf.messages:  # the NaN target never made it out
+        assert all(math.isfinite(x.transform.translation.x) for x in msg.transforms)
+    node.wait_for_output("dropped a message: wbc/targets: non-finite", timeout=5)
+    pa = poses.wait_for(lambda p: len(p.poses) == 3, timeout=5)
+    assert pa.poses[1].position.y == 2.2
+    img = out.messages[-1]
+    assert (img.height, img.width, img.encoding, img.header.stamp.sec) == (H, W, "rgb8", 42)
+    rgb = np.array(img.data, np.uint8).reshape(H, W, 3)
+    r = draw.TRACK_RADIUS_PX
+    assert tuple(rgb[int(round(v)), int(round(u + r))]) == draw.TRACK_VISIBLE_RGB
+    assert (rgb[int(round(v)), int(round(u))] == 255).all()  # the goal itself under the ring
+    code, _ = node.stop(timeout=3)
+    assert code == 0, node.output
