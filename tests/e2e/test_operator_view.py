@@ -309,3 +309,82 @@ def test_relay_turns_targets_into_tf_and_draws_the_track(dds, procs):
     assert (rgb[int(round(v)), int(round(u))] == 255).all()  # the goal itself under the ring
     code, _ = node.stop(timeout=3)
     assert code == 0, node.output
+
+
+# --------------------------------------------------------------------------------------------------------
+# The viewer layouts (neither viewer runs here: structure and topic names)
+
+#: Topics the graph publishes (DESIGN.md's node table, the bridge's README) and the relay's outputs.
+GRAPH_TOPICS = {"/robot_description", "/tf", "/tf_static", "/navigation/plan", "/nav_camera/image_raw",
+                "/nav_camera/camera_info", "/reach_camera/color/image_raw", "/reach_camera/camera_info",
+                "/g1_bridge/state", "/arbiter/status", "/wbc/targets", "/point_tracker/track",
+                "/localization/head_pose", "/operator_view/targets", "/operator_view/nav_image"}
+#: Topics the 3D panel's publish tool defaults name (Foxglove's own; nothing in the graph reads them).
+FOXGLOVE_TOOL_TOPICS = {"/move_base_simple/goal", "/clicked_point", "/initialpose"}
+
+
+def test_rviz_layout_shows_the_operator_view():
+    import yaml
+
+    doc = yaml.safe_load((VIEWS / "head.rviz").read_text(encoding="utf-8"))
+    vm = doc["Visualization Manager"]
+    assert vm["Global Options"]["Fixed Frame"] == "world"
+    displays = {d["Class"].split("/")[-1]: [] for d in vm["Displays"]}
+    for d in vm["Displays"]:
+        displays[d["Class"].split("/")[-1]].append(d)
+    robot = displays["RobotModel"][0]
+    assert robot["Description Source"] == "Topic"
+    assert robot["Description Topic"]["Value"] == "/robot_description"
+    assert robot["Description Topic"]["Durability Policy"] == "Transient Local"  # else it never gets the URDF
+    assert displays["TF"][0]["Enabled"]
+    assert "wbc_target/" in displays["TF"][0]["Filter (whitelist)"]
+    assert displays["Path"][0]["Topic"]["Value"] == "/navigation/plan"
+    assert displays["PoseArray"][0]["Topic"]["Value"] == "/operator_view/targets"
+    images = {d["Topic"]["Value"]: d for d in displays["Image"]}
+    assert set(images) == {"/operator_view/nav_image", "/nav_camera/image_raw", "/reach_camera/color/image_raw"}
+    for d in images.values():  # the cameras publish best effort: a reliable subscription would get nothing
+        assert d["Topic"]["Reliability Policy"] == "Best Effort"
+    topics = {d["Topic"]["Value"] for d in vm["Displays"] if isinstance(d.get("Topic"), dict)}
+    topics.add(robot["Description Topic"]["Value"])
+    assert topics <= GRAPH_TOPICS, topics - GRAPH_TOPICS
+
+
+def _panel_ids(node) -> list:
+    if isinstance(node, str):
+        return [node]
+    return _panel_ids(node["first"]) + _panel_ids(node["second"])
+
+
+def _topics_in(value) -> set:
+    out = set()
+    if isinstance(value, dict):
+        for k, v in value.items():
+            if isinstance(k, str) and k.startswith("/"):
+                out.add(k)
+            out |= _topics_in(v)
+    elif isinstance(value, list):
+        for v in value:
+            out |= _topics_in(v)
+    elif isinstance(value, str) and value.startswith("/"):
+        out.add(value.split(".")[0])
+    return out
+
+
+def test_foxglove_layout_shows_the_operator_view():
+    doc = json.loads((VIEWS / "head.foxglove.json").read_text(encoding="utf-8"))
+    cfg = doc["configById"]
+    ids = _panel_ids(doc["layout"])
+    assert sorted(ids) == sorted(cfg), "every panel of the layout has a config and every config a place"
+    kinds = {i.split("!")[0] for i in ids}
+    assert {"3D", "Image", "StateTransitions", "Plot", "RawMessages"} <= kinds
+    three_d = cfg["3D!head"]
+    urdf = [layer for layer in three_d["layers"].values() if layer["layerId"] == "foxglove.Urdf"]
+    assert urdf and urdf[0]["sourceType"] == "topic" and urdf[0]["topic"] == "/robot_description"
+    assert {"/navigation/plan", "/operator_view/targets"} <= set(three_d["topics"])
+    assert {cfg[i]["imageMode"]["imageTopic"] for i in ids if i.startswith("Image!")} == {
+        "/operator_view/nav_image", "/reach_camera/color/image_raw"}
+    paths = {p["value"] for p in cfg["StateTransitions!state"]["paths"]}
+    assert {"/g1_bridge/state.data", "/arbiter/status.phase"} <= paths
+    assert {p["value"] for p in cfg["Plot!distance"]["paths"]} >= {"/arbiter/status.distance_m"}
+    topics = _topics_in(cfg) - FOXGLOVE_TOOL_TOPICS
+    assert topics <= GRAPH_TOPICS, topics - GRAPH_TOPICS
