@@ -290,6 +290,7 @@ fn status(node: &RosNode, navigator: &Navigator, ticks: &TickStats) -> Diagnosti
         kv("plans", c.plans.to_string()),
         kv("holds", c.holds.to_string()),
         kv("plan_failures", c.plan_failures.to_string()),
+        kv("lead_pauses", c.lead_pauses.to_string()),
         kv(
             "plan_compute_ms_last",
             format!("{:.3}", c.last_plan_compute_s * 1e3),

@@ -77,7 +77,11 @@ pub struct NavigatorConfig {
     pub min_confidence: f64,
     /// Shortest time between two plans (s).
     pub replan_period_s: f64,
-    /// A new plan starts from the measured eye instead of the commanded one when they are further apart (m).
+    /// The commanded eye never runs further ahead of the measured one than this: the plan pauses
+    /// until the robot catches up (m).
+    pub max_lead_m: f64,
+    /// A new plan starts from the measured eye instead of the commanded one when they are further
+    /// apart (the robot was moved while holding, a simulator reset): a deliberate jump (m).
     pub restart_distance_m: f64,
     pub carry: CarryPose,
 }
@@ -101,7 +105,8 @@ impl Default for NavigatorConfig {
             depth_timeout_s: 1.0,
             min_confidence: 0.0,
             replan_period_s: 0.2,
-            restart_distance_m: 0.5,
+            max_lead_m: 0.4,
+            restart_distance_m: 1.0,
             carry: CarryPose::default(),
         }
     }
@@ -185,6 +190,8 @@ pub struct Counters {
     pub plans: u64,
     pub holds: u64,
     pub plan_failures: u64,
+    /// Ticks on which the plan paused because the commanded eye was `max_lead_m` ahead.
+    pub lead_pauses: u64,
     /// Time of the last plan's computation (s): the geometric planner, or ONNX preprocessing + inference.
     pub last_plan_compute_s: f64,
     pub max_plan_compute_s: f64,
@@ -218,6 +225,7 @@ pub struct Navigator {
     /// The eye pose last commanded (through the published head target).
     commanded_eye: Option<Isometry3<f64>>,
     last_plan_s: f64,
+    last_tick_s: Option<f64>,
     /// The image of the last ONNX request (a new plan needs a newer image).
     requested_seq: u64,
     onnx_busy: bool,
@@ -250,6 +258,7 @@ impl Navigator {
             held: None,
             commanded_eye: None,
             last_plan_s: f64::NEG_INFINITY,
+            last_tick_s: None,
             requested_seq: 0,
             onnx_busy: false,
             plan: None,
@@ -737,6 +746,8 @@ impl Navigator {
     /// One controller tick at `now_s`: re-plans when due (geometric) and returns the targets to
     /// publish, if any.
     pub fn tick(&mut self, now_s: f64) -> Option<TickTargets> {
+        let dt_s = self.last_tick_s.map_or(0.0, |t| (now_s - t).max(0.0));
+        self.last_tick_s = Some(now_s);
         match self.blocker(now_s) {
             Some(why) => {
                 if let Some(f) = self.follower.take() {
@@ -762,9 +773,25 @@ impl Navigator {
                     self.last_plan_s = now_s;
                     self.plan_geometric(now_s);
                 }
-                match &self.follower {
+                let measured_eye = self
+                    .latest_head_pose()
+                    .map(|(h, _)| h * self.frames.nav_camera_in_head);
+                let max_lead_m = self.config.max_lead_m;
+                match &mut self.follower {
                     Some(f) => {
                         self.mode = Mode::Navigating;
+                        if let Some(measured) = measured_eye {
+                            let lead = |f: &PlanFollower| {
+                                (f.eye_at(now_s).translation.vector - measured.translation.vector)
+                                    .norm()
+                            };
+                            // Running away from a robot that lags: pause the plan rather than
+                            // pull the targets further ahead (never a jump back either).
+                            if lead(f) > max_lead_m {
+                                f.delay(dt_s);
+                                self.counters.lead_pauses += 1;
+                            }
+                        }
                         let targets = f.targets_at(now_s);
                         self.commanded_eye = Some(f.eye_at(now_s));
                         Some(TickTargets {
@@ -860,5 +887,382 @@ pub fn path_message(plan: &PlanRecord, frame_id: &str) -> msgs::nav_msgs::msg::P
                 pose: Pose::from_isometry(p),
             })
             .collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use msgs::builtin_interfaces::msg::Time;
+    use msgs::geometry_msgs::msg::Pose;
+    use msgs::std_msgs::msg::Header;
+    use nalgebra::{Translation3, Vector3};
+
+    const FX: f64 = 320.0;
+
+    fn frames() -> HeadFrames {
+        HeadFrames::from_urdf("").unwrap()
+    }
+
+    fn info(width: u32, height: u32, f: f64) -> CameraInfo {
+        CameraInfo {
+            width,
+            height,
+            k: [
+                f,
+                0.0,
+                (f64::from(width) - 1.0) / 2.0,
+                0.0,
+                f,
+                (f64::from(height) - 1.0) / 2.0,
+                0.0,
+                0.0,
+                1.0,
+            ],
+            ..Default::default()
+        }
+    }
+
+    fn head_pose(pose: &Isometry3<f64>, t: f64) -> PoseStamped {
+        PoseStamped {
+            header: Header {
+                stamp: Time::from_secs_f64(t),
+                frame_id: "world".into(),
+            },
+            pose: Pose::from_isometry(pose),
+        }
+    }
+
+    fn track(x: f64, y: f64, visible: bool, t: f64) -> TrackedPoint {
+        TrackedPoint {
+            header: Header {
+                stamp: Time::from_secs_f64(t),
+                frame_id: "nav_camera_optical_frame".into(),
+            },
+            x,
+            y,
+            visible,
+            confidence: 0.9,
+            query_id: 1,
+        }
+    }
+
+    fn head_at(x: f64, y: f64, yaw: f64) -> Isometry3<f64> {
+        Isometry3::from_parts(
+            Translation3::new(x, y, 0.8),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+        )
+    }
+
+    fn yaw(v: &Vector3<f64>) -> f64 {
+        v.y.atan2(v.x)
+    }
+
+    fn started(config: NavigatorConfig) -> Navigator {
+        let mut n = Navigator::new(config, frames());
+        n.on_nav_camera_info(&info(640, 480, FX)).unwrap();
+        n
+    }
+
+    #[test]
+    fn walks_towards_the_bearing_of_the_tracked_pixel_without_jumps() {
+        let mut n = started(NavigatorConfig::default());
+        let head = head_at(1.0, 2.0, 0.3);
+        // 160 px right of the centre: atan(160/320) = 0.4636 rad right of the head's yaw.
+        let bearing = 0.3 - (160.0f64 / FX).atan();
+        assert!(n.tick(0.0).is_none(), "nothing before the inputs");
+        let mut t = 0.0;
+        let mut previous: Option<HandEye> = None;
+        let first_head_track = head * frames().head_track_in_head;
+        for _ in 0..90 {
+            t += 1.0 / 30.0;
+            n.on_head_pose(&head_pose(&head, t), t).unwrap();
+            n.on_track(&track(479.5, 239.5, true, t), t).unwrap();
+            let out = n.tick(t).expect("targets while navigating");
+            assert_eq!(out.source, HandEyeTargets::SOURCE_NAVIGATION);
+            if let Some(p) = previous {
+                let step = (out.targets.head.translation.vector - p.head.translation.vector).norm();
+                assert!(step < 0.3 / 30.0 * 1.5, "jump of {step} m");
+            } else {
+                let d = (out.targets.head.translation.vector - first_head_track.translation.vector)
+                    .norm();
+                assert!(d < 0.02, "starts at the measured head_track ({d} m)");
+            }
+            previous = Some(out.targets);
+        }
+        assert_eq!(n.mode(), &Mode::Navigating);
+        let plan = n.plan().unwrap();
+        assert_eq!(plan.eye_poses.len(), 10);
+        assert_eq!(plan.distance_source, Some(DistanceSource::Unknown));
+        let eye = head * frames().nav_camera_in_head;
+        let walked = plan.eye_poses[9].translation.vector - eye.translation.vector;
+        assert!(
+            (yaw(&walked) - bearing).abs() < 0.05,
+            "walks along the bearing"
+        );
+        assert!(
+            (walked.norm() - 0.3 * 0.5 * 10.0).abs() < 0.02,
+            "{}",
+            walked.norm()
+        );
+        // The head target went towards the goal. Plans are anchored to the measured eye, so with a
+        // robot that does not move the target leads it by about one plan step, never more.
+        let moved = previous.unwrap().head.translation.vector - first_head_track.translation.vector;
+        assert!(
+            moved.norm() > 0.1 && moved.norm() < 0.3 * 0.5 + 0.02,
+            "{}",
+            moved.norm()
+        );
+        assert!((yaw(&moved) - bearing).abs() < 0.3);
+        // Hands carried 0.56 m below the head target.
+        let hands = previous.unwrap();
+        assert!((hands.head.translation.z - hands.left_hand.translation.z - 0.56).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_commanded_eye_waits_for_a_robot_that_lags() {
+        let config = NavigatorConfig {
+            max_lead_m: 0.05,
+            ..NavigatorConfig::default()
+        };
+        let mut n = started(config);
+        let head = head_at(0.0, 0.0, 0.0);
+        let eye = head * frames().nav_camera_in_head;
+        let mut t = 0.0;
+        for _ in 0..60 {
+            t += 1.0 / 30.0;
+            n.on_head_pose(&head_pose(&head, t), t).unwrap();
+            n.on_track(&track(320.0, 240.0, true, t), t).unwrap();
+            n.tick(t).unwrap();
+            let lead =
+                (n.commanded_eye.unwrap().translation.vector - eye.translation.vector).norm();
+            assert!(lead < 0.05 + 0.3 / 30.0 + 1e-9, "lead {lead}");
+        }
+        assert!(n.counters().lead_pauses > 10);
+    }
+
+    #[test]
+    fn a_lost_track_freezes_the_targets_as_hold_and_navigation_resumes_from_them() {
+        let mut n = started(NavigatorConfig::default());
+        let head = head_at(0.0, 0.0, 0.0);
+        let mut t = 0.0;
+        let mut last = None;
+        for _ in 0..15 {
+            t += 1.0 / 30.0;
+            n.on_head_pose(&head_pose(&head, t), t).unwrap();
+            n.on_track(&track(320.0, 240.0, true, t), t).unwrap();
+            last = n.tick(t);
+        }
+        let navigating = last.unwrap().targets;
+        t += 1.0 / 30.0;
+        n.on_head_pose(&head_pose(&head, t), t).unwrap();
+        n.on_track(&track(320.0, 240.0, false, t), t).unwrap();
+        let held = n.tick(t).unwrap();
+        assert_eq!(held.source, HandEyeTargets::SOURCE_HOLD);
+        assert!(matches!(n.mode(), Mode::Holding(why) if why.contains("lost")));
+        let step =
+            (held.targets.head.translation.vector - navigating.head.translation.vector).norm();
+        assert!(step < 0.02);
+        for _ in 0..10 {
+            t += 1.0 / 30.0;
+            n.on_head_pose(&head_pose(&head, t), t).unwrap();
+            let again = n.tick(t).unwrap();
+            assert_eq!(again.source, HandEyeTargets::SOURCE_HOLD);
+            assert_eq!(again.targets, held.targets, "frozen");
+        }
+        // Stale track (no message for track_timeout_s) also holds; visible again resumes without a jump.
+        t += 1.0 / 30.0;
+        n.on_head_pose(&head_pose(&head, t), t).unwrap();
+        n.on_track(&track(320.0, 240.0, true, t), t).unwrap();
+        let resumed = n.tick(t).unwrap();
+        assert_eq!(resumed.source, HandEyeTargets::SOURCE_NAVIGATION);
+        let step =
+            (resumed.targets.head.translation.vector - held.targets.head.translation.vector).norm();
+        assert!(step < 0.02, "{step}");
+        t += 1.0; // nothing arrives for a second
+        assert_eq!(n.tick(t).unwrap().source, HandEyeTargets::SOURCE_HOLD);
+        assert!(matches!(n.mode(), Mode::Holding(why) if why.contains("stale")));
+        assert_eq!(n.counters().holds, 2);
+    }
+
+    #[test]
+    fn bad_messages_are_rejected_with_a_reason() {
+        let mut n = started(NavigatorConfig::default());
+        let mut nan = head_pose(&head_at(0.0, 0.0, 0.0), 1.0);
+        nan.pose.position.x = f64::NAN;
+        assert_eq!(
+            n.on_head_pose(&nan, 1.0).unwrap_err().reason,
+            DropReason::NonFinite
+        );
+        let mut half = head_pose(&head_at(0.0, 0.0, 0.0), 1.0);
+        half.pose.orientation.w = 0.5;
+        assert_eq!(
+            n.on_head_pose(&half, 1.0).unwrap_err().reason,
+            DropReason::NonUnitQuaternion
+        );
+        let mut map = head_pose(&head_at(0.0, 0.0, 0.0), 1.0);
+        map.header.frame_id = "map".into();
+        assert_eq!(
+            n.on_head_pose(&map, 1.0).unwrap_err().reason,
+            DropReason::BadFrame
+        );
+        assert_eq!(
+            n.on_track(&track(700.0, 10.0, true, 1.0), 1.0)
+                .unwrap_err()
+                .reason,
+            DropReason::OutsideImage
+        );
+        assert_eq!(
+            n.on_track(&track(f64::NAN, 10.0, true, 1.0), 1.0)
+                .unwrap_err()
+                .reason,
+            DropReason::NonFinite
+        );
+        // An invisible track may lie anywhere (the tracker's last guess).
+        assert!(n.on_track(&track(700.0, 10.0, false, 1.0), 1.0).is_ok());
+        let image = Image {
+            width: 640,
+            height: 480,
+            encoding: "rgb8".into(),
+            step: 640 * 3,
+            data: vec![0; 100],
+            ..Default::default()
+        };
+        assert_eq!(
+            n.on_image(&image, 1.0).unwrap_err().reason,
+            DropReason::WrongLength
+        );
+        let depth = Image {
+            width: 4,
+            height: 4,
+            encoding: "bgr8".into(),
+            step: 12,
+            data: vec![0; 48],
+            ..Default::default()
+        };
+        assert_eq!(
+            n.on_depth(&depth, 1.0).unwrap_err().reason,
+            DropReason::Malformed
+        );
+        let mut k = info(640, 480, 0.0);
+        k.k[0] = f64::INFINITY;
+        assert!(n.on_nav_camera_info(&k).is_err());
+    }
+
+    #[test]
+    fn the_reach_depth_gives_the_goal_distance_and_the_robot_stops_before_the_goal() {
+        let mut n = started(NavigatorConfig::default());
+        let f = frames();
+        let head = head_at(0.0, 0.0, 0.0);
+        // A goal on the floor 1.0 m ahead of the eye, seen by both cameras.
+        let eye = head * f.nav_camera_in_head;
+        let goal = nalgebra::Point3::new(eye.translation.x + 2.0, 0.0, 0.0);
+        let optical = head * f.nav_optical_in_head;
+        let cam = PinholeCamera::from_k(&info(640, 480, FX).k, 640, 480).unwrap();
+        let (u, v) = cam.project(&(optical.inverse() * goal)).unwrap();
+        // Reach depth: the floor plane z = 0 rendered exactly (depth along the optical axis).
+        let (w, h) = (80u32, 60u32);
+        let reach_info = info(w, h, 40.0);
+        let rcam = PinholeCamera::from_k(&reach_info.k, w, h).unwrap();
+        let reach = head * f.reach_optical_in_head;
+        let mut data = Vec::new();
+        for y in 0..h {
+            for x in 0..w {
+                let d = reach.rotation * rcam.ray(f64::from(x), f64::from(y)).into_inner();
+                let z_opt = rcam.ray(f64::from(x), f64::from(y)).z;
+                let s = if d.z < -1e-6 {
+                    -reach.translation.z / d.z
+                } else {
+                    0.0
+                };
+                data.extend_from_slice(&((s * z_opt) as f32).to_le_bytes());
+            }
+        }
+        let depth = Image {
+            width: w,
+            height: h,
+            encoding: "32FC1".into(),
+            step: w * 4,
+            data,
+            ..Default::default()
+        };
+        n.on_reach_camera_info(&reach_info).unwrap();
+        let t = 1.0;
+        n.on_head_pose(&head_pose(&head, t), t).unwrap();
+        n.on_depth(&depth, t).unwrap();
+        n.on_track(&track(u, v, true, t), t).unwrap();
+        n.tick(t).unwrap();
+        let plan = n.plan().unwrap();
+        assert_eq!(plan.distance_source, Some(DistanceSource::Depth));
+        let d = plan.distance_m.unwrap();
+        assert!((d - 2.0).abs() < 0.05, "goal distance {d}");
+        assert_eq!(plan.status, Some(PlanStatus::Moving));
+        let last = plan.eye_poses[9].translation.vector;
+        assert!(
+            last.x - eye.translation.x <= 2.0 - 0.45 + 0.03,
+            "stops before the goal"
+        );
+        assert!(last.x - eye.translation.x > 1.0, "walks most of the way");
+        assert_eq!(n.obstacle_cells(), 0, "the floor is no obstacle");
+    }
+
+    #[test]
+    fn onnx_plans_are_the_prediction_moved_to_the_camera_pose_within_the_limits() {
+        let config = NavigatorConfig {
+            backend: BackendKind::Onnx,
+            ..NavigatorConfig::default()
+        };
+        let mut n = started(config);
+        let head = head_at(2.0, -1.0, 1.0);
+        let t = 5.0;
+        n.on_head_pose(&head_pose(&head, t), t).unwrap();
+        n.on_track(&track(320.0, 240.0, true, t), t).unwrap();
+        assert!(n.onnx_request(t).is_none(), "no image yet");
+        let image = Image {
+            header: Header {
+                stamp: Time::from_secs_f64(t),
+                frame_id: String::new(),
+            },
+            width: 640,
+            height: 480,
+            encoding: "bgr8".into(),
+            step: 640 * 3,
+            data: (0..640 * 480).flat_map(|_| [1u8, 2, 3]).collect(),
+            ..Default::default()
+        };
+        n.on_image(&image, t).unwrap();
+        let request = n.onnx_request(t).unwrap();
+        assert_eq!(&request.rgb[..3], &[3, 2, 1], "bgr8 becomes rgb8");
+        assert!(n.onnx_request(t).is_none(), "one inference at a time");
+        // 0.1 m forward and a 0.05 rad left turn per step; one step far too long (2 m).
+        let step = Isometry3::from_parts(
+            Translation3::new(0.1, 0.0, 0.0),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.05),
+        );
+        let mut relative = vec![step; 10];
+        relative[3].translation.vector.x = 2.0;
+        let prediction = Prediction {
+            raw: vec![[0.0; 9]; 10],
+            poses: crate::onnx_model::compose(&Isometry3::identity(), &relative),
+            relative,
+        };
+        n.on_onnx_result(&request, Ok((prediction, 0.01)), t + 0.05)
+            .unwrap();
+        let plan = n.plan().unwrap();
+        let camera = head * frames().nav_camera_in_head;
+        let first = camera * step;
+        assert!((plan.eye_poses[0].translation.vector - first.translation.vector).norm() < 1e-9);
+        assert!(plan.eye_poses[0].rotation.angle_to(&first.rotation) < 1e-9);
+        let long =
+            (plan.eye_poses[3].translation.vector - plan.eye_poses[2].translation.vector).norm();
+        assert!(
+            (long - 0.3 * 0.5).abs() < 1e-9,
+            "limited to max_speed_m_s * step_s: {long}"
+        );
+        assert_eq!(
+            n.tick(t + 0.05).unwrap().source,
+            HandEyeTargets::SOURCE_NAVIGATION
+        );
+        assert!(n.take_new_plan().is_some() && n.take_new_plan().is_none());
     }
 }

@@ -225,6 +225,7 @@ impl Params {
                 depth_timeout_s: f("depth_timeout_s")?,
                 min_confidence: f("min_confidence")?,
                 replan_period_s: f("replan_period_s")?,
+                max_lead_m: f("max_lead_m")?,
                 restart_distance_m: f("restart_distance_m")?,
                 carry: CarryPose::default(),
             },

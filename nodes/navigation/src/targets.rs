@@ -81,6 +81,11 @@ impl PlanFollower {
         }
     }
 
+    /// Pauses the plan for `dt_s`: the poses come that much later (the robot lags behind).
+    pub fn delay(&mut self, dt_s: f64) {
+        self.start_s += dt_s.max(0.0);
+    }
+
     /// The eye pose the plan asks for at `now_s` (held at the last pose past the end).
     pub fn eye_at(&self, now_s: f64) -> Isometry3<f64> {
         let t = ((now_s - self.start_s) / self.step_s).max(0.0);
