@@ -609,10 +609,8 @@ impl Arbiter {
     /// One control period: phase rules, then the mux. Returns the wbc/targets message to send.
     pub fn tick(&mut self, now_s: f64, stamp: Time) -> Option<HandEyeTargets> {
         self.step_phase(now_s);
+        // The phase is settled before the output: every message carries its phase's source.
         let output = self.mux.tick(self.phase.source(), !self.estop, now_s)?;
-        if self.phase == Phase::Reaching {
-            self.check_success(now_s);
-        }
         Some(HandEyeTargets {
             header: Header {
                 stamp,
@@ -667,6 +665,10 @@ impl Arbiter {
                 }
             }
             Phase::Reaching => {
+                // On the targets forwarded last (commanded) or the newest measurement.
+                if self.check_success(now_s) {
+                    return;
+                }
                 let stale_s = self.mux.received_s(Source::Reaching).map_or(f64::INFINITY, |t| now_s - t);
                 if stale_s > self.params.transition_timeout_s {
                     let reason = format!("reaching targets stale for {stale_s:.1} s");
@@ -678,19 +680,22 @@ impl Arbiter {
         }
     }
 
-    fn check_success(&mut self, now_s: f64) {
+    /// True when the goal succeeded now.
+    fn check_success(&mut self, now_s: f64) -> bool {
         if self.params.success_check == SuccessCheck::Measured
             && self.hands.is_none_or(|(_, t)| now_s - t > self.params.state_timeout_s)
         {
-            return;
+            return false;
         }
-        let Some(error) = self.hand_error() else { return };
+        let Some(error) = self.hand_error() else { return false };
         if let Some(goal) = self.goal.as_mut() {
             goal.distance_m = error as f32;
         }
         if error <= self.params.success_radius_m {
             let reason = format!("hand within {:.3} m of the goal", error);
             self.finish(Phase::Succeeded, EndStatus::Succeeded, reason, Some(error));
+            return true;
         }
+        false
     }
 }

@@ -123,9 +123,6 @@ pub struct Pinhole {
 impl Pinhole {
     pub fn from_camera_info(info: &CameraInfo) -> Result<Self, Invalid> {
         let k = &info.k;
-        if k.len() != 9 {
-            return Err(invalid(DropReason::WrongLength, format!("k has {} values", k.len())));
-        }
         node_runtime::drops::check_finite("k", k)?;
         if k[0] <= 0.0 || k[4] <= 0.0 || info.width == 0 || info.height == 0 {
             return Err(invalid(DropReason::Other, format!("fx {} fy {} size {}x{}", k[0], k[4], info.width, info.height)));
@@ -237,7 +234,7 @@ mod tests {
         }
         let head = Isometry3::translation(1.0, 2.0, 1.3);
         let (l, r) = robot.hand_positions(&joints, &head).unwrap();
-        assert!(l.z < 1.3 && r.z < 1.3 && l.y > r.y, "{l} {r}");
+        assert!(l.x > 1.1 && r.x > 1.1 && l.y > 2.1 && r.y < 1.9, "{l} {r}");
         joints.position.pop();
         assert!(robot.hand_positions(&joints, &head).is_err());
     }

@@ -1,0 +1,316 @@
+//! The delivery state machine and mux without DDS: phases, effects, results, hold and hand-over.
+
+use arbiter::machine::{Effect, EndStatus, DISTANCE_UNKNOWN_M};
+use arbiter::{Arbiter, Params, Phase, Source, SuccessCheck, Transferred};
+use msgs::builtin_interfaces::msg::Time;
+use msgs::geometry_msgs::msg::{Pose, PoseStamped};
+use msgs::head_msgs::action::DeliverGoal;
+use msgs::head_msgs::msg::{HandEyeTargets, TrackedPoint};
+use msgs::sensor_msgs::msg::{CameraInfo, Image};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+
+const W: u32 = 64;
+const H: u32 = 48;
+const DEPTH_M: f32 = 0.5;
+const DT: f64 = 0.02;
+
+fn stamp(s: f64) -> Time {
+    Time::from_secs_f64(s)
+}
+
+fn pose(x: f64, y: f64, z: f64) -> Pose {
+    let mut p = Pose::default();
+    p.position.x = x;
+    p.position.y = y;
+    p.position.z = z;
+    p.orientation.w = 1.0;
+    p
+}
+
+fn targets(head_y: f64, left: (f64, f64, f64)) -> HandEyeTargets {
+    HandEyeTargets {
+        head: pose(0.0, head_y, 1.2),
+        left_hand: pose(left.0, left.1, left.2),
+        right_hand: pose(0.2, -0.15, 0.7),
+        ..HandEyeTargets::default()
+    }
+}
+
+fn image(encoding: &str, t: f64) -> Image {
+    let bytes = if encoding == "32FC1" { 4 } else { 3 };
+    let data = if encoding == "32FC1" {
+        std::iter::repeat_n(DEPTH_M.to_le_bytes(), (W * H) as usize).flatten().collect()
+    } else {
+        vec![128; (W * H * 3) as usize]
+    };
+    let mut m = Image {
+        width: W,
+        height: H,
+        encoding: encoding.into(),
+        step: W * bytes,
+        data,
+        ..Image::default()
+    };
+    m.header.stamp = stamp(t);
+    m
+}
+
+fn camera_in_head() -> Isometry3<f64> {
+    // Looking straight forward along head x (optical z = head x).
+    Isometry3::from_parts(
+        Translation3::new(0.1, 0.0, 0.0),
+        UnitQuaternion::from_basis_unchecked(&[-Vector3::y(), -Vector3::z(), Vector3::x()]),
+    )
+}
+
+fn params() -> Params {
+    Params {
+        success_check: SuccessCheck::Commanded,
+        transfer_period_s: 0.1,
+        ..Params::default()
+    }
+}
+
+fn goal(t: f64) -> DeliverGoal {
+    let mut g = DeliverGoal::default();
+    g.pixel.header.stamp = stamp(t);
+    g.pixel.point.x = 20.0;
+    g.pixel.point.y = 30.0;
+    g
+}
+
+/// An arbiter with camera, head pose and a navigation image at t = 1.0.
+fn ready(params: Params) -> Arbiter {
+    let mut a = Arbiter::new(params, camera_in_head());
+    a.on_nav_image(image("rgb8", 1.0)).unwrap();
+    let mut info = CameraInfo {
+        width: W,
+        height: H,
+        ..CameraInfo::default()
+    };
+    info.k = [50.0, 0.0, 31.5, 0.0, 50.0, 23.5, 0.0, 0.0, 1.0];
+    a.on_camera_info(&info).unwrap();
+    a
+}
+
+fn feed_sensors(a: &mut Arbiter, now: f64) {
+    let mut head = PoseStamped::default();
+    head.header.frame_id = "world".into();
+    head.pose = pose(0.0, 0.0, 1.2);
+    a.on_head_pose(&head, now).unwrap();
+    a.on_reach_color(image("rgb8", now), now).unwrap();
+    a.on_reach_depth(image("32FC1", now), now).unwrap();
+}
+
+fn track(a: &mut Arbiter, visible: bool, now: f64) {
+    let m = TrackedPoint {
+        x: 20.0,
+        y: 30.0,
+        visible,
+        confidence: 0.9,
+        query_id: 1,
+        ..TrackedPoint::default()
+    };
+    let mut m = m;
+    m.header.stamp = stamp(1.0);
+    a.on_track(&m, now).unwrap();
+}
+
+#[test]
+fn a_delivery_goes_through_every_phase_with_one_source_each_and_a_continuous_head() {
+    let mut a = ready(params());
+    assert!(a.tick(1.0, stamp(1.0)).is_none(), "nothing to hold before any target");
+    a.on_goal(&goal(1.0), 1.0).unwrap();
+    assert_eq!(a.phase(), Phase::Navigating);
+    let effects = a.drain_effects();
+    assert!(matches!(&effects[..], [Effect::Query(q)] if q.point.x == 20.0 && q.header.stamp == stamp(1.0)), "{effects:?}");
+    let mut now = 1.0;
+    let mut heads: Vec<(Phase, u8, Vector3<f64>)> = Vec::new();
+    let mut sent_goal = None;
+    for _ in 0..400 {
+        now += DT;
+        feed_sensors(&mut a, now);
+        track(&mut a, true, now);
+        // Navigation walks the head forward in y; reaching starts 0.25 m away from it.
+        a.on_targets(Source::Navigation, &targets(0.1 * (now - 1.0), (0.3, 0.15, 0.8)), now).unwrap();
+        if sent_goal.is_some() {
+            let goal = a.goal_world().unwrap();
+            let progress = ((now - 3.0) / 1.0).clamp(0.0, 1.0);
+            let left = Point3::new(0.3, 0.15, 0.8) + (goal - Point3::new(0.3, 0.15, 0.8)) * progress;
+            a.on_targets(Source::Reaching, &targets(0.4, (left.x, left.y, left.z)), now).unwrap();
+        }
+        if let Some(job) = a.transfer_job(now) {
+            assert_eq!((job.nav.width, job.reach.height), (W, H));
+            // The centre pixel of the reach image: the goal 0.5 m ahead of the camera.
+            // The goal enters the reach view after 1 s of walking.
+            let t = if now < 2.0 {
+                Err(arbiter::TransferError::TooFewMatches(3, 8))
+            } else {
+                Ok(Transferred { pixel: (31.5, 23.5), inliers: 20, matches: 30 })
+            };
+            a.on_transfer_result(job.id, t, 0.01, now);
+        }
+        for e in a.drain_effects() {
+            match e {
+                Effect::ReachingGoal(g) => {
+                    assert_eq!(g.header.frame_id, "reach_camera_color_optical_frame");
+                    assert_eq!(g.header.stamp, stamp(now), "stamped with the reach image it refers to");
+                    sent_goal = Some(now);
+                }
+                Effect::Finished(o) => {
+                    assert_eq!(o.status, EndStatus::Succeeded);
+                    assert!(o.success && o.hand_error_m <= 0.10, "{o:?}");
+                }
+                Effect::Query(_) => panic!("a second query"),
+            }
+        }
+        if let Some(m) = a.tick(now, stamp(now)) {
+            let p = m.head.position;
+            heads.push((a.phase(), m.source, Vector3::new(p.x, p.y, p.z)));
+        }
+        if a.phase() == Phase::Succeeded {
+            break;
+        }
+    }
+    assert_eq!(a.phase(), Phase::Succeeded, "{}", a.detail());
+    let goal = a.goal_world().unwrap();
+    // 0.5 m along the camera axis = head x, 0.1 m in front of the head.
+    assert!((goal - Point3::new(0.6, 0.0, 1.2)).norm() < 1e-6, "{goal}");
+    let phases: Vec<Phase> = heads.iter().map(|h| h.0).fold(Vec::new(), |mut v, p| {
+        if v.last() != Some(&p) {
+            v.push(p);
+        }
+        v
+    });
+    assert_eq!(phases, [Phase::Navigating, Phase::Transition, Phase::Reaching, Phase::Succeeded]);
+    for (phase, source, _) in &heads {
+        let allowed: &[u8] = match phase {
+            Phase::Navigating => &[HandEyeTargets::SOURCE_NAVIGATION],
+            Phase::Transition | Phase::Succeeded => &[HandEyeTargets::SOURCE_HOLD],
+            Phase::Reaching => &[HandEyeTargets::SOURCE_REACHING],
+            _ => &[],
+        };
+        assert!(allowed.contains(source), "{phase:?} forwarded source {source}");
+    }
+    let max_step = heads.windows(2).map(|w| (w[1].2 - w[0].2).norm()).fold(0.0, f64::max);
+    assert!(max_step <= a.params().max_head_step_m, "{max_step}");
+    assert_eq!(a.mux().head_steps_clamped(), 0, "the blend, not the guard, kept the head continuous");
+    // Held after success.
+    let held = a.tick(now + 1.0, stamp(now + 1.0)).unwrap();
+    assert_eq!(held.source, HandEyeTargets::SOURCE_HOLD);
+}
+
+#[test]
+fn a_goal_out_of_reach_keeps_navigating_and_reports_its_distance() {
+    let mut a = ready(Params {
+        reach_distance_m: 0.3,
+        ..params()
+    });
+    a.on_goal(&goal(1.0), 1.0).unwrap();
+    assert_eq!(a.distance_m(), DISTANCE_UNKNOWN_M);
+    let now = 1.1;
+    feed_sensors(&mut a, now);
+    let job = a.transfer_job(now).unwrap();
+    a.on_transfer_result(job.id, Ok(Transferred { pixel: (31.5, 23.5), inliers: 20, matches: 30 }), 0.01, now);
+    assert_eq!(a.phase(), Phase::Navigating);
+    assert!((a.distance_m() - 0.6).abs() < 1e-5, "{}", a.distance_m());
+    assert!(a.drain_effects().iter().all(|e| !matches!(e, Effect::ReachingGoal(_))));
+}
+
+#[test]
+fn losing_the_track_stops_with_the_reason_and_holds() {
+    let mut a = ready(params());
+    a.on_goal(&goal(1.0), 1.0).unwrap();
+    a.drain_effects();
+    a.on_targets(Source::Navigation, &targets(0.0, (0.3, 0.15, 0.8)), 1.0).unwrap();
+    track(&mut a, true, 1.0);
+    a.tick(1.0, stamp(1.0)).unwrap();
+    let mut now = 1.0;
+    while a.phase() == Phase::Navigating && now < 5.0 {
+        now += DT;
+        track(&mut a, false, now);
+        a.on_targets(Source::Navigation, &targets(0.0, (0.3, 0.15, 0.8)), now).unwrap();
+        a.tick(now, stamp(now));
+    }
+    assert_eq!(a.phase(), Phase::Stopped);
+    assert!((now - 1.0 - a.params().lost_timeout_s).abs() < 2.0 * DT, "{now}");
+    assert!(a.detail().starts_with("track lost for 2.0"), "{}", a.detail());
+    let effects = a.drain_effects();
+    assert!(matches!(&effects[..], [Effect::Finished(o)] if !o.success && o.reason.starts_with("track lost for")), "{effects:?}");
+    assert_eq!(a.tick(now + DT, stamp(now)).unwrap().source, HandEyeTargets::SOURCE_HOLD);
+}
+
+#[test]
+fn the_time_budget_fails_the_goal_and_estop_stops_at_once() {
+    let mut a = ready(params());
+    let mut g = goal(1.0);
+    g.timeout_s = 0.5;
+    a.on_goal(&g, 1.0).unwrap();
+    a.drain_effects();
+    track(&mut a, true, 1.4);
+    a.tick(1.4, stamp(1.4));
+    assert_eq!(a.phase(), Phase::Navigating);
+    a.tick(1.6, stamp(1.6));
+    assert_eq!(a.phase(), Phase::Failed);
+    assert!(a.detail().starts_with("time budget of 0.5 s exceeded while navigating"), "{}", a.detail());
+
+    a.on_goal(&goal(1.0), 2.0).unwrap();
+    a.drain_effects();
+    a.on_estop(true);
+    assert_eq!(a.phase(), Phase::Stopped);
+    assert_eq!(a.detail(), "estop");
+    let effects = a.drain_effects();
+    assert!(matches!(&effects[..], [Effect::Finished(o)] if o.reason == "estop"));
+    assert!(a.on_goal(&goal(1.0), 2.1).unwrap_err().contains("estop"));
+    a.on_estop(false);
+    assert!(a.on_goal(&goal(1.0), 2.2).is_ok());
+}
+
+#[test]
+fn cancel_holds_the_pose_and_teleop_overrides_but_not_under_estop() {
+    let mut a = ready(params());
+    a.on_goal(&goal(1.0), 1.0).unwrap();
+    a.on_targets(Source::Navigation, &targets(0.3, (0.3, 0.15, 0.8)), 1.0).unwrap();
+    track(&mut a, true, 1.0);
+    let navigating = a.tick(1.0, stamp(1.0)).unwrap();
+    assert_eq!(navigating.source, HandEyeTargets::SOURCE_NAVIGATION);
+    assert!(a.on_cancel());
+    let effects = a.drain_effects();
+    assert!(effects.iter().any(|e| matches!(e, Effect::Finished(o) if o.status == EndStatus::Canceled)));
+    assert_eq!(a.phase(), Phase::Stopped);
+    // Navigation keeps publishing: not forwarded any more.
+    a.on_targets(Source::Navigation, &targets(0.5, (0.3, 0.15, 0.8)), 1.02).unwrap();
+    let held = a.tick(1.02, stamp(1.02)).unwrap();
+    assert_eq!(held.source, HandEyeTargets::SOURCE_HOLD);
+    assert_eq!(held.head, navigating.head);
+    // Teleop above all while fresh.
+    a.on_targets(Source::Teleop, &targets(0.31, (0.3, 0.15, 0.8)), 1.04).unwrap();
+    assert_eq!(a.tick(1.04, stamp(1.04)).unwrap().source, HandEyeTargets::SOURCE_TELEOP);
+    a.on_estop(true);
+    assert_eq!(a.tick(1.06, stamp(1.06)).unwrap().source, HandEyeTargets::SOURCE_HOLD);
+}
+
+#[test]
+fn bad_goals_and_messages_are_refused() {
+    let mut a = ready(params());
+    let mut g = goal(1.0);
+    g.pixel.point.x = 1000.0;
+    assert!(a.on_goal(&g, 1.0).unwrap_err().contains("outside the 64x48"));
+    g.pixel.point.x = f64::NAN;
+    assert!(a.on_goal(&g, 1.0).is_err());
+    let mut g = goal(1.0);
+    g.timeout_s = -1.0;
+    assert!(a.on_goal(&g, 1.0).is_err());
+    assert_eq!(a.counters().rejected, 3);
+    let mut t = targets(0.0, (0.3, 0.15, 0.8));
+    t.header.frame_id = "odom".into();
+    assert!(a.on_targets(Source::Navigation, &t, 1.0).is_err());
+    let mut t = targets(0.0, (0.3, 0.15, 0.8));
+    t.head.orientation.w = 2.0;
+    assert!(a.on_targets(Source::Navigation, &t, 1.0).is_err());
+    // A preempted goal ends with its own result.
+    a.on_goal(&goal(1.0), 1.0).unwrap();
+    let preempted = a.on_goal(&goal(1.0), 1.1).unwrap().unwrap();
+    assert_eq!(preempted.status, EndStatus::Aborted);
+    assert_eq!(preempted.reason, "preempted by a new goal");
+}
