@@ -145,13 +145,13 @@ def test_ik_backend_refuses_without_the_kinematic_simulator(procs):
     assert "refusing to start" in proc.output
 
 
-@pytest.mark.xfail(reason="known bug: from an all-zero joint state the release build's ik backend publishes "
-                          "nothing (passes in debug builds); under investigation", strict=False)
 def test_ik_backend_drives_base_and_joints_towards_targets(dds, procs):
     require_executable("whole_body_controller")
     base = dds.subscribe("sim/base_pose_command", "geometry_msgs/msg/PoseStamped", "reliable", keep=2000)
     cmds = dds.subscribe("joint_command", "head_msgs/msg/JointCommand", "reliable", keep=2000)
     tpub = dds.publisher("wbc/targets", "head_msgs/msg/HandEyeTargets", "reliable")
+    # From the all-zero joint state (knees straight) the robot state arrives far faster than the control
+    # period: the first tick must still come (it once never did, see control_ticks in main.rs).
     with RobotState(dds):
         proc = procs.node("whole_body_controller", ros_args=["-p", "backend:=ik", "-p", "sim_check_timeout_s:=30"])
         try:
@@ -164,3 +164,18 @@ def test_ik_backend_drives_base_and_joints_towards_targets(dds, procs):
             time.sleep(0.05)
         # The base moves forward towards the head target.
         base.wait_for(lambda m: m.pose.position.x > 0.1, timeout=10)
+
+
+def test_ik_backend_says_once_which_inputs_it_waits_for(dds, procs):
+    require_executable("whole_body_controller")
+    base = dds.subscribe("sim/base_pose_command", "geometry_msgs/msg/PoseStamped", "reliable", keep=2000)
+    proc = procs.node("whole_body_controller", ros_args=["-p", "backend:=ik", "-p", "sim_check_timeout_s:=30"])
+    waiting = r"waiting for joint_states \(nothing received yet\), localization/head_pose \(nothing received yet\)"
+    proc.wait_for_output(waiting, timeout=30)
+    time.sleep(1.5)  # many ticks, one line
+    assert proc.count_output(waiting) == 1, proc.output
+    assert base.count == 0, "nothing published without robot state"
+    with RobotState(dds):
+        proc.wait_for_output("robot state complete", timeout=10)
+        base.wait_for(timeout=10)
+        proc.wait_for_output("no wbc/targets yet: holding the measured pose", timeout=5)

@@ -369,4 +369,49 @@ mod tests {
         );
         assert!(t.within_limits());
     }
+
+    /// The node's start when the robot state is all zeros (knees straight, a singular leg) with the
+    /// head link where the tests' peer puts it: the tracker must step (finite, within limits) and lead
+    /// the base to a head target ahead, as the `ik` backend's scenario test expects.
+    #[test]
+    fn from_the_all_zero_joint_state_the_tracker_steps_and_the_base_follows_the_head() {
+        const HEAD_LINK_HEIGHT_M: f64 = 1.193;
+        let model = model();
+        let q = vec![0.0; JOINT_NAMES.len()];
+        let probe = KinematicTracker::new(
+            model.clone(),
+            Isometry3::identity(),
+            &q,
+            TrackerCosts::default(),
+        )
+        .unwrap();
+        let head_link = probe.configuration.frame("head_link").unwrap();
+        let pelvis = Isometry3::translation(0.0, 0.0, HEAD_LINK_HEIGHT_M)
+            * probe.configuration.frame_pose(head_link).inverse();
+        let mut t = KinematicTracker::new(model, pelvis, &q, TrackerCosts::default()).unwrap();
+        let start = t.sites();
+        let dt = 1.0 / 30.0;
+        // Hold the measured pose first (no target yet), then the scenario test's target 0.3 m ahead.
+        for _ in 0..10 {
+            t.step(&start, dt).unwrap();
+        }
+        let mut target = start;
+        for site in [
+            &mut target.head,
+            &mut target.left_hand,
+            &mut target.right_hand,
+        ] {
+            *site = Translation3::new(0.3, 0.0, 0.0) * *site;
+        }
+        for _ in 0..90 {
+            t.step(&target, dt).unwrap();
+            assert!(t.joints().iter().all(|q| q.is_finite()));
+            assert!(t.within_limits());
+        }
+        assert!(
+            t.pelvis().translation.x > 0.1,
+            "the base moved towards the head target: {}",
+            t.pelvis().translation.x
+        );
+    }
 }

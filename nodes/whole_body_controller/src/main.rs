@@ -3,7 +3,7 @@
 //! kinematic simulator). Topics, parameters and behaviour: README.md.
 
 use anyhow::{bail, Context as _};
-use futures::{FutureExt, StreamExt};
+use futures::{Stream, StreamExt};
 use kinematics::{Data, Model};
 use msgs::diagnostic_msgs::msg::{DiagnosticArray, DiagnosticStatus, KeyValue};
 use msgs::geometry_msgs::msg::{Pose, PoseStamped};
@@ -12,6 +12,7 @@ use msgs::sensor_msgs::msg::{Imu, JointState};
 use msgs::std_msgs::msg::{Bool, Header};
 use msgs::std_srvs::srv::{SetBoolRequest, SetBoolResponse};
 use nalgebra::Isometry3;
+use node_runtime::time::Rate;
 use node_runtime::{drops, qos, Declarations, DropReason, Invalid, RosNode, Throttle, Wire};
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -141,6 +142,60 @@ fn joints_in_motor_order(
     drops::check_finite("position", &q)?;
     drops::check_finite("velocity", &dq)?;
     Ok((q, dq))
+}
+
+/// The control ticks as a stream, polled among the subscriptions in one `select!`.
+///
+/// Why not `rate.sleep()` inside the `select!`: that future is dropped whenever a message wins the
+/// race, and a `Rate` whose sleep has not completed yet (the first one, or after an overrun) computes
+/// a fresh deadline, one period from now, on every new call. With the robot state arriving faster than
+/// the control period (joint_states, imu and the head pose at 100 Hz each) the first tick then never
+/// came and the node published nothing, depending only on whether the publishers matched before the
+/// first 33 ms had passed. The stream keeps one sleep in flight until it completes. It ends at shutdown.
+fn control_ticks(rate: Rate) -> impl Stream<Item = ()> {
+    futures::stream::unfold(rate, |mut rate| async move {
+        rate.sleep().await.then_some(((), rate))
+    })
+}
+
+/// The robot-state inputs the loop is missing, reported when the set changes (so once per episode,
+/// naming them), and once more when everything is there.
+#[derive(Default)]
+struct InputWatch {
+    reported: Option<Vec<&'static str>>,
+}
+
+impl InputWatch {
+    /// `inputs`: (topic, last arrival in node seconds or None when nothing arrived yet).
+    fn update(&mut self, inputs: &[(&'static str, Option<f64>)], now_s: f64, timeout_s: f64) {
+        let missing: Vec<&'static str> = inputs
+            .iter()
+            .filter(|(_, t)| t.is_none_or(|t| now_s - t > timeout_s))
+            .map(|(name, _)| *name)
+            .collect();
+        if self.reported.as_ref() == Some(&missing) {
+            return;
+        }
+        if missing.is_empty() {
+            if self.reported.is_some() {
+                log::info!("robot state complete: publishing joint_command");
+            }
+        } else {
+            let what: Vec<String> = inputs
+                .iter()
+                .filter(|(name, _)| missing.contains(name))
+                .map(|(name, t)| match t {
+                    None => format!("{name} (nothing received yet)"),
+                    Some(t) => format!("{name} (last {:.2} s ago)", now_s - t),
+                })
+                .collect();
+            log::warn!(
+                "waiting for {} (state_timeout_s {timeout_s}): not publishing",
+                what.join(", ")
+            );
+        }
+        self.reported = Some(missing);
+    }
 }
 
 fn percentile(v: &VecDeque<f64>, p: f64) -> f64 {
@@ -298,7 +353,9 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
     let mut last_diag = Instant::now();
     let mut hold_reason = String::from("waiting for robot state");
     let period = Duration::from_secs_f64(1.0 / rate_hz);
-    let mut rate = node.rate(rate_hz);
+    let rate = node.rate(rate_hz);
+    let mut inputs = InputWatch::default();
+    let mut target_status_logged = false;
     let names: Vec<String> = JOINT_NAMES.iter().map(|s| s.to_string()).collect();
     log::info!(
         "backend {backend_name} at {rate_hz} Hz, {}",
@@ -316,7 +373,8 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
         let head_s = head_sub.async_stream();
         let estop_s = estop_sub.async_stream();
         let enable_s = enable_srv.receive_request_stream();
-        futures::pin_mut!(targets_s, joints_s, imu_s, head_s, estop_s, enable_s);
+        let tick_s = control_ticks(rate).fuse();
+        futures::pin_mut!(targets_s, joints_s, imu_s, head_s, estop_s, enable_s, tick_s);
         loop {
             let now_s = node.now().as_secs_f64();
             futures::select! {
@@ -362,8 +420,8 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                     let resp = SetBoolResponse { success: true, message: if enabled { "enabled".into() } else { "disabled".into() } };
                     if let Err(e) = enable_srv.async_send_response(id, Wire(resp)).await { log::warn!("enable response not sent: {e:?}"); }
                 },
-                alive = rate.sleep().fuse() => {
-                    if !alive { break; }
+                tick = tick_s.next() => {
+                    if tick.is_none() { break; }
                     let tick_start = Instant::now();
                     if let Some(prev) = last_tick {
                         let late = (tick_start - prev).saturating_sub(period).as_secs_f64();
@@ -377,14 +435,15 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                     let head = cache.head.filter(|h| fresh(h.1));
                     let imu = cache.imu.filter(|i| fresh(i.2));
                     let needs_imu = matches!(backend, Backend::Onnx { .. });
+                    let mut watched = vec![("joint_states", cache.joints.map(|j| j.2)), ("localization/head_pose", cache.head.map(|h| h.1))];
+                    if needs_imu { watched.push(("imu", cache.imu.map(|i| i.2))); }
+                    inputs.update(&watched, now_s, state_timeout_s);
                     let (Some((q, dq, _)), Some((head_pose, _))) = (joints, head) else {
                         hold_reason = "robot state (joint_states, localization/head_pose) missing or stale".into();
-                        throttle.log(log::Level::Warn, "state", format_args!("not publishing: {hold_reason}"));
                         continue;
                     };
                     if needs_imu && imu.is_none() {
                         hold_reason = "imu missing or stale".into();
-                        throttle.log(log::Level::Warn, "state", format_args!("not publishing: {hold_reason}"));
                         continue;
                     }
                     if !enabled || estop {
@@ -400,7 +459,13 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                         right_hand: pelvis * fk.link_pose(sites[2]),
                     };
                     let interp = interpolator.get_or_insert_with(|| TargetInterpolator::new(measured, now_s, blend_s, target_timeout_s));
-                    if let Some(t) = pending_target.take() { interp.update(t, now_s); }
+                    if let Some(t) = pending_target.take() {
+                        interp.update(t, now_s);
+                        target_status_logged = true;
+                    } else if !target_status_logged {
+                        log::info!("no wbc/targets yet: holding the measured pose");
+                        target_status_logged = true;
+                    }
                     hold_reason = if interp.is_stale(now_s) { format!("targets stale for {:.2} s: holding", interp.age_s(now_s)) } else { String::new() };
                     let target = interp.sample(now_s);
                     let header = Header { stamp: node.now(), frame_id: String::new() };
@@ -468,4 +533,83 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
         }
         Ok(())
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use node_runtime::shutdown::Shutdown;
+    use node_runtime::time::Clock;
+
+    const CONTROL_HZ: f64 = 30.0;
+    /// Three 100 Hz state topics, as a robot (or the tests' peer) sends them.
+    const STATE_MESSAGES_HZ: f64 = 300.0;
+
+    /// Runs the controller's select pattern for `duration` with state messages arriving at
+    /// STATE_MESSAGES_HZ; returns (ticks, messages).
+    fn ticks_among_messages(duration: Duration) -> (u32, u32) {
+        let shutdown = Shutdown::new();
+        let ticks = control_ticks(Rate::new(Clock::system(), shutdown.clone(), CONTROL_HZ)).fuse();
+        let messages =
+            control_ticks(Rate::new(Clock::system(), shutdown, STATE_MESSAGES_HZ)).fuse();
+        futures::pin_mut!(ticks, messages);
+        let end = Instant::now() + duration;
+        let (mut n_ticks, mut n_messages) = (0, 0);
+        futures::executor::block_on(async {
+            while Instant::now() < end {
+                futures::select! {
+                    _ = messages.next() => n_messages += 1,
+                    _ = ticks.next() => n_ticks += 1,
+                }
+            }
+        });
+        (n_ticks, n_messages)
+    }
+
+    #[test]
+    fn control_ticks_keep_their_rate_while_state_messages_arrive_faster() {
+        let duration = Duration::from_secs(1);
+        let (ticks, messages) = ticks_among_messages(duration);
+        assert!(messages > 100, "the message stream ran: {messages}");
+        // A loaded machine may lose a few ticks, never all of them (the bug: zero ticks).
+        let expected = CONTROL_HZ * duration.as_secs_f64();
+        assert!(
+            f64::from(ticks) >= 0.6 * expected,
+            "{ticks} ticks in {duration:?} among {messages} messages (expected about {expected})"
+        );
+    }
+
+    #[test]
+    fn control_ticks_end_at_shutdown() {
+        let shutdown = Shutdown::new();
+        let ticks = control_ticks(Rate::new(Clock::system(), shutdown.clone(), CONTROL_HZ));
+        futures::pin_mut!(ticks);
+        shutdown.request();
+        assert_eq!(futures::executor::block_on(ticks.next()), None);
+    }
+
+    #[test]
+    fn input_watch_reports_only_when_the_missing_set_changes() {
+        let mut watch = InputWatch::default();
+        let timeout_s = 0.25;
+        watch.update(
+            &[("joint_states", None), ("imu", Some(0.0))],
+            0.1,
+            timeout_s,
+        );
+        assert_eq!(watch.reported, Some(vec!["joint_states"]));
+        watch.update(
+            &[("joint_states", Some(0.2)), ("imu", Some(0.0))],
+            0.2,
+            timeout_s,
+        );
+        assert_eq!(watch.reported, Some(vec![]));
+        // imu goes stale
+        watch.update(
+            &[("joint_states", Some(0.5)), ("imu", Some(0.0))],
+            0.5,
+            timeout_s,
+        );
+        assert_eq!(watch.reported, Some(vec!["imu"]));
+    }
 }
