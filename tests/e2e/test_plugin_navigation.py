@@ -289,3 +289,88 @@ def test_node_publishes_targets_and_plan_from_canned_inputs(dds, procs):
 
     code, _ = node.stop(timeout=3)
     assert code == 0, node.output
+
+
+# --------------------------------------------------------------------------------------------------------
+# Against the simulator: its camera, frames and head pose, with an ideal tracker and controller played here
+
+SIM_MAIN = N.REPO_ROOT / "tests" / "sim" / "headsim" / "__main__.py"
+SIM_TRIAL = "lab_l1_table_mid"
+SIM_WALL_TIMEOUT_S = 150.0
+
+
+def _tf(tr) -> N.Transform:
+    v, q = tr.transform.translation, tr.transform.rotation
+    return N.Transform(N.quat_to_matrix([q.x, q.y, q.z, q.w]), np.array([v.x, v.y, v.z]))
+
+
+@pytest.mark.dds
+def test_walks_the_simulated_robot_to_the_target(dds, procs):
+    """The plug-in in the loop with headsim (kinematic): tracks are the true target projected through the
+    simulator's camera_info and camera pose (an ideal point_tracker), and the pelvis is moved so that head_track
+    sits where navigation/targets puts it (an ideal whole-body controller). The plug-in must bring the head to the
+    stop distance in front of the true target, facing it: its frame conventions agree with the simulator's."""
+    from harness import qos as Q
+
+    try:
+        import mujoco  # noqa: F401
+        from headsim import model as sim_model
+        sim_model.model_dir()
+    except Exception as exc:  # the robot model is fetched by scripts/setup
+        pytest.skip(f"simulator not available: {exc}")
+    sim = procs.start([sys.executable, str(SIM_MAIN), "--ros-args", "-p", "mode:=kinematic",
+                       "-p", f"scenario:={SIM_TRIAL}", "-p", "nav_camera_rate_hz:=2.0",
+                       "-p", "reach_camera_rate_hz:=0.0", "-p", "max_real_time_factor:=1.0"], name="headsim")
+    nav = procs.start([sys.executable, str(PLUGIN), "--ros-args", "-p", "use_sim_time:=true"], name="plugin")
+    links = dds.subscribe("sim/ground_truth/links", "tf2_msgs/msg/TFMessage", Q.SENSOR, keep=4)
+    truth = dds.subscribe("sim/ground_truth/targets", "tf2_msgs/msg/TFMessage", Q.SENSOR, keep=2)
+    info = dds.subscribe("nav_camera/camera_info", "sensor_msgs/msg/CameraInfo", Q.SENSOR, keep=2)
+    targets = dds.subscribe("navigation/targets", "head_msgs/msg/HandEyeTargets", Q.RELIABLE, keep=4)
+    track = dds.publisher("point_tracker/track", "head_msgs/msg/TrackedPoint", Q.SENSOR)
+    base = dds.publisher("sim/base_pose_command", "geometry_msgs/msg/PoseStamped", Q.SENSOR)
+    links.wait_for_count(1, timeout=120)
+    info.wait_for_count(1, timeout=60)
+    truth.wait_for_count(1, timeout=30)
+    target_name = SIM_TRIAL.split("_", 2)[2]
+    goal = next(_tf(t).translation for t in truth.messages[-1].transforms if t.child_frame_id.endswith(target_name))
+    k = np.array(info.messages[-1].k).reshape(3, 3)
+    first = {t.child_frame_id: _tf(t) for t in links.messages[-1].transforms}
+    head_track_in_pelvis = first["pelvis"].inverse() * first["head_track"]
+    p = N.Params()
+    deadline = time.monotonic() + SIM_WALL_TIMEOUT_S
+    last_track = 0.0
+    frames = first
+    settled = 0
+    while time.monotonic() < deadline and settled < 30:
+        m = links.messages[-1]
+        frames = {t.child_frame_id: _tf(t) for t in m.transforms}
+        if time.monotonic() - last_track > 0.1:  # 10 Hz tracks of the true target
+            cam = frames["nav_camera_optical_frame"]
+            pc = cam.rotation.T @ (goal - cam.translation)
+            u, v = k[0, 0] * pc[0] / pc[2] + k[0, 2], k[1, 1] * pc[1] / pc[2] + k[1, 2]
+            visible = bool(pc[2] > 0 and 0 <= u < WIDTH and 0 <= v < HEIGHT)
+            track.publish({"header": {"stamp": {"sec": m.transforms[0].header.stamp.sec,
+                                                "nanosec": m.transforms[0].header.stamp.nanosec},
+                                      "frame_id": "nav_camera_optical_frame"},
+                           "x": float(u) if visible else 0.0, "y": float(v) if visible else 0.0,
+                           "visible": visible, "confidence": 1.0, "query_id": 1})
+            last_track = time.monotonic()
+        if targets.messages:
+            h = targets.messages[-1].head
+            head = N.Transform(N.quat_to_matrix([h.orientation.x, h.orientation.y, h.orientation.z, h.orientation.w]),
+                               np.array([h.position.x, h.position.y, h.position.z]))
+            pelvis = head * head_track_in_pelvis.inverse()
+            base.publish({"header": {"stamp": targets.messages[-1].header.stamp, "frame_id": "world"},
+                          "pose": {"position": dict(zip("xyz", map(float, pelvis.translation))),
+                                   "orientation": dict(zip("xyzw", map(float, N.matrix_to_quat(pelvis.rotation))))}})
+        ht = frames["head_track"].translation
+        settled = settled + 1 if abs(np.linalg.norm(goal[:2] - ht[:2]) - p.stop_distance_m) < 0.03 else 0
+        time.sleep(0.02)
+    ht = frames["head_track"]
+    d = goal[:2] - ht.translation[:2]
+    fwd = ht.rotation[:, 0]
+    assert np.linalg.norm(d) == pytest.approx(p.stop_distance_m, abs=0.03), \
+        f"head_track at {ht.translation}, target at {goal}\n{nav.output[-2000:]}"
+    assert abs(N.wrap_angle(math.atan2(d[1], d[0]) - math.atan2(fwd[1], fwd[0]))) < 0.05
+    assert ht.translation[2] == pytest.approx(first["head_track"].translation[2], abs=0.01)
+    assert nav.running and sim.running
