@@ -115,6 +115,9 @@ impl Params {
         d.double("min_confidence", n.min_confidence)
             .range(0.0, 1.0)
             .description("a visible track below this confidence counts as lost");
+        d.double("max_lead_m", n.max_lead_m)
+            .range(0.01, 100.0)
+            .description("the commanded eye waits when it is this far ahead of the measured one");
         d.double("restart_distance_m", n.restart_distance_m)
             .range(0.0, 100.0)
             .description(
