@@ -38,7 +38,8 @@ launch:
 - arg: {name: nav_camera_pixel_format, default: MJPG, description: "V4L2 FOURCC; MJPG gives 640x480 at 30 Hz over USB 2"}
 - arg: {name: start_reach_camera, default: "true", description: "start Intel's realsense2_camera driver for the D435 here (false: you run it yourself)"}
 - arg: {name: realsense_exec, default: /opt/ros/jazzy/lib/realsense2_camera/realsense2_camera_node, description: "the realsense2_camera node executable of your ROS 2 install"}
-- arg: {name: navigation_backend, default: geometric, description: "navigation planner backend"}
+- arg: {name: navigation_backend, default: geometric, description: "navigation planner: geometric, onnx (needs navigation_model_path) or auto"}
+- arg: {name: navigation_model_path, default: "", description: "onnx navigation: the model (contract in nodes/navigation/README.md)"}
 - arg: {name: tracker_backend, default: lk, description: "point_tracker backend: lk or onnx"}
 - arg: {name: params_file, default: "$(dirname)/params/g1.yaml", description: "parameters of the nodes"}
 - arg: {name: operator_view, default: "false", description: "also start the relay for rviz2/Foxglove (launch_configs/views/README.md)"}
@@ -128,8 +129,10 @@ launch:
     param:
     - {from: $(var params_file)}
     - {name: backend, value: $(var navigation_backend)}
+    - {name: model_path, value: $(var navigation_model_path)}
     remap:
     - {from: localization/head_pose, to: $(var head_pose_topic)}
+    - {from: reach_camera/camera_info, to: reach_camera/color/camera_info}
     output: screen
 
 - node:

@@ -27,7 +27,8 @@ launch:
 - arg: {name: controller_backend, default: ik, description: "whole_body_controller backend: ik (kinematic mode) or onnx (physics mode)"}
 - arg: {name: model_path, default: "", description: "onnx backend: the policy file"}
 - arg: {name: normalizer_path, default: "", description: "onnx backend: the policy's state normaliser"}
-- arg: {name: navigation_backend, default: geometric, description: "navigation planner backend"}
+- arg: {name: navigation_backend, default: geometric, description: "navigation planner: geometric, onnx (needs navigation_model_path) or auto"}
+- arg: {name: navigation_model_path, default: "", description: "onnx navigation: the model (contract in nodes/navigation/README.md)"}
 - arg: {name: tracker_backend, default: lk, description: "point_tracker backend: lk or onnx"}
 - arg: {name: use_sim_time, default: "true", description: "every node follows the simulator's /clock"}
 - arg: {name: max_real_time_factor, default: "1.0", description: "simulator: 1 never runs ahead of the wall clock, 0 as fast as it can"}
@@ -99,6 +100,7 @@ launch:
     - {from: $(var params_file)}
     - {name: use_sim_time, value: $(var use_sim_time)}
     - {name: backend, value: $(var navigation_backend)}
+    - {name: model_path, value: $(var navigation_model_path)}
     output: screen
 
 - node:

@@ -83,6 +83,7 @@ launch:
     args: $(dirname)/../tests/e2e/plugin_navigation.py
     name: navigation
     param:
+    - {from: $(var params_file)}
     - {name: use_sim_time, value: $(var use_sim_time)}
     output: screen
 

@@ -45,6 +45,20 @@ reaching:
     depth_min_m: 0.2         # a D435 returns no depth closer than ~0.2 m at 640x480
     depth_max_m: 3.0
 
+navigation:
+  ros__parameters:
+    rate_hz: 30.0
+    max_speed_m_s: 0.3
+    stop_distance_m: 0.45
+    use_depth: true
+
+arbiter:
+  ros__parameters:
+    reach_distance_m: 0.6
+    success_radius_m: 0.10
+    lost_timeout_s: 2.0
+    success_check: measured
+
 # The reach camera: Intel's ROS 2 driver realsense2_camera (realsense-ros 4.x), run as node `reach_camera`.
 # Topics come out as /reach_camera/color/image_raw, /reach_camera/color/camera_info and
 # /reach_camera/aligned_depth_to_color/image_raw (16UC1, mm; g1.yaml remaps it to reach_camera/depth/image_raw).

@@ -37,3 +37,19 @@ reaching:
     rate_hz: 30.0
     state_timeout_s: 0.5
     depth_timeout_s: 1.0
+
+navigation:
+  ros__parameters:
+    rate_hz: 30.0
+    horizon: 10
+    step_s: 0.3
+    max_speed_m_s: 0.3
+    stop_distance_m: 0.45   # inside the arbiter's reach_distance_m, so the hand-over to reaching can happen
+    use_depth: true         # the reach camera's depth: obstacles and the goal's distance
+
+arbiter:
+  ros__parameters:
+    reach_distance_m: 0.6   # goal this close (horizontally, from the head) and seen by the reach camera: reach
+    success_radius_m: 0.10  # the benchmark's success radius (tests/sim/scenarios)
+    lost_timeout_s: 2.0
+    success_check: measured # the hand by FK of joint_states + head pose, not the commanded target

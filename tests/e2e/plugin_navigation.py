@@ -78,15 +78,18 @@ ARRIVED_TOLERANCE_M = 0.01
 
 @dataclass
 class Params:
+    # Speeds, distances and the plan's shape default to the Rust node's (nodes/navigation/src/planner.rs), so
+    # the replacement behaves alike towards the arbiter (which hands over to reaching within its
+    # reach_distance_m, 0.6 m, of the goal).
     rate_hz: float = 30.0
     use_sim_time: bool = False
     world_frame: str = "world"
     urdf_path: str = ""
-    max_speed_m_s: float = 0.4
+    max_speed_m_s: float = 0.3
     unknown_distance_speed_m_s: float = 0.2
-    stop_distance_m: float = 0.55
-    slow_down_distance_m: float = 0.6
-    max_yaw_rate_rad_s: float = 0.8
+    stop_distance_m: float = 0.45
+    slow_down_distance_m: float = 0.8
+    max_yaw_rate_rad_s: float = 0.6
     turn_in_place_rad: float = 0.6
     max_lead_m: float = 0.3
     min_baseline_m: float = 0.1
@@ -161,6 +164,17 @@ def _convert(name: str, default, value):
     return str(value)
 
 
+def _flatten(d: dict, prefix: str = "") -> dict:
+    """Nested parameter mappings as dotted names (`goal: {max_rays: 5}` is `goal.max_rays`), as rcl reads them."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
 @dataclass
 class Args:
     params: Params
@@ -211,10 +225,15 @@ def parse_args(argv: Sequence[str]) -> Args:
             raise ValueError(f"unknown ROS argument {flag!r}")
         k += 2
 
-    def assign(name: str, value, from_wildcard: bool) -> None:
+    def assign(name: str, value, source: str) -> None:
         if name not in known:
-            if from_wildcard:
+            if source == "wildcard":
                 return  # as rcl: a wildcard section may hold parameters other nodes declare
+            if source == "file":
+                # A section shared with the Rust node (launch_configs/params/sim.yaml) names parameters this
+                # simpler planner does not have: warned about, as the project's nodes do.
+                log.warning("parameter '%s' of the params file is not a parameter of this node: ignored", name)
+                return
             raise ValueError(f"{name}: unknown parameter (known: {', '.join(sorted(known))})")
         values[name] = _convert(name, getattr(defaults, name), value)
 
@@ -226,10 +245,10 @@ def parse_args(argv: Sequence[str]) -> Args:
         for section in ("/**", node_name, "/" + node_name):
             body = doc.get(section) if isinstance(doc, dict) else None
             if isinstance(body, dict):
-                for name, value in (body.get("ros__parameters") or {}).items():
-                    assign(name, value, section == "/**")
+                for name, value in _flatten(body.get("ros__parameters") or {}).items():
+                    assign(name, value, "wildcard" if section == "/**" else "file")
     for name, value in cli:
-        assign(name, value, False)
+        assign(name, value, "cli")
     p = Params(**{**{f: getattr(defaults, f) for f in known}, **values})
     p.validate()
     return Args(p, node_name, remaps)

@@ -199,10 +199,12 @@ def test_bad_parameter_exits_2_naming_it():
 def test_params_file_and_remaps(tmp_path):
     f = tmp_path / "p.yaml"
     f.write_text("/**: {ros__parameters: {use_sim_time: true, other_nodes_parameter: 3}}\n"
-                 "nav2: {ros__parameters: {max_speed_m_s: 0.3, horizon: 5}}\n")
+                 "nav2: {ros__parameters: {max_speed_m_s: 0.25, horizon: 5, use_depth: true,"
+                 " goal: {max_rays: 9}}}\n")
     a = N.parse_args(["--ros-args", "-r", "__node:=nav2", "--params-file", str(f), "-p", "horizon:=7",
                       "-r", "point_tracker/track:=/tracker/track"])
-    assert (a.node_name, a.params.use_sim_time, a.params.max_speed_m_s, a.params.horizon) == ("nav2", True, 0.3, 7)
+    # use_depth and goal.max_rays belong to the Rust node: warned about and ignored, not an error.
+    assert (a.node_name, a.params.use_sim_time, a.params.max_speed_m_s, a.params.horizon) == ("nav2", True, 0.25, 7)
     assert a.remaps == {"point_tracker/track": "tracker/track"}
 
 
