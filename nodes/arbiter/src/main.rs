@@ -143,6 +143,9 @@ fn run(
         let joints = joints.async_stream();
         futures::pin_mut!(nav_images, colors, depths, infos, tracks, nav_targets, reach_targets, teleop_targets, estops, heads, joints);
         let mut active: Option<Handle> = None;
+        // The stamp of this iteration's wbc/targets: a phase change made by the tick is stamped
+        // the same on arbiter/status, so a listener can tell which phase every target is from.
+        let mut tick_stamp = None;
         let mut results = FuturesUnordered::new();
         let mut transfers = FuturesUnordered::new();
         loop {
@@ -260,7 +263,10 @@ fn run(
                             }
                         }
                     }
-                    if let Some(msg) = arbiter.tick(now_s, clock.now()) {
+                    let stamp = clock.now();
+                    let now_s = stamp.as_secs_f64();
+                    tick_stamp = Some(stamp.clone());
+                    if let Some(msg) = arbiter.tick(now_s, stamp) {
                         if let Err(e) = wbc.publish(msg) {
                             log::warn!("publishing wbc/targets failed: {e:?}");
                         }
@@ -309,11 +315,12 @@ fn run(
                     }
                 }
             }
-            let now_s = clock.now_secs();
+            let stamp = tick_stamp.take().unwrap_or_else(|| clock.now());
+            let now_s = stamp.as_secs_f64();
             let changed = arbiter.take_changed();
             if changed || now_s - last_status_s >= status_period_s {
                 last_status_s = now_s;
-                if let Err(e) = status_pub.publish(arbiter.status_message(clock.now())) {
+                if let Err(e) = status_pub.publish(arbiter.status_message(stamp)) {
                     log::warn!("publishing arbiter/status failed: {e:?}");
                 }
                 if let Some(handle) = active.as_ref() {
