@@ -207,3 +207,31 @@ def test_the_onnx_backend_plans_the_models_poses_from_the_camera_pose(dds, procs
         assert np.linalg.norm(xyz(pose.pose.position) - (eye_world() + r_cam @ t)) < 1e-4
         q = [getattr(pose.pose.orientation, a) for a in "xyzw"]
         assert np.abs(nh.rotation_of(q) - r_cam @ r).max() < 1e-4
+
+
+def test_use_sim_time_runs_the_node_on_the_simulators_clock(dds, procs):
+    """/clock at half real time from 1000 s: the targets and the plan are stamped in simulated time, and
+    the targets come at rate_hz of simulated time (half as many per wall second)."""
+    exe = require_executable("navigation")
+    clock = dds.publisher("/clock", "rosgraph_msgs/msg/Clock", "reliable")
+    targets = dds.subscribe("navigation/targets", "head_msgs/msg/HandEyeTargets", "reliable", keep=5000)
+    plans = dds.subscribe("navigation/plan", "nav_msgs/msg/Path", "reliable", keep=100)
+    sim_start = 1000.0
+    with Inputs(dds):
+        node = procs.node(exe.name, ros_args=NODE_ARGS + ["-p", "use_sim_time:=true"])
+        node.wait_for_output("navigation with the geometric backend", timeout=30)
+        wall0 = time.monotonic()
+        sim_t = sim_start
+        while time.monotonic() - wall0 < 4.0:
+            sim_t = sim_start + 0.5 * (time.monotonic() - wall0)
+            clock.publish({"clock": {"sec": int(sim_t), "nanosec": int((sim_t % 1) * 1e9)}})
+            time.sleep(0.005)
+        node.stop(timeout=5)
+    stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in targets.messages])
+    assert len(stamps) > 10
+    assert stamps.min() >= sim_start and stamps.max() <= sim_t + 1e-3, (stamps.min(), stamps.max())
+    # 30 Hz of simulated time: ~1/30 s apart in sim time (a loaded machine may skip ticks, never bunch them).
+    assert np.median(np.diff(stamps)) == pytest.approx(1 / 30, rel=0.2)
+    plan = plans.messages[-1]
+    t0 = plan.header.stamp.sec + 1e-9 * plan.header.stamp.nanosec
+    assert sim_start <= t0 <= sim_t + 1e-3

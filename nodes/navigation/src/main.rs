@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use futures::{FutureExt, StreamExt};
+use futures::StreamExt;
 use msgs::diagnostic_msgs::msg::{DiagnosticArray, DiagnosticStatus, KeyValue};
 use msgs::geometry_msgs::msg::PoseStamped;
 use msgs::head_msgs::msg::{HandEyeTargets, TrackedPoint};
@@ -155,7 +155,7 @@ fn run(
         None => (None, None),
     };
     let clock = node.clock().clone();
-    let mut rate = node.rate(params.rate_hz);
+    let rate = node.rate(params.rate_hz);
     let mut last_diagnostics_s = f64::NEG_INFINITY;
     let mut last_mode = std::mem::discriminant(navigator.mode());
     let world = params.navigator.world_frame.clone();
@@ -177,10 +177,24 @@ fn run(
             Some(rx) => rx.boxed().fuse(),
             None => futures::stream::pending().boxed().fuse(),
         };
-        futures::pin_mut!(images, infos, tracks, heads, depths, reach_infos);
+        // One sleep that lives across the loop's rounds: a sleep dropped whenever a message arrives
+        // first would be re-based on every new one after a /clock jump, starving the ticks.
+        let ticks_stream = futures::stream::unfold(rate, |mut rate| async move {
+            let ok = rate.sleep().await;
+            Some((ok, rate))
+        })
+        .boxed()
+        .fuse();
+        futures::pin_mut!(
+            images,
+            infos,
+            tracks,
+            heads,
+            depths,
+            reach_infos,
+            ticks_stream
+        );
         loop {
-            let tick = rate.sleep().fuse();
-            futures::pin_mut!(tick);
             futures::select! {
                 r = images.select_next_some() => if let Ok((m, _)) = r {
                     match navigator.on_image(&m, clock.now_secs()) {
@@ -224,7 +238,7 @@ fn run(
                         log::warn!("onnx prediction failed (plan kept): {e}");
                     }
                 },
-                ok = tick => {
+                ok = ticks_stream.select_next_some() => {
                     if !ok {
                         return Ok(());
                     }
