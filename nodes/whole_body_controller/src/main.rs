@@ -344,7 +344,10 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
     let mut cache = StateCache::default();
     let mut estop = false;
     let mut interpolator: Option<TargetInterpolator> = None;
-    let mut pending_target: Option<SiteTargets> = None;
+    // The newest target and when it arrived (node clock, s): the blend starts at its arrival, so the
+    // first tick after it already moves towards it (starting at the tick's own time made that tick
+    // repeat the old command, one period of latency for nothing).
+    let mut pending_target: Option<(SiteTargets, f64)> = None;
     let mut lateness_s: VecDeque<f64> = VecDeque::with_capacity(LATENESS_WINDOW);
     let mut compute_s: VecDeque<f64> = VecDeque::with_capacity(LATENESS_WINDOW);
     let mut last_tick: Option<Instant> = None;
@@ -375,18 +378,20 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
         let enable_s = enable_srv.receive_request_stream();
         let tick_s = control_ticks(rate).fuse();
         futures::pin_mut!(targets_s, joints_s, imu_s, head_s, estop_s, enable_s, tick_s);
+        // Read the clock where each event is handled: a time taken before the `select!` is as old as the
+        // wait for the event (up to a period), which made ticks sample the targets in the past.
+        let clock_s = || node.now().as_secs_f64();
         loop {
-            let now_s = node.now().as_secs_f64();
             futures::select! {
                 r = targets_s.select_next_some() => if let Ok((m, _)) = r {
                     match targets_from_msg(&m) {
-                        Ok(t) => { target_drops.accept(); pending_target = Some(t); }
+                        Ok(t) => { target_drops.accept(); pending_target = Some((t, clock_s())); }
                         Err(why) => target_drops.drop_message(&why),
                     }
                 },
                 r = joints_s.select_next_some() => if let Ok((m, _)) = r {
                     match joints_in_motor_order(&m) {
-                        Ok((q, dq)) => { joint_drops.accept(); cache.joints = Some((q, dq, now_s)); }
+                        Ok((q, dq)) => { joint_drops.accept(); cache.joints = Some((q, dq, clock_s())); }
                         Err(why) => joint_drops.drop_message(&why),
                     }
                 },
@@ -394,13 +399,13 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                     let o = &m.orientation;
                     match drops::check_quaternion("orientation", o, drops::QUATERNION_NORM_TOLERANCE)
                         .and_then(|_| drops::check_finite("angular_velocity", &[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z])) {
-                        Ok(()) => { imu_drops.accept(); cache.imu = Some(([o.w, o.x, o.y, o.z], [m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z], now_s)); }
+                        Ok(()) => { imu_drops.accept(); cache.imu = Some(([o.w, o.x, o.y, o.z], [m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z], clock_s())); }
                         Err(why) => imu_drops.drop_message(&why),
                     }
                 },
                 r = head_s.select_next_some() => if let Ok((m, _)) = r {
                     match pose_to_isometry("pose", &m.pose) {
-                        Ok(p) => { head_drops.accept(); cache.head = Some((p, now_s)); }
+                        Ok(p) => { head_drops.accept(); cache.head = Some((p, clock_s())); }
                         Err(why) => head_drops.drop_message(&why),
                     }
                 },
@@ -422,6 +427,7 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                 },
                 tick = tick_s.next() => {
                     if tick.is_none() { break; }
+                    let now_s = clock_s();
                     let tick_start = Instant::now();
                     if let Some(prev) = last_tick {
                         let late = (tick_start - prev).saturating_sub(period).as_secs_f64();
@@ -459,8 +465,8 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                         right_hand: pelvis * fk.link_pose(sites[2]),
                     };
                     let interp = interpolator.get_or_insert_with(|| TargetInterpolator::new(measured, now_s, blend_s, target_timeout_s));
-                    if let Some(t) = pending_target.take() {
-                        interp.update(t, now_s);
+                    if let Some((t, arrived_s)) = pending_target.take() {
+                        interp.update(t, arrived_s);
                         target_status_logged = true;
                     } else if !target_status_logged {
                         log::info!("no wbc/targets yet: holding the measured pose");
