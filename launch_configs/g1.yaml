@@ -135,12 +135,16 @@ launch:
     - {from: reach_camera/camera_info, to: reach_camera/color/camera_info}
     output: screen
 
+# The arbiter also reads the head pose (success check by FK) and the reach camera's K.
 - node:
     pkg: arbiter
     exec: arbiter
     name: arbiter
     param:
     - {from: $(var params_file)}
+    remap:
+    - {from: localization/head_pose, to: $(var head_pose_topic)}
+    - {from: reach_camera/camera_info, to: reach_camera/color/camera_info}
     output: screen
 
 # Optional: wbc/targets as tf frames and a PoseArray, the navigation image with the tracked goal drawn on it

@@ -201,8 +201,10 @@ def test_real_robot_graph(headctl_exe):
     assert (wbc["backend"], wbc["model_path"], wbc["normalizer_path"]) == (
         "onnx", "/robot/policy.onnx", "/robot/normalizer.yaml")
     assert params_of(by_name["g1_bridge"])["network_interface"] == "enp8s0"
-    for who in ("g1_bridge", "whole_body_controller", "reaching", "navigation"):
+    for who in ("g1_bridge", "whole_body_controller", "reaching", "navigation", "arbiter"):
         assert remaps_of(by_name[who]).get("localization/head_pose") == "/vrpn_mocap/g1_head/pose", who
+    for who in ("reaching", "navigation", "arbiter"):  # Intel's driver has no reach_camera/camera_info
+        assert remaps_of(by_name[who]).get("reach_camera/camera_info") == "reach_camera/color/camera_info", who
     for who, argv in by_name.items():
         assert params_of(argv).get("use_sim_time", "false") == "false", who
     cam = params_of(by_name["nav_camera"])
