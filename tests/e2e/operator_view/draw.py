@@ -30,6 +30,8 @@ PHASE_COLOURS = {"IDLE": "#dddddd", "NAVIGATING": "#9ec5ff", "TRANSITION": "#ffd
                  "SUCCEEDED": "#9be3a9", "FAILED": "#f3a0a0", "STOPPED": "#f3a0a0"}
 HEADING_ARROW_M = 0.25
 VIEW_MARGIN_M = 0.8
+#: Edge of the zoomed top-down view around the robot.
+ZOOM_M = 2.5
 
 
 def annotate_nav(image: np.ndarray, track: Optional[Track]) -> Image.Image:
@@ -83,7 +85,7 @@ def _furniture(ax, trial: str) -> Optional[tuple]:
         f = sim_model.parse_furniture(item)
         rgba = sim_model.FURNITURE_RGBA[f.kind]
         ax.add_patch(Polygon(f.corners_xy, closed=True, fc=rgba[:3], ec="0.3", alpha=0.6))
-        ax.text(*f.pos[:2], f"{f.name}\n{f.size[2]:.2f} m", ha="center", va="center", fontsize=5)
+        ax.text(*f.pos[:2], f"{f.name}\n{f.size[2]:.2f} m", ha="center", va="center", fontsize=5, clip_on=True)
     return sx / 2, sy / 2
 
 
@@ -92,7 +94,8 @@ def _arrow(ax, x, y, yaw, colour, length=HEADING_ARROW_M, lw=1.5):
                 arrowprops=dict(arrowstyle="->", lw=lw, color=colour))
 
 
-def topdown(ax, s: Snapshot) -> None:
+def topdown(ax, s: Snapshot, zoom_m: Optional[float] = None) -> None:
+    """The world from above; ``zoom_m``: a square of that size around the robot instead of the whole room."""
     room = _furniture(ax, s.trial)
     pts = []
     if len(s.head_path):
@@ -123,7 +126,11 @@ def topdown(ax, s: Snapshot) -> None:
         if not s.trial or name in s.trial:
             ax.plot(p[0], p[1], "*", color="gold", ms=14, mec="k", label=f"target {name} (z {p[2]:.2f})")
             pts.append(p[None, :2])
-    if room is not None:
+    centre = _robot_centre(s)
+    if zoom_m is not None and centre is not None:
+        ax.set_xlim(centre[0] - zoom_m / 2, centre[0] + zoom_m / 2)
+        ax.set_ylim(centre[1] - zoom_m / 2, centre[1] + zoom_m / 2)
+    elif room is not None:
         hx, hy = room
         ax.set_xlim(-hx - 0.2, hx + 0.2)
         ax.set_ylim(-hy - 0.2, hy + 0.2)
@@ -136,9 +143,20 @@ def topdown(ax, s: Snapshot) -> None:
     ax.set_xlabel("x (m, world)")
     ax.set_ylabel("y (m, world)")
     ax.grid(True, lw=0.3)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2, fontsize=7)  # below: keeps the room clear
-    ax.set_title("top-down (world)", fontsize=9)
+    if zoom_m is not None and ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper left", fontsize=6, framealpha=0.75)
+    ax.set_title(f"around the robot ({zoom_m:g} m)" if zoom_m else "top-down (world)", fontsize=9)
+
+
+def _robot_centre(s: Snapshot) -> Optional[np.ndarray]:
+    """Where to centre a zoomed view: the head target, else the head's last position, else the pelvis."""
+    if "head" in s.targets:
+        return s.targets["head"].position[:2]
+    if len(s.head_path):
+        return s.head_path[-1][:2]
+    if "pelvis" in s.frames:
+        return s.frames["pelvis"][:2]
+    return None
 
 
 def state_panel(ax_text, ax_plot, s: Snapshot) -> None:
@@ -190,12 +208,13 @@ def render(s: Snapshot, out: Path, dpi: int = 100) -> Path:
     import matplotlib.pyplot as plt
 
     fig = plt.figure(figsize=(16, 9), dpi=dpi)
-    grid = fig.add_gridspec(2, 3, height_ratios=[1.0, 0.8], width_ratios=[1, 1, 1.15])
+    grid = fig.add_gridspec(2, 3, height_ratios=[1.0, 0.8], width_ratios=[1, 1, 1.0])
     nav = annotate_nav(s.nav_image, s.track) if s.nav_image is not None else None
     reach = annotate_reach(s.reach_image, s.reaching_goal_px) if s.reach_image is not None else None
     _image_panel(fig.add_subplot(grid[0, 0]), nav, "nav_camera/image_raw + point_tracker/track")
     _image_panel(fig.add_subplot(grid[0, 1]), reach, "reach_camera/color/image_raw")
-    topdown(fig.add_subplot(grid[:, 2]), s)
+    topdown(fig.add_subplot(grid[0, 2]), s)
+    topdown(fig.add_subplot(grid[1, 2]), s, zoom_m=ZOOM_M)
     state_panel(fig.add_subplot(grid[1, 0]), fig.add_subplot(grid[1, 1]), s)
     fig.suptitle(f"HEAD operator view — {Path(s.bag).name} at {s.t_s:.2f} s", fontsize=11)
     fig.tight_layout()
