@@ -56,9 +56,20 @@ def predict(model: Path, image: Path, goal) -> dict:
 
 
 def test_checked_in_model_is_what_the_script_builds(tmp_path):
+    """Same I/O and the same outputs as a fresh build (not bytes: serialisation may change with onnx)."""
     fresh = tmp_path / "m.onnx"
     synth.main([str(fresh)])
-    assert fresh.read_bytes() == MODEL.read_bytes(), "regenerate tests/navigation/synthetic_nav.onnx"
+    a = ort.InferenceSession(str(MODEL), providers=["CPUExecutionProvider"])
+    b = ort.InferenceSession(str(fresh), providers=["CPUExecutionProvider"])
+    for s in (a, b):
+        assert [(i.name, i.shape) for i in s.get_inputs()] == [("image", [1, 3, 168, 224]), ("goal", [1, 2])]
+        assert [(o.name, o.shape) for o in s.get_outputs()] == [("relative_poses", [1, 10, 9])]
+        assert s.get_modelmeta().custom_metadata_map.get("head_nav_contract") == "1"
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        feed = {"image": rng.normal(size=(1, 3, 168, 224)).astype(np.float32),
+                "goal": rng.uniform(-1, 1, size=(1, 2)).astype(np.float32)}
+        assert np.array_equal(a.run(None, feed)[0], b.run(None, feed)[0]), "regenerate synthetic_nav.onnx"
 
 
 def test_rust_predictions_match_onnxruntime_and_the_closed_form(tmp_path):
