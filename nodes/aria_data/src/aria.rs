@@ -22,6 +22,11 @@ use serde::{Deserialize, Serialize};
 use opencv::prelude::*;
 
 use crate::camera::{read_camera_calibration, read_t_device_cpf, CameraCalibration, Pinhole};
+use crate::dataset::{
+    draw_preview, read_image, write_image, xyz_qxyzw, Embodiment, Manifest, DATASET_FORMAT,
+    TABLE_FILE,
+};
+pub use crate::dataset::{ClipMark, ConversionCounts, Sample};
 use crate::error::DataError;
 use crate::goal::{self, GoalRejection};
 use crate::mps::{self, EyeGaze, TrajectoryPose};
@@ -146,14 +151,6 @@ impl AriaConfig {
             self.robot_hfov_deg.to_radians(),
         )
     }
-}
-
-/// One clip mark.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct ClipMark {
-    pub name: String,
-    pub start_s: f64,
-    pub end_s: f64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -328,41 +325,6 @@ impl RecordingPaths {
     }
 }
 
-/// One sample row of `samples.jsonl`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Sample {
-    pub clip: String,
-    /// Index of the frame in `frames.csv` order.
-    pub frame: usize,
-    pub timestamp_ns: i64,
-    /// Augmented image, relative to the dataset folder (absent when images are not written).
-    pub image: Option<String>,
-    /// Goal pixel in the augmented image.
-    pub goal_px: [f64; 2],
-    pub goal_world: [f64; 3],
-    /// Future virtual-camera poses relative to the previous one: `[tx, ty, tz, qx, qy, qz, qw]` × T (m, ROS order).
-    pub future: Vec<[f64; 7]>,
-    /// Elevation of the human camera's optical axis at t (rad), removed by the homography.
-    pub camera_elevation_rad: f64,
-}
-
-/// Counts of a conversion, for the manifest and the log.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-pub struct ConversionCounts {
-    pub frames: usize,
-    pub clips: usize,
-    pub samples: usize,
-    pub semidense_points: usize,
-    pub semidense_points_filtered: usize,
-    pub dropped: BTreeMap<String, usize>,
-}
-
-impl ConversionCounts {
-    fn drop(&mut self, reason: &str) {
-        *self.dropped.entry(reason.to_string()).or_default() += 1;
-    }
-}
-
 /// What a conversion did, with the time spent per stage (s).
 #[derive(Debug, Clone, Default)]
 pub struct ConversionReport {
@@ -378,12 +340,6 @@ pub struct ConversionReport {
 
 fn us(timestamp_ns: i64) -> i64 {
     timestamp_ns.div_euclid(1000)
-}
-
-fn xyz_qxyzw(pose: &Isometry3<f64>) -> [f64; 7] {
-    let t = pose.translation.vector;
-    let q = pose.rotation.quaternion();
-    [t.x, t.y, t.z, q.i, q.j, q.k, q.w]
 }
 
 /// Everything a conversion needs in memory.
@@ -462,7 +418,7 @@ pub fn convert(
         None
     };
 
-    let table_path = out.join("samples.jsonl");
+    let table_path = out.join(TABLE_FILE);
     let mut table = std::io::BufWriter::new(
         std::fs::File::create(&table_path).with_context(|| table_path.display().to_string())?,
     );
@@ -564,7 +520,12 @@ pub fn convert(
                     report.image_write_s += stage.elapsed().as_secs_f64();
                     if preview.is_none() {
                         preview = Some(draw_preview(
-                            &augmented, &robot, &goal_px, &current, &future, config,
+                            &augmented,
+                            |p| robot.project(p),
+                            &goal_px,
+                            &current,
+                            &future,
+                            config.preview_path_drop_m,
                         )?);
                     }
                     Some(image_rel)
@@ -577,7 +538,7 @@ pub fn convert(
                 timestamp_ns: frame.timestamp_ns,
                 image,
                 goal_px: [goal_px.x, goal_px.y],
-                goal_world: [goal_world.x, goal_world.y, goal_world.z],
+                goal_world: Some([goal_world.x, goal_world.y, goal_world.z]),
                 future: relative.iter().map(xyz_qxyzw).collect(),
                 camera_elevation_rad: elevation,
             });
@@ -621,142 +582,6 @@ fn goal_at(
     .ok_or("no_point_near_gaze")
 }
 
-fn read_image(path: &Path) -> Result<opencv::core::Mat, DataError> {
-    let image = opencv::imgcodecs::imread(path, opencv::imgcodecs::IMREAD_COLOR)?;
-    if image.empty() {
-        return Err(DataError::Image(format!(
-            "{}: cannot read image",
-            path.display()
-        )));
-    }
-    Ok(image)
-}
-
-fn write_image(path: &Path, image: &opencv::core::Mat) -> Result<(), DataError> {
-    if let Some(parent) = path.parent() {
-        std::fs::create_dir_all(parent).map_err(|e| DataError::io(parent, e))?;
-    }
-    let written = opencv::imgcodecs::imwrite(path, image, &opencv::core::Vector::new())?;
-    if written {
-        Ok(())
-    } else {
-        Err(DataError::Image(format!(
-            "{}: cannot write image",
-            path.display()
-        )))
-    }
-}
-
-/// The augmented image with the goal (red circle) and the future eye path, lowered by `preview_path_drop_m` (polyline).
-fn draw_preview(
-    image: &opencv::core::Mat,
-    camera: &Pinhole,
-    goal_px: &Vector2<f64>,
-    current: &Isometry3<f64>,
-    future: &[Isometry3<f64>],
-    config: &AriaConfig,
-) -> Result<opencv::core::Mat, DataError> {
-    use opencv::core::{Point, Scalar};
-    use opencv::imgproc;
-    let mut canvas = image.clone();
-    let floor_drop = goal::world_up() * config.preview_path_drop_m;
-    let mut previous: Option<Point> = None;
-    for pose in future {
-        let foot = pose.translation.vector - floor_drop;
-        let p = current.inverse_transform_point(&foot.into());
-        if let Some(px) = camera.project(&p.coords) {
-            let point = Point::new(px.x.round() as i32, px.y.round() as i32);
-            if let Some(prev) = previous {
-                imgproc::line(
-                    &mut canvas,
-                    prev,
-                    point,
-                    Scalar::new(255.0, 200.0, 0.0, 0.0),
-                    2,
-                    imgproc::LINE_AA,
-                    0,
-                )?;
-            }
-            imgproc::circle(
-                &mut canvas,
-                point,
-                3,
-                Scalar::new(255.0, 200.0, 0.0, 0.0),
-                -1,
-                imgproc::LINE_AA,
-                0,
-            )?;
-            previous = Some(point);
-        }
-    }
-    let goal = Point::new(goal_px.x.round() as i32, goal_px.y.round() as i32);
-    imgproc::circle(
-        &mut canvas,
-        goal,
-        10,
-        Scalar::new(0.0, 0.0, 255.0, 0.0),
-        2,
-        imgproc::LINE_AA,
-        0,
-    )?;
-    imgproc::circle(
-        &mut canvas,
-        goal,
-        2,
-        Scalar::new(0.0, 0.0, 255.0, 0.0),
-        -1,
-        imgproc::LINE_AA,
-        0,
-    )?;
-    Ok(canvas)
-}
-
-#[derive(Serialize)]
-struct Manifest<'a> {
-    format: &'static str,
-    source: BTreeMap<&'static str, String>,
-    config: &'a AriaConfig,
-    aria_camera: AriaCameraManifest,
-    /// K_u of the undistorted view and K_r of the augmented view (here the same pinhole).
-    undistorted_camera: PinholeManifest,
-    robot_camera: PinholeManifest,
-    clips: &'a [ClipMark],
-    counts: &'a ConversionCounts,
-    table: &'static str,
-}
-
-#[derive(Serialize)]
-struct AriaCameraManifest {
-    model: &'static str,
-    params: Vec<f64>,
-    width: u32,
-    height: u32,
-    t_device_camera_xyz_qxyzw: [f64; 7],
-}
-
-#[derive(Serialize)]
-struct PinholeManifest {
-    fx: f64,
-    fy: f64,
-    cx: f64,
-    cy: f64,
-    width: u32,
-    height: u32,
-}
-
-impl From<Pinhole> for PinholeManifest {
-    fn from(p: Pinhole) -> Self {
-        Self {
-            fx: p.fx,
-            fy: p.fy,
-            cx: p.cx,
-            cy: p.cy,
-            width: p.width,
-            height: p.height,
-        }
-    }
-}
-
 fn write_manifest(
     out: &Path,
     paths: &RecordingPaths,
@@ -784,27 +609,41 @@ fn write_manifest(
                 }),
         ),
     ]);
-    let manifest = Manifest {
-        format: "head-nav-samples/1",
-        source,
-        config,
-        aria_camera: AriaCameraManifest {
+    /// The Aria camera that recorded the frames, and K_u of the undistorted view.
+    #[derive(Serialize)]
+    struct AriaSourceCamera {
+        model: &'static str,
+        params: Vec<f64>,
+        width: u32,
+        height: u32,
+        t_device_camera_xyz_qxyzw: [f64; 7],
+        /// K_u of the undistorted view I_u (here the robot camera's field of view).
+        undistorted_camera: crate::dataset::PinholeManifest,
+    }
+    Manifest {
+        format: DATASET_FORMAT,
+        embodiment: Embodiment::Human,
+        horizon: config.horizon,
+        future_step_s: config.future_step_s,
+        robot_speed_ratio: config.robot_speed_ratio,
+        pose_format: crate::dataset::POSE_FORMAT,
+        pose_frame: crate::dataset::POSE_FRAME,
+        robot_camera: config.robot_camera().into(),
+        source_camera: AriaSourceCamera {
             model: crate::camera::FISHEYE624_MODEL_NAME,
             params: calibration.model.params(),
             width: calibration.width,
             height: calibration.height,
             t_device_camera_xyz_qxyzw: xyz_qxyzw(&calibration.t_device_camera),
+            undistorted_camera: config.robot_camera().into(),
         },
-        undistorted_camera: config.robot_camera().into(),
-        robot_camera: config.robot_camera().into(),
+        source,
+        config,
         clips,
         counts,
-        table: "samples.jsonl",
-    };
-    std::fs::write(
-        out.join("manifest.json"),
-        serde_json::to_string_pretty(&manifest)?,
-    )?;
+        table: TABLE_FILE,
+    }
+    .write(out)?;
     Ok(())
 }
 

@@ -12,6 +12,7 @@ use opencv::prelude::*;
 
 use crate::aria::{convert, AriaConfig, GoalGaze, RecordingPaths};
 use crate::camera::{read_camera_calibration, CameraCalibration, Pinhole};
+use crate::robot::{self, GoalSource, RobotConfig};
 use crate::undistort::Undistorter;
 
 #[derive(Debug, Subcommand)]
@@ -24,6 +25,8 @@ pub enum DataCommand {
     Undistort(UndistortArgs),
     /// Convert an Aria recording folder into a dataset folder of navigation samples.
     Aria(AriaArgs),
+    /// Convert a bag of this system (rosbag2 MCAP) into a dataset folder of the same format.
+    Robot(RobotArgs),
 }
 
 #[derive(Debug, Args)]
@@ -53,7 +56,7 @@ pub struct AriaArgs {
     /// Recording folder (calibration.json, frames/, mps/, clips.yaml).
     pub recording: PathBuf,
     /// Output dataset folder.
-    #[arg(long)]
+    #[arg(long, short = 'o')]
     pub out: PathBuf,
     /// Override the calibration file.
     #[arg(long)]
@@ -153,6 +156,118 @@ pub fn run_aria(args: &AriaArgs) -> anyhow::Result<i32> {
 }
 
 #[derive(Debug, Args)]
+pub struct RobotArgs {
+    /// Bag folder (metadata.yaml + MCAP files) or one `.mcap` file.
+    pub bag: PathBuf,
+    /// Output dataset folder.
+    #[arg(long, short = 'o')]
+    pub out: PathBuf,
+    /// Clips file (`clips: [{name, start_s, end_s}]`, seconds from the first image); without one, clips are
+    /// split where the camera moves.
+    #[arg(long)]
+    pub clips: Option<PathBuf>,
+    #[arg(long, default_value_t = RobotConfig::default().horizon)]
+    pub horizon: usize,
+    /// Time between future poses of human data (s); the robot's are `--robot-speed-ratio` times longer.
+    #[arg(long, default_value_t = RobotConfig::default().human_future_step_s)]
+    pub human_future_step_s: f64,
+    #[arg(long, default_value_t = RobotConfig::default().robot_speed_ratio)]
+    pub robot_speed_ratio: f64,
+    #[arg(long, default_value_t = RobotConfig::default().frame_stride)]
+    pub frame_stride: usize,
+    #[arg(long, default_value_t = RobotConfig::default().image_topic)]
+    pub image_topic: String,
+    #[arg(long, default_value_t = RobotConfig::default().camera_info_topic)]
+    pub camera_info_topic: String,
+    #[arg(long, default_value_t = RobotConfig::default().pose_topic)]
+    pub pose_topic: String,
+    #[arg(long, default_value_t = RobotConfig::default().track_topic)]
+    pub track_topic: String,
+    #[arg(long, default_value_t = RobotConfig::default().targets_topic)]
+    pub targets_topic: String,
+    #[arg(long, value_enum, default_value_t = GoalSource::Auto)]
+    pub goal: GoalSource,
+    /// Target name in the ground truth (`target/<name>`); default: the one nearest the camera at each clip's end.
+    #[arg(long)]
+    pub target: Option<String>,
+    /// URDF with the camera mount (fixed joints from --pose-frame to the camera frame).
+    #[arg(long, default_value_os_t = RobotConfig::default().urdf)]
+    pub urdf: PathBuf,
+    #[arg(long, default_value_t = RobotConfig::default().pose_frame)]
+    pub pose_frame: String,
+    /// Camera frame in the URDF (default: camera_info's frame_id).
+    #[arg(long)]
+    pub camera_frame: Option<String>,
+    #[arg(long, default_value_t = RobotConfig::default().max_pose_gap_s)]
+    pub max_pose_gap_s: f64,
+    #[arg(long, default_value_t = RobotConfig::default().max_track_gap_s)]
+    pub max_track_gap_s: f64,
+    #[arg(long, default_value_t = RobotConfig::default().auto_clip_min_speed_mps)]
+    pub auto_clip_min_speed_mps: f64,
+    #[arg(long, default_value_t = RobotConfig::default().auto_clip_min_duration_s)]
+    pub auto_clip_min_duration_s: f64,
+    #[arg(long, default_value_t = RobotConfig::default().auto_clip_max_duration_s)]
+    pub auto_clip_max_duration_s: f64,
+    /// Write the table only (no images or previews).
+    #[arg(long)]
+    pub no_images: bool,
+}
+
+impl RobotArgs {
+    pub fn config(&self) -> RobotConfig {
+        RobotConfig {
+            horizon: self.horizon,
+            human_future_step_s: self.human_future_step_s,
+            robot_speed_ratio: self.robot_speed_ratio,
+            frame_stride: self.frame_stride,
+            image_topic: self.image_topic.clone(),
+            camera_info_topic: self.camera_info_topic.clone(),
+            pose_topic: self.pose_topic.clone(),
+            track_topic: self.track_topic.clone(),
+            targets_topic: self.targets_topic.clone(),
+            goal_source: self.goal,
+            target: self.target.clone(),
+            urdf: self.urdf.clone(),
+            pose_frame: self.pose_frame.clone(),
+            camera_frame: self.camera_frame.clone(),
+            max_pose_gap_s: self.max_pose_gap_s,
+            max_track_gap_s: self.max_track_gap_s,
+            auto_clip_min_speed_mps: self.auto_clip_min_speed_mps,
+            auto_clip_min_duration_s: self.auto_clip_min_duration_s,
+            auto_clip_max_duration_s: self.auto_clip_max_duration_s,
+            write_images: !self.no_images,
+            ..RobotConfig::default()
+        }
+    }
+}
+
+/// `robot`: converts one bag and prints one line of figures (images per second of the whole conversion).
+pub fn run_robot(args: &RobotArgs) -> anyhow::Result<i32> {
+    let config = args.config();
+    if let Err(message) = config.validate() {
+        eprintln!("{message}");
+        return Ok(EXIT_BAD_PARAMETER);
+    }
+    let report = robot::convert(&args.bag, args.clips.as_deref(), &config, &args.out)?;
+    let c = &report.counts;
+    println!(
+        "{} images, {} clips -> {} samples in {:.2} s ({:.1} samples/s, {:.1} bag images/s); dropped {:?}",
+        c.frames,
+        c.clips,
+        c.samples,
+        report.seconds,
+        c.samples as f64 / report.seconds.max(1e-9),
+        c.frames as f64 / report.seconds.max(1e-9),
+        c.dropped
+    );
+    println!(
+        "time: index pass {:.2} s, image pass (decode + PNG write) {:.2} s",
+        report.index_s, report.images_s
+    );
+    Ok(0)
+}
+
+#[derive(Debug, Args)]
 pub struct CalibrationArgs {
     /// Device calibration JSON, or MPS `online_calibration.jsonl` (first line used).
     #[arg(long)]
@@ -232,6 +347,7 @@ pub fn run(cmd: DataCommand) -> anyhow::Result<i32> {
             );
         }
         DataCommand::Aria(args) => return run_aria(&args),
+        DataCommand::Robot(args) => return run_robot(&args),
     }
     Ok(0)
 }

@@ -4,9 +4,11 @@
 pub mod aria;
 pub mod camera;
 pub mod cli;
+pub mod dataset;
 pub mod error;
 pub mod goal;
 pub mod mps;
+pub mod robot;
 pub mod undistort;
 
 pub use error::DataError;
