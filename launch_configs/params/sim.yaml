@@ -51,5 +51,5 @@ arbiter:
   ros__parameters:
     reach_distance_m: 0.6   # goal this close (horizontally, from the head) and seen by the reach camera: reach
     success_radius_m: 0.10  # the benchmark's success radius (tests/sim/scenarios)
-    lost_timeout_s: 2.0
+    lost_timeout_s: 5.0     # the lk tracker drops a small target for up to ~2.5 s while walking at it (then re-detects)
     success_check: measured # the hand by FK of joint_states + head pose, not the commanded target

@@ -22,7 +22,8 @@ The planner is deliberately simple (a goal-bearing walker, no obstacle avoidance
   image's stamp, the URDF's fixed head_link -> nav_camera_optical_frame transform);
 - the goal is the least-squares meeting point of those rays once the camera moved `min_baseline_m` and the
   rays differ by `min_parallax_rad`; until then only its bearing is known and it walks at
-  `unknown_distance_speed_m_s`;
+  `unknown_distance_speed_m_s`, `parallax_offset_rad` off the bearing (walking straight at a goal near the
+  camera's height would give the rays no parallax), for at most `max_unknown_walk_m`;
 - a commanded head (`head_track`) pose walks towards the goal at up to `max_speed_m_s`, slowing over
   `slow_down_distance_m` to a stop `stop_distance_m` (horizontal) before it, its yaw turning towards the
   goal at most `max_yaw_rate_rad_s` (it turns in place while the goal is more than `turn_in_place_rad` off
@@ -87,6 +88,11 @@ class Params:
     urdf_path: str = ""
     max_speed_m_s: float = 0.3
     unknown_distance_speed_m_s: float = 0.2
+    # While the goal's distance is unknown, walk this far off its bearing (the head still turns to it): walking
+    # straight at a goal near the camera's height gives the rays through it no parallax to meet with.
+    parallax_offset_rad: float = 0.35
+    # ... and stop (hold) after walking this far without learning the distance.
+    max_unknown_walk_m: float = 1.5
     stop_distance_m: float = 0.45
     slow_down_distance_m: float = 0.8
     max_yaw_rate_rad_s: float = 0.6
@@ -114,8 +120,11 @@ class Params:
         positive("rate_hz", 1000.0)
         for name in ("max_speed_m_s", "unknown_distance_speed_m_s", "max_yaw_rate_rad_s", "max_lead_m",
                      "min_baseline_m", "min_parallax_rad", "max_residual_m", "pose_history_s",
-                     "max_pose_gap_s", "step_s", "slow_down_distance_m", "turn_in_place_rad"):
+                     "max_pose_gap_s", "step_s", "slow_down_distance_m", "turn_in_place_rad",
+                     "max_unknown_walk_m"):
             positive(name)
+        if not (math.isfinite(self.parallax_offset_rad) and 0 <= self.parallax_offset_rad < math.pi / 2):
+            raise ValueError(f"parallax_offset_rad: must be in [0, pi/2), got {self.parallax_offset_rad}")
         if not (math.isfinite(self.stop_distance_m) and self.stop_distance_m >= 0):
             raise ValueError(f"stop_distance_m: must be >= 0, got {self.stop_distance_m}")
         if not 1 <= self.horizon <= 1000:
@@ -427,6 +436,7 @@ class WalkerState:
     xy: np.ndarray   # commanded head_track position on the floor plane
     z: float         # commanded head_track height (the height at the start of the query)
     yaw: float
+    walked_unknown_m: float = 0.0  # walked while the goal's distance was unknown
 
 
 class Walker:
@@ -448,13 +458,20 @@ class Walker:
         if abs(err) > p.turn_in_place_rad:
             speed = 0.0
         step = speed * dt
+        heading = yaw
+        walked_unknown = s.walked_unknown_m
         if goals.goal is not None:  # never past the stop distance
             step = min(step, max(0.0, self.distance_left(s, goals)))
-        xy = s.xy + step * np.array([math.cos(yaw), math.sin(yaw)])
+        else:
+            heading = yaw + p.parallax_offset_rad
+            step = min(step, max(0.0, p.max_unknown_walk_m - walked_unknown))
+        xy = s.xy + step * np.array([math.cos(heading), math.sin(heading)])
         if measured_xy is not None and np.linalg.norm(xy - measured_xy) > p.max_lead_m:
             # The robot lags (physics, or a slow controller): wait for it rather than run away from it.
             xy = s.xy if np.linalg.norm(s.xy - measured_xy) <= np.linalg.norm(xy - measured_xy) else xy
-        return WalkerState(xy, s.z, yaw)
+        if goals.goal is None:
+            walked_unknown += float(np.linalg.norm(xy - s.xy))
+        return WalkerState(xy, s.z, yaw, walked_unknown)
 
     def distance_left(self, s: WalkerState, goals: GoalEstimator) -> float:
         """Horizontal distance still to walk before the stop distance (negative: closer than it)."""

@@ -376,3 +376,36 @@ def test_walks_the_simulated_robot_to_the_target(dds, procs):
     assert abs(N.wrap_angle(math.atan2(d[1], d[0]) - math.atan2(fwd[1], fwd[0]))) < 0.05
     assert ht.translation[2] == pytest.approx(first["head_track"].translation[2], abs=0.01)
     assert nav.running and sim.running
+
+
+def test_goal_at_camera_height_straight_ahead_is_triangulated_by_walking_off_its_bearing():
+    # Straight at a goal at the camera's height: without the sideways offset no ray would differ from the first.
+    p = N.Params()
+    frames = N.UrdfFrames(URDF)
+    cam_z = HEAD_LINK_Z_M + frames.transform("head_link", "nav_camera_optical_frame").translation[2]
+    goal = np.array([4.0, 0.0, cam_z])
+    nav, history = walk(goal, seconds=40.0)
+    assert nav.goals.goal is not None
+    np.testing.assert_allclose(nav.goals.goal, goal, atol=0.03)
+    walked_blind = max(s.walked_unknown_m for _, s in history)
+    assert 0.0 < walked_blind < p.max_unknown_walk_m
+    assert np.linalg.norm(goal[:2] - history[-1][1].xy) == pytest.approx(p.stop_distance_m, abs=0.02)
+
+
+def test_holds_after_max_unknown_walk_when_the_rays_never_meet():
+    # A goal at infinity (the pixel never changes while the robot moves): no distance ever, so it stops.
+    p = N.Params()
+    nav = N.Navigator(p, N.UrdfFrames(URDF))
+    nav.on_camera_info(K, WIDTH, HEIGHT)
+    head = head_pose(0.0, 0.0, 0.0)
+    s = None
+    for i in range(30 * 30):
+        t = i / 30
+        nav.on_head_pose(t, head.translation, N.matrix_to_quat(head.rotation))
+        if i % TRACK_EVERY == 0:
+            nav.on_track(t, 319.5, 239.5, True, 1)
+        s = nav.tick(t)
+        head = nav.head_track_pose(s) * nav.head_link_to_head_track.inverse()
+    assert nav.goals.goal is None
+    assert s.walked_unknown_m == pytest.approx(p.max_unknown_walk_m)
+    assert np.linalg.norm(s.xy) == pytest.approx(p.max_unknown_walk_m, abs=1e-6)
