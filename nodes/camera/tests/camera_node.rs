@@ -109,7 +109,7 @@ fn image_directory_source_survives_the_directory_vanishing() {
     if reexec_in_netns("image_directory_source_survives_the_directory_vanishing") {
         return;
     }
-    let domain = 100 + (std::process::id() % 40) as u16;
+    let domain = 17;
     let root = temp_dir("dir");
     let images = root.join("frames");
     std::fs::create_dir_all(&images).unwrap();
@@ -213,7 +213,7 @@ fn rgbd_pairs_publish_color_depth_and_info() {
     if reexec_in_netns("rgbd_pairs_publish_color_depth_and_info") {
         return;
     }
-    let domain = 140 + (std::process::id() % 40) as u16;
+    let domain = 18;
     let root = temp_dir("rgbd");
     let (color_dir, depth_dir) = (root.join("color"), root.join("depth"));
     std::fs::create_dir_all(&color_dir).unwrap();

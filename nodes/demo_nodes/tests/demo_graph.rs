@@ -142,7 +142,7 @@ const POSE_LISTENER: &str = env!("CARGO_BIN_EXE_pose_listener");
 
 #[test]
 fn remap_moves_the_talker_to_the_new_topic() {
-    let domain = 161;
+    let domain = 5;
     let mut obs = observer(domain);
     let remapped = obs.subscribe::<StringMsg>("/remapped_chatter", qos::reliable());
     let original = obs.subscribe::<StringMsg>("/chatter", qos::reliable());
@@ -171,7 +171,7 @@ fn remap_moves_the_talker_to_the_new_topic() {
 
 #[test]
 fn params_file_and_p_override_set_the_text() {
-    let domain = 162;
+    let domain = 6;
     let dir = std::env::temp_dir().join(format!("demo_nodes_params_{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("talker.yaml");
@@ -230,7 +230,7 @@ fn bad_parameter_exits_2_with_one_line_naming_it() {
     ] {
         let out = Command::new(TALKER)
             .args(["--ros-args", "-p", arg])
-            .env("ROS_DOMAIN_ID", "163")
+            .env("ROS_DOMAIN_ID", "7")
             .env("ROS_LOCALHOST_ONLY", "1")
             .output()
             .unwrap();
@@ -254,7 +254,7 @@ fn wait_exit(p: &mut NodeProcess, timeout: Duration) -> Option<(ExitStatus, Dura
 
 #[test]
 fn sigint_and_sigterm_stop_a_node_within_one_second() {
-    let domain = 164;
+    let domain = 8;
     let mut obs = observer(domain);
     let chatter = obs.subscribe::<StringMsg>("/chatter", qos::reliable());
     for (signal, name) in [(libc::SIGINT, "SIGINT"), (libc::SIGTERM, "SIGTERM")] {
@@ -306,7 +306,7 @@ fn counter(d: &DiagnosticArray, key_suffix: &str) -> Option<u64> {
 
 #[test]
 fn nan_pose_is_dropped_and_counted_good_pose_is_echoed() {
-    let domain = 165;
+    let domain = 9;
     let mut obs = observer(domain);
     let accepted = obs.subscribe::<PoseStamped>("/pose_listener/accepted", qos::reliable());
     let diagnostics =
@@ -365,7 +365,7 @@ fn nan_pose_is_dropped_and_counted_good_pose_is_echoed() {
 
 #[test]
 fn node_name_and_namespace_appear_in_ros_discovery_info() {
-    let domain = 166;
+    let domain = 10;
     let obs = observer(domain);
     let events = obs.node.status_receiver().expect("spinner running");
     let _talker = spawn(
@@ -397,7 +397,7 @@ fn node_name_and_namespace_appear_in_ros_discovery_info() {
 
 #[test]
 fn log_lines_reach_rosout() {
-    let domain = 167;
+    let domain = 11;
     let mut obs = observer(domain);
     // /rosout is reliable and transient local (depth 1), so a late reader still gets the
     // node's last line.

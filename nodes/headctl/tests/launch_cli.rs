@@ -40,7 +40,7 @@ launch:
 fn two_nodes_prefixed_remapped_respawned_and_stopped_by_sigint() {
     sibling_binary("talker");
     sibling_binary("pose_listener");
-    const DOMAIN: u16 = 141;
+    const DOMAIN: u16 = 16;
     let file = write_launch("two_nodes.yaml", TWO_NODES);
     let mut cmd = headctl(DOMAIN);
     cmd.args(["launch", file.to_str().unwrap(), "prefix:=remapped"]);
@@ -130,7 +130,7 @@ fn two_nodes_prefixed_remapped_respawned_and_stopped_by_sigint() {
 #[test]
 fn a_failing_node_without_respawn_ends_the_launch_with_failure() {
     sibling_binary("talker");
-    const DOMAIN: u16 = 142;
+    const DOMAIN: u16 = 19;
     // rate_hz 0 is outside the talker's declared range: it exits 2 at start.
     let file = write_launch(
         "failing.yaml",
@@ -170,7 +170,7 @@ fn launch_file_errors_name_file_line_and_key() {
         "broken.yaml",
         "launch:\n- arg: {name: robot}\n- node: {exec: talker, name: $(var robot)}\n",
     );
-    let out = headctl(143)
+    let out = headctl(12)
         .args(["launch", file.to_str().unwrap()])
         .output()
         .unwrap();

@@ -12,7 +12,7 @@ const TARGETS_YAML: &str = "{header: {stamp: {sec: 12, nanosec: 500}, frame_id: 
 
 #[test]
 fn pub_once_then_echo_once_round_trips_hand_eye_targets() {
-    const DOMAIN: u16 = 151;
+    const DOMAIN: u16 = 20;
     let mut echo = headctl(DOMAIN);
     echo.args([
         "topic",
@@ -57,7 +57,7 @@ fn pub_once_then_echo_once_round_trips_hand_eye_targets() {
 
 #[test]
 fn echo_finds_the_type_and_qos_of_a_best_effort_publisher() {
-    const DOMAIN: u16 = 152;
+    const DOMAIN: u16 = 21;
     let mut publisher = headctl(DOMAIN);
     publisher.args([
         "topic",
@@ -111,7 +111,7 @@ fn echo_finds_the_type_and_qos_of_a_best_effort_publisher() {
 
 #[test]
 fn echo_of_a_missing_topic_says_so() {
-    let out = headctl(153)
+    let out = headctl(13)
         .args(["topic", "echo", "/nobody_here", "--timeout", "1"])
         .output()
         .unwrap();
@@ -122,7 +122,7 @@ fn echo_of_a_missing_topic_says_so() {
 
 #[test]
 fn pub_of_values_that_do_not_fit_exits_2_naming_the_field() {
-    let out = headctl(154)
+    let out = headctl(14)
         .args([
             "topic",
             "pub",
@@ -139,7 +139,7 @@ fn pub_of_values_that_do_not_fit_exits_2_naming_the_field() {
         err.contains("left_hand.orientation.w: invalid type: string \"high\", expected f64"),
         "{err}"
     );
-    let out = headctl(154)
+    let out = headctl(14)
         .args(["topic", "pub", "/t", "head_msgs/msg/Nope", "{}"])
         .output()
         .unwrap();
@@ -148,7 +148,7 @@ fn pub_of_values_that_do_not_fit_exits_2_naming_the_field() {
 
 #[test]
 fn hz_reports_the_publishing_rate() {
-    const DOMAIN: u16 = 155;
+    const DOMAIN: u16 = 22;
     let mut publisher = headctl(DOMAIN);
     publisher.args([
         "topic",

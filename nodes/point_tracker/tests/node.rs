@@ -110,7 +110,7 @@ fn queries_over_dds() {
     if reexec_in_netns("queries_over_dds") {
         return;
     }
-    let domain = 150 + (std::process::id() % 50) as u16;
+    let domain = 15;
     let _node = spawn_node(domain, &[]);
 
     let mut me = RosNode::try_init_with(

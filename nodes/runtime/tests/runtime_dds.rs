@@ -26,6 +26,8 @@ use node_runtime::{
 };
 
 const TIMEOUT: Duration = Duration::from_secs(20);
+/// How long the action test's server waits before answering (see its comment).
+const RESULT_DISCOVERY_GRACE: Duration = Duration::from_secs(2);
 
 fn start(
     name: &str,
@@ -61,13 +63,15 @@ where
     Resp: Message + 'static,
 {
     smol::block_on(async {
+        // The matching event wait_for_service listens for has been seen to go missing on a loaded
+        // machine although the service answers: wait for it a bounded time, then let the calls decide.
         futures::select! {
             _ = client.wait_for_service(node.ros_node()).fuse() => {}
-            _ = smol::Timer::after(TIMEOUT).fuse() => panic!("service not discovered"),
+            _ = smol::Timer::after(TIMEOUT / 2).fuse() => {}
         }
         // A request sent right after matching can still race the reply reader's match on
         // the server side: retry a few times.
-        for _ in 0..10 {
+        for _ in 0..15 {
             futures::select! {
                 r = client.async_call_service(req.clone()).fuse() => {
                     return r.unwrap_or_else(|e| panic!("call failed: {e:?}"));
@@ -102,7 +106,7 @@ where
 
 #[test]
 fn parameter_services_answer_like_ros2_param() {
-    let domain = 171;
+    let domain = 1;
     let target = start(
         "param_target",
         domain,
@@ -214,7 +218,7 @@ fn parameter_services_answer_like_ros2_param() {
 
 #[test]
 fn service_round_trip_on_the_cyclone_mapping() {
-    let domain = 172;
+    let domain = 2;
     let mut server_node = start(
         "trigger_server",
         domain,
@@ -250,7 +254,7 @@ fn service_round_trip_on_the_cyclone_mapping() {
 
 #[test]
 fn sim_time_follows_clock() {
-    let domain = 173;
+    let domain = 3;
     let sim = start(
         "sim_clock_user",
         domain,
@@ -311,7 +315,7 @@ fn sim_time_follows_clock() {
 fn action_round_trip_goal_feedback_result() {
     use msgs::head_msgs::action::{DeliverFeedback, DeliverGoal, DeliverResult};
     use node_runtime::ros2_client::action::{AsyncActionServer, GoalEndStatus, GoalStatusEnum};
-    let domain = 174;
+    let domain = 4;
     let mut server_node = start("deliver_server", domain, &[], |_| {});
     let server = AsyncActionServer::new(
         server_node
@@ -339,6 +343,10 @@ fn action_round_trip_goal_feedback_result() {
             reason: format!("pixel {} {}", goal.pixel.point.x, goal.pixel.point.y),
             hand_error_m: 0.04,
         };
+        // Discovery is not symmetric: the client may see our result reply writer before that writer
+        // has matched the client's reply reader, and a volatile reply sent in between is lost. A real
+        // goal runs for seconds; this one answers at once, so it leaves discovery that time.
+        smol::Timer::after(RESULT_DISCOVERY_GRACE).await;
         server
             .send_result_response(executing, GoalEndStatus::Succeeded, Wire(result))
             .await
