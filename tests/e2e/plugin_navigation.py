@@ -638,6 +638,22 @@ class Throttled:
             self.suppressed[reason] = self.suppressed.get(reason, 0) + 1
 
 
+def announce_node(client, node_name: str, readers: Sequence, writers: Sequence):
+    """Publishes ros_discovery_info (reliable, transient local) naming this node and its endpoints, as rmw does,
+    so that `ros2 node list` shows it. Returns the publisher (keep it: the announcement lives with it)."""
+    from harness import qos as Q
+
+    def gid(entity) -> dict:
+        return {"data": list(entity.guid.bytes)}
+
+    pub = client.publisher("ros_discovery_info", "rmw_dds_common/msg/ParticipantEntitiesInfo", Q.LATCHED,
+                           raw_dds_name=True)
+    pub.publish({"gid": gid(client.participant), "node_entities_info_seq": [{
+        "node_namespace": "/", "node_name": node_name,
+        "reader_gid_seq": [gid(r) for r in readers], "writer_gid_seq": [gid(w) for w in writers]}]})
+    return pub
+
+
 class NavigationNode:
     def __init__(self, args: Args, client):
         from harness import qos as Q
@@ -660,6 +676,8 @@ class NavigationNode:
         self.pub_targets = client.publisher(name("navigation/targets"), "head_msgs/msg/HandEyeTargets", Q.RELIABLE)
         self.pub_plan = client.publisher(name("navigation/plan"), "nav_msgs/msg/Path", Q.RELIABLE)
         self._seen = {id(s): 0 for s in (self.sub_track, self.sub_pose, self.sub_info)}
+        self.discovery = announce_node(client, args.node_name, [s.reader for s in client.subscriptions],
+                                       [p.writer for p in client.publishers])
         self.published = 0
 
     def now(self) -> float:

@@ -307,6 +307,9 @@ def test_relay_turns_targets_into_tf_and_draws_the_track(dds, procs):
     r = draw.TRACK_RADIUS_PX
     assert tuple(rgb[int(round(v)), int(round(u + r))]) == draw.TRACK_VISIBLE_RGB
     assert (rgb[int(round(v)), int(round(u))] == 255).all()  # the goal itself under the ring
+    from harness.dds import node_names
+
+    dds.discovery_info().wait_for(lambda i: ("/", "operator_view") in node_names([i]), timeout=10)
     code, _ = node.stop(timeout=3)
     assert code == 0, node.output
 

@@ -285,6 +285,10 @@ def test_node_publishes_targets_and_plan_from_canned_inputs(dds, procs):
     for a, b in zip(msgs, msgs[1:]):
         dt = (b.header.stamp.sec + b.header.stamp.nanosec * 1e-9) - (a.header.stamp.sec + a.header.stamp.nanosec * 1e-9)
         assert abs(N.wrap_angle(yaw(b) - yaw(a))) <= N.Params().max_yaw_rate_rad_s * dt + 1e-6
+    from harness.dds import node_names
+
+    infos = dds.discovery_info()
+    infos.wait_for(lambda i: ("/", "navigation") in node_names([i]), timeout=10)  # `ros2 node list` shows it
     plan = plans.wait_for(lambda m: len(m.poses) == N.Params().horizon, timeout=5)
     assert plan.header.frame_id == "world"
     assert all(p.header.frame_id == "world" for p in plan.poses)

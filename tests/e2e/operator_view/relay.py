@@ -154,6 +154,11 @@ class Relay:
         self.pub_tf = client.publisher("/tf", "tf2_msgs/msg/TFMessage", Q.RELIABLE.with_depth(100))
         self.pub_poses = client.publisher(name("operator_view/targets"), "geometry_msgs/msg/PoseArray", Q.RELIABLE)
         self._any = SampleState.Any | ViewState.Any | InstanceState.Any
+        from plugin_navigation import announce_node
+
+        self.discovery = announce_node(client, NODE_NAME,
+                                       [s.reader for s in client.subscriptions] + [self.image_reader],
+                                       [p.writer for p in client.publishers] + [self.image_out.writer])
         self._seen_targets = 0
         self._last_log = {}
         self.images_out = 0
