@@ -36,7 +36,7 @@ G1_ARGS = ["network_interface:=enp8s0", "model_path:=/robot/policy.onnx", "norma
 FILES = {"sim.yaml": [], "sim_plugin_navigation.yaml": [], "g1.yaml": G1_ARGS}
 #: Nodes of g1.yaml that are not the project's (their parameters are theirs to check).
 FOREIGN_NODES = {"reach_camera"}  # Intel's realsense2_camera
-DECLARE = re.compile(r"\.(?:double|string|bool|int|double_array|int_array|string_array|bool_array|byte_array)"
+DECLARE = re.compile(r"\.(double|string|bool|int|double_array|int_array|string_array|bool_array|byte_array)"
                      r"\(\s*\"([^\"]+)\"")
 
 
@@ -57,12 +57,35 @@ def workspace_bins() -> Dict[str, Path]:
 
 
 @lru_cache(maxsize=None)
-def declared_parameters(exe: str) -> frozenset:
-    """Parameter names the node's package declares (`p.double("name", ...)` and friends) plus use_sim_time."""
-    names = {"use_sim_time"}
+def declared_parameters(exe: str) -> Dict[str, str]:
+    """name -> type of the parameters the node's package declares (`p.double("name", ...)` and friends)."""
+    names = {"use_sim_time": "bool"}
     for f in workspace_bins()[exe].rglob("*.rs"):
-        names.update(DECLARE.findall(f.read_text(encoding="utf-8")))
-    return frozenset(names)
+        for kind, name in DECLARE.findall(f.read_text(encoding="utf-8")):
+            names[name] = kind
+    return names
+
+
+def type_fits(kind: str, value) -> bool:
+    """Whether a YAML value can be given to a parameter of that type (an integer is accepted for a double)."""
+    scalar = {"double": (int, float), "int": (int,), "string": (str,), "bool": (bool,)}
+    if kind.endswith("_array"):
+        return isinstance(value, list) and all(type_fits(kind[:-6], v) for v in value)
+    if kind == "byte_array":
+        return isinstance(value, list)
+    if isinstance(value, bool) and kind != "bool":
+        return False
+    return isinstance(value, scalar[kind])
+
+
+def flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
 
 
 def print_nodes(headctl: Path, name: str, args: List[str]) -> Tuple[Dict[str, str], List[Tuple[str, List[str]]]]:
@@ -235,7 +258,26 @@ def test_parameter_files_name_declared_parameters():
             exe = launch_nodes[section]
             assert exe in bins, f"{f.name}: {section} runs {exe!r}, not a workspace binary"
             declared = declared_parameters(exe)
-            for name in body["ros__parameters"]:
+            for name, value in flatten(body["ros__parameters"]).items():
                 assert name in declared, f"{f.name}: {section}.{name} is not a parameter of {exe}"
+                assert type_fits(declared[name], value), f"{f.name}: {section}.{name} = {value!r} is not a {declared[name]}"
                 checked += 1
     assert checked >= 20
+
+
+@pytest.mark.parametrize("name", sorted(FILES))
+def test_command_line_parameters_are_declared_with_their_types(headctl_exe, name):
+    bins = workspace_bins()
+    _, nodes = print_nodes(headctl_exe, name, FILES[name] + ["operator_view:=true"])
+    checked = 0
+    for program, argv in nodes:
+        exe = Path(program.split("'")[1] if program.startswith("executable '") else program).name
+        if exe not in bins:
+            continue  # the simulator and the Python nodes check their own (test above), Intel's driver its own
+        declared = declared_parameters(exe)
+        for key, text in params_of(argv).items():
+            assert key in declared, f"{name}: {node_name(argv)} gets -p {key}, which {exe} does not declare"
+            value = yaml.safe_load(text) if text != "" else ""
+            assert type_fits(declared[key], value), f"{name}: {node_name(argv)}: -p {key}:={text} is not a {declared[key]}"
+            checked += 1
+    assert checked >= 5
