@@ -939,12 +939,14 @@ mod tests {
 
     #[test]
     fn plumb_bob_projection_without_distortion_is_pinhole() {
-        let mut info = CameraInfo::default();
-        info.width = 640;
-        info.height = 480;
-        info.distortion_model = "plumb_bob".into();
-        info.d = vec![0.0; 5];
-        info.k = [320.0, 0.0, 319.5, 0.0, 320.0, 239.5, 0.0, 0.0, 1.0];
+        let mut info = CameraInfo {
+            width: 640,
+            height: 480,
+            distortion_model: "plumb_bob".into(),
+            d: vec![0.0; 5],
+            k: [320.0, 0.0, 319.5, 0.0, 320.0, 239.5, 0.0, 0.0, 1.0],
+            ..Default::default()
+        };
         let cam = RobotCamera::from_camera_info(&info).unwrap();
         let p = Vector3::new(0.3, -0.2, 2.0);
         let a = cam.project(&p).unwrap();
