@@ -191,3 +191,25 @@ def test_rust_onnx_backend_equals_pytorch(trained, tmp_path):
     worst = float(np.abs(raw - expected).max())
     print(f"Rust ort backend vs PyTorch: max abs difference {worst:.2e}")
     assert worst < MAX_EXPORT_ERROR
+
+
+def test_backbone_loads_a_dinov2_layout_checkpoint(tmp_path):
+    """A state dict in the DINOv2 hub layout (here a small random ViT at DINOv2's 37 x 37 grid) loads from a local
+    file with its config inferred, and gives the same features as the model it came from."""
+    torch.manual_seed(3)
+    config = nav_model.BackboneConfig(embed_dim=48, depth=2, num_heads=3, pos_grid=(37, 37))
+    source = nav_model.DinoV2Backbone(config)
+    path = tmp_path / "dinov2_like.pth"
+    torch.save({"model": source.state_dict()}, path)
+    loaded = nav_model.DinoV2Backbone.from_checkpoint(path)
+    assert (loaded.config.embed_dim, loaded.config.depth, loaded.config.pos_grid) == (48, 2, (37, 37))
+    x = torch.randn(1, 3, 518, 518)
+    with torch.no_grad():
+        assert torch.allclose(loaded(x), source(x), atol=1e-6)
+    model = nav_model.NavigationModel(nav_model.NavModelConfig(backbone=loaded.config), loaded)
+    assert model.backbone.pos_embed.shape == (1, 1 + 12 * 16, 48)   # resampled once to the 168 x 224 grid
+    assert not any(p.requires_grad for p in model.backbone.parameters())   # DINOv2 features, frozen
+    bad = tmp_path / "bad.pth"
+    torch.save({"cls_token": torch.zeros(1, 1, 48)}, bad)
+    with pytest.raises((ValueError, KeyError)):
+        nav_model.DinoV2Backbone.from_checkpoint(bad)
