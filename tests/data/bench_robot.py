@@ -4,7 +4,7 @@ Writes a bag like the simulator records (640 x 480 rgb8 at 30 Hz, head pose at 1
 rosbags, converts it and prints images per second of the whole conversion (both passes over the bag, PNG
 writing included), plus rosbags' own read rate of the same bag as a peer (deserialising every image message).
 
-Run: python tests/data/bench_robot.py [--duration-s 20] [--frame-stride 1]
+Run: python tests/data/bench_robot.py [--duration-s 15] [--frame-stride 1]   (needs about 0.6 GB in $TMPDIR)
 """
 import argparse
 import re
@@ -23,7 +23,7 @@ from aria_helpers import aria_data_bin  # noqa: E402
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--duration-s", type=float, default=20.0)
+    ap.add_argument("--duration-s", type=float, default=15.0)
     ap.add_argument("--frame-stride", type=int, default=1)
     a = ap.parse_args()
     # a full-size camera at the simulator's rate; the geometry stays that of the synthetic bag
@@ -32,13 +32,16 @@ def main():
     synthetic_bag.IMAGE_RATE_HZ = 30
     synthetic_bag.DURATION_S = a.duration_s
     synthetic_bag.WALK_S = max(1.0, a.duration_s - synthetic_bag.STAND_S - 2.0)
+    synthetic_bag.TURN_RAD = 0.0   # the cup stays in view: every frame with a full horizon becomes a sample
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         bag = synthetic_bag.write_bag(tmp, with_tracks=True)
         size_mb = sum(p.stat().st_size for p in bag.iterdir()) / 1e6
+        (tmp / "clips.yaml").write_text(f"clips:\n  - {{name: all, start_s: 0.0, end_s: {a.duration_s}}}\n")
         started = time.perf_counter()
         done = subprocess.run([aria_data_bin(release=True), "robot", str(bag), "-o", str(tmp / "ds"),
-                               "--urdf", str(tmp / "robot.urdf"), "--frame-stride", str(a.frame_stride)],
+                               "--urdf", str(tmp / "robot.urdf"), "--frame-stride", str(a.frame_stride),
+                               "--clips", str(tmp / "clips.yaml")],
                               capture_output=True, text=True, check=True)
         wall_s = time.perf_counter() - started
         print(done.stdout.strip())
