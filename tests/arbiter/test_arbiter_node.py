@@ -29,6 +29,8 @@ pytestmark = pytest.mark.dds
 W, H = 240, 180
 FX = FY = 615.0 * W / 640       # the simulator's D435-like colour camera, scaled
 CX, CY = (W - 1) / 2, (H - 1) / 2
+NAV_F = 320.0 * W / 640         # the navigation camera: 90 degrees horizontal, square pixels
+NAV_C = ((W - 1) / 2, (H - 1) / 2)
 GOAL_NAV = (110.0, 100.0)       # the goal pixel in the navigation image
 ZOOM = 1.6                      # reach image = navigation image zoomed about the goal ...
 GOAL_REACH = (130.0, 80.0)      # ... placed here
@@ -46,25 +48,35 @@ def rpy_matrix(r, p, y):
                      [-sp, cp * sr, cp * cr]])
 
 
-def camera_in_head():
-    """The reach camera's optical frame in head_link, composed from urdf/'s fixed joints."""
+def in_torso(link):
+    """The pose of a frame fixed to torso_link, composed from urdf/'s fixed joints."""
     root = ET.parse(procs_mod.REPO_ROOT / "urdf" / "g1_29dof.urdf").getroot()
     parent = {j.find("child").get("link"): j for j in root.findall("joint")}
+    t = np.eye(4)
+    while link != "torso_link":
+        j = parent[link]
+        assert j.get("type") == "fixed"
+        o = j.find("origin")
+        m = np.eye(4)
+        m[:3, :3] = rpy_matrix(*map(float, o.get("rpy", "0 0 0").split()))
+        m[:3, 3] = list(map(float, o.get("xyz", "0 0 0").split()))
+        t = m @ t
+        link = j.find("parent").get("link")
+    return t
 
-    def in_torso(link):
-        t = np.eye(4)
-        while link != "torso_link":
-            j = parent[link]
-            assert j.get("type") == "fixed"
-            o = j.find("origin")
-            m = np.eye(4)
-            m[:3, :3] = rpy_matrix(*map(float, o.get("rpy", "0 0 0").split()))
-            m[:3, 3] = list(map(float, o.get("xyz", "0 0 0").split()))
-            t = m @ t
-            link = j.find("parent").get("link")
-        return t
 
+def camera_in_head():
+    """The reach camera's optical frame in head_link."""
     return np.linalg.inv(in_torso("head_link")) @ in_torso("reach_camera_color_optical_frame")
+
+
+def ray_hit_pixel(goal_nav, depth_m):
+    """Where the navigation pixel's ray meets the plane z = depth_m of the reach optical frame."""
+    nav_in_reach = np.linalg.inv(in_torso("reach_camera_color_optical_frame")) @ in_torso("nav_camera_optical_frame")
+    d = nav_in_reach[:3, :3] @ np.array([(goal_nav[0] - NAV_C[0]) / NAV_F, (goal_nav[1] - NAV_C[1]) / NAV_F, 1.0])
+    o = nav_in_reach[:3, 3]
+    p = o + d * (depth_m - o[2]) / d[2]
+    return FX * p[0] / p[2] + CX, FY * p[1] / p[2] + CY
 
 
 def goal_world(u, v, depth_m):
@@ -106,11 +118,13 @@ class World:
     """Every peer of the arbiter: state, track and targets at 20 Hz in one thread, the cameras
     at 5 Hz in another (so slow image serialisation does not stall the targets)."""
 
-    def __init__(self, dds):
+    def __init__(self, dds, goal_nav=GOAL_NAV):
+        self.goal_nav = goal_nav
         self.nav_img_pub = dds.publisher("nav_camera/image_raw", "sensor_msgs/msg/Image", "sensor")
         self.color_pub = dds.publisher("reach_camera/color/image_raw", "sensor_msgs/msg/Image", "sensor")
         self.depth_pub = dds.publisher("reach_camera/depth/image_raw", "sensor_msgs/msg/Image", "sensor")
         self.info_pub = dds.publisher("reach_camera/camera_info", "sensor_msgs/msg/CameraInfo", "sensor")
+        self.nav_info_pub = dds.publisher("nav_camera/camera_info", "sensor_msgs/msg/CameraInfo", "sensor")
         self.head_pub = dds.publisher("localization/head_pose", "geometry_msgs/msg/PoseStamped", "sensor")
         self.track_pub = dds.publisher("point_tracker/track", "head_msgs/msg/TrackedPoint", "sensor")
         self.nav_pub = dds.publisher("navigation/targets", "head_msgs/msg/HandEyeTargets", "reliable")
@@ -159,6 +173,8 @@ class World:
             self.depth_pub.publish(self._image(depth, stamp, "32FC1", cam))
             self.info_pub.publish({"header": {"stamp": stamp, "frame_id": cam}, "width": W, "height": H,
                                    "k": [FX, 0.0, CX, 0.0, FY, CY, 0.0, 0.0, 1.0]})
+            self.nav_info_pub.publish({"header": {"stamp": stamp, "frame_id": nav_frame}, "width": W, "height": H,
+                                       "k": [NAV_F, 0.0, NAV_C[0], 0.0, NAV_F, NAV_C[1], 0.0, 0.0, 1.0]})
             i += 1
             time.sleep(0.2)
 
@@ -184,7 +200,7 @@ class World:
                                       "right_hand": pose(self.nav_head + [0.22, -0.15, -0.56])})
             if i % 2 == 0 and self.nav_stamp is not None:
                 self.track_pub.publish({"header": {"stamp": self.nav_stamp, "frame_id": "nav_camera_optical_frame"},
-                                        "x": GOAL_NAV[0], "y": GOAL_NAV[1], "visible": self.track_visible,
+                                        "x": self.goal_nav[0], "y": self.goal_nav[1], "visible": self.track_visible,
                                         "confidence": 0.9 if self.track_visible else 0.0,
                                         "query_id": len(self.queries.messages)})
             goals = self.reach_goals.messages
@@ -210,9 +226,9 @@ def secs_dict(s):
     return s["sec"] + s["nanosec"] * 1e-9
 
 
-def start_arbiter(procs, *extra):
+def start_arbiter(procs, *extra, matcher="orb"):
     exe = require_executable("arbiter")
-    args = ["-p", "success_check:=commanded", "-p", f"max_head_step_m:={MAX_HEAD_STEP_M}",
+    args = ["-p", f"transfer.matcher:={matcher}", "-p", "success_check:=commanded", "-p", f"max_head_step_m:={MAX_HEAD_STEP_M}",
             "-p", "transfer_period_s:=0.3", "-p", "lost_timeout_s:=1.0", "-p", "state_timeout_s:=2.0",
             "-p", "source_timeout_s:=0.4", *extra]
     proc = procs.node(exe.name, ros_args=args)
@@ -233,7 +249,7 @@ def send_goal(client, world, timeout_s=0.0):
     client.send_goal_service.wait_for_service(timeout=20)
     client.get_result_service.wait_for_service(timeout=20)
     goal = {"pixel": {"header": {"stamp": world.nav_stamp, "frame_id": "nav_camera_optical_frame"},
-                      "point": {"x": GOAL_NAV[0], "y": GOAL_NAV[1], "z": 0.0}}, "timeout_s": timeout_s}
+                      "point": {"x": world.goal_nav[0], "y": world.goal_nav[1], "z": 0.0}}, "timeout_s": timeout_s}
     accepted, goal_id = client.send_goal(goal)
     assert accepted
     return goal_id
@@ -254,29 +270,41 @@ def wait_until(cond, timeout, what):
     raise AssertionError(f"timed out waiting for {what}")
 
 
-def test_a_delivery_runs_navigating_transition_reaching_succeeded_with_one_source_per_phase(dds, procs):
+# orb: the canned reach image is a zoom of the navigation image, a known correspondence;
+# depth_ray: the navigation ray meets the constant-depth plane the reach depth shows (a goal low in
+# the navigation image: the reach camera looks ~50 degrees further down).
+@pytest.mark.parametrize("matcher,goal_nav", [("orb", GOAL_NAV), ("depth_ray", (110.0, 172.0))])
+def test_a_delivery_runs_navigating_transition_reaching_succeeded_with_one_source_per_phase(dds, procs, matcher,
+                                                                                            goal_nav):
     wbc, status = subscriptions(dds)
     diagnostics = dds.subscribe("arbiter/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "reliable", keep=100)
     client = dds.action_client("deliver", "head_msgs/action/Deliver")
-    with World(dds) as world:
-        node = start_arbiter(procs)
+    with World(dds, goal_nav) as world:
+        node = start_arbiter(procs, matcher=matcher)
         wait_until(lambda: world.nav_stamp is not None, 10, "the first navigation image")
         time.sleep(1.0)  # images, camera_info and head pose arrive
         goal_id = send_goal(client, world)
         query = world.queries.wait_for(lambda m: True, timeout=10)
-        assert (query.point.x, query.point.y) == GOAL_NAV and secs(query.header.stamp) == secs_dict(world.nav_stamp)
+        assert (query.point.x, query.point.y) == goal_nav and secs(query.header.stamp) == secs_dict(world.nav_stamp)
         time.sleep(1.5)  # navigating with the goal out of reach (depth 1.5 m)
         assert PHASE[status.messages[-1].phase] == "NAVIGATING", status.messages[-1]
         world.depth_rate_m_s = 0.4  # approaching: the goal comes within reach
-        result = client.get_result(goal_id, timeout=40)
+        try:
+            result = client.get_result(goal_id, timeout=40)
+        except TimeoutError as e:
+            raise AssertionError(f"no result: {PHASE[status.messages[-1].phase]} {status.messages[-1].detail}\n"
+                                 f"{node.output[-3000:]}") from e
         assert result.status == STATUS_SUCCEEDED, (result.status, result.result.reason, node.output[-2000:])
         assert result.result.success and 0.0 <= result.result.hand_error_m <= 0.10, result.result
         # reaching/goal: the transferred pixel, stamped with the reach image it refers to.
         g = world.reach_goals.messages[0]
         assert g.header.frame_id == "reach_camera_color_optical_frame"
         assert secs(g.header.stamp) in dict(world.reach_stamps)
-        error_px = math.hypot(g.point.x - GOAL_REACH[0], g.point.y - GOAL_REACH[1])
-        assert error_px < 3.0, (g.point, error_px)
+        with world.lock:
+            depth_then = dict(world.reach_stamps)[secs(g.header.stamp)]
+        truth = GOAL_REACH if matcher == "orb" else ray_hit_pixel(goal_nav, depth_then)
+        error_px = math.hypot(g.point.x - truth[0], g.point.y - truth[1])
+        assert error_px < (3.0 if matcher == "orb" else 0.5), (g.point, truth, error_px)
         time.sleep(0.5)  # held after success
         feedback = client.feedback_of(goal_id)
         phases = [PHASE[f.phase] for f in feedback]

@@ -15,7 +15,7 @@ use node_runtime::drops::{check_finite, check_pose_stamped, DropReason, Invalid}
 use crate::params::{Params, SuccessCheck};
 use crate::robot::{DepthImage, Pinhole};
 use crate::targets::{isometry_to_pose, pose_to_isometry, Forwarded, Mux, MuxParams, Source, Targets};
-use crate::transfer::{GreyImage, TransferError, Transferred};
+use crate::transfer::{transfer, transfer_by_depth, GreyImage, Matcher, RayScene, TransferError, Transferred};
 
 /// A navigation image and a track refer to the same image when their stamps agree this closely.
 pub const STAMP_MATCH_S: f64 = 1e-3;
@@ -110,6 +110,34 @@ pub struct TransferJob {
     pub nav: GreyImage,
     pub goal_px: (f64, f64),
     pub reach: GreyImage,
+    /// For the depth_ray backend: the reach depth, both cameras and nav-in-reach.
+    pub depth: DepthImage,
+    pub nav_camera: Option<Pinhole>,
+    pub reach_camera: Pinhole,
+    pub nav_in_reach: Isometry3<f64>,
+}
+
+impl TransferJob {
+    /// Runs the transfer: with `matcher` by feature correspondence, without it along the ray.
+    pub fn run(&self, matcher: Option<&mut dyn Matcher>, params: &Params) -> Result<Transferred, TransferError> {
+        match matcher {
+            Some(m) => transfer(m, &self.nav, self.goal_px, &self.reach, &params.transfer),
+            None => {
+                let nav_camera = self
+                    .nav_camera
+                    .as_ref()
+                    .ok_or_else(|| TransferError::NoSurface("no nav_camera/camera_info yet".into()))?;
+                let scene = RayScene {
+                    nav_camera,
+                    reach_camera: &self.reach_camera,
+                    nav_in_reach: &self.nav_in_reach,
+                    depth: &self.depth,
+                    depth_range_m: (params.depth_min_m, params.depth_max_m),
+                };
+                transfer_by_depth(self.goal_px, &scene, &params.transfer)
+            }
+        }
+    }
 }
 
 /// What the arbiter keeps of a job it handed out, to place the transferred pixel in 3D.
@@ -153,6 +181,8 @@ pub struct Counters {
 pub struct Arbiter {
     params: Params,
     camera_in_head: Isometry3<f64>,
+    nav_in_reach: Isometry3<f64>,
+    nav_camera: Option<Pinhole>,
     phase: Phase,
     detail: String,
     changed: bool,
@@ -186,8 +216,9 @@ fn other(detail: impl Into<String>) -> Invalid {
 }
 
 impl Arbiter {
-    /// `camera_in_head`: the reach camera's optical frame in the head frame (from the URDF).
-    pub fn new(params: Params, camera_in_head: Isometry3<f64>) -> Self {
+    /// `camera_in_head`: the reach camera's optical frame in the head frame; `nav_in_reach`: the
+    /// navigation camera's optical frame in the reach camera's (both from the URDF).
+    pub fn new(params: Params, camera_in_head: Isometry3<f64>, nav_in_reach: Isometry3<f64>) -> Self {
         let mux = Mux::new(MuxParams {
             source_timeout_s: params.source_timeout_s,
             teleop_timeout_s: params.teleop_timeout_s,
@@ -197,6 +228,8 @@ impl Arbiter {
         Arbiter {
             params,
             camera_in_head,
+            nav_in_reach,
+            nav_camera: None,
             phase: Phase::Idle,
             detail: "waiting for a goal".into(),
             changed: true,
@@ -468,6 +501,12 @@ impl Arbiter {
         Ok(())
     }
 
+    /// nav_camera/camera_info (used by the depth_ray transfer).
+    pub fn on_nav_camera_info(&mut self, msg: &CameraInfo) -> Result<(), Invalid> {
+        self.nav_camera = Some(Pinhole::from_camera_info(msg)?);
+        Ok(())
+    }
+
     /// The next transfer to run, when one is due: navigating, none pending, the period since
     /// the last try elapsed, and a track, its navigation image, a fresh reach color + depth
     /// pair, camera_info and the head pose are all there.
@@ -510,7 +549,7 @@ impl Arbiter {
                 id,
                 reach_stamp: color.header.stamp.clone(),
                 reach_size: (reach.width, reach.height),
-                depth,
+                depth: depth.clone(),
                 camera,
                 camera_world: head_world * self.camera_in_head,
                 head_world,
@@ -520,6 +559,10 @@ impl Arbiter {
                 nav,
                 goal_px: (gx, gy),
                 reach,
+                depth,
+                nav_camera: self.nav_camera,
+                reach_camera: camera,
+                nav_in_reach: self.nav_in_reach,
             })
         })();
         match result {
@@ -558,13 +601,23 @@ impl Arbiter {
         });
         let Some(goal) = self.goal.as_mut() else { return };
         match outcome {
-            Err(why) => goal.last_transfer_error = Some(why),
+            Err(why) => {
+                let detail = format!("navigating; goal not placed in the reach image: {why}");
+                goal.last_transfer_error = Some(why);
+                self.set_phase(Phase::Navigating, detail);
+            }
             Ok((t, world, horizontal)) => {
                 self.counters.transfers_ok += 1;
                 goal.goal_world = Some(world);
                 goal.distance_m = horizontal as f32;
                 goal.last_transfer_error = None;
-                if horizontal <= self.params.reach_distance_m {
+                if horizontal > self.params.reach_distance_m {
+                    let detail = format!(
+                        "navigating; goal seen by the reach camera {horizontal:.2} m away (reach within {:.2} m)",
+                        self.params.reach_distance_m
+                    );
+                    self.set_phase(Phase::Navigating, detail);
+                } else {
                     goal.reaching_goal_sent_s = Some(now_s);
                     self.effects.push(Effect::ReachingGoal(PointStamped {
                         header: Header {
@@ -580,8 +633,8 @@ impl Arbiter {
                     self.set_phase(
                         Phase::Transition,
                         format!(
-                            "goal at ({:.1}, {:.1}) in the reach image ({} inliers), {horizontal:.2} m away: reaching/goal sent",
-                            t.pixel.0, t.pixel.1, t.inliers
+                            "goal at ({:.1}, {:.1}) in the reach image ({} matches, {} inliers), {horizontal:.2} m away: reaching/goal sent",
+                            t.pixel.0, t.pixel.1, t.matches, t.inliers
                         ),
                     );
                 }

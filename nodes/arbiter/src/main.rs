@@ -7,7 +7,7 @@ use std::time::Instant;
 use anyhow::Context;
 use arbiter::machine::{Effect, EndStatus, Outcome};
 use arbiter::robot::Robot;
-use arbiter::{make_matcher, transfer, Arbiter, Matcher, Params, Phase, Source, SuccessCheck};
+use arbiter::{make_matcher, Arbiter, Matcher, Params, Phase, Source, SuccessCheck};
 use futures::stream::FuturesUnordered;
 use futures::{FutureExt, StreamExt};
 use msgs::diagnostic_msgs::msg::{DiagnosticArray, DiagnosticStatus, KeyValue};
@@ -28,7 +28,7 @@ type Handle = ExecutingGoalHandle<Wire<DeliverGoal>>;
 fn main() {
     let mut node = RosNode::init(NODE_NAME, Params::declare);
     let setup = Params::from_node(&node).map_err(anyhow::Error::from).and_then(|params| {
-        let robot = Robot::load(&params.urdf_path, &params.head_frame, &params.camera_frame)?;
+        let robot = Robot::load(&params.urdf_path, &params.head_frame, &params.camera_frame, &params.nav_camera_frame)?;
         let matcher = make_matcher(&params.transfer).map_err(|e| {
             let name = if params.transfer.matcher == arbiter::MatcherKind::Onnx {
                 "transfer.onnx.model_path"
@@ -46,7 +46,7 @@ fn main() {
             std::process::exit(node_runtime::node::EXIT_USAGE);
         }
     };
-    let mut arbiter = Arbiter::new(params, robot.camera_in_head());
+    let mut arbiter = Arbiter::new(params, robot.camera_in_head(), robot.nav_in_reach());
     if let Err(e) = run(&mut node, &mut arbiter, robot, matcher) {
         log::error!("{e:#}");
         std::process::exit(node_runtime::node::EXIT_FAILURE);
@@ -83,7 +83,7 @@ fn run(
     node: &mut RosNode,
     arbiter: &mut Arbiter,
     mut robot: Robot,
-    matcher: Box<dyn Matcher>,
+    matcher: Option<Box<dyn Matcher>>,
 ) -> anyhow::Result<()> {
     let p = arbiter.params().clone();
     let depth_q = p.image_queue_depth;
@@ -94,6 +94,8 @@ fn run(
         node.create_checked_subscription::<Image>("reach_camera/depth/image_raw", qos::sensor(depth_q))?;
     let (infos, info_drops) = node
         .create_checked_subscription::<CameraInfo>("reach_camera/camera_info", qos::sensor(qos::SENSOR_DEFAULT_DEPTH))?;
+    let (nav_infos, nav_info_drops) = node
+        .create_checked_subscription::<CameraInfo>("nav_camera/camera_info", qos::sensor(qos::SENSOR_DEFAULT_DEPTH))?;
     let (tracks, track_drops) = node
         .create_checked_subscription::<TrackedPoint>("point_tracker/track", qos::sensor(qos::SENSOR_DEFAULT_DEPTH))?;
     let (nav_targets, nav_target_drops) =
@@ -116,7 +118,7 @@ fn run(
         node.create_action_server::<DeliverGoal, DeliverResult, DeliverFeedback>("deliver")
             .context("creating the deliver action server")?,
     );
-    let matcher: Arc<Mutex<Box<dyn Matcher>>> = Arc::new(Mutex::new(matcher));
+    let matcher: Arc<Mutex<Option<Box<dyn Matcher>>>> = Arc::new(Mutex::new(matcher));
     let clock = node.clock().clone();
     let mut rate = node.rate(p.rate_hz);
     let status_period_s = 1.0 / p.status_rate_hz;
@@ -134,6 +136,7 @@ fn run(
         let colors = colors.async_stream();
         let depths = depths.async_stream();
         let infos = infos.async_stream();
+        let nav_infos = nav_infos.async_stream();
         let tracks = tracks.async_stream();
         let nav_targets = nav_targets.async_stream();
         let reach_targets = reach_targets.async_stream();
@@ -141,7 +144,7 @@ fn run(
         let estops = estops.async_stream();
         let heads = heads.async_stream();
         let joints = joints.async_stream();
-        futures::pin_mut!(nav_images, colors, depths, infos, tracks, nav_targets, reach_targets, teleop_targets, estops, heads, joints);
+        futures::pin_mut!(nav_images, colors, depths, infos, nav_infos, tracks, nav_targets, reach_targets, teleop_targets, estops, heads, joints);
         let mut active: Option<Handle> = None;
         // The stamp of this iteration's wbc/targets: a phase change made by the tick is stamped
         // the same on arbiter/status, so a listener can tell which phase every target is from.
@@ -166,6 +169,9 @@ fn run(
                 },
                 r = infos.select_next_some() => if let Ok((m, _)) = r {
                     match arbiter.on_camera_info(&m) { Ok(()) => info_drops.accept(), Err(why) => info_drops.drop_message(&why) }
+                },
+                r = nav_infos.select_next_some() => if let Ok((m, _)) = r {
+                    match arbiter.on_nav_camera_info(&m) { Ok(()) => nav_info_drops.accept(), Err(why) => nav_info_drops.drop_message(&why) }
                 },
                 r = tracks.select_next_some() => if let Ok((m, _)) = r {
                     match arbiter.on_track(&m, now_s) { Ok(()) => track_drops.accept(), Err(why) => track_drops.drop_message(&why) }
@@ -273,11 +279,11 @@ fn run(
                     }
                     if let Some(job) = arbiter.transfer_job(now_s) {
                         let matcher = matcher.clone();
-                        let tp = p.transfer.clone();
+                        let params = p.clone();
                         transfers.push(smol::unblock(move || {
                             let started = Instant::now();
                             let mut m = matcher.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-                            let r = transfer(m.as_mut(), &job.nav, job.goal_px, &job.reach, &tp);
+                            let r = job.run(m.as_mut().map(|b| b.as_mut() as &mut dyn Matcher), &params);
                             (job.id, r, started.elapsed().as_secs_f64())
                         }));
                     }

@@ -28,6 +28,9 @@ pub enum MatcherKind {
     Sift,
     /// A LoFTR-style dense matcher exported to ONNX (contract in README.md).
     Onnx,
+    /// No image features: the navigation pixel's ray (fixed camera-to-camera transform of the
+    /// URDF) is searched for the surface the reach depth image sees.
+    DepthRay,
 }
 
 impl MatcherKind {
@@ -36,6 +39,7 @@ impl MatcherKind {
             MatcherKind::Orb => "orb",
             MatcherKind::Sift => "sift",
             MatcherKind::Onnx => "onnx",
+            MatcherKind::DepthRay => "depth_ray",
         }
     }
 }
@@ -71,12 +75,17 @@ pub struct TransferParams {
     pub onnx_input_height: u32,
     pub onnx_min_confidence: f64,
     pub onnx_threads: u32,
+    /// depth_ray: step along the ray, and the largest gap between the ray and the depth surface
+    /// that still counts as hitting it (a larger jump is an occlusion edge).
+    pub ray_step_m: f64,
+    pub ray_surface_tolerance_m: f64,
 }
 
 impl Default for TransferParams {
     fn default() -> Self {
         TransferParams {
-            matcher: MatcherKind::Orb,
+            // The feature matchers transfer 2 and 0 of 54 simulator pairs, the ray 54 (README.md).
+            matcher: MatcherKind::DepthRay,
             patch_radius_px: 96,
             max_features: 2000,
             ratio: 0.8,
@@ -88,6 +97,8 @@ impl Default for TransferParams {
             onnx_input_height: 480,
             onnx_min_confidence: 0.5,
             onnx_threads: 1,
+            ray_step_m: 0.005,
+            ray_surface_tolerance_m: 0.03,
         }
     }
 }
@@ -103,6 +114,8 @@ pub struct Params {
     pub camera_frame: String,
     /// URDF frame localization/head_pose gives the pose of.
     pub head_frame: String,
+    /// URDF frame of the navigation camera's image (depth_ray transfer).
+    pub nav_camera_frame: String,
     pub source_timeout_s: f64,
     pub teleop_timeout_s: f64,
     pub lost_timeout_s: f64,
@@ -132,6 +145,7 @@ impl Default for Params {
             urdf_path: String::new(),
             camera_frame: "reach_camera_color_optical_frame".into(),
             head_frame: "head_link".into(),
+            nav_camera_frame: "nav_camera_optical_frame".into(),
             source_timeout_s: 0.5,
             teleop_timeout_s: 0.5,
             lost_timeout_s: 2.0,
@@ -224,7 +238,7 @@ impl Params {
             .range(1.0, 100.0)
             .description("best-effort keep-last depth of the image subscriptions");
         d.string("transfer.matcher", t.matcher.as_str())
-            .choices(&["orb", "sift", "onnx"])
+            .choices(&["orb", "sift", "onnx", "depth_ray"])
             .description("correspondence backend of the goal pixel transfer");
         d.int("transfer.patch_radius_px", i64::from(t.patch_radius_px))
             .range(8.0, 2000.0)
@@ -257,6 +271,14 @@ impl Params {
         d.int("transfer.onnx.threads", i64::from(t.onnx_threads))
             .range(1.0, 256.0)
             .description("ONNX Runtime intra-op threads");
+        d.double("transfer.ray.step_m", t.ray_step_m)
+            .range(1e-4, 0.5)
+            .description("depth_ray: sampling step along the navigation pixel's ray");
+        d.double("transfer.ray.surface_tolerance_m", t.ray_surface_tolerance_m)
+            .range(1e-4, 1.0)
+            .description("depth_ray: largest ray-to-surface gap that counts as a hit");
+        d.string("nav_camera_frame", &p.nav_camera_frame)
+            .description("URDF frame of the navigation camera's image (depth_ray)");
     }
 
     /// Reads the declared parameters of a started node and checks the cross-parameter rules.
@@ -278,10 +300,11 @@ impl Params {
             "orb" => MatcherKind::Orb,
             "sift" => MatcherKind::Sift,
             "onnx" => MatcherKind::Onnx,
+            "depth_ray" => MatcherKind::DepthRay,
             other => {
                 return Err(param_err(
                     "transfer.matcher",
-                    format!("'{other}' is not orb, sift or onnx"),
+                    format!("'{other}' is not orb, sift, onnx or depth_ray"),
                 ))
             }
         };
@@ -322,7 +345,10 @@ impl Params {
                 onnx_input_height: i("transfer.onnx.input_height")? as u32,
                 onnx_min_confidence: f("transfer.onnx.min_confidence")?,
                 onnx_threads: i("transfer.onnx.threads")? as u32,
+                ray_step_m: f("transfer.ray.step_m")?,
+                ray_surface_tolerance_m: f("transfer.ray.surface_tolerance_m")?,
             },
+            nav_camera_frame: s("nav_camera_frame")?,
         };
         params.validate()?;
         Ok(params)

@@ -31,12 +31,14 @@ pub struct Robot {
     right_hand: usize,
     /// Camera pose in the head frame (both are fixed to the torso).
     camera_in_head: Isometry3<f64>,
+    /// The navigation camera's optical frame in the reach camera's (fixed too).
+    nav_in_reach: Isometry3<f64>,
 }
 
 impl Robot {
     /// Loads the URDF (empty path: the repository's) and checks that both frames exist and
     /// that no joint moves the camera relative to the head.
-    pub fn load(urdf_path: &str, head_frame: &str, camera_frame: &str) -> anyhow::Result<Self> {
+    pub fn load(urdf_path: &str, head_frame: &str, camera_frame: &str, nav_camera_frame: &str) -> anyhow::Result<Self> {
         let path = if urdf_path.is_empty() { DEFAULT_URDF } else { urdf_path };
         let model = kinematics::Model::from_urdf_file(path)
             .with_context(|| format!("parameter 'urdf_path': cannot load {path}"))?;
@@ -47,23 +49,27 @@ impl Robot {
         };
         let head = link(head_frame, "head_frame")?;
         let camera = link(camera_frame, "camera_frame")?;
+        let nav_camera = link(nav_camera_frame, "nav_camera_frame")?;
         let left_hand = link(LEFT_HAND_FRAME, "urdf_path")?;
         let right_hand = link(RIGHT_HAND_FRAME, "urdf_path")?;
         let mut data = kinematics::Data::new(&model);
-        let relative = |q: &[f64], data: &mut kinematics::Data| -> anyhow::Result<Isometry3<f64>> {
+        let relative = |from: usize, to: usize, q: &[f64], data: &mut kinematics::Data| -> anyhow::Result<Isometry3<f64>> {
             data.forward(&model, &Isometry3::identity(), q)?;
-            Ok(data.link_pose(head).inverse() * data.link_pose(camera))
+            Ok(data.link_pose(from).inverse() * data.link_pose(to))
         };
         let zero = vec![0.0; model.dof_count()];
-        let camera_in_head = relative(&zero, &mut data)?;
-        // The transform must not depend on the joints (both on one rigid body).
         let bent = vec![0.3; model.dof_count()];
-        let other = relative(&bent, &mut data)?;
-        if (other.translation.vector - camera_in_head.translation.vector).norm() > 1e-9
-            || other.rotation.angle_to(&camera_in_head.rotation) > 1e-9
-        {
-            anyhow::bail!("parameter 'camera_frame': {camera_frame} moves relative to {head_frame} with the joints");
-        }
+        let mut fixed = |from: usize, to: usize, what: &str| -> anyhow::Result<Isometry3<f64>> {
+            let a = relative(from, to, &zero, &mut data)?;
+            // The transform must not depend on the joints (one rigid body).
+            let b = relative(from, to, &bent, &mut data)?;
+            if (a.translation.vector - b.translation.vector).norm() > 1e-9 || a.rotation.angle_to(&b.rotation) > 1e-9 {
+                anyhow::bail!("{what} moves with the joints");
+            }
+            Ok(a)
+        };
+        let camera_in_head = fixed(head, camera, &format!("parameter 'camera_frame': {camera_frame} relative to {head_frame}"))?;
+        let nav_in_reach = fixed(camera, nav_camera, &format!("parameter 'nav_camera_frame': {nav_camera_frame} relative to {camera_frame}"))?;
         Ok(Robot {
             model,
             data,
@@ -71,11 +77,16 @@ impl Robot {
             left_hand,
             right_hand,
             camera_in_head,
+            nav_in_reach,
         })
     }
 
     pub fn camera_in_head(&self) -> Isometry3<f64> {
         self.camera_in_head
+    }
+
+    pub fn nav_in_reach(&self) -> Isometry3<f64> {
+        self.nav_in_reach
     }
 
     /// World positions of the left and right hand frames for `joints` and the head pose.
@@ -135,6 +146,11 @@ impl Pinhole {
             cx: k[2],
             cy: k[5],
         })
+    }
+
+    /// The pixel of a point in the optical frame (z > 0).
+    pub fn project(&self, p: &Vector3<f64>) -> (f64, f64) {
+        (self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy)
     }
 
     /// The point at depth `z` (along the optical axis) behind pixel (u, v), optical frame.
@@ -222,7 +238,13 @@ mod tests {
 
     #[test]
     fn the_camera_is_fixed_to_the_head_and_fk_puts_the_hands_in_front() {
-        let mut robot = Robot::load("", "head_link", "reach_camera_color_optical_frame").unwrap();
+        let mut robot = Robot::load("", "head_link", "reach_camera_color_optical_frame", "nav_camera_optical_frame").unwrap();
+        // The two cameras sit a few cm apart; the navigation camera looks ~50 degrees higher
+        // (its axis points up, -y, in the reach camera's optical frame).
+        let n = robot.nav_in_reach();
+        assert!(n.translation.vector.norm() < 0.1, "{n}");
+        let axis = n.rotation * Vector3::z();
+        assert!(axis.y < -0.7 && axis.y > -0.8, "{axis:?}");
         let c = robot.camera_in_head();
         // The D435 sits in front of the head frame and looks down and forward.
         let axis = c.rotation * Vector3::z();

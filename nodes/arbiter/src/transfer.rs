@@ -11,7 +11,10 @@ use opencv::core::{self, DMatch, KeyPoint, Mat, Point2f, Ptr, Rect, Scalar, Vect
 use opencv::features2d::{BFMatcher, ORB_ScoreType, ORB, SIFT};
 use opencv::prelude::*;
 
+use nalgebra::{Isometry3, Point3};
+
 use crate::params::{MatcherKind, TransferParams};
+use crate::robot::{DepthImage, Pinhole};
 
 /// Why a transfer gave no pixel.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -34,6 +37,8 @@ pub enum TransferError {
     Onnx(String),
     #[error("bad matcher model: {0}")]
     BadModel(String),
+    #[error("the navigation pixel's ray meets no surface the reach depth sees ({0})")]
+    NoSurface(String),
 }
 
 impl From<opencv::Error> for TransferError {
@@ -192,10 +197,11 @@ impl FeatureMatcher {
                 SIFT_EDGE_THRESHOLD,
                 SIFT_SIGMA,
             )?),
-            MatcherKind::Onnx => {
-                return Err(TransferError::BadModel(
-                    "the onnx backend is OnnxMatcher, not FeatureMatcher".into(),
-                ))
+            MatcherKind::Onnx | MatcherKind::DepthRay => {
+                return Err(TransferError::BadModel(format!(
+                    "the {} backend is not a FeatureMatcher",
+                    kind.as_str()
+                )))
             }
         };
         Ok(FeatureMatcher { detector, ratio })
@@ -357,12 +363,74 @@ pub fn transfer(
     })
 }
 
-/// The matcher the parameters name.
-pub fn make_matcher(params: &TransferParams) -> Result<Box<dyn Matcher>, TransferError> {
+/// The matcher the parameters name (None: depth_ray, which matches no features).
+pub fn make_matcher(params: &TransferParams) -> Result<Option<Box<dyn Matcher>>, TransferError> {
     match params.matcher {
-        MatcherKind::Orb | MatcherKind::Sift => {
-            Ok(Box::new(FeatureMatcher::new(params.matcher, params.max_features, params.ratio)?))
-        }
-        MatcherKind::Onnx => Ok(Box::new(crate::onnx::OnnxMatcher::new(params)?)),
+        MatcherKind::Orb | MatcherKind::Sift => Ok(Some(Box::new(FeatureMatcher::new(
+            params.matcher,
+            params.max_features,
+            params.ratio,
+        )?))),
+        MatcherKind::Onnx => Ok(Some(Box::new(crate::onnx::OnnxMatcher::new(params)?))),
+        MatcherKind::DepthRay => Ok(None),
     }
+}
+
+/// What a depth-ray transfer needs besides the pixel.
+#[derive(Debug, Clone)]
+pub struct RayScene<'a> {
+    pub nav_camera: &'a Pinhole,
+    pub reach_camera: &'a Pinhole,
+    /// The navigation camera's optical frame in the reach camera's.
+    pub nav_in_reach: &'a Isometry3<f64>,
+    /// Registered to the reach color image.
+    pub depth: &'a DepthImage,
+    /// Valid reach depths (m).
+    pub depth_range_m: (f64, f64),
+}
+
+/// Transfers `goal` by walking the navigation pixel's ray and finding where it meets the surface
+/// the reach camera's depth image sees: the first sample in front of that surface followed by one
+/// behind it, both within `ray_surface_tolerance_m` of it (a larger jump is an occlusion edge),
+/// interpolated between the two. Needs no texture, only the fixed camera-to-camera transform.
+pub fn transfer_by_depth(goal: (f64, f64), scene: &RayScene, params: &TransferParams) -> Result<Transferred, TransferError> {
+    let ray = scene.nav_camera.deproject(goal.0, goal.1, 1.0);
+    let reach_size = (scene.reach_camera.width, scene.reach_camera.height);
+    let (z_min, z_max) = scene.depth_range_m;
+    let step = params.ray_step_m;
+    let tolerance = params.ray_surface_tolerance_m;
+    let mut previous: Option<(f64, f64)> = None;
+    let mut seen = false;
+    let mut z = z_min;
+    while z <= z_max + 1.0 {
+        let p = scene.nav_in_reach * Point3::from(ray * z);
+        let sample = if p.z > 0.0 {
+            let (u, v) = scene.reach_camera.project(&p.coords);
+            if u >= -0.5 && v >= -0.5 && u < f64::from(reach_size.0) - 0.5 && v < f64::from(reach_size.1) - 0.5 {
+                scene.depth.median_at(u, v, reach_size, 1, scene.depth_range_m).map(|d| p.z - d)
+            } else {
+                None
+            }
+        } else {
+            None
+        };
+        if let Some(r) = sample {
+            seen = true;
+            if let Some((z0, r0)) = previous {
+                if r0 < 0.0 && r >= 0.0 && -r0 <= tolerance && r <= tolerance {
+                    let hit = z0 + (z - z0) * (-r0) / (r - r0);
+                    let p = scene.nav_in_reach * Point3::from(ray * hit);
+                    let pixel = scene.reach_camera.project(&p.coords);
+                    return Ok(Transferred { pixel, inliers: 0, matches: 0 });
+                }
+            }
+        }
+        previous = sample.map(|r| (z, r));
+        z += step;
+    }
+    Err(TransferError::NoSurface(if seen {
+        "occluded or out of depth range".into()
+    } else {
+        "the ray never enters the reach image".into()
+    }))
 }

@@ -81,7 +81,7 @@ fn goal(t: f64) -> DeliverGoal {
 
 /// An arbiter with camera, head pose and a navigation image at t = 1.0.
 fn ready(params: Params) -> Arbiter {
-    let mut a = Arbiter::new(params, camera_in_head());
+    let mut a = Arbiter::new(params, camera_in_head(), Isometry3::identity());
     a.on_nav_image(image("rgb8", 1.0)).unwrap();
     let mut info = CameraInfo {
         width: W,

@@ -117,3 +117,59 @@ fn grey_conversion_reads_rgb_bgr_and_mono_with_padding() {
     m.encoding = "yuv422".into();
     assert!(GreyImage::from_image(&m).is_err());
 }
+
+mod depth_ray {
+    use arbiter::robot::{DepthImage, Pinhole};
+    use arbiter::{transfer_by_depth, RayScene, TransferParams};
+    use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+
+    const W: u32 = 160;
+    const H: u32 = 120;
+
+    fn camera(f: f64) -> Pinhole {
+        Pinhole { width: W, height: H, fx: f, fy: f, cx: 79.5, cy: 59.5 }
+    }
+
+    /// The reach camera's depth of a wall z = `wall_m` in its own frame, with a nearer box (at
+    /// `box_m`) over the pixel rows `box_rows`.
+    fn depth(wall_m: f32, box_m: f32, box_rows: std::ops::Range<u32>) -> DepthImage {
+        let mut metres = vec![wall_m; (W * H) as usize];
+        for v in box_rows {
+            for u in 0..W {
+                metres[(v * W + u) as usize] = box_m;
+            }
+        }
+        DepthImage { width: W, height: H, metres }
+    }
+
+    #[test]
+    fn the_ray_meets_the_surface_the_reach_depth_sees() {
+        let (nav, reach) = (camera(60.0), camera(110.0));
+        // The navigation camera 0.1 m above (optical -y) and 0.05 m behind the reach camera,
+        // pitched up by 20 degrees relative to it.
+        let nav_in_reach = Isometry3::from_parts(
+            Translation3::new(0.0, -0.1, -0.05),
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 20f64.to_radians()),
+        );
+        let d = depth(0.8, 0.8, 0..0);
+        let scene = RayScene { nav_camera: &nav, reach_camera: &reach, nav_in_reach: &nav_in_reach, depth: &d, depth_range_m: (0.1, 4.0) };
+        let params = TransferParams::default();
+        let goal = (90.0, 100.0);
+        let t = transfer_by_depth(goal, &scene, &params).unwrap();
+        // Truth: intersect the nav ray with the plane z = 0.8 of the reach frame.
+        let dir = nav_in_reach.rotation * nav.deproject(goal.0, goal.1, 1.0);
+        let origin = nav_in_reach.translation.vector;
+        let s = (0.8 - origin.z) / dir.z;
+        let p = Point3::from(origin + dir * s);
+        let truth = reach.project(&p.coords);
+        let error = ((t.pixel.0 - truth.0).powi(2) + (t.pixel.1 - truth.1).powi(2)).sqrt();
+        assert!(error < 0.2, "{:?} vs {truth:?}", t.pixel);
+
+        // A nearer box hides the hit from the reach camera (the rays differ: the box is not on
+        // the navigation ray where the reach camera sees it): occluded, refused.
+        let (_, v) = truth;
+        let occluded = depth(0.8, 0.3, (v as u32 - 10)..(v as u32 + 10));
+        let scene = RayScene { depth: &occluded, ..scene };
+        assert!(transfer_by_depth(goal, &scene, &params).is_err());
+    }
+}
