@@ -135,7 +135,10 @@ class GroundTruth:
         tf = frames_of(targets[-1])
         if self.target_frame not in tf:
             return None
-        return stamp_s(links[-1].header), frames_of(links[-1]), tf[self.target_frame][0]
+        if not links[-1].transforms:
+            return None
+        # tf2_msgs/TFMessage has no header of its own: every transform carries the sim time.
+        return stamp_s(links[-1].transforms[0].header), frames_of(links[-1]), tf[self.target_frame][0]
 
     def hand_error_m(self, frames: Dict[str, tuple], target: np.ndarray) -> float:
         """Distance from the closer hand's tracking site to the target's surface (0 when inside)."""
@@ -178,15 +181,19 @@ def arm_bridge(client: Client, timeout_s: float) -> None:
     state.wait_for(lambda m: m.data in ("PASSIVE", "ACTIVE", "RAMP"), timeout=timeout_s)
     if state.messages[-1].data != "ACTIVE":
         deadline = time.monotonic() + timeout_s
-        while True:  # the first service call may race discovery: retry until the bridge answers
+        # The first call may race discovery, and the bridge refuses to arm before the first valid
+        # rt/lowstate and joint_command: retry until it accepts or the deadline passes.
+        while True:
             try:
                 reply = client.service_call("g1_bridge/arm", "std_srvs/srv/SetBool", {"data": True}, timeout=5.0)
                 if reply.success:
                     break
-                raise RuntimeError(f"g1_bridge refused to arm: {reply.message}")
+                refusal = reply.message
             except TimeoutError:
-                if time.monotonic() > deadline:
-                    raise
+                refusal = "no reply from g1_bridge/arm"
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"g1_bridge did not arm within {timeout_s:.0f} s: {refusal}")
+            time.sleep(0.5)
     state.wait_for(lambda m: m.data == "ACTIVE", timeout=timeout_s)
 
 
