@@ -214,7 +214,7 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
     wall_start = time.monotonic()
     group = procs.ProcessGroup(domain_id)
     client = Client(domain_id)
-    recorder = None
+    recorder = launcher = None
     try:
         say(f"{trial.name}: {trial.room} {trial.layout}, target {trial.target} "
             f"(centre z {target_spec.pos[2]:.2f} m), budget {trial.time_budget_s:.0f} s sim time")
@@ -281,7 +281,7 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
                 if HEAD_FRAME in frames and t - last_path_t >= 0.2:
                     result.path_xy.append([round(float(v), 4) for v in frames[HEAD_FRAME][0][:2]])
                     last_path_t = t
-            if not launcher.running:
+            if not launcher.running():
                 raise RuntimeError(f"the launch ended (exit code {launcher.returncode}):\n{launcher._tail(30)}")
             time.sleep(POLL_S)
         waiter.join(timeout=1.0)
@@ -322,6 +322,9 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
             recorder.stop(timeout=10.0)
         client.close()
         group.stop_all(timeout=5.0)
+        for proc, log_name in ((launcher, "launch.log"), (recorder, "bag_record.log")):
+            if proc is not None:  # every node's output, prefixed by its name: what to read when a trial fails
+                (out_dir / log_name).write_text(proc.output)
         result.wall_s = round(time.monotonic() - wall_start, 1)
     (out_dir / "result.json").write_text(json.dumps(asdict(result), indent=2) + "\n")
     verdict = "SUCCESS" if result.success else result.outcome.upper()
