@@ -577,10 +577,11 @@ mod tests {
         let duration = Duration::from_secs(1);
         let (ticks, messages) = ticks_among_messages(duration);
         assert!(messages > 100, "the message stream ran: {messages}");
-        // A loaded machine may lose a few ticks, never all of them (the bug: zero ticks).
+        // A loaded machine may lose ticks (an overrun re-bases the rate), never all of them: the bug
+        // gave zero ticks. The bound is loose on purpose: this is not a timing test.
         let expected = CONTROL_HZ * duration.as_secs_f64();
         assert!(
-            f64::from(ticks) >= 0.6 * expected,
+            f64::from(ticks) >= expected / 3.0,
             "{ticks} ticks in {duration:?} among {messages} messages (expected about {expected})"
         );
     }
