@@ -176,6 +176,10 @@ impl Rate {
             }
             Some(n) => n,
         };
+        // Keep the deadline before awaiting: a loop that builds this future inside `select!` drops
+        // it whenever a message wins the race, and the next call must wait for the same deadline,
+        // not one period from then (with messages faster than the period it never ticked at all).
+        self.next_ns = Some(next);
         let ok = self
             .clock
             .sleep_until(&Time::from_nanos(next), &self.shutdown)
@@ -246,6 +250,34 @@ mod tests {
         });
         let expected: Vec<i64> = (1..=5).map(|i| START_NS + 2 * STEP_NS * i).collect();
         assert_eq!(ticks, expected);
+    }
+
+    #[test]
+    fn a_dropped_sleep_keeps_its_deadline() {
+        const START_NS: i64 = 100_000_000_000;
+        const PERIOD_NS: i64 = 100_000_000;
+        const STEP_NS: i64 = 10_000_000;
+        let c = Clock::simulated();
+        c.update_sim_time(Time::from_nanos(START_NS));
+        let mut rate = Rate::new(c.clone(), Shutdown::new(), 10.0);
+        // Like a `select!` loop whose message branch wins every 10 ms: each sleep is polled once,
+        // dropped, and built again. The tick must still come one period after the start.
+        let tick_ns = smol::block_on(async {
+            for step in 1.. {
+                let ready = {
+                    let sleeping = rate.sleep();
+                    futures::pin_mut!(sleeping);
+                    futures::poll!(sleeping.as_mut()).is_ready()
+                };
+                if ready {
+                    return c.now().as_nanos();
+                }
+                assert!(step < 100, "the rate never ticked");
+                c.update_sim_time(Time::from_nanos(START_NS + STEP_NS * step));
+            }
+            unreachable!()
+        });
+        assert_eq!(tick_ns, START_NS + PERIOD_NS);
     }
 
     #[test]
