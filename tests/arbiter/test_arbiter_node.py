@@ -132,6 +132,9 @@ class World:
         self.queries = dds.subscribe("point_tracker/query", "geometry_msgs/msg/PointStamped", "reliable", keep=100)
         self.reach_goals = dds.subscribe("reaching/goal", "geometry_msgs/msg/PointStamped", "reliable", keep=100)
         self.nav_bytes, self.reach_bytes = canned_images()
+        # A reach view without the goal (another texture): no transfer can place it.
+        self.unrelated_bytes = np.random.default_rng(11).integers(0, 255, (H, W, 3), dtype=np.uint8).tobytes()
+        self.reach_shows_goal = True
         self.nav_stamp = None        # the one navigation image's stamp (a still camera)
         self.reach_stamps = []
         self.track_visible = True
@@ -169,7 +172,8 @@ class World:
             depth = np.full((H, W), self.depth_m, dtype="<f4").tobytes()
             with self.lock:
                 self.reach_stamps.append((secs_dict(stamp), self.depth_m))
-            self.color_pub.publish(self._image(self.reach_bytes, stamp, "rgb8", cam))
+            color = self.reach_bytes if self.reach_shows_goal else self.unrelated_bytes
+            self.color_pub.publish(self._image(color, stamp, "rgb8", cam))
             self.depth_pub.publish(self._image(depth, stamp, "32FC1", cam))
             self.info_pub.publish({"header": {"stamp": stamp, "frame_id": cam}, "width": W, "height": H,
                                    "k": [FX, 0.0, CX, 0.0, FY, CY, 0.0, 0.0, 1.0]})
@@ -373,6 +377,7 @@ def test_losing_the_track_stops_with_the_reason(dds, procs):
     wbc, status = subscriptions(dds)
     client = dds.action_client("deliver", "head_msgs/action/Deliver")
     with World(dds) as world:
+        world.reach_shows_goal = False  # only the navigation view had the goal
         start_arbiter(procs)
         wait_until(lambda: world.nav_stamp is not None, 10, "the first navigation image")
         time.sleep(1.0)

@@ -13,4 +13,7 @@ pub mod transfer;
 pub use machine::{Arbiter, Effect, EndStatus, Outcome, Phase, TransferJob};
 pub use params::{MatcherKind, ParamError, Params, SuccessCheck, TransferParams};
 pub use targets::{Forwarded, Mux, MuxParams, Source, Targets};
-pub use transfer::{make_matcher, transfer, transfer_by_depth, Correspondence, GreyImage, Matcher, RayScene, TransferError, Transferred};
+pub use transfer::{
+    make_matcher, transfer, transfer_by_depth, Correspondence, GreyImage, Matcher, RayScene,
+    TransferError, Transferred,
+};

@@ -14,8 +14,12 @@ use node_runtime::drops::{check_finite, check_pose_stamped, DropReason, Invalid}
 
 use crate::params::{Params, SuccessCheck};
 use crate::robot::{DepthImage, Pinhole};
-use crate::targets::{isometry_to_pose, pose_to_isometry, Forwarded, Mux, MuxParams, Source, Targets};
-use crate::transfer::{transfer, transfer_by_depth, GreyImage, Matcher, RayScene, TransferError, Transferred};
+use crate::targets::{
+    isometry_to_pose, pose_to_isometry, Forwarded, Mux, MuxParams, Source, Targets,
+};
+use crate::transfer::{
+    transfer, transfer_by_depth, GreyImage, Matcher, RayScene, TransferError, Transferred,
+};
 
 /// A navigation image and a track refer to the same image when their stamps agree this closely.
 pub const STAMP_MATCH_S: f64 = 1e-3;
@@ -60,7 +64,10 @@ impl Phase {
 
     /// A delivery is under way.
     pub fn is_active(self) -> bool {
-        matches!(self, Phase::Navigating | Phase::Transition | Phase::Reaching)
+        matches!(
+            self,
+            Phase::Navigating | Phase::Transition | Phase::Reaching
+        )
     }
 
     /// The source this phase forwards (None: hold).
@@ -119,14 +126,17 @@ pub struct TransferJob {
 
 impl TransferJob {
     /// Runs the transfer: with `matcher` by feature correspondence, without it along the ray.
-    pub fn run(&self, matcher: Option<&mut dyn Matcher>, params: &Params) -> Result<Transferred, TransferError> {
+    pub fn run(
+        &self,
+        matcher: Option<&mut dyn Matcher>,
+        params: &Params,
+    ) -> Result<Transferred, TransferError> {
         match matcher {
             Some(m) => transfer(m, &self.nav, self.goal_px, &self.reach, &params.transfer),
             None => {
-                let nav_camera = self
-                    .nav_camera
-                    .as_ref()
-                    .ok_or_else(|| TransferError::NoSurface("no nav_camera/camera_info yet".into()))?;
+                let nav_camera = self.nav_camera.as_ref().ok_or_else(|| {
+                    TransferError::NoSurface("no nav_camera/camera_info yet".into())
+                })?;
                 let scene = RayScene {
                     nav_camera,
                     reach_camera: &self.reach_camera,
@@ -163,6 +173,9 @@ struct ActiveGoal {
     distance_m: f32,
     reaching_goal_sent_s: Option<f64>,
     last_transfer_error: Option<String>,
+    /// When the reach camera last saw the goal (a transfer, or the depth agreeing with the
+    /// placed goal's predicted pixel).
+    seen_by_reach_s: f64,
 }
 
 /// Counts for diagnostics.
@@ -178,6 +191,9 @@ pub struct Counters {
     pub transfer_time_s_total: f64,
 }
 
+/// Left and right hand positions in world.
+type Hands = (Point3<f64>, Point3<f64>);
+
 pub struct Arbiter {
     params: Params,
     camera_in_head: Isometry3<f64>,
@@ -190,7 +206,8 @@ pub struct Arbiter {
     mux: Mux,
     estop: bool,
     head: Option<(Isometry3<f64>, f64)>,
-    hands: Option<((Point3<f64>, Point3<f64>), f64)>,
+    /// Left and right hand (FK) and when the joint state was received.
+    hands: Option<(Hands, f64)>,
     nav_images: VecDeque<Image>,
     nav_size: Option<(u32, u32)>,
     reach_color: Option<(Image, f64)>,
@@ -200,6 +217,7 @@ pub struct Arbiter {
     next_transfer_id: u64,
     pending: Option<PendingTransfer>,
     last_transfer_try_s: f64,
+    last_projection_s: f64,
     counters: Counters,
     effects: Vec<Effect>,
 }
@@ -218,7 +236,11 @@ fn other(detail: impl Into<String>) -> Invalid {
 impl Arbiter {
     /// `camera_in_head`: the reach camera's optical frame in the head frame; `nav_in_reach`: the
     /// navigation camera's optical frame in the reach camera's (both from the URDF).
-    pub fn new(params: Params, camera_in_head: Isometry3<f64>, nav_in_reach: Isometry3<f64>) -> Self {
+    pub fn new(
+        params: Params,
+        camera_in_head: Isometry3<f64>,
+        nav_in_reach: Isometry3<f64>,
+    ) -> Self {
         let mux = Mux::new(MuxParams {
             source_timeout_s: params.source_timeout_s,
             teleop_timeout_s: params.teleop_timeout_s,
@@ -247,6 +269,7 @@ impl Arbiter {
             next_transfer_id: 1,
             pending: None,
             last_transfer_try_s: f64::NEG_INFINITY,
+            last_projection_s: f64::NEG_INFINITY,
             counters: Counters::default(),
             effects: Vec::new(),
         }
@@ -275,7 +298,9 @@ impl Arbiter {
         self.goal.as_ref().and_then(|g| g.goal_world)
     }
     pub fn distance_m(&self) -> f32 {
-        self.goal.as_ref().map_or(DISTANCE_UNKNOWN_M, |g| g.distance_m)
+        self.goal
+            .as_ref()
+            .map_or(DISTANCE_UNKNOWN_M, |g| g.distance_m)
     }
 
     /// The effects of the calls since the last drain, in order.
@@ -313,7 +338,13 @@ impl Arbiter {
     }
 
     /// Ends the active goal in a terminal phase and emits its result.
-    fn finish(&mut self, phase: Phase, status: EndStatus, reason: String, hand_error_m: Option<f64>) {
+    fn finish(
+        &mut self,
+        phase: Phase,
+        status: EndStatus,
+        reason: String,
+        hand_error_m: Option<f64>,
+    ) {
         let hand_error_m = hand_error_m.map_or(DISTANCE_UNKNOWN_M, |e| e as f32);
         match phase {
             Phase::Succeeded => self.counters.succeeded += 1,
@@ -346,16 +377,27 @@ impl Arbiter {
         }
         if let Some((w, h)) = self.nav_size {
             if !(x >= -0.5 && y >= -0.5 && x < f64::from(w) - 0.5 && y < f64::from(h) - 0.5) {
-                return refuse(self, format!("goal pixel ({x:.1}, {y:.1}) is outside the {w}x{h} navigation image"));
+                return refuse(
+                    self,
+                    format!("goal pixel ({x:.1}, {y:.1}) is outside the {w}x{h} navigation image"),
+                );
             }
         }
         let timeout_s = f64::from(goal.timeout_s);
         if !timeout_s.is_finite() || timeout_s < 0.0 {
-            return refuse(self, format!("timeout_s {timeout_s} must be >= 0 (0: the default)"));
+            return refuse(
+                self,
+                format!("timeout_s {timeout_s} must be >= 0 (0: the default)"),
+            );
         }
         let preempted = if self.phase.is_active() {
             let hand_error = self.hand_error();
-            self.finish(Phase::Stopped, EndStatus::Aborted, "preempted by a new goal".into(), hand_error);
+            self.finish(
+                Phase::Stopped,
+                EndStatus::Aborted,
+                "preempted by a new goal".into(),
+                hand_error,
+            );
             match self.effects.pop() {
                 Some(Effect::Finished(o)) => Some(o),
                 _ => None,
@@ -364,7 +406,11 @@ impl Arbiter {
             None
         };
         self.counters.goals += 1;
-        let budget_s = if timeout_s > 0.0 { timeout_s } else { self.params.default_timeout_s };
+        let budget_s = if timeout_s > 0.0 {
+            timeout_s
+        } else {
+            self.params.default_timeout_s
+        };
         self.goal = Some(ActiveGoal {
             start_s: now_s,
             budget_s,
@@ -376,14 +422,19 @@ impl Arbiter {
             distance_m: DISTANCE_UNKNOWN_M,
             reaching_goal_sent_s: None,
             last_transfer_error: None,
+            seen_by_reach_s: f64::NEG_INFINITY,
         });
         self.pending = None;
         self.last_transfer_try_s = f64::NEG_INFINITY;
+        self.last_projection_s = f64::NEG_INFINITY;
         self.effects.push(Effect::Query(PointStamped {
             header: goal.pixel.header.clone(),
             point: Point { x, y, z: 0.0 },
         }));
-        self.set_phase(Phase::Navigating, format!("navigating to pixel ({x:.1}, {y:.1}) of the navigation image"));
+        self.set_phase(
+            Phase::Navigating,
+            format!("navigating to pixel ({x:.1}, {y:.1}) of the navigation image"),
+        );
         Ok(preempted)
     }
 
@@ -393,7 +444,12 @@ impl Arbiter {
             return false;
         }
         let hand_error = self.hand_error();
-        self.finish(Phase::Stopped, EndStatus::Canceled, "canceled by the client".into(), hand_error);
+        self.finish(
+            Phase::Stopped,
+            EndStatus::Canceled,
+            "canceled by the client".into(),
+            hand_error,
+        );
         true
     }
 
@@ -404,15 +460,28 @@ impl Arbiter {
         self.estop = on;
         if on && self.phase.is_active() {
             let hand_error = self.hand_error();
-            self.finish(Phase::Stopped, EndStatus::Aborted, "estop".into(), hand_error);
+            self.finish(
+                Phase::Stopped,
+                EndStatus::Aborted,
+                "estop".into(),
+                hand_error,
+            );
         }
     }
 
-    pub fn on_targets(&mut self, source: Source, msg: &HandEyeTargets, now_s: f64) -> Result<(), Invalid> {
+    pub fn on_targets(
+        &mut self,
+        source: Source,
+        msg: &HandEyeTargets,
+        now_s: f64,
+    ) -> Result<(), Invalid> {
         if !msg.header.frame_id.is_empty() && msg.header.frame_id != self.params.world_frame {
             return Err(Invalid {
                 reason: DropReason::BadFrame,
-                detail: format!("frame {} (expected {})", msg.header.frame_id, self.params.world_frame),
+                detail: format!(
+                    "frame {} (expected {})",
+                    msg.header.frame_id, self.params.world_frame
+                ),
             });
         }
         let targets = Targets::from_message(msg)?;
@@ -442,7 +511,10 @@ impl Arbiter {
         if !msg.header.frame_id.is_empty() && msg.header.frame_id != self.params.world_frame {
             return Err(Invalid {
                 reason: DropReason::BadFrame,
-                detail: format!("frame {} (expected {})", msg.header.frame_id, self.params.world_frame),
+                detail: format!(
+                    "frame {} (expected {})",
+                    msg.header.frame_id, self.params.world_frame
+                ),
             });
         }
         self.head = Some((pose_to_isometry(&msg.pose), now_s));
@@ -451,7 +523,9 @@ impl Arbiter {
 
     /// The newest head pose, when fresh.
     pub fn head_pose(&self, now_s: f64) -> Option<Isometry3<f64>> {
-        self.head.filter(|(_, t)| now_s - t <= self.params.state_timeout_s).map(|(p, _)| p)
+        self.head
+            .filter(|(_, t)| now_s - t <= self.params.state_timeout_s)
+            .map(|(p, _)| p)
     }
 
     /// Hand positions by forward kinematics (the node computes them from joint_states).
@@ -578,7 +652,13 @@ impl Arbiter {
 
     /// The outcome of a [`TransferJob`]: a pixel with valid depth within `reach_distance_m` of
     /// the head starts the transition (reaching/goal is sent).
-    pub fn on_transfer_result(&mut self, id: u64, result: Result<Transferred, TransferError>, took_s: f64, now_s: f64) {
+    pub fn on_transfer_result(
+        &mut self,
+        id: u64,
+        result: Result<Transferred, TransferError>,
+        took_s: f64,
+        now_s: f64,
+    ) {
         let Some(pending) = self.pending.take_if(|p| p.id == id) else {
             return;
         };
@@ -592,14 +672,22 @@ impl Arbiter {
             let (u, v) = t.pixel;
             let z = pending
                 .depth
-                .median_at(u, v, pending.reach_size, p.depth_window_px, (p.depth_min_m, p.depth_max_m))
+                .median_at(
+                    u,
+                    v,
+                    pending.reach_size,
+                    p.depth_window_px,
+                    (p.depth_min_m, p.depth_max_m),
+                )
                 .ok_or_else(|| format!("no valid depth at ({u:.1}, {v:.1})"))?;
             let world = pending.camera_world * Point3::from(pending.camera.deproject(u, v, z));
             let head = pending.head_world.translation.vector;
             let horizontal = ((world.x - head.x).powi(2) + (world.y - head.y).powi(2)).sqrt();
             Ok((t, world, horizontal))
         });
-        let Some(goal) = self.goal.as_mut() else { return };
+        let Some(goal) = self.goal.as_mut() else {
+            return;
+        };
         match outcome {
             Err(why) => {
                 let detail = format!("navigating; goal not placed in the reach image: {why}");
@@ -609,6 +697,7 @@ impl Arbiter {
             Ok((t, world, horizontal)) => {
                 self.counters.transfers_ok += 1;
                 goal.goal_world = Some(world);
+                goal.seen_by_reach_s = now_s;
                 goal.distance_m = horizontal as f32;
                 goal.last_transfer_error = None;
                 if horizontal > self.params.reach_distance_m {
@@ -640,6 +729,82 @@ impl Arbiter {
                 }
             }
         }
+    }
+
+    /// With the goal's world point known: its distance from the head, and, every
+    /// `transfer_period_s`, its predicted pixel in the newest reach image (head pose + URDF); when
+    /// the depth there agrees with the prediction (in view, not occluded) and the goal is within
+    /// `reach_distance_m`, the transition starts with that pixel.
+    fn navigate_to_placed_goal(&mut self, now_s: f64) {
+        let Some(head) = self.head_pose(now_s) else {
+            return;
+        };
+        let Some(goal_world) = self.goal.as_ref().and_then(|g| g.goal_world) else {
+            return;
+        };
+        let h = head.translation.vector;
+        let horizontal = ((goal_world.x - h.x).powi(2) + (goal_world.y - h.y).powi(2)).sqrt();
+        if let Some(goal) = self.goal.as_mut() {
+            goal.distance_m = horizontal as f32;
+        }
+        if now_s - self.last_projection_s < self.params.transfer_period_s {
+            return;
+        }
+        self.last_projection_s = now_s;
+        let fresh = |t: f64| now_s - t <= self.params.state_timeout_s;
+        let (Some(camera), Some((color, color_t)), Some((depth, depth_t))) =
+            (self.camera, &self.reach_color, &self.reach_depth)
+        else {
+            return;
+        };
+        if !fresh(*color_t) || !fresh(*depth_t) {
+            return;
+        }
+        let p = (head * self.camera_in_head).inverse() * goal_world;
+        let seen = (p.z > 0.0)
+            .then(|| camera.project(&p.coords))
+            .filter(|&(u, v)| {
+                u >= -0.5
+                    && v >= -0.5
+                    && u < f64::from(camera.width) - 0.5
+                    && v < f64::from(camera.height) - 0.5
+            })
+            .and_then(|(u, v)| {
+                let d = DepthImage::from_image(depth).ok()?;
+                let z = d.median_at(
+                    u,
+                    v,
+                    (camera.width, camera.height),
+                    self.params.depth_window_px,
+                    (self.params.depth_min_m, self.params.depth_max_m),
+                )?;
+                ((z - p.z).abs() <= self.params.transfer.ray_surface_tolerance_m).then_some((u, v))
+            });
+        let Some((u, v)) = seen else {
+            self.set_phase(Phase::Navigating, format!("navigating; goal placed {horizontal:.2} m away, not in the reach camera's view"));
+            return;
+        };
+        if let Some(goal) = self.goal.as_mut() {
+            goal.seen_by_reach_s = now_s;
+        }
+        if horizontal > self.params.reach_distance_m {
+            return;
+        }
+        let stamp = color.header.stamp.clone();
+        if let Some(goal) = self.goal.as_mut() {
+            goal.reaching_goal_sent_s = Some(now_s);
+        }
+        self.effects.push(Effect::ReachingGoal(PointStamped {
+            header: Header {
+                stamp,
+                frame_id: self.params.camera_frame.clone(),
+            },
+            point: Point { x: u, y: v, z: 0.0 },
+        }));
+        self.set_phase(
+            Phase::Transition,
+            format!("goal at ({u:.1}, {v:.1}) in the reach image (placed in 3D), {horizontal:.2} m away: reaching/goal sent"),
+        );
     }
 
     /// Distance from the hand closest to the goal, by `success_check`.
@@ -680,7 +845,9 @@ impl Arbiter {
         if !self.phase.is_active() {
             return;
         }
-        let Some(goal) = self.goal.as_ref() else { return };
+        let Some(goal) = self.goal.as_ref() else {
+            return;
+        };
         let elapsed_s = now_s - goal.start_s;
         if elapsed_s > goal.budget_s {
             let mut reason = format!(
@@ -697,15 +864,28 @@ impl Arbiter {
         }
         match self.phase {
             Phase::Navigating => {
+                let placed = goal.goal_world.is_some();
                 let lost_s = now_s - goal.last_visible_s;
-                if lost_s > self.params.lost_timeout_s {
+                // A goal placed in 3D and seen by the reach camera lately survives the navigation
+                // view losing it (a low goal near the robot leaves that view).
+                let kept = placed && now_s - goal.seen_by_reach_s <= self.params.lost_timeout_s;
+                if placed {
+                    self.navigate_to_placed_goal(now_s);
+                    if self.phase != Phase::Navigating {
+                        return;
+                    }
+                }
+                if lost_s > self.params.lost_timeout_s && !kept {
                     let reason = format!("track lost for {lost_s:.1} s");
                     self.finish(Phase::Stopped, EndStatus::Aborted, reason, None);
                 }
             }
             Phase::Transition => {
                 let sent_s = goal.reaching_goal_sent_s.unwrap_or(goal.start_s);
-                let answered = self.mux.received_s(Source::Reaching).is_some_and(|t| t >= sent_s)
+                let answered = self
+                    .mux
+                    .received_s(Source::Reaching)
+                    .is_some_and(|t| t >= sent_s)
                     && self.mux.fresh(Source::Reaching, now_s).is_some();
                 if answered {
                     self.set_phase(Phase::Reaching, "reaching: handing over from navigation");
@@ -722,7 +902,10 @@ impl Arbiter {
                 if self.check_success(now_s) {
                     return;
                 }
-                let stale_s = self.mux.received_s(Source::Reaching).map_or(f64::INFINITY, |t| now_s - t);
+                let stale_s = self
+                    .mux
+                    .received_s(Source::Reaching)
+                    .map_or(f64::INFINITY, |t| now_s - t);
                 if stale_s > self.params.transition_timeout_s {
                     let reason = format!("reaching targets stale for {stale_s:.1} s");
                     let hand_error = self.hand_error();
@@ -736,11 +919,15 @@ impl Arbiter {
     /// True when the goal succeeded now.
     fn check_success(&mut self, now_s: f64) -> bool {
         if self.params.success_check == SuccessCheck::Measured
-            && self.hands.is_none_or(|(_, t)| now_s - t > self.params.state_timeout_s)
+            && self
+                .hands
+                .is_none_or(|(_, t)| now_s - t > self.params.state_timeout_s)
         {
             return false;
         }
-        let Some(error) = self.hand_error() else { return false };
+        let Some(error) = self.hand_error() else {
+            return false;
+        };
         if let Some(goal) = self.goal.as_mut() {
             goal.distance_m = error as f32;
         }

@@ -27,18 +27,25 @@ type Handle = ExecutingGoalHandle<Wire<DeliverGoal>>;
 
 fn main() {
     let mut node = RosNode::init(NODE_NAME, Params::declare);
-    let setup = Params::from_node(&node).map_err(anyhow::Error::from).and_then(|params| {
-        let robot = Robot::load(&params.urdf_path, &params.head_frame, &params.camera_frame, &params.nav_camera_frame)?;
-        let matcher = make_matcher(&params.transfer).map_err(|e| {
-            let name = if params.transfer.matcher == arbiter::MatcherKind::Onnx {
-                "transfer.onnx.model_path"
-            } else {
-                "transfer.matcher"
-            };
-            anyhow::anyhow!("parameter '{name}': {e}")
-        })?;
-        Ok((params, robot, matcher))
-    });
+    let setup = Params::from_node(&node)
+        .map_err(anyhow::Error::from)
+        .and_then(|params| {
+            let robot = Robot::load(
+                &params.urdf_path,
+                &params.head_frame,
+                &params.camera_frame,
+                &params.nav_camera_frame,
+            )?;
+            let matcher = make_matcher(&params.transfer).map_err(|e| {
+                let name = if params.transfer.matcher == arbiter::MatcherKind::Onnx {
+                    "transfer.onnx.model_path"
+                } else {
+                    "transfer.matcher"
+                };
+                anyhow::anyhow!("parameter '{name}': {e}")
+            })?;
+            Ok((params, robot, matcher))
+        });
     let (params, robot, matcher) = match setup {
         Ok(s) => s,
         Err(e) => {
@@ -87,33 +94,50 @@ fn run(
 ) -> anyhow::Result<()> {
     let p = arbiter.params().clone();
     let depth_q = p.image_queue_depth;
-    let (nav_images, nav_drops) = node.create_checked_subscription::<Image>("nav_camera/image_raw", qos::sensor(depth_q))?;
-    let (colors, color_drops) =
-        node.create_checked_subscription::<Image>("reach_camera/color/image_raw", qos::sensor(depth_q))?;
-    let (depths, depth_drops) =
-        node.create_checked_subscription::<Image>("reach_camera/depth/image_raw", qos::sensor(depth_q))?;
-    let (infos, info_drops) = node
-        .create_checked_subscription::<CameraInfo>("reach_camera/camera_info", qos::sensor(qos::SENSOR_DEFAULT_DEPTH))?;
-    let (nav_infos, nav_info_drops) = node
-        .create_checked_subscription::<CameraInfo>("nav_camera/camera_info", qos::sensor(qos::SENSOR_DEFAULT_DEPTH))?;
-    let (tracks, track_drops) = node
-        .create_checked_subscription::<TrackedPoint>("point_tracker/track", qos::sensor(qos::SENSOR_DEFAULT_DEPTH))?;
+    let (nav_images, nav_drops) =
+        node.create_checked_subscription::<Image>("nav_camera/image_raw", qos::sensor(depth_q))?;
+    let (colors, color_drops) = node.create_checked_subscription::<Image>(
+        "reach_camera/color/image_raw",
+        qos::sensor(depth_q),
+    )?;
+    let (depths, depth_drops) = node.create_checked_subscription::<Image>(
+        "reach_camera/depth/image_raw",
+        qos::sensor(depth_q),
+    )?;
+    let (infos, info_drops) = node.create_checked_subscription::<CameraInfo>(
+        "reach_camera/camera_info",
+        qos::sensor(qos::SENSOR_DEFAULT_DEPTH),
+    )?;
+    let (nav_infos, nav_info_drops) = node.create_checked_subscription::<CameraInfo>(
+        "nav_camera/camera_info",
+        qos::sensor(qos::SENSOR_DEFAULT_DEPTH),
+    )?;
+    let (tracks, track_drops) = node.create_checked_subscription::<TrackedPoint>(
+        "point_tracker/track",
+        qos::sensor(qos::SENSOR_DEFAULT_DEPTH),
+    )?;
     let (nav_targets, nav_target_drops) =
         node.create_checked_subscription::<HandEyeTargets>("navigation/targets", qos::reliable())?;
     let (reach_targets, reach_target_drops) =
         node.create_checked_subscription::<HandEyeTargets>("reaching/targets", qos::reliable())?;
     let (teleop_targets, teleop_drops) =
         node.create_checked_subscription::<HandEyeTargets>("teleop/targets", qos::reliable())?;
-    let (estops, _estop_drops) = node.create_checked_subscription::<Bool>("estop", qos::latched())?;
-    let (heads, head_drops) = node
-        .create_checked_subscription::<PoseStamped>("localization/head_pose", qos::sensor(qos::SENSOR_DEFAULT_DEPTH))?;
-    let (joints, joint_drops) =
-        node.create_checked_subscription::<JointState>("joint_states", qos::sensor(qos::SENSOR_DEFAULT_DEPTH))?;
+    let (estops, _estop_drops) =
+        node.create_checked_subscription::<Bool>("estop", qos::latched())?;
+    let (heads, head_drops) = node.create_checked_subscription::<PoseStamped>(
+        "localization/head_pose",
+        qos::sensor(qos::SENSOR_DEFAULT_DEPTH),
+    )?;
+    let (joints, joint_drops) = node.create_checked_subscription::<JointState>(
+        "joint_states",
+        qos::sensor(qos::SENSOR_DEFAULT_DEPTH),
+    )?;
     let wbc = node.create_publisher::<HandEyeTargets>("wbc/targets", qos::reliable())?;
     let status_pub = node.create_publisher::<DeliveryStatus>("arbiter/status", qos::reliable())?;
     let reaching_goal = node.create_publisher::<PointStamped>("reaching/goal", qos::reliable())?;
     let query = node.create_publisher::<PointStamped>("point_tracker/query", qos::reliable())?;
-    let diagnostics = node.create_publisher::<DiagnosticArray>("arbiter/diagnostics", qos::reliable())?;
+    let diagnostics =
+        node.create_publisher::<DiagnosticArray>("arbiter/diagnostics", qos::reliable())?;
     let server = AsyncActionServer::new(
         node.create_action_server::<DeliverGoal, DeliverResult, DeliverFeedback>("deliver")
             .context("creating the deliver action server")?,
@@ -358,9 +382,16 @@ fn finish<'a>(
 /// The arbiter's state for arbiter/diagnostics.
 fn status(node: &RosNode, arbiter: &Arbiter) -> DiagnosticStatus {
     let c = arbiter.counters();
-    let kv = |key: &str, value: String| KeyValue { key: key.into(), value };
+    let kv = |key: &str, value: String| KeyValue {
+        key: key.into(),
+        value,
+    };
     let forwarded = arbiter.mux().forwarded_counts();
-    let mean_transfer_ms = if c.transfers > 0 { c.transfer_time_s_total / c.transfers as f64 * 1e3 } else { 0.0 };
+    let mean_transfer_ms = if c.transfers > 0 {
+        c.transfer_time_s_total / c.transfers as f64 * 1e3
+    } else {
+        0.0
+    };
     let values = vec![
         kv("phase", arbiter.phase().as_str().into()),
         kv("detail", arbiter.detail().into()),
@@ -377,10 +408,17 @@ fn status(node: &RosNode, arbiter: &Arbiter) -> DiagnosticStatus {
         kv("forwarded_reaching", forwarded[1].to_string()),
         kv("forwarded_teleop", forwarded[2].to_string()),
         kv("holds", forwarded[3].to_string()),
-        kv("head_steps_clamped", arbiter.mux().head_steps_clamped().to_string()),
+        kv(
+            "head_steps_clamped",
+            arbiter.mux().head_steps_clamped().to_string(),
+        ),
     ];
     DiagnosticStatus {
-        level: if arbiter.estop() { DiagnosticStatus::WARN } else { DiagnosticStatus::OK },
+        level: if arbiter.estop() {
+            DiagnosticStatus::WARN
+        } else {
+            DiagnosticStatus::OK
+        },
         name: format!("{}: arbiter", node.fully_qualified_name()),
         message: format!("{}: {}", arbiter.phase().as_str(), arbiter.detail()),
         hardware_id: node.fully_qualified_name(),

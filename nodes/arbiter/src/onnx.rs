@@ -28,7 +28,8 @@ fn ort_err(e: impl std::fmt::Display) -> TransferError {
 
 /// Loads ONNX Runtime once per process (one environment per process).
 fn load_runtime(library: Option<&Path>) -> Result<ort::environment::Environment, TransferError> {
-    static LOADED: std::sync::OnceLock<Result<ort::environment::Environment, String>> = std::sync::OnceLock::new();
+    static LOADED: std::sync::OnceLock<Result<ort::environment::Environment, String>> =
+        std::sync::OnceLock::new();
     LOADED
         .get_or_init(|| {
             let path = match library {
@@ -56,11 +57,15 @@ pub struct OnnxMatcher {
 
 impl OnnxMatcher {
     pub fn new(params: &TransferParams) -> Result<Self, TransferError> {
-        let library = (!params.onnx_runtime_library.is_empty()).then(|| PathBuf::from(&params.onnx_runtime_library));
+        let library = (!params.onnx_runtime_library.is_empty())
+            .then(|| PathBuf::from(&params.onnx_runtime_library));
         let environment = load_runtime(library.as_deref())?;
         let model = Path::new(&params.onnx_model_path);
         if !model.is_file() {
-            return Err(TransferError::BadModel(format!("model {} does not exist", model.display())));
+            return Err(TransferError::BadModel(format!(
+                "model {} does not exist",
+                model.display()
+            )));
         }
         let session = Session::builder(&environment)
             .map_err(ort_err)?
@@ -88,24 +93,38 @@ impl OnnxMatcher {
                 }
             };
             if shape.len() != 4 || (shape[1] != 1 && shape[1] != -1) {
-                return Err(TransferError::BadModel(format!("input `{name}` must be [1, 1, H, W], is {shape:?}")));
+                return Err(TransferError::BadModel(format!(
+                    "input `{name}` must be [1, 1, H, W], is {shape:?}"
+                )));
             }
             let this = (shape[3], shape[2]);
             if let Some(other) = size {
                 if other != this {
-                    return Err(TransferError::BadModel("inputs image0 and image1 differ in size".into()));
+                    return Err(TransferError::BadModel(
+                        "inputs image0 and image1 differ in size".into(),
+                    ));
                 }
             }
             size = Some(this);
         }
         for name in [OUTPUT_NAV_POINTS, OUTPUT_REACH_POINTS, OUTPUT_CONFIDENCE] {
             if !session.outputs().iter().any(|o| o.name() == name) {
-                return Err(TransferError::BadModel(format!("model has no output `{name}`")));
+                return Err(TransferError::BadModel(format!(
+                    "model has no output `{name}`"
+                )));
             }
         }
         let (w, h) = size.unwrap_or((-1, -1));
-        let width = if w > 0 { w as i32 } else { params.onnx_input_width as i32 };
-        let height = if h > 0 { h as i32 } else { params.onnx_input_height as i32 };
+        let width = if w > 0 {
+            w as i32
+        } else {
+            params.onnx_input_width as i32
+        };
+        let height = if h > 0 {
+            h as i32
+        } else {
+            params.onnx_input_height as i32
+        };
         Ok(OnnxMatcher {
             session,
             width,
@@ -118,10 +137,18 @@ impl OnnxMatcher {
     fn input(&self, image: &GreyImage) -> Result<(Array4<f32>, f64, f64), TransferError> {
         let src = image.to_mat()?;
         let mut resized = Mat::default();
-        imgproc::resize(&src, &mut resized, Size::new(self.width, self.height), 0.0, 0.0, imgproc::INTER_AREA)?;
+        imgproc::resize(
+            &src,
+            &mut resized,
+            Size::new(self.width, self.height),
+            0.0,
+            0.0,
+            imgproc::INTER_AREA,
+        )?;
         let bytes = resized.data_bytes()?;
         let data: Vec<f32> = bytes.iter().map(|&b| f32::from(b) / 255.0).collect();
-        let array = Array4::from_shape_vec((1, 1, self.height as usize, self.width as usize), data).map_err(ort_err)?;
+        let array = Array4::from_shape_vec((1, 1, self.height as usize, self.width as usize), data)
+            .map_err(ort_err)?;
         Ok((
             array,
             f64::from(self.width) / f64::from(image.width),
@@ -135,10 +162,16 @@ fn points(a: &ArrayViewD<f32>, name: &str) -> Result<Vec<(f64, f64)>, TransferEr
     let shape = a.shape();
     let n = match shape {
         [n, 2] | [1, n, 2] => *n,
-        _ => return Err(TransferError::BadModel(format!("output `{name}` must be [N, 2], is {shape:?}"))),
+        _ => {
+            return Err(TransferError::BadModel(format!(
+                "output `{name}` must be [N, 2], is {shape:?}"
+            )))
+        }
     };
     let flat: Vec<f32> = a.iter().copied().collect();
-    Ok((0..n).map(|i| (f64::from(flat[2 * i]), f64::from(flat[2 * i + 1]))).collect())
+    Ok((0..n)
+        .map(|i| (f64::from(flat[2 * i]), f64::from(flat[2 * i + 1])))
+        .collect())
 }
 
 impl Matcher for OnnxMatcher {
@@ -162,10 +195,19 @@ impl Matcher for OnnxMatcher {
                 INPUT_REACH => Tensor::from_array(b).map_err(ort_err)?
             ])
             .map_err(ort_err)?;
-        let k0 = outputs[OUTPUT_NAV_POINTS].try_extract_array::<f32>().map_err(ort_err)?;
-        let k1 = outputs[OUTPUT_REACH_POINTS].try_extract_array::<f32>().map_err(ort_err)?;
-        let conf = outputs[OUTPUT_CONFIDENCE].try_extract_array::<f32>().map_err(ort_err)?;
-        let (p0, p1) = (points(&k0, OUTPUT_NAV_POINTS)?, points(&k1, OUTPUT_REACH_POINTS)?);
+        let k0 = outputs[OUTPUT_NAV_POINTS]
+            .try_extract_array::<f32>()
+            .map_err(ort_err)?;
+        let k1 = outputs[OUTPUT_REACH_POINTS]
+            .try_extract_array::<f32>()
+            .map_err(ort_err)?;
+        let conf = outputs[OUTPUT_CONFIDENCE]
+            .try_extract_array::<f32>()
+            .map_err(ort_err)?;
+        let (p0, p1) = (
+            points(&k0, OUTPUT_NAV_POINTS)?,
+            points(&k1, OUTPUT_REACH_POINTS)?,
+        );
         let c: Vec<f32> = conf.iter().copied().collect();
         if p0.len() != p1.len() || c.len() != p0.len() {
             return Err(TransferError::BadModel(format!(
@@ -176,13 +218,19 @@ impl Matcher for OnnxMatcher {
             )));
         }
         // Half-pixel-centre mapping back to image pixels, the convention of cv::resize.
-        let back = |p: (f64, f64), sx: f64, sy: f64| ((p.0 + 0.5) / sx - 0.5, (p.1 + 0.5) / sy - 0.5);
+        let back =
+            |p: (f64, f64), sx: f64, sy: f64| ((p.0 + 0.5) / sx - 0.5, (p.1 + 0.5) / sy - 0.5);
         Ok(p0
             .into_iter()
             .zip(p1)
             .zip(c)
             .filter(|((a, b), c)| {
-                c.is_finite() && *c >= self.min_confidence && a.0.is_finite() && a.1.is_finite() && b.0.is_finite() && b.1.is_finite()
+                c.is_finite()
+                    && *c >= self.min_confidence
+                    && a.0.is_finite()
+                    && a.1.is_finite()
+                    && b.0.is_finite()
+                    && b.1.is_finite()
             })
             .map(|((a, b), c)| Correspondence {
                 nav: back(a, sx0, sy0),

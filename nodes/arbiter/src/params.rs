@@ -177,7 +177,9 @@ impl Params {
             .description("publish rate of wbc/targets");
         d.double("status_rate_hz", p.status_rate_hz)
             .range(0.1, 100.0)
-            .description("steady rate of arbiter/status and action feedback (also sent on every change)");
+            .description(
+                "steady rate of arbiter/status and action feedback (also sent on every change)",
+            );
         d.string("world_frame", &p.world_frame)
             .description("frame of localization/head_pose and of every target");
         d.string("urdf_path", &p.urdf_path)
@@ -274,18 +276,30 @@ impl Params {
         d.double("transfer.ray.step_m", t.ray_step_m)
             .range(1e-4, 0.5)
             .description("depth_ray: sampling step along the navigation pixel's ray");
-        d.double("transfer.ray.surface_tolerance_m", t.ray_surface_tolerance_m)
-            .range(1e-4, 1.0)
-            .description("depth_ray: largest ray-to-surface gap that counts as a hit");
+        d.double(
+            "transfer.ray.surface_tolerance_m",
+            t.ray_surface_tolerance_m,
+        )
+        .range(1e-4, 1.0)
+        .description("depth_ray: largest ray-to-surface gap that counts as a hit");
         d.string("nav_camera_frame", &p.nav_camera_frame)
             .description("URDF frame of the navigation camera's image (depth_ray)");
     }
 
     /// Reads the declared parameters of a started node and checks the cross-parameter rules.
     pub fn from_node(node: &RosNode) -> Result<Self, ParamError> {
-        let f = |n: &str| node.param::<f64>(n).map_err(|e| param_err(n, e.to_string()));
-        let i = |n: &str| node.param::<i64>(n).map_err(|e| param_err(n, e.to_string()));
-        let s = |n: &str| node.param::<String>(n).map_err(|e| param_err(n, e.to_string()));
+        let f = |n: &str| {
+            node.param::<f64>(n)
+                .map_err(|e| param_err(n, e.to_string()))
+        };
+        let i = |n: &str| {
+            node.param::<i64>(n)
+                .map_err(|e| param_err(n, e.to_string()))
+        };
+        let s = |n: &str| {
+            node.param::<String>(n)
+                .map_err(|e| param_err(n, e.to_string()))
+        };
         let success_check = match s("success_check")?.as_str() {
             "measured" => SuccessCheck::Measured,
             "commanded" => SuccessCheck::Commanded,
@@ -359,13 +373,19 @@ impl Params {
         if self.depth_window_px % 2 == 0 {
             return Err(param_err(
                 "depth_window_px",
-                format!("{} must be odd (the window is centred on the pixel)", self.depth_window_px),
+                format!(
+                    "{} must be odd (the window is centred on the pixel)",
+                    self.depth_window_px
+                ),
             ));
         }
         if self.depth_min_m >= self.depth_max_m {
             return Err(param_err(
                 "depth_min_m",
-                format!("{} must be below depth_max_m {}", self.depth_min_m, self.depth_max_m),
+                format!(
+                    "{} must be below depth_max_m {}",
+                    self.depth_min_m, self.depth_max_m
+                ),
             ));
         }
         if self.world_frame.is_empty() {
@@ -382,7 +402,10 @@ impl Params {
         if self.handover_s > 0.0 && self.handover_s * self.rate_hz < 1.0 {
             return Err(param_err(
                 "handover_s",
-                format!("{} s is shorter than one publish period at rate_hz {}", self.handover_s, self.rate_hz),
+                format!(
+                    "{} s is shorter than one publish period at rate_hz {}",
+                    self.handover_s, self.rate_hz
+                ),
             ));
         }
         Ok(())
@@ -396,17 +419,23 @@ mod tests {
     #[test]
     fn defaults_are_valid_and_rules_name_the_parameter() {
         assert!(Params::default().validate().is_ok());
-        let mut p = Params::default();
-        p.depth_window_px = 4;
+        let p = Params {
+            depth_window_px: 4,
+            ..Params::default()
+        };
         assert_eq!(p.validate().unwrap_err().name, "depth_window_px");
-        let mut p = Params::default();
-        p.depth_min_m = 5.0;
+        let p = Params {
+            depth_min_m: 5.0,
+            ..Params::default()
+        };
         assert_eq!(p.validate().unwrap_err().name, "depth_min_m");
         let mut p = Params::default();
         p.transfer.matcher = MatcherKind::Onnx;
         assert_eq!(p.validate().unwrap_err().name, "transfer.onnx.model_path");
-        let mut p = Params::default();
-        p.handover_s = 0.001;
+        let p = Params {
+            handover_s: 0.001,
+            ..Params::default()
+        };
         assert_eq!(p.validate().unwrap_err().name, "handover_s");
     }
 }

@@ -38,8 +38,17 @@ pub struct Robot {
 impl Robot {
     /// Loads the URDF (empty path: the repository's) and checks that both frames exist and
     /// that no joint moves the camera relative to the head.
-    pub fn load(urdf_path: &str, head_frame: &str, camera_frame: &str, nav_camera_frame: &str) -> anyhow::Result<Self> {
-        let path = if urdf_path.is_empty() { DEFAULT_URDF } else { urdf_path };
+    pub fn load(
+        urdf_path: &str,
+        head_frame: &str,
+        camera_frame: &str,
+        nav_camera_frame: &str,
+    ) -> anyhow::Result<Self> {
+        let path = if urdf_path.is_empty() {
+            DEFAULT_URDF
+        } else {
+            urdf_path
+        };
         let model = kinematics::Model::from_urdf_file(path)
             .with_context(|| format!("parameter 'urdf_path': cannot load {path}"))?;
         let link = |name: &str, param: &str| {
@@ -53,7 +62,11 @@ impl Robot {
         let left_hand = link(LEFT_HAND_FRAME, "urdf_path")?;
         let right_hand = link(RIGHT_HAND_FRAME, "urdf_path")?;
         let mut data = kinematics::Data::new(&model);
-        let relative = |from: usize, to: usize, q: &[f64], data: &mut kinematics::Data| -> anyhow::Result<Isometry3<f64>> {
+        let relative = |from: usize,
+                        to: usize,
+                        q: &[f64],
+                        data: &mut kinematics::Data|
+         -> anyhow::Result<Isometry3<f64>> {
             data.forward(&model, &Isometry3::identity(), q)?;
             Ok(data.link_pose(from).inverse() * data.link_pose(to))
         };
@@ -63,13 +76,23 @@ impl Robot {
             let a = relative(from, to, &zero, &mut data)?;
             // The transform must not depend on the joints (one rigid body).
             let b = relative(from, to, &bent, &mut data)?;
-            if (a.translation.vector - b.translation.vector).norm() > 1e-9 || a.rotation.angle_to(&b.rotation) > 1e-9 {
+            if (a.translation.vector - b.translation.vector).norm() > 1e-9
+                || a.rotation.angle_to(&b.rotation) > 1e-9
+            {
                 anyhow::bail!("{what} moves with the joints");
             }
             Ok(a)
         };
-        let camera_in_head = fixed(head, camera, &format!("parameter 'camera_frame': {camera_frame} relative to {head_frame}"))?;
-        let nav_in_reach = fixed(camera, nav_camera, &format!("parameter 'nav_camera_frame': {nav_camera_frame} relative to {camera_frame}"))?;
+        let camera_in_head = fixed(
+            head,
+            camera,
+            &format!("parameter 'camera_frame': {camera_frame} relative to {head_frame}"),
+        )?;
+        let nav_in_reach = fixed(
+            camera,
+            nav_camera,
+            &format!("parameter 'nav_camera_frame': {nav_camera_frame} relative to {camera_frame}"),
+        )?;
         Ok(Robot {
             model,
             data,
@@ -98,10 +121,19 @@ impl Robot {
         if joints.name.len() != joints.position.len() {
             return Err(invalid(
                 DropReason::WrongLength,
-                format!("{} names, {} positions", joints.name.len(), joints.position.len()),
+                format!(
+                    "{} names, {} positions",
+                    joints.name.len(),
+                    joints.position.len()
+                ),
             ));
         }
-        let by_name: HashMap<&str, f64> = joints.name.iter().map(String::as_str).zip(joints.position.iter().copied()).collect();
+        let by_name: HashMap<&str, f64> = joints
+            .name
+            .iter()
+            .map(String::as_str)
+            .zip(joints.position.iter().copied())
+            .collect();
         let mut q = vec![0.0; self.model.dof_count()];
         for (dof, name) in self.model.dof_names().enumerate() {
             match by_name.get(name) {
@@ -136,7 +168,13 @@ impl Pinhole {
         let k = &info.k;
         node_runtime::drops::check_finite("k", k)?;
         if k[0] <= 0.0 || k[4] <= 0.0 || info.width == 0 || info.height == 0 {
-            return Err(invalid(DropReason::Other, format!("fx {} fy {} size {}x{}", k[0], k[4], info.width, info.height)));
+            return Err(invalid(
+                DropReason::Other,
+                format!(
+                    "fx {} fy {} size {}x{}",
+                    k[0], k[4], info.width, info.height
+                ),
+            ));
         }
         Ok(Pinhole {
             width: info.width,
@@ -174,13 +212,25 @@ impl DepthImage {
         let bytes_per = match msg.encoding.as_str() {
             "32FC1" => 4,
             "16UC1" | "mono16" => 2,
-            other => return Err(invalid(DropReason::Malformed, format!("depth encoding {other} (expected 32FC1 or 16UC1)"))),
+            other => {
+                return Err(invalid(
+                    DropReason::Malformed,
+                    format!("depth encoding {other} (expected 32FC1 or 16UC1)"),
+                ))
+            }
         };
         let (w, h, step) = (msg.width as usize, msg.height as usize, msg.step as usize);
         if w == 0 || h == 0 || step < w * bytes_per || msg.data.len() < step * h {
             return Err(invalid(
                 DropReason::WrongLength,
-                format!("{}x{} {} with step {}: {} bytes", msg.width, msg.height, msg.encoding, msg.step, msg.data.len()),
+                format!(
+                    "{}x{} {} with step {}: {} bytes",
+                    msg.width,
+                    msg.height,
+                    msg.encoding,
+                    msg.step,
+                    msg.data.len()
+                ),
             ));
         }
         let big = msg.is_bigendian != 0;
@@ -189,10 +239,18 @@ impl DepthImage {
             for px in row[..w * bytes_per].chunks_exact(bytes_per) {
                 let v = if bytes_per == 4 {
                     let b = [px[0], px[1], px[2], px[3]];
-                    if big { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) }
+                    if big {
+                        f32::from_be_bytes(b)
+                    } else {
+                        f32::from_le_bytes(b)
+                    }
                 } else {
                     let b = [px[0], px[1]];
-                    let mm = if big { u16::from_be_bytes(b) } else { u16::from_le_bytes(b) };
+                    let mm = if big {
+                        u16::from_be_bytes(b)
+                    } else {
+                        u16::from_le_bytes(b)
+                    };
                     f32::from(mm) / MILLIMETRES_PER_METRE
                 };
                 metres.push(v);
@@ -207,10 +265,20 @@ impl DepthImage {
 
     /// Median of the valid depths in a `window` x `window` square around (u, v) of a color image
     /// of `color_size` (the depth image may have another resolution; it is registered to color).
-    pub fn median_at(&self, u: f64, v: f64, color_size: (u32, u32), window: u32, range_m: (f64, f64)) -> Option<f64> {
+    pub fn median_at(
+        &self,
+        u: f64,
+        v: f64,
+        color_size: (u32, u32),
+        window: u32,
+        range_m: (f64, f64),
+    ) -> Option<f64> {
         let sx = f64::from(self.width) / f64::from(color_size.0);
         let sy = f64::from(self.height) / f64::from(color_size.1);
-        let (cu, cv) = (((u + 0.5) * sx - 0.5).round() as i64, ((v + 0.5) * sy - 0.5).round() as i64);
+        let (cu, cv) = (
+            ((u + 0.5) * sx - 0.5).round() as i64,
+            ((v + 0.5) * sy - 0.5).round() as i64,
+        );
         let half = i64::from(window / 2);
         let mut values: Vec<f64> = Vec::new();
         for y in (cv - half)..=(cv + half) {
@@ -238,7 +306,13 @@ mod tests {
 
     #[test]
     fn the_camera_is_fixed_to_the_head_and_fk_puts_the_hands_in_front() {
-        let mut robot = Robot::load("", "head_link", "reach_camera_color_optical_frame", "nav_camera_optical_frame").unwrap();
+        let mut robot = Robot::load(
+            "",
+            "head_link",
+            "reach_camera_color_optical_frame",
+            "nav_camera_optical_frame",
+        )
+        .unwrap();
         // The two cameras sit a few cm apart; the navigation camera looks ~50 degrees higher
         // (its axis points up, -y, in the reach camera's optical frame).
         let n = robot.nav_in_reach();
@@ -266,9 +340,16 @@ mod tests {
         let mut metres = vec![1.5f32; 80 * 60];
         metres[30 * 80 + 40] = f32::NAN;
         metres[30 * 80 + 41] = 0.0;
-        let d = DepthImage { width: 80, height: 60, metres };
+        let d = DepthImage {
+            width: 80,
+            height: 60,
+            metres,
+        };
         // Color 160x120: pixel (80.5, 60.5) is depth pixel (40, 30).
-        assert_eq!(d.median_at(80.5, 60.5, (160, 120), 3, (0.1, 4.0)), Some(1.5));
+        assert_eq!(
+            d.median_at(80.5, 60.5, (160, 120), 3, (0.1, 4.0)),
+            Some(1.5)
+        );
         assert_eq!(d.median_at(80.5, 60.5, (160, 120), 3, (2.0, 4.0)), None);
     }
 }

@@ -217,7 +217,12 @@ impl Mux {
 
     /// The output for this tick. `wanted` is the phase's source (None: hold); `allow_teleop`
     /// false (estop) holds even when teleop is fresh.
-    pub fn tick(&mut self, wanted: Option<Source>, allow_teleop: bool, now_s: f64) -> Option<MuxOutput> {
+    pub fn tick(
+        &mut self,
+        wanted: Option<Source>,
+        allow_teleop: bool,
+        now_s: f64,
+    ) -> Option<MuxOutput> {
         let chosen = if allow_teleop && self.teleop_active(now_s) {
             Some(Source::Teleop)
         } else {
@@ -303,7 +308,10 @@ mod tests {
 
     fn at(x: f64, y: f64) -> Targets {
         let p = |dx: f64, dy: f64, z: f64| {
-            Isometry3::from_parts(Translation3::new(x + dx, y + dy, z), UnitQuaternion::identity())
+            Isometry3::from_parts(
+                Translation3::new(x + dx, y + dy, z),
+                UnitQuaternion::identity(),
+            )
         };
         Targets {
             head: p(0.0, 0.0, 1.2),
@@ -340,20 +348,29 @@ mod tests {
         m.on_sample(Source::Navigation, at(1.0, 0.0), 0.0);
         m.on_sample(Source::Reaching, at(1.0, 0.01), 0.0);
         assert_eq!(
-            m.tick(Some(Source::Navigation), true, 0.0).unwrap().forwarded,
+            m.tick(Some(Source::Navigation), true, 0.0)
+                .unwrap()
+                .forwarded,
             Forwarded::Source(Source::Navigation)
         );
         m.on_sample(Source::Teleop, at(1.0, 0.02), 0.1);
         assert_eq!(
-            m.tick(Some(Source::Navigation), true, 0.2).unwrap().forwarded,
+            m.tick(Some(Source::Navigation), true, 0.2)
+                .unwrap()
+                .forwarded,
             Forwarded::Source(Source::Teleop)
         );
         // estop: teleop is not forwarded either.
-        assert_eq!(m.tick(None, false, 0.25).unwrap().forwarded, Forwarded::Hold);
+        assert_eq!(
+            m.tick(None, false, 0.25).unwrap().forwarded,
+            Forwarded::Hold
+        );
         // Teleop stale after 0.3 s: back to the phase source.
         m.on_sample(Source::Navigation, at(1.0, 0.0), 0.45);
         assert_eq!(
-            m.tick(Some(Source::Navigation), true, 0.5).unwrap().forwarded,
+            m.tick(Some(Source::Navigation), true, 0.5)
+                .unwrap()
+                .forwarded,
             Forwarded::Source(Source::Navigation)
         );
     }

@@ -65,7 +65,9 @@ impl GreyImage {
             other => {
                 return Err(Invalid {
                     reason: DropReason::Malformed,
-                    detail: format!("encoding {other} (expected rgb8, bgr8, rgba8, bgra8 or mono8)"),
+                    detail: format!(
+                        "encoding {other} (expected rgb8, bgr8, rgba8, bgra8 or mono8)"
+                    ),
                 })
             }
         };
@@ -119,7 +121,10 @@ impl GreyImage {
 
     pub fn contains(&self, x: f64, y: f64) -> bool {
         // Pixel centres are at integers: the image spans [-0.5, size - 0.5).
-        x >= -0.5 && y >= -0.5 && x < f64::from(self.width) - 0.5 && y < f64::from(self.height) - 0.5
+        x >= -0.5
+            && y >= -0.5
+            && x < f64::from(self.width) - 0.5
+            && y < f64::from(self.height) - 0.5
     }
 }
 
@@ -207,12 +212,20 @@ impl FeatureMatcher {
         Ok(FeatureMatcher { detector, ratio })
     }
 
-    fn detect(&mut self, image: &Mat, mask: &impl core::ToInputArray) -> Result<(Vector<KeyPoint>, Mat), TransferError> {
+    fn detect(
+        &mut self,
+        image: &Mat,
+        mask: &impl core::ToInputArray,
+    ) -> Result<(Vector<KeyPoint>, Mat), TransferError> {
         let mut keypoints = Vector::<KeyPoint>::new();
         let mut descriptors = Mat::default();
         match &mut self.detector {
-            Detector::Orb(d) => d.detect_and_compute(image, mask, &mut keypoints, &mut descriptors, false)?,
-            Detector::Sift(d) => d.detect_and_compute(image, mask, &mut keypoints, &mut descriptors, false)?,
+            Detector::Orb(d) => {
+                d.detect_and_compute(image, mask, &mut keypoints, &mut descriptors, false)?
+            }
+            Detector::Sift(d) => {
+                d.detect_and_compute(image, mask, &mut keypoints, &mut descriptors, false)?
+            }
         }
         Ok((keypoints, descriptors))
     }
@@ -243,8 +256,16 @@ impl Matcher for FeatureMatcher {
         let nav_mat = nav.to_mat()?;
         let reach_mat = reach.to_mat()?;
         // Only the goal's neighbourhood of the navigation image is described.
-        let mut mask = Mat::new_rows_cols_with_default(nav_mat.rows(), nav_mat.cols(), core::CV_8UC1, Scalar::all(0.0))?;
-        let (x0, y0) = ((near.0 - radius_px).max(0.0) as i32, (near.1 - radius_px).max(0.0) as i32);
+        let mut mask = Mat::new_rows_cols_with_default(
+            nav_mat.rows(),
+            nav_mat.cols(),
+            core::CV_8UC1,
+            Scalar::all(0.0),
+        )?;
+        let (x0, y0) = (
+            (near.0 - radius_px).max(0.0) as i32,
+            (near.1 - radius_px).max(0.0) as i32,
+        );
         let x1 = ((near.0 + radius_px) as i32 + 1).min(nav_mat.cols());
         let y1 = ((near.1 + radius_px) as i32 + 1).min(nav_mat.rows());
         if x1 <= x0 || y1 <= y0 {
@@ -259,7 +280,14 @@ impl Matcher for FeatureMatcher {
         }
         let matcher = BFMatcher::new(self.norm(), false)?;
         let mut knn = Vector::<Vector<DMatch>>::new();
-        matcher.knn_train_match(&nav_desc, &reach_desc, &mut knn, 2, &core::no_array(), false)?;
+        matcher.knn_train_match(
+            &nav_desc,
+            &reach_desc,
+            &mut knn,
+            2,
+            &core::no_array(),
+            false,
+        )?;
         let mut out = Vec::new();
         for pair in knn.iter() {
             if pair.len() < 2 {
@@ -322,8 +350,14 @@ pub fn transfer(
     if near.len() < needed {
         return Err(TransferError::TooFewMatches(near.len(), needed));
     }
-    let src: Vector<Point2f> = near.iter().map(|c| Point2f::new(c.nav.0 as f32, c.nav.1 as f32)).collect();
-    let dst: Vector<Point2f> = near.iter().map(|c| Point2f::new(c.reach.0 as f32, c.reach.1 as f32)).collect();
+    let src: Vector<Point2f> = near
+        .iter()
+        .map(|c| Point2f::new(c.nav.0 as f32, c.nav.1 as f32))
+        .collect();
+    let dst: Vector<Point2f> = near
+        .iter()
+        .map(|c| Point2f::new(c.reach.0 as f32, c.reach.1 as f32))
+        .collect();
     let mut mask = Mat::default();
     let h = calib3d::find_homography_ext(
         &src,
@@ -349,7 +383,9 @@ pub fn transfer(
     let det = at(0, 0)? * at(1, 1)? - at(0, 1)? * at(1, 0)?;
     let w = at(2, 0)? * goal.0 + at(2, 1)? * goal.1 + at(2, 2)?;
     if !(DET_RANGE.0..=DET_RANGE.1).contains(&det) || w.abs() < 1e-9 {
-        return Err(TransferError::Degenerate(format!("det {det:.3e}, w {w:.3e}")));
+        return Err(TransferError::Degenerate(format!(
+            "det {det:.3e}, w {w:.3e}"
+        )));
     }
     let x = (at(0, 0)? * goal.0 + at(0, 1)? * goal.1 + at(0, 2)?) / w;
     let y = (at(1, 0)? * goal.0 + at(1, 1)? * goal.1 + at(1, 2)?) / w;
@@ -393,7 +429,11 @@ pub struct RayScene<'a> {
 /// the reach camera's depth image sees: the first sample in front of that surface followed by one
 /// behind it, both within `ray_surface_tolerance_m` of it (a larger jump is an occlusion edge),
 /// interpolated between the two. Needs no texture, only the fixed camera-to-camera transform.
-pub fn transfer_by_depth(goal: (f64, f64), scene: &RayScene, params: &TransferParams) -> Result<Transferred, TransferError> {
+pub fn transfer_by_depth(
+    goal: (f64, f64),
+    scene: &RayScene,
+    params: &TransferParams,
+) -> Result<Transferred, TransferError> {
     let ray = scene.nav_camera.deproject(goal.0, goal.1, 1.0);
     let reach_size = (scene.reach_camera.width, scene.reach_camera.height);
     let (z_min, z_max) = scene.depth_range_m;
@@ -406,8 +446,15 @@ pub fn transfer_by_depth(goal: (f64, f64), scene: &RayScene, params: &TransferPa
         let p = scene.nav_in_reach * Point3::from(ray * z);
         let sample = if p.z > 0.0 {
             let (u, v) = scene.reach_camera.project(&p.coords);
-            if u >= -0.5 && v >= -0.5 && u < f64::from(reach_size.0) - 0.5 && v < f64::from(reach_size.1) - 0.5 {
-                scene.depth.median_at(u, v, reach_size, 1, scene.depth_range_m).map(|d| p.z - d)
+            if u >= -0.5
+                && v >= -0.5
+                && u < f64::from(reach_size.0) - 0.5
+                && v < f64::from(reach_size.1) - 0.5
+            {
+                scene
+                    .depth
+                    .median_at(u, v, reach_size, 1, scene.depth_range_m)
+                    .map(|d| p.z - d)
             } else {
                 None
             }
@@ -421,7 +468,11 @@ pub fn transfer_by_depth(goal: (f64, f64), scene: &RayScene, params: &TransferPa
                     let hit = z0 + (z - z0) * (-r0) / (r - r0);
                     let p = scene.nav_in_reach * Point3::from(ray * hit);
                     let pixel = scene.reach_camera.project(&p.coords);
-                    return Ok(Transferred { pixel, inliers: 0, matches: 0 });
+                    return Ok(Transferred {
+                        pixel,
+                        inliers: 0,
+                        matches: 0,
+                    });
                 }
             }
         }

@@ -37,9 +37,15 @@ fn targets(head_y: f64, left: (f64, f64, f64)) -> HandEyeTargets {
 }
 
 fn image(encoding: &str, t: f64) -> Image {
+    depth_image(encoding, t, DEPTH_M)
+}
+
+fn depth_image(encoding: &str, t: f64, depth_m: f32) -> Image {
     let bytes = if encoding == "32FC1" { 4 } else { 3 };
     let data = if encoding == "32FC1" {
-        std::iter::repeat_n(DEPTH_M.to_le_bytes(), (W * H) as usize).flatten().collect()
+        std::iter::repeat_n(depth_m.to_le_bytes(), (W * H) as usize)
+            .flatten()
+            .collect()
     } else {
         vec![128; (W * H * 3) as usize]
     };
@@ -119,11 +125,17 @@ fn track(a: &mut Arbiter, visible: bool, now: f64) {
 #[test]
 fn a_delivery_goes_through_every_phase_with_one_source_each_and_a_continuous_head() {
     let mut a = ready(params());
-    assert!(a.tick(1.0, stamp(1.0)).is_none(), "nothing to hold before any target");
+    assert!(
+        a.tick(1.0, stamp(1.0)).is_none(),
+        "nothing to hold before any target"
+    );
     a.on_goal(&goal(1.0), 1.0).unwrap();
     assert_eq!(a.phase(), Phase::Navigating);
     let effects = a.drain_effects();
-    assert!(matches!(&effects[..], [Effect::Query(q)] if q.point.x == 20.0 && q.header.stamp == stamp(1.0)), "{effects:?}");
+    assert!(
+        matches!(&effects[..], [Effect::Query(q)] if q.point.x == 20.0 && q.header.stamp == stamp(1.0)),
+        "{effects:?}"
+    );
     let mut now = 1.0;
     let mut heads: Vec<(Phase, u8, Vector3<f64>)> = Vec::new();
     let mut sent_goal = None;
@@ -132,12 +144,23 @@ fn a_delivery_goes_through_every_phase_with_one_source_each_and_a_continuous_hea
         feed_sensors(&mut a, now);
         track(&mut a, true, now);
         // Navigation walks the head forward in y; reaching starts 0.25 m away from it.
-        a.on_targets(Source::Navigation, &targets(0.1 * (now - 1.0), (0.3, 0.15, 0.8)), now).unwrap();
+        a.on_targets(
+            Source::Navigation,
+            &targets(0.1 * (now - 1.0), (0.3, 0.15, 0.8)),
+            now,
+        )
+        .unwrap();
         if sent_goal.is_some() {
             let goal = a.goal_world().unwrap();
             let progress = ((now - 3.0) / 1.0).clamp(0.0, 1.0);
-            let left = Point3::new(0.3, 0.15, 0.8) + (goal - Point3::new(0.3, 0.15, 0.8)) * progress;
-            a.on_targets(Source::Reaching, &targets(0.4, (left.x, left.y, left.z)), now).unwrap();
+            let left =
+                Point3::new(0.3, 0.15, 0.8) + (goal - Point3::new(0.3, 0.15, 0.8)) * progress;
+            a.on_targets(
+                Source::Reaching,
+                &targets(0.4, (left.x, left.y, left.z)),
+                now,
+            )
+            .unwrap();
         }
         if let Some(job) = a.transfer_job(now) {
             assert_eq!((job.nav.width, job.reach.height), (W, H));
@@ -146,7 +169,11 @@ fn a_delivery_goes_through_every_phase_with_one_source_each_and_a_continuous_hea
             let t = if now < 2.0 {
                 Err(arbiter::TransferError::TooFewMatches(3, 8))
             } else {
-                Ok(Transferred { pixel: (31.5, 23.5), inliers: 20, matches: 30 })
+                Ok(Transferred {
+                    pixel: (31.5, 23.5),
+                    inliers: 20,
+                    matches: 30,
+                })
             };
             a.on_transfer_result(job.id, t, 0.01, now);
         }
@@ -154,7 +181,11 @@ fn a_delivery_goes_through_every_phase_with_one_source_each_and_a_continuous_hea
             match e {
                 Effect::ReachingGoal(g) => {
                     assert_eq!(g.header.frame_id, "reach_camera_color_optical_frame");
-                    assert_eq!(g.header.stamp, stamp(now), "stamped with the reach image it refers to");
+                    assert_eq!(
+                        g.header.stamp,
+                        stamp(now),
+                        "stamped with the reach image it refers to"
+                    );
                     sent_goal = Some(now);
                 }
                 Effect::Finished(o) => {
@@ -182,7 +213,15 @@ fn a_delivery_goes_through_every_phase_with_one_source_each_and_a_continuous_hea
         }
         v
     });
-    assert_eq!(phases, [Phase::Navigating, Phase::Transition, Phase::Reaching, Phase::Succeeded]);
+    assert_eq!(
+        phases,
+        [
+            Phase::Navigating,
+            Phase::Transition,
+            Phase::Reaching,
+            Phase::Succeeded
+        ]
+    );
     for (phase, source, _) in &heads {
         let allowed: &[u8] = match phase {
             Phase::Navigating => &[HandEyeTargets::SOURCE_NAVIGATION],
@@ -190,11 +229,21 @@ fn a_delivery_goes_through_every_phase_with_one_source_each_and_a_continuous_hea
             Phase::Reaching => &[HandEyeTargets::SOURCE_REACHING],
             _ => &[],
         };
-        assert!(allowed.contains(source), "{phase:?} forwarded source {source}");
+        assert!(
+            allowed.contains(source),
+            "{phase:?} forwarded source {source}"
+        );
     }
-    let max_step = heads.windows(2).map(|w| (w[1].2 - w[0].2).norm()).fold(0.0, f64::max);
+    let max_step = heads
+        .windows(2)
+        .map(|w| (w[1].2 - w[0].2).norm())
+        .fold(0.0, f64::max);
     assert!(max_step <= a.params().max_head_step_m, "{max_step}");
-    assert_eq!(a.mux().head_steps_clamped(), 0, "the blend, not the guard, kept the head continuous");
+    assert_eq!(
+        a.mux().head_steps_clamped(),
+        0,
+        "the blend, not the guard, kept the head continuous"
+    );
     // Held after success.
     let held = a.tick(now + 1.0, stamp(now + 1.0)).unwrap();
     assert_eq!(held.source, HandEyeTargets::SOURCE_HOLD);
@@ -211,10 +260,22 @@ fn a_goal_out_of_reach_keeps_navigating_and_reports_its_distance() {
     let now = 1.1;
     feed_sensors(&mut a, now);
     let job = a.transfer_job(now).unwrap();
-    a.on_transfer_result(job.id, Ok(Transferred { pixel: (31.5, 23.5), inliers: 20, matches: 30 }), 0.01, now);
+    a.on_transfer_result(
+        job.id,
+        Ok(Transferred {
+            pixel: (31.5, 23.5),
+            inliers: 20,
+            matches: 30,
+        }),
+        0.01,
+        now,
+    );
     assert_eq!(a.phase(), Phase::Navigating);
     assert!((a.distance_m() - 0.6).abs() < 1e-5, "{}", a.distance_m());
-    assert!(a.drain_effects().iter().all(|e| !matches!(e, Effect::ReachingGoal(_))));
+    assert!(a
+        .drain_effects()
+        .iter()
+        .all(|e| !matches!(e, Effect::ReachingGoal(_))));
 }
 
 #[test]
@@ -222,22 +283,37 @@ fn losing_the_track_stops_with_the_reason_and_holds() {
     let mut a = ready(params());
     a.on_goal(&goal(1.0), 1.0).unwrap();
     a.drain_effects();
-    a.on_targets(Source::Navigation, &targets(0.0, (0.3, 0.15, 0.8)), 1.0).unwrap();
+    a.on_targets(Source::Navigation, &targets(0.0, (0.3, 0.15, 0.8)), 1.0)
+        .unwrap();
     track(&mut a, true, 1.0);
     a.tick(1.0, stamp(1.0)).unwrap();
     let mut now = 1.0;
     while a.phase() == Phase::Navigating && now < 5.0 {
         now += DT;
         track(&mut a, false, now);
-        a.on_targets(Source::Navigation, &targets(0.0, (0.3, 0.15, 0.8)), now).unwrap();
+        a.on_targets(Source::Navigation, &targets(0.0, (0.3, 0.15, 0.8)), now)
+            .unwrap();
         a.tick(now, stamp(now));
     }
     assert_eq!(a.phase(), Phase::Stopped);
-    assert!((now - 1.0 - a.params().lost_timeout_s).abs() < 2.0 * DT, "{now}");
-    assert!(a.detail().starts_with("track lost for 2.0"), "{}", a.detail());
+    assert!(
+        (now - 1.0 - a.params().lost_timeout_s).abs() < 2.0 * DT,
+        "{now}"
+    );
+    assert!(
+        a.detail().starts_with("track lost for 2.0"),
+        "{}",
+        a.detail()
+    );
     let effects = a.drain_effects();
-    assert!(matches!(&effects[..], [Effect::Finished(o)] if !o.success && o.reason.starts_with("track lost for")), "{effects:?}");
-    assert_eq!(a.tick(now + DT, stamp(now)).unwrap().source, HandEyeTargets::SOURCE_HOLD);
+    assert!(
+        matches!(&effects[..], [Effect::Finished(o)] if !o.success && o.reason.starts_with("track lost for")),
+        "{effects:?}"
+    );
+    assert_eq!(
+        a.tick(now + DT, stamp(now)).unwrap().source,
+        HandEyeTargets::SOURCE_HOLD
+    );
 }
 
 #[test]
@@ -252,7 +328,12 @@ fn the_time_budget_fails_the_goal_and_estop_stops_at_once() {
     assert_eq!(a.phase(), Phase::Navigating);
     a.tick(1.6, stamp(1.6));
     assert_eq!(a.phase(), Phase::Failed);
-    assert!(a.detail().starts_with("time budget of 0.5 s exceeded while navigating"), "{}", a.detail());
+    assert!(
+        a.detail()
+            .starts_with("time budget of 0.5 s exceeded while navigating"),
+        "{}",
+        a.detail()
+    );
 
     a.on_goal(&goal(1.0), 2.0).unwrap();
     a.drain_effects();
@@ -270,24 +351,35 @@ fn the_time_budget_fails_the_goal_and_estop_stops_at_once() {
 fn cancel_holds_the_pose_and_teleop_overrides_but_not_under_estop() {
     let mut a = ready(params());
     a.on_goal(&goal(1.0), 1.0).unwrap();
-    a.on_targets(Source::Navigation, &targets(0.3, (0.3, 0.15, 0.8)), 1.0).unwrap();
+    a.on_targets(Source::Navigation, &targets(0.3, (0.3, 0.15, 0.8)), 1.0)
+        .unwrap();
     track(&mut a, true, 1.0);
     let navigating = a.tick(1.0, stamp(1.0)).unwrap();
     assert_eq!(navigating.source, HandEyeTargets::SOURCE_NAVIGATION);
     assert!(a.on_cancel());
     let effects = a.drain_effects();
-    assert!(effects.iter().any(|e| matches!(e, Effect::Finished(o) if o.status == EndStatus::Canceled)));
+    assert!(effects
+        .iter()
+        .any(|e| matches!(e, Effect::Finished(o) if o.status == EndStatus::Canceled)));
     assert_eq!(a.phase(), Phase::Stopped);
     // Navigation keeps publishing: not forwarded any more.
-    a.on_targets(Source::Navigation, &targets(0.5, (0.3, 0.15, 0.8)), 1.02).unwrap();
+    a.on_targets(Source::Navigation, &targets(0.5, (0.3, 0.15, 0.8)), 1.02)
+        .unwrap();
     let held = a.tick(1.02, stamp(1.02)).unwrap();
     assert_eq!(held.source, HandEyeTargets::SOURCE_HOLD);
     assert_eq!(held.head, navigating.head);
     // Teleop above all while fresh.
-    a.on_targets(Source::Teleop, &targets(0.31, (0.3, 0.15, 0.8)), 1.04).unwrap();
-    assert_eq!(a.tick(1.04, stamp(1.04)).unwrap().source, HandEyeTargets::SOURCE_TELEOP);
+    a.on_targets(Source::Teleop, &targets(0.31, (0.3, 0.15, 0.8)), 1.04)
+        .unwrap();
+    assert_eq!(
+        a.tick(1.04, stamp(1.04)).unwrap().source,
+        HandEyeTargets::SOURCE_TELEOP
+    );
     a.on_estop(true);
-    assert_eq!(a.tick(1.06, stamp(1.06)).unwrap().source, HandEyeTargets::SOURCE_HOLD);
+    assert_eq!(
+        a.tick(1.06, stamp(1.06)).unwrap().source,
+        HandEyeTargets::SOURCE_HOLD
+    );
 }
 
 #[test]
@@ -295,7 +387,10 @@ fn bad_goals_and_messages_are_refused() {
     let mut a = ready(params());
     let mut g = goal(1.0);
     g.pixel.point.x = 1000.0;
-    assert!(a.on_goal(&g, 1.0).unwrap_err().contains("outside the 64x48"));
+    assert!(a
+        .on_goal(&g, 1.0)
+        .unwrap_err()
+        .contains("outside the 64x48"));
     g.pixel.point.x = f64::NAN;
     assert!(a.on_goal(&g, 1.0).is_err());
     let mut g = goal(1.0);
@@ -313,4 +408,59 @@ fn bad_goals_and_messages_are_refused() {
     let preempted = a.on_goal(&goal(1.0), 1.1).unwrap().unwrap();
     assert_eq!(preempted.status, EndStatus::Aborted);
     assert_eq!(preempted.reason, "preempted by a new goal");
+}
+
+#[test]
+fn a_goal_placed_in_3d_survives_losing_the_track_and_is_reached_by_projection() {
+    let mut a = ready(Params {
+        reach_distance_m: 0.3,
+        ..params()
+    });
+    a.on_goal(&goal(1.0), 1.0).unwrap();
+    a.drain_effects();
+    let now = 1.1;
+    feed_sensors(&mut a, now);
+    let job = a.transfer_job(now).unwrap();
+    a.on_transfer_result(
+        job.id,
+        Ok(Transferred {
+            pixel: (31.5, 23.5),
+            inliers: 20,
+            matches: 30,
+        }),
+        0.01,
+        now,
+    );
+    assert_eq!(a.phase(), Phase::Navigating);
+    // The navigation view loses the goal for longer than lost_timeout_s: still navigating.
+    let mut t = now;
+    for _ in 0..150 {
+        t += DT;
+        track(&mut a, false, t);
+        feed_sensors(&mut a, t);
+        a.tick(t, stamp(t));
+    }
+    assert_eq!(a.phase(), Phase::Navigating, "{}", a.detail());
+    // The head walks 0.35 m towards it; the reach depth now sees the goal 0.15 m away.
+    let mut head = PoseStamped::default();
+    head.header.frame_id = "world".into();
+    head.pose = pose(0.35, 0.0, 1.2);
+    t += 2.0 * a.params().transfer_period_s; // the next projection is due
+    a.on_head_pose(&head, t).unwrap();
+    a.on_reach_color(image("rgb8", t), t).unwrap();
+    a.on_reach_depth(depth_image("32FC1", t, 0.15), t).unwrap();
+    a.tick(t, stamp(t));
+    assert_eq!(a.phase(), Phase::Transition, "{}", a.detail());
+    assert!((a.distance_m() - 0.25).abs() < 1e-5, "{}", a.distance_m());
+    let effects = a.drain_effects();
+    match &effects[..] {
+        [Effect::ReachingGoal(g)] => {
+            assert!(
+                (g.point.x - 31.5).abs() < 1e-6 && (g.point.y - 23.5).abs() < 1e-6,
+                "{g:?}"
+            );
+            assert_eq!(g.header.stamp, stamp(t));
+        }
+        other => panic!("{other:?}"),
+    }
 }

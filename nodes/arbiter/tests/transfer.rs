@@ -17,9 +17,27 @@ fn textured(seed: u64) -> Mat {
         let shade = Scalar::all(rng.gen_range(0..255) as f64);
         if rng.gen_bool(0.5) {
             let (w, h) = (rng.gen_range(6..40), rng.gen_range(6..40));
-            imgproc::rectangle_points(&mut m, Point::new(x, y), Point::new(x + w, y + h), shade, -1, imgproc::LINE_8, 0).unwrap();
+            imgproc::rectangle_points(
+                &mut m,
+                Point::new(x, y),
+                Point::new(x + w, y + h),
+                shade,
+                -1,
+                imgproc::LINE_8,
+                0,
+            )
+            .unwrap();
         } else {
-            imgproc::circle(&mut m, Point::new(x, y), rng.gen_range(3..18), shade, -1, imgproc::LINE_AA, 0).unwrap();
+            imgproc::circle(
+                &mut m,
+                Point::new(x, y),
+                rng.gen_range(3..18),
+                shade,
+                -1,
+                imgproc::LINE_AA,
+                0,
+            )
+            .unwrap();
         }
     }
     m
@@ -52,7 +70,10 @@ fn homography(scale: f64, cx: f64, cy: f64, shift: (f64, f64)) -> Mat {
 fn apply(h: &Mat, p: (f64, f64)) -> (f64, f64) {
     let a = |r, c| *h.at_2d::<f64>(r, c).unwrap();
     let w = a(2, 0) * p.0 + a(2, 1) * p.1 + a(2, 2);
-    ((a(0, 0) * p.0 + a(0, 1) * p.1 + a(0, 2)) / w, (a(1, 0) * p.0 + a(1, 1) * p.1 + a(1, 2)) / w)
+    (
+        (a(0, 0) * p.0 + a(0, 1) * p.1 + a(0, 2)) / w,
+        (a(1, 0) * p.0 + a(1, 1) * p.1 + a(1, 2)) / w,
+    )
 }
 
 fn check_kind(kind: MatcherKind) {
@@ -66,23 +87,50 @@ fn check_kind(kind: MatcherKind) {
     // The reach camera sees the goal's surroundings 1.8x larger, off-centre.
     let h = homography(1.8, goal.0, goal.1, (40.0, -60.0));
     let mut reach = Mat::default();
-    imgproc::warp_perspective(&nav, &mut reach, &h, Size::new(640, 480), imgproc::INTER_LINEAR, opencv::core::BORDER_CONSTANT, Scalar::all(0.0)).unwrap();
+    imgproc::warp_perspective(
+        &nav,
+        &mut reach,
+        &h,
+        Size::new(640, 480),
+        imgproc::INTER_LINEAR,
+        opencv::core::BORDER_CONSTANT,
+        Scalar::all(0.0),
+    )
+    .unwrap();
     let t = transfer(&mut matcher, &grey(&nav), goal, &grey(&reach), &params).unwrap();
     let truth = apply(&h, goal);
     let error = ((t.pixel.0 - truth.0).powi(2) + (t.pixel.1 - truth.1).powi(2)).sqrt();
-    assert!(error < 2.0, "{kind:?}: {:?} vs {truth:?}, error {error:.2} px, {} inliers", t.pixel, t.inliers);
+    assert!(
+        error < 2.0,
+        "{kind:?}: {:?} vs {truth:?}, error {error:.2} px, {} inliers",
+        t.pixel,
+        t.inliers
+    );
     assert!(t.inliers >= params.min_inliers as usize);
 
     // An unrelated view gives no transfer (too few consistent matches), not a wrong pixel.
     let unrelated = textured(99);
     match transfer(&mut matcher, &grey(&nav), goal, &grey(&unrelated), &params) {
-        Err(TransferError::TooFewMatches(..) | TransferError::TooFewInliers { .. } | TransferError::Degenerate(_)) => {}
+        Err(
+            TransferError::TooFewMatches(..)
+            | TransferError::TooFewInliers { .. }
+            | TransferError::Degenerate(_),
+        ) => {}
         other => panic!("{kind:?}: unrelated images gave {other:?}"),
     }
     // A goal whose neighbourhood leaves the reach view maps outside it: refused.
     let h_far = homography(1.0, 0.0, 0.0, (-500.0, 0.0));
     let mut shifted = Mat::default();
-    imgproc::warp_perspective(&nav, &mut shifted, &h_far, Size::new(640, 480), imgproc::INTER_LINEAR, opencv::core::BORDER_CONSTANT, Scalar::all(0.0)).unwrap();
+    imgproc::warp_perspective(
+        &nav,
+        &mut shifted,
+        &h_far,
+        Size::new(640, 480),
+        imgproc::INTER_LINEAR,
+        opencv::core::BORDER_CONSTANT,
+        Scalar::all(0.0),
+    )
+    .unwrap();
     assert!(transfer(&mut matcher, &grey(&nav), goal, &grey(&shifted), &params).is_err());
 }
 
@@ -127,7 +175,14 @@ mod depth_ray {
     const H: u32 = 120;
 
     fn camera(f: f64) -> Pinhole {
-        Pinhole { width: W, height: H, fx: f, fy: f, cx: 79.5, cy: 59.5 }
+        Pinhole {
+            width: W,
+            height: H,
+            fx: f,
+            fy: f,
+            cx: 79.5,
+            cy: 59.5,
+        }
     }
 
     /// The reach camera's depth of a wall z = `wall_m` in its own frame, with a nearer box (at
@@ -139,7 +194,11 @@ mod depth_ray {
                 metres[(v * W + u) as usize] = box_m;
             }
         }
-        DepthImage { width: W, height: H, metres }
+        DepthImage {
+            width: W,
+            height: H,
+            metres,
+        }
     }
 
     #[test]
@@ -152,7 +211,13 @@ mod depth_ray {
             UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 20f64.to_radians()),
         );
         let d = depth(0.8, 0.8, 0..0);
-        let scene = RayScene { nav_camera: &nav, reach_camera: &reach, nav_in_reach: &nav_in_reach, depth: &d, depth_range_m: (0.1, 4.0) };
+        let scene = RayScene {
+            nav_camera: &nav,
+            reach_camera: &reach,
+            nav_in_reach: &nav_in_reach,
+            depth: &d,
+            depth_range_m: (0.1, 4.0),
+        };
         let params = TransferParams::default();
         let goal = (90.0, 100.0);
         let t = transfer_by_depth(goal, &scene, &params).unwrap();
@@ -169,7 +234,10 @@ mod depth_ray {
         // the navigation ray where the reach camera sees it): occluded, refused.
         let (_, v) = truth;
         let occluded = depth(0.8, 0.3, (v as u32 - 10)..(v as u32 + 10));
-        let scene = RayScene { depth: &occluded, ..scene };
+        let scene = RayScene {
+            depth: &occluded,
+            ..scene
+        };
         assert!(transfer_by_depth(goal, &scene, &params).is_err());
     }
 }

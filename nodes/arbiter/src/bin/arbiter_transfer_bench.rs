@@ -7,9 +7,11 @@ use std::time::Instant;
 
 use anyhow::Context;
 use arbiter::robot::{DepthImage, Pinhole};
-use arbiter::{make_matcher, transfer, transfer_by_depth, GreyImage, MatcherKind, RayScene, TransferParams};
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
+use arbiter::{
+    make_matcher, transfer, transfer_by_depth, GreyImage, MatcherKind, RayScene, TransferParams,
+};
 use clap::Parser;
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
 use opencv::imgcodecs;
 use opencv::prelude::*;
 
@@ -56,7 +58,14 @@ struct Pair {
 }
 
 fn pinhole(k: &[f64; 4], image: &GreyImage) -> Pinhole {
-    Pinhole { width: image.width, height: image.height, fx: k[0], fy: k[1], cx: k[2], cy: k[3] }
+    Pinhole {
+        width: image.width,
+        height: image.height,
+        fx: k[0],
+        fy: k[1],
+        cx: k[2],
+        cy: k[3],
+    }
 }
 
 fn isometry(m: &[[f64; 4]; 4]) -> Isometry3<f64> {
@@ -87,7 +96,8 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    let text = std::fs::read_to_string(&args.pairs).with_context(|| format!("reading {}", args.pairs.display()))?;
+    let text = std::fs::read_to_string(&args.pairs)
+        .with_context(|| format!("reading {}", args.pairs.display()))?;
     let pairs: Vec<Pair> = serde_json::from_str(&text).context("parsing pairs.json")?;
     let dir = args.pairs.parent().unwrap_or(std::path::Path::new("."));
     let images: Vec<(GreyImage, GreyImage)> = pairs
@@ -98,10 +108,22 @@ fn main() -> anyhow::Result<()> {
         .iter()
         .zip(&images)
         .map(|(p, (_, reach))| {
-            let bytes = std::fs::read(dir.join(&p.reach_depth)).with_context(|| format!("reading {}", p.reach_depth))?;
-            let metres: Vec<f32> = bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-            anyhow::ensure!(metres.len() == (reach.width * reach.height) as usize, "{}: wrong size", p.reach_depth);
-            Ok(DepthImage { width: reach.width, height: reach.height, metres })
+            let bytes = std::fs::read(dir.join(&p.reach_depth))
+                .with_context(|| format!("reading {}", p.reach_depth))?;
+            let metres: Vec<f32> = bytes
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect();
+            anyhow::ensure!(
+                metres.len() == (reach.width * reach.height) as usize,
+                "{}: wrong size",
+                p.reach_depth
+            );
+            Ok(DepthImage {
+                width: reach.width,
+                height: reach.height,
+                metres,
+            })
         })
         .collect::<anyhow::Result<_>>()?;
     println!("{} pairs from {}", pairs.len(), args.pairs.display());
@@ -109,7 +131,12 @@ fn main() -> anyhow::Result<()> {
         "{:<9} {:>5} {:>11} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9}",
         "match", "pairs", "transferred", "<=5px", "med px", "p90 px", "max px", "med ms", "p90 ms"
     );
-    for name in args.matchers.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+    for name in args
+        .matchers
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+    {
         let kind = match name {
             "orb" => MatcherKind::Orb,
             "sift" => MatcherKind::Sift,
@@ -137,19 +164,31 @@ fn main() -> anyhow::Result<()> {
         let mut refusals: std::collections::BTreeMap<String, usize> = Default::default();
         for ((pair, (nav, reach)), depth) in pairs.iter().zip(&images).zip(&depths) {
             let goal = (pair.nav_px[0], pair.nav_px[1]);
-            let (nav_camera, reach_camera, nav_in_reach) = (pinhole(&pair.nav_k, nav), pinhole(&pair.reach_k, reach), isometry(&pair.nav_in_reach));
+            let (nav_camera, reach_camera, nav_in_reach) = (
+                pinhole(&pair.nav_k, nav),
+                pinhole(&pair.reach_k, reach),
+                isometry(&pair.nav_in_reach),
+            );
             let started = Instant::now();
             let r = match matcher.as_mut() {
                 Some(m) => transfer(m.as_mut(), nav, goal, reach, &params),
                 None => {
-                    let scene = RayScene { nav_camera: &nav_camera, reach_camera: &reach_camera, nav_in_reach: &nav_in_reach, depth, depth_range_m: (0.1, 4.0) };
+                    let scene = RayScene {
+                        nav_camera: &nav_camera,
+                        reach_camera: &reach_camera,
+                        nav_in_reach: &nav_in_reach,
+                        depth,
+                        depth_range_m: (0.1, 4.0),
+                    };
                     transfer_by_depth(goal, &scene, &params)
                 }
             };
             times_ms.push(started.elapsed().as_secs_f64() * 1e3);
             match r {
                 Ok(t) => {
-                    let e = ((t.pixel.0 - pair.reach_px[0]).powi(2) + (t.pixel.1 - pair.reach_px[1]).powi(2)).sqrt();
+                    let e = ((t.pixel.0 - pair.reach_px[0]).powi(2)
+                        + (t.pixel.1 - pair.reach_px[1]).powi(2))
+                    .sqrt();
                     if args.verbose {
                         println!("  {name} {}: ({:.1}, {:.1}) vs ({:.1}, {:.1}): {e:.1} px, {} inliers of {}", pair.name, t.pixel.0, t.pixel.1, pair.reach_px[0], pair.reach_px[1], t.inliers, t.matches);
                     }
@@ -161,7 +200,19 @@ fn main() -> anyhow::Result<()> {
                     }
                     // The reason without its numbers, so refusals group by kind.
                     let text = e.to_string();
-                    let key: String = text.split('(').next().unwrap_or("").chars().map(|c| if c.is_ascii_digit() || c == '.' { '#' } else { c }).collect();
+                    let key: String = text
+                        .split('(')
+                        .next()
+                        .unwrap_or("")
+                        .chars()
+                        .map(|c| {
+                            if c.is_ascii_digit() || c == '.' {
+                                '#'
+                            } else {
+                                c
+                            }
+                        })
+                        .collect();
                     let key = key.trim().to_string();
                     *refusals.entry(key).or_default() += 1;
                 }
