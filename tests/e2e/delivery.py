@@ -34,7 +34,7 @@ import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Callable, Dict, List, Optional
 
 import numpy as np
 
@@ -85,6 +85,19 @@ class TrialResult:
     goal_pixel: List[float] = field(default_factory=list)
     path_xy: List[List[float]] = field(default_factory=list)  # head_track in world, sampled
     wall_s: float = 0.0
+
+
+@dataclass
+class TrialContext:
+    """What a ``during`` hook of :func:`run_trial` sees: sim time since the goal, the phase, the DDS client,
+    the processes (``launcher.lines`` holds every node's output) and the result being filled in."""
+
+    t_s: float
+    phase: str
+    client: Client
+    group: procs.ProcessGroup
+    launcher: procs.Process
+    result: TrialResult
 
 
 def quat_to_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
@@ -199,7 +212,9 @@ def arm_bridge(client: Client, timeout_s: float) -> None:
 
 def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str] = (), record_bag: bool = True,
               video: bool = True, plot: bool = True, domain_id: Optional[int] = None, quiet: bool = False,
-              wall_factor: float = DEFAULT_WALL_FACTOR) -> TrialResult:
+              wall_factor: float = DEFAULT_WALL_FACTOR,
+              during: Optional[Callable[["TrialContext"], None]] = None) -> TrialResult:
+    """Runs one trial; ``during`` is called at every poll while the action runs (fault injection in tests)."""
     trial = scenarios.load(name)
     room = sim_model.load_room(trial.room)
     target_spec = next(t for t in sim_model.layout_targets(room, trial.layout) if t.name == trial.target)
@@ -281,6 +296,10 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
                 if HEAD_FRAME in frames and t - last_path_t >= 0.2:
                     result.path_xy.append([round(float(v), 4) for v in frames[HEAD_FRAME][0][:2]])
                     last_path_t = t
+            if during is not None:
+                phase_now = result.phases[-1][1] if result.phases else "IDLE"
+                t_now = (now[0] - t_goal) if now is not None else 0.0
+                during(TrialContext(t_now, phase_now, client, group, launcher, result))
             if not launcher.running():
                 raise RuntimeError(f"the launch ended (exit code {launcher.returncode}):\n{launcher._tail(30)}")
             time.sleep(POLL_S)
