@@ -41,7 +41,10 @@ pub enum Command {
 
 /// The keys and what they do, for the screen.
 pub const HELP: &[(&str, &str)] = &[
-    ("Enter / t", "engage / release (publish teleop/targets only while engaged)"),
+    (
+        "Enter / t",
+        "engage / release (publish teleop/targets only while engaged)",
+    ),
     ("Up / Down", "all three targets forward / back (x)"),
     ("Left / Right", "all three targets left / right (y)"),
     ("PageUp / PageDown", "all three targets up / down (z)"),
@@ -99,7 +102,12 @@ pub fn command(key: &KeyEvent, steps: Steps) -> Option<Command> {
 }
 
 impl Positions {
-    pub fn nudged(&self, head: &Vector3<f64>, left_hand: &Vector3<f64>, right_hand: &Vector3<f64>) -> Positions {
+    pub fn nudged(
+        &self,
+        head: &Vector3<f64>,
+        left_hand: &Vector3<f64>,
+        right_hand: &Vector3<f64>,
+    ) -> Positions {
         Positions {
             head: self.head + head,
             left_hand: self.left_hand + left_hand,
@@ -117,11 +125,18 @@ mod tests {
         KeyEvent::new(code, KeyModifiers::NONE)
     }
 
-    const STEPS: Steps = Steps { body_m: 0.02, hand_m: 0.01 };
+    const STEPS: Steps = Steps {
+        body_m: 0.02,
+        hand_m: 0.01,
+    };
 
     fn nudge(code: KeyCode) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
         match command(&press(code), STEPS) {
-            Some(Command::Nudge { head, left_hand, right_hand }) => (head, left_hand, right_hand),
+            Some(Command::Nudge {
+                head,
+                left_hand,
+                right_hand,
+            }) => (head, left_hand, right_hand),
             other => panic!("{code:?}: {other:?}"),
         }
     }
@@ -155,11 +170,26 @@ mod tests {
 
     #[test]
     fn control_keys_releases_and_unknown_keys() {
-        assert_eq!(command(&press(KeyCode::Enter), STEPS), Some(Command::ToggleEngaged));
-        assert_eq!(command(&press(KeyCode::Char('t')), STEPS), Some(Command::ToggleEngaged));
-        assert_eq!(command(&press(KeyCode::Char('r')), STEPS), Some(Command::Reset));
+        assert_eq!(
+            command(&press(KeyCode::Enter), STEPS),
+            Some(Command::ToggleEngaged)
+        );
+        assert_eq!(
+            command(&press(KeyCode::Char('t')), STEPS),
+            Some(Command::ToggleEngaged)
+        );
+        assert_eq!(
+            command(&press(KeyCode::Char('r')), STEPS),
+            Some(Command::Reset)
+        );
         assert_eq!(command(&press(KeyCode::Esc), STEPS), Some(Command::Quit));
-        assert_eq!(command(&KeyEvent::new(KeyCode::Char('c'), KeyModifiers::CONTROL), STEPS), Some(Command::Quit));
+        assert_eq!(
+            command(
+                &KeyEvent::new(KeyCode::Char('c'), KeyModifiers::CONTROL),
+                STEPS
+            ),
+            Some(Command::Quit)
+        );
         assert_eq!(command(&press(KeyCode::Char('z')), STEPS), None);
         let release = KeyEvent {
             code: KeyCode::Up,

@@ -32,14 +32,27 @@ fn declare(d: &mut node_runtime::Declarations) {
     d.double("hand_step_m", 0.01)
         .range(1e-4, 0.5)
         .description("letter keys: step of the hands");
-    d.string("world_frame", "world").description("frame of the targets");
+    d.string("world_frame", "world")
+        .description("frame of the targets");
 }
 
 fn main() {
     let mut node = RosNode::init(NODE_NAME, declare);
     let get = |n: &str| node.param::<f64>(n);
-    let (rate_hz, steps, world_frame) = match (get("rate_hz"), get("step_m"), get("hand_step_m"), node.param::<String>("world_frame")) {
-        (Ok(r), Ok(b), Ok(h), Ok(w)) if !w.is_empty() => (r, Steps { body_m: b, hand_m: h }, w),
+    let (rate_hz, steps, world_frame) = match (
+        get("rate_hz"),
+        get("step_m"),
+        get("hand_step_m"),
+        node.param::<String>("world_frame"),
+    ) {
+        (Ok(r), Ok(b), Ok(h), Ok(w)) if !w.is_empty() => (
+            r,
+            Steps {
+                body_m: b,
+                hand_m: h,
+            },
+            w,
+        ),
         _ => {
             eprintln!("error: parameter 'world_frame': must not be empty");
             std::process::exit(node_runtime::node::EXIT_USAGE);
@@ -67,7 +80,11 @@ fn position(p: &Pose) -> Vector3<f64> {
 }
 
 fn with_position(mut p: Pose, v: &Vector3<f64>) -> Pose {
-    p.position = Point { x: v.x, y: v.y, z: v.z };
+    p.position = Point {
+        x: v.x,
+        y: v.y,
+        z: v.z,
+    };
     p
 }
 
@@ -82,8 +99,17 @@ fn from_head_pose(head: &Pose) -> HandEyeTargets {
     let level = |v: &Vector3<f64>| {
         let hq = heading.quaternion();
         Pose {
-            position: Point { x: v.x, y: v.y, z: v.z },
-            orientation: Quaternion { x: hq.i, y: hq.j, z: hq.k, w: hq.w },
+            position: Point {
+                x: v.x,
+                y: v.y,
+                z: v.z,
+            },
+            orientation: Quaternion {
+                x: hq.i,
+                y: hq.j,
+                z: hq.k,
+                w: hq.w,
+            },
         }
     };
     HandEyeTargets {
@@ -94,9 +120,18 @@ fn from_head_pose(head: &Pose) -> HandEyeTargets {
     }
 }
 
-fn screen(engaged: bool, base_from: &str, p: Option<&Positions>, note: &str) -> std::io::Result<()> {
+fn screen(
+    engaged: bool,
+    base_from: &str,
+    p: Option<&Positions>,
+    note: &str,
+) -> std::io::Result<()> {
     let mut out = std::io::stdout();
-    execute!(out, cursor::MoveTo(0, 0), terminal::Clear(terminal::ClearType::All))?;
+    execute!(
+        out,
+        cursor::MoveTo(0, 0),
+        terminal::Clear(terminal::ClearType::All)
+    )?;
     let mut lines = vec![
         "HEAD teleop: nudges the head and hand targets on teleop/targets (world frame)".to_string(),
         String::new(),
@@ -107,11 +142,20 @@ fn screen(engaged: bool, base_from: &str, p: Option<&Positions>, note: &str) -> 
     lines.push(String::new());
     lines.push(format!(
         "state: {}   start pose from: {base_from}",
-        if engaged { "ENGAGED (publishing, overrides every other source)" } else { "released (not publishing)" }
+        if engaged {
+            "ENGAGED (publishing, overrides every other source)"
+        } else {
+            "released (not publishing)"
+        }
     ));
     if let Some(p) = p {
         let f = |v: &Vector3<f64>| format!("({:+.3}, {:+.3}, {:+.3})", v.x, v.y, v.z);
-        lines.push(format!("head {}  left {}  right {}", f(&p.head), f(&p.left_hand), f(&p.right_hand)));
+        lines.push(format!(
+            "head {}  left {}  right {}",
+            f(&p.head),
+            f(&p.left_hand),
+            f(&p.right_hand)
+        ));
     }
     if !note.is_empty() {
         lines.push(note.to_string());
@@ -123,9 +167,12 @@ fn screen(engaged: bool, base_from: &str, p: Option<&Positions>, note: &str) -> 
 
 fn run(node: &mut RosNode, rate_hz: f64, steps: Steps, world_frame: &str) -> anyhow::Result<()> {
     let publisher = node.create_publisher::<HandEyeTargets>("teleop/targets", qos::reliable())?;
-    let (wbc, wbc_drops) = node.create_checked_subscription::<HandEyeTargets>("wbc/targets", qos::reliable())?;
-    let (heads, head_drops) =
-        node.create_checked_subscription::<PoseStamped>("localization/head_pose", qos::sensor(qos::SENSOR_DEFAULT_DEPTH))?;
+    let (wbc, wbc_drops) =
+        node.create_checked_subscription::<HandEyeTargets>("wbc/targets", qos::reliable())?;
+    let (heads, head_drops) = node.create_checked_subscription::<PoseStamped>(
+        "localization/head_pose",
+        qos::sensor(qos::SENSOR_DEFAULT_DEPTH),
+    )?;
     // Keys come from a blocking reader thread; it ends with the process.
     let (key_tx, key_rx) = smol::channel::unbounded();
     std::thread::spawn(move || loop {
