@@ -464,3 +464,72 @@ fn a_goal_placed_in_3d_survives_losing_the_track_and_is_reached_by_projection() 
         other => panic!("{other:?}"),
     }
 }
+
+#[test]
+fn measured_success_needs_a_fresh_hand_measurement_near_the_goal() {
+    let mut a = ready(Params {
+        success_check: SuccessCheck::Measured,
+        ..params()
+    });
+    a.on_goal(&goal(1.0), 1.0).unwrap();
+    let now = 1.1;
+    feed_sensors(&mut a, now);
+    a.on_targets(Source::Navigation, &targets(0.0, (0.3, 0.15, 0.8)), now)
+        .unwrap();
+    let job = a.transfer_job(now).unwrap();
+    a.on_transfer_result(
+        job.id,
+        Ok(Transferred {
+            pixel: (31.5, 23.5),
+            inliers: 20,
+            matches: 30,
+        }),
+        0.01,
+        now,
+    );
+    assert_eq!(a.phase(), Phase::Transition);
+    let goal = a.goal_world().unwrap();
+    // Reaching commands the hand onto the goal: not enough, the measured hand is elsewhere.
+    let mut t = now;
+    for _ in 0..10 {
+        t += DT;
+        a.on_targets(Source::Reaching, &targets(0.0, (goal.x, goal.y, goal.z)), t)
+            .unwrap();
+        a.on_hands(Point3::new(0.3, 0.15, 0.8), Point3::new(0.3, -0.15, 0.8), t);
+        a.tick(t, stamp(t));
+    }
+    assert_eq!(a.phase(), Phase::Reaching);
+    assert!((f64::from(a.distance_m()) - (goal - Point3::new(0.3, 0.15, 0.8)).norm()).abs() < 1e-5);
+    // A stale measurement near the goal does not count either.
+    a.on_hands(
+        goal + Vector3::new(0.0, 0.0, 0.05),
+        Point3::new(0.3, -0.15, 0.8),
+        t - 1.0,
+    );
+    t += DT;
+    a.on_targets(Source::Reaching, &targets(0.0, (goal.x, goal.y, goal.z)), t)
+        .unwrap();
+    a.tick(t, stamp(t));
+    assert_eq!(a.phase(), Phase::Reaching);
+    // The measured right hand 5 cm from the goal: success with that error.
+    a.on_hands(
+        Point3::new(0.3, 0.15, 0.8),
+        goal + Vector3::new(0.0, 0.0, 0.05),
+        t,
+    );
+    t += DT;
+    a.on_targets(Source::Reaching, &targets(0.0, (goal.x, goal.y, goal.z)), t)
+        .unwrap();
+    a.tick(t, stamp(t));
+    assert_eq!(a.phase(), Phase::Succeeded, "{}", a.detail());
+    let effects = a.drain_effects();
+    let outcome = effects.iter().find_map(|e| match e {
+        Effect::Finished(o) => Some(o.clone()),
+        _ => None,
+    });
+    let outcome = outcome.expect("a result");
+    assert!(
+        outcome.success && (outcome.hand_error_m - 0.05).abs() < 1e-5,
+        "{outcome:?}"
+    );
+}
