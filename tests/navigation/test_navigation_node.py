@@ -31,7 +31,7 @@ HEAD_XYZ = np.array([1.0, 2.0, 0.8])
 HEAD_YAW = 0.3
 GOAL_PX = (CX + 160.0, CY)  # 160 px right of the centre
 SOURCE_NAVIGATION, SOURCE_HOLD = 0, 3
-MAX_SPEED, STEP_S = 0.3, 0.5
+MAX_SPEED, STEP_S, MAX_LEAD_M = 0.3, 0.5, 0.3
 # Generous timeouts: the Python peer publishes from a thread on a loaded machine.
 NODE_ARGS = ["-p", "track_timeout_s:=2.0", "-p", "head_pose_timeout_s:=2.0", "-p", "image_timeout_s:=2.0"]
 
@@ -130,7 +130,7 @@ def test_walks_towards_the_goal_holds_when_the_track_is_lost_and_counts_a_nan_he
         assert abs(last_yaw - bearing) < 0.05
 
         # Targets at ~rate_hz, from navigation, moving from the measured head_track towards the goal
-        # without jumps; the robot (head pose) does not move, so they lead it by about one plan step.
+        # without jumps; the robot (head pose) does not move, so they wait max_lead_m ahead of it.
         time.sleep(1.5)
         recent = [r for r in targets.received if r.received_at > time.monotonic() - 1.0]
         assert len(recent) >= 15, len(recent)
@@ -139,7 +139,7 @@ def test_walks_towards_the_goal_holds_when_the_track_is_lost_and_counts_a_nan_he
         first = targets.messages[0]
         assert np.linalg.norm(xyz(first.head.position) - head_track_world()) < 0.05
         lead = xyz(msgs_[-1].head.position) - head_track_world()
-        assert 0.05 < np.linalg.norm(lead[:2]) < MAX_SPEED * STEP_S + 0.05, lead
+        assert 0.2 < np.linalg.norm(lead[:2]) < MAX_LEAD_M + 0.05, lead
         assert abs(math.atan2(lead[1], lead[0]) - bearing) < 0.3
         steps = np.linalg.norm(np.diff([xyz(m.head.position) for m in targets.messages], axis=0), axis=1)
         assert steps.max() < 0.05, steps.max()

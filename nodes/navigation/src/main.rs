@@ -18,7 +18,7 @@ use navigation::navigator::{
 };
 use navigation::onnx_model::{OnnxNavigator, Prediction};
 use navigation::params::Params;
-use node_runtime::{qos, RosNode};
+use node_runtime::{qos, RosNode, Throttle};
 
 const NODE_NAME: &str = "navigation";
 /// Period of `navigation/diagnostics` (s).
@@ -159,6 +159,7 @@ fn run(
     let mut last_diagnostics_s = f64::NEG_INFINITY;
     let mut last_mode = std::mem::discriminant(navigator.mode());
     let world = params.navigator.world_frame.clone();
+    let throttle = Throttle::default();
     log::info!(
         "navigation with the {} backend at {} Hz, plan step {} s; waiting for camera_info, track and head pose",
         params.navigator.backend.as_str(),
@@ -235,7 +236,11 @@ fn run(
                 r = onnx_results.select_next_some() => {
                     let (request, result) = r;
                     if let Err(e) = navigator.on_onnx_result(&request, result, clock.now_secs()) {
-                        log::warn!("onnx prediction failed (plan kept): {e}");
+                        throttle.log(
+                            log::Level::Warn,
+                            "onnx",
+                            format_args!("onnx prediction failed (plan kept): {e}"),
+                        );
                     }
                 },
                 ok = ticks_stream.select_next_some() => {

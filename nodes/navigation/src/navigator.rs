@@ -5,9 +5,10 @@
 //! - **Waiting** until a usable track, head pose and camera_info (and, for `onnx`, an image) have
 //!   arrived: nothing is published.
 //! - **Navigating**: every `replan_period_s` (onnx: on each new image, as fast as inference allows)
-//!   a plan of T eye poses is made from the measured eye pose; the head target follows it in time
-//!   starting from the eye pose being commanded at that moment (so a new plan never makes the
-//!   targets jump), the hands carried with the head.
+//!   a plan of T eye poses is made from the eye pose being commanded (the measured one at first),
+//!   towards the goal as seen from the measured one; the head target follows it in time (a new plan
+//!   never makes the targets jump), at most `max_lead_m` ahead of the measured eye (the plan pauses
+//!   while the robot catches up), the hands carried with the head.
 //! - **Holding**: when the track is lost (not visible, below `min_confidence`) or stale, or the head
 //!   pose (or, for onnx, the image) goes stale, the targets being commanded at that moment are frozen
 //!   and re-published with `source = SOURCE_HOLD` until the inputs are usable again; navigation then
@@ -105,7 +106,7 @@ impl Default for NavigatorConfig {
             depth_timeout_s: 1.0,
             min_confidence: 0.0,
             replan_period_s: 0.2,
-            max_lead_m: 0.4,
+            max_lead_m: 0.3,
             restart_distance_m: 1.0,
             carry: CarryPose::default(),
         }
@@ -485,8 +486,14 @@ impl Navigator {
         if let (Some(info), Some(head)) = (self.reach_camera, self.head_pose_at(stamp_s)) {
             let camera = camera_for(&info, &depth);
             let optical = head * self.frames.reach_optical_in_head;
-            self.obstacles
-                .add_depth(&camera, &optical, &depth.depth_m, now_s);
+            let robot_xy = nalgebra::Point2::new(head.translation.x, head.translation.y);
+            self.obstacles.add_depth_around(
+                &camera,
+                &optical,
+                &depth.depth_m,
+                now_s,
+                Some(robot_xy),
+            );
         }
         self.depth = Some((depth, now_s));
         Ok(())
@@ -660,11 +667,32 @@ impl Navigator {
         };
         let eye = head * self.frames.nav_camera_in_head;
         let started = std::time::Instant::now();
-        let Some((goal, source)) = self.goal_info(&eye, now_s) else {
+        let Some((measured_goal, source)) = self.goal_info(&eye, now_s) else {
             self.counters.plan_failures += 1;
             return;
         };
-        let plan = self.planner.plan(&eye, &goal, &self.obstacles);
+        // The walk goes on from the eye being commanded (the robot follows it, up to max_lead_m
+        // behind), towards the goal as seen from the measured eye.
+        let start = self.start_eye(&eye);
+        let goal = match measured_goal.distance_m {
+            Some(d) => {
+                let eye_xy = Vector2::new(eye.translation.x, eye.translation.y);
+                let start_xy = Vector2::new(start.translation.x, start.translation.y);
+                let to_goal = eye_xy + measured_goal.bearing * d - start_xy;
+                match to_goal.try_normalize(1e-6) {
+                    Some(bearing) => GoalInfo {
+                        bearing,
+                        distance_m: Some(to_goal.norm()),
+                    },
+                    None => GoalInfo {
+                        distance_m: Some(0.0),
+                        ..measured_goal
+                    },
+                }
+            }
+            None => measured_goal,
+        };
+        let plan = self.planner.plan(&start, &goal, &self.obstacles);
         let compute_s = started.elapsed().as_secs_f64();
         let record = PlanRecord {
             made_s: now_s,
@@ -730,7 +758,10 @@ impl Navigator {
             self.config.planner.max_speed_m_s * self.config.planner.step_s,
             self.config.planner.max_yaw_rate_rad_s * self.config.planner.step_s,
         );
-        let eye_poses = crate::onnx_model::compose(&request.camera_in_world, &limited);
+        // Like the geometric walk (and the original deployment): the predicted motion continues from
+        // the eye being commanded, which leads the camera of the image by at most max_lead_m.
+        let start = self.start_eye(&request.camera_in_world);
+        let eye_poses = crate::onnx_model::compose(&start, &limited);
         let record = PlanRecord {
             made_s: now_s,
             step_s: self.config.planner.step_s,
@@ -994,26 +1025,26 @@ mod tests {
         let plan = n.plan().unwrap();
         assert_eq!(plan.eye_poses.len(), 10);
         assert_eq!(plan.distance_source, Some(DistanceSource::Unknown));
-        let eye = head * frames().nav_camera_in_head;
-        let walked = plan.eye_poses[9].translation.vector - eye.translation.vector;
+        let walked = plan.eye_poses[9].translation.vector - plan.eye_poses[0].translation.vector;
         assert!(
             (yaw(&walked) - bearing).abs() < 0.05,
             "walks along the bearing"
         );
         assert!(
-            (walked.norm() - 0.3 * 0.5 * 10.0).abs() < 0.02,
+            (walked.norm() - 0.3 * 0.5 * 9.0).abs() < 0.02,
             "{}",
             walked.norm()
         );
-        // The head target went towards the goal. Plans are anchored to the measured eye, so with a
-        // robot that does not move the target leads it by about one plan step, never more.
+        // The head target walked towards the goal and waits max_lead_m ahead of the robot, which
+        // does not move here.
         let moved = previous.unwrap().head.translation.vector - first_head_track.translation.vector;
         assert!(
-            moved.norm() > 0.1 && moved.norm() < 0.3 * 0.5 + 0.02,
+            moved.norm() > 0.25 && moved.norm() < 0.3 + 0.03,
             "{}",
             moved.norm()
         );
         assert!((yaw(&moved) - bearing).abs() < 0.3);
+        assert!(n.counters().lead_pauses > 0);
         // Hands carried 0.56 m below the head target.
         let hands = previous.unwrap();
         assert!((hands.head.translation.z - hands.left_hand.translation.z - 0.56).abs() < 1e-9);

@@ -16,6 +16,9 @@ pub struct ObstacleConfig {
     pub pixel_stride: usize,
     pub cell_m: f64,
     pub memory_s: f64,
+    /// Depth points closer than this (horizontally) to the robot's axis are its own body — the
+    /// carried hands and arms are in the reach camera's view — not obstacles (m).
+    pub self_radius_m: f64,
 }
 
 impl Default for ObstacleConfig {
@@ -28,6 +31,7 @@ impl Default for ObstacleConfig {
             pixel_stride: 4,
             cell_m: 0.05,
             memory_s: 20.0,
+            self_radius_m: 0.45,
         }
     }
 }
@@ -58,6 +62,18 @@ impl ObstacleMap {
         depth_m: &[f32],
         now_s: f64,
     ) {
+        self.add_depth_around(camera, optical_in_world, depth_m, now_s, None);
+    }
+
+    /// [`Self::add_depth`], ignoring points within `self_radius_m` of `robot_xy` (the robot's body).
+    pub fn add_depth_around(
+        &mut self,
+        camera: &PinholeCamera,
+        optical_in_world: &Isometry3<f64>,
+        depth_m: &[f32],
+        now_s: f64,
+        robot_xy: Option<Point2<f64>>,
+    ) {
         let (w, h) = (camera.width as usize, camera.height as usize);
         assert_eq!(depth_m.len(), w * h, "depth image size");
         let c = &self.config;
@@ -71,6 +87,9 @@ impl ObstacleMap {
                 let p = optical_in_world * camera.deproject(u as f64, v as f64, z);
                 let height = p.z - c.floor_z_m;
                 if height < c.min_height_m || height > c.max_height_m {
+                    continue;
+                }
+                if robot_xy.is_some_and(|r| (Point2::new(p.x, p.y) - r).norm() < c.self_radius_m) {
                     continue;
                 }
                 let key = (
@@ -147,6 +166,7 @@ mod tests {
         }
         let mut map = ObstacleMap::new(ObstacleConfig {
             pixel_stride: 1,
+            self_radius_m: 0.7, // the wall spans |y| <= 0.64 m
             ..Default::default()
         });
         map.add_depth(&cam, &pose, &depth, 0.0);
@@ -157,5 +177,12 @@ mod tests {
         );
         map.add_depth(&cam, &pose, &vec![0.0; 64 * 48], 30.0);
         assert!(map.is_empty(), "forgotten after memory_s");
+        // Seen from a robot standing 1.8 m from the wall the wall
+        // stays; from one standing at the wall, it is the robot's own body (0.7 m self radius here).
+        map.add_depth_around(&cam, &pose, &depth, 31.0, Some(Point2::new(0.2, 0.0)));
+        assert!(!map.is_empty());
+        map.clear();
+        map.add_depth_around(&cam, &pose, &depth, 31.0, Some(Point2::new(2.0, 0.0)));
+        assert!(map.is_empty(), "{} cells", map.len());
     }
 }

@@ -138,6 +138,11 @@ impl Params {
         d.int("obstacles.pixel_stride", o.pixel_stride as i64)
             .range(1.0, 64.0);
         d.double("obstacles.cell_m", o.cell_m).range(0.005, 1.0);
+        d.double("obstacles.self_radius_m", o.self_radius_m)
+            .range(0.0, 5.0)
+            .description(
+                "depth points this close to the robot's axis are its own body (hands, arms)",
+            );
         d.double("obstacles.memory_s", o.memory_s)
             .range(0.0, 3600.0)
             .description("how long an obstacle out of view is remembered");
@@ -210,6 +215,7 @@ impl Params {
                     pixel_stride: i("obstacles.pixel_stride")? as usize,
                     cell_m: f("obstacles.cell_m")?,
                     memory_s: f("obstacles.memory_s")?,
+                    self_radius_m: f("obstacles.self_radius_m")?,
                 },
                 goal: GoalEstimatorConfig {
                     max_rays: i("goal.max_rays")? as usize,
@@ -267,9 +273,53 @@ impl Params {
                 ),
             ));
         }
+        if n.restart_distance_m <= n.max_lead_m {
+            return Err(param_err(
+                "restart_distance_m",
+                format!(
+                    "{} must exceed max_lead_m {} (a lead within the cap is no reason to restart)",
+                    n.restart_distance_m, n.max_lead_m
+                ),
+            ));
+        }
         if n.world_frame.is_empty() {
             return Err(param_err("world_frame", "must not be empty"));
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn params() -> Params {
+        Params {
+            navigator: NavigatorConfig::default(),
+            model_path: String::new(),
+            onnx_threads: 1,
+            ort_library: String::new(),
+            urdf_path: String::new(),
+            rate_hz: 30.0,
+            image_queue_depth: 2,
+        }
+    }
+
+    #[test]
+    fn the_rules_between_parameters_name_the_parameter() {
+        assert!(params().validate().is_ok());
+        let mut p = params();
+        p.navigator.backend = BackendKind::Onnx;
+        assert_eq!(p.validate().unwrap_err().name, "model_path");
+        p.model_path = "/nonexistent/model.onnx".into();
+        let e = p.validate().unwrap_err();
+        assert_eq!(e.name, "model_path");
+        assert!(e.to_string().starts_with("parameter 'model_path': "), "{e}");
+        let mut p = params();
+        p.navigator.obstacles.min_height_m = 2.0;
+        assert_eq!(p.validate().unwrap_err().name, "obstacles.min_height_m");
+        let mut p = params();
+        p.navigator.world_frame.clear();
+        assert_eq!(p.validate().unwrap_err().name, "world_frame");
     }
 }
