@@ -401,6 +401,12 @@ def test_bad_goals_are_rejected_and_bad_parameters_exit_2(dds, procs):
     bad = procs.node(exe.name, ros_args=["-p", "depth_window_px:=4"])
     assert bad.wait(timeout=20) == 2
     assert "parameter 'depth_window_px'" in bad.output
+    runtime = sorted((procs_mod.REPO_ROOT / ".venv").glob("lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.1*"))
+    if runtime:
+        no_model = procs.node(exe.name, ros_args=["-p", "transfer.matcher:=onnx", "-p", "transfer.onnx.model_path:=/nonexistent.onnx",
+                                                  "-p", f"transfer.onnx.runtime_library:={runtime[0]}"])
+        assert no_model.wait(timeout=20) == 2
+        assert "parameter 'transfer.onnx.model_path'" in no_model.output and "does not exist" in no_model.output
     client = dds.action_client("deliver", "head_msgs/action/Deliver")
     with World(dds) as world:
         node = start_arbiter(procs)

@@ -37,10 +37,13 @@ fn main() {
                 &params.nav_camera_frame,
             )?;
             let matcher = make_matcher(&params.transfer).map_err(|e| {
-                let name = if params.transfer.matcher == arbiter::MatcherKind::Onnx {
-                    "transfer.onnx.model_path"
-                } else {
-                    "transfer.matcher"
+                // Name the parameter that has to change: the runtime library, the model, or the backend.
+                let name = match (&e, params.transfer.matcher) {
+                    (arbiter::TransferError::Onnx(_), arbiter::MatcherKind::Onnx) => {
+                        "transfer.onnx.runtime_library"
+                    }
+                    (_, arbiter::MatcherKind::Onnx) => "transfer.onnx.model_path",
+                    _ => "transfer.matcher",
                 };
                 anyhow::anyhow!("parameter '{name}': {e}")
             })?;
