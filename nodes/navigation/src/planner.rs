@@ -131,6 +131,22 @@ impl GeometricPlanner {
             .map(|d| (d - c.stop_distance_m).max(0.0))
             .unwrap_or(f64::INFINITY);
 
+        // Only obstacles that a candidate path can come near matter (and cost): the ones within the
+        // walk plus the scored clearance of the start, minus those that hold the goal.
+        let reach_m = (speed * c.step_s * c.horizon as f64).min(walk_limit)
+            + c.robot_radius_m
+            + c.comfort_clearance_m;
+        let near: Vec<Point2<f64>> = obstacles
+            .points()
+            .filter(|o| (o - start).norm() <= reach_m)
+            .filter(|o| ignore.map(|(g, r)| (o - g).norm() > r).unwrap_or(true))
+            .collect();
+        let clearance = |p: &Point2<f64>| {
+            near.iter()
+                .map(|o| (o - p).norm_squared())
+                .fold(f64::INFINITY, f64::min)
+                .sqrt()
+        };
         let mut best: Option<(f64, f64)> = None; // (cost, direction)
         if speed > 0.0 {
             for k in 0..c.candidates.max(1) {
@@ -146,7 +162,7 @@ impl GeometricPlanner {
                 for s in 1..=c.horizon {
                     let walked = (s as f64 * step.norm()).min(walk_limit);
                     let p = start + step.normalize() * walked;
-                    min_clear = min_clear.min(obstacles.clearance(&p, ignore));
+                    min_clear = min_clear.min(clearance(&p));
                 }
                 if min_clear < c.robot_radius_m {
                     continue;
