@@ -7,7 +7,7 @@ pub mod depth;
 pub mod params;
 pub mod reacher;
 
-pub use approach::{min_jerk, Approach, TargetPoses};
+pub use approach::{min_jerk, Approach, TargetPoses, WaypointPath};
 pub use depth::{float_depth_image, DepthImage};
 pub use params::{HandChoice, IkParams, ParamError, Params};
 pub use reacher::{Counters, GoalOutcome, Hand, Reacher, HEAD_POSE_FRAME};

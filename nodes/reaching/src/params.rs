@@ -48,6 +48,8 @@ pub struct IkParams {
     pub max_iterations: usize,
     pub position_tolerance_m: f64,
     pub collision_avoidance: bool,
+    /// Pulls the non-reaching hand to its tuck pose in the solution (0: the other hand is free).
+    pub other_hand_position_cost: f64,
 }
 
 impl Default for IkParams {
@@ -66,6 +68,7 @@ impl Default for IkParams {
             max_iterations: 200,
             position_tolerance_m: 1e-3,
             collision_avoidance: true,
+            other_hand_position_cost: 1.0,
         }
     }
 }
@@ -82,6 +85,14 @@ pub struct Params {
     pub depth_min_m: f64,
     pub depth_max_m: f64,
     pub approach_s: f64,
+    /// The reaching hand rises to the goal's height plus this before it moves forward over
+    /// the goal's supporting surface, then comes down onto the goal (m).
+    pub approach_clearance_m: f64,
+    /// The non-reaching hand's tuck position in the head's yaw frame (x forward, y towards the
+    /// hand's own side, z up, origin at `head_link`), m.
+    pub tuck_offset_m: [f64; 3],
+    /// How long the non-reaching hand takes to tuck (s; `approach_s` if that is shorter).
+    pub tuck_s: f64,
     pub rate_hz: f64,
     pub replan_distance_m: f64,
     pub reach_tolerance_m: f64,
@@ -102,7 +113,10 @@ impl Default for Params {
             depth_window_px: 5,
             depth_min_m: 0.1,
             depth_max_m: 4.0,
-            approach_s: 2.0,
+            approach_s: 2.5,
+            approach_clearance_m: 0.10,
+            tuck_offset_m: [-0.03, 0.24, -0.15],
+            tuck_s: 1.0,
             rate_hz: 30.0,
             replan_distance_m: 0.03,
             reach_tolerance_m: 0.01,
@@ -140,6 +154,21 @@ impl Params {
         d.double("approach_s", p.approach_s)
             .range(0.0, 60.0)
             .description("duration of the approach from the measured poses to the solution");
+        d.double("approach_clearance_m", p.approach_clearance_m)
+            .range(0.0, 1.0)
+            .description("the reaching hand rises to the goal's height plus this, moves over the goal, then comes down");
+        d.double("tuck.x_m", p.tuck_offset_m[0])
+            .range(-1.0, 1.0)
+            .description("non-reaching hand tuck position: forward of head_link in its yaw frame");
+        d.double("tuck.y_m", p.tuck_offset_m[1])
+            .range(-1.0, 1.0)
+            .description("non-reaching hand tuck position: towards the hand's own side");
+        d.double("tuck.z_m", p.tuck_offset_m[2])
+            .range(-2.0, 1.0)
+            .description("non-reaching hand tuck position: above head_link (negative: below)");
+        d.double("tuck_s", p.tuck_s).range(0.0, 60.0).description(
+            "duration of the non-reaching hand's tuck (approach_s if that is shorter)",
+        );
         d.double("rate_hz", p.rate_hz)
             .range(1.0, 500.0)
             .description("publish rate of reaching/targets while a goal is active");
@@ -188,6 +217,9 @@ impl Params {
             .range(1e-6, 1.0);
         d.bool("ik.collision_avoidance", ik.collision_avoidance)
             .description("hand-thigh capsule limits of the deployment");
+        d.double("ik.other_hand_position_cost", ik.other_hand_position_cost)
+            .range(0.0, 1e6)
+            .description("pulls the non-reaching hand to its tuck pose in the solution");
     }
 
     /// Reads the declared parameters of a started node and checks the cross-parameter rules.
@@ -228,6 +260,9 @@ impl Params {
             depth_min_m: f("depth_min_m")?,
             depth_max_m: f("depth_max_m")?,
             approach_s: f("approach_s")?,
+            approach_clearance_m: f("approach_clearance_m")?,
+            tuck_offset_m: [f("tuck.x_m")?, f("tuck.y_m")?, f("tuck.z_m")?],
+            tuck_s: f("tuck_s")?,
             rate_hz: f("rate_hz")?,
             replan_distance_m: f("replan_distance_m")?,
             reach_tolerance_m: f("reach_tolerance_m")?,
@@ -249,6 +284,7 @@ impl Params {
                 max_iterations: i("ik.max_iterations")? as usize,
                 position_tolerance_m: f("ik.position_tolerance_m")?,
                 collision_avoidance: b("ik.collision_avoidance")?,
+                other_hand_position_cost: f("ik.other_hand_position_cost")?,
             },
         };
         params.validate()?;

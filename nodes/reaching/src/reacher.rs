@@ -15,12 +15,12 @@ use msgs::geometry_msgs::msg::{PointStamped, Pose, PoseStamped};
 use msgs::head_msgs::msg::HandEyeTargets;
 use msgs::sensor_msgs::msg::{CameraInfo, Image, JointState};
 use msgs::std_msgs::msg::Header;
-use nalgebra::{DVector, Isometry3, Point3, Vector3};
+use nalgebra::{DVector, Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use navigation::camera::PinholeCamera;
 use node_runtime::drops::{check_finite, check_pixel, check_pose};
 use node_runtime::{DropReason, Invalid};
 
-use crate::approach::{Approach, TargetPoses};
+use crate::approach::{Approach, TargetPoses, WaypointPath};
 use crate::depth::DepthImage;
 use crate::params::{HandChoice, Params};
 
@@ -46,6 +46,29 @@ pub enum Hand {
 }
 
 impl Hand {
+    pub fn other(self) -> Hand {
+        match self {
+            Hand::Left => Hand::Right,
+            Hand::Right => Hand::Left,
+        }
+    }
+
+    /// Index into [`TargetPoses`].
+    pub fn target_index(self) -> usize {
+        match self {
+            Hand::Left => 1,
+            Hand::Right => 2,
+        }
+    }
+
+    /// +1 for the left (the +y side of the robot), -1 for the right.
+    fn side_sign(self) -> f64 {
+        match self {
+            Hand::Left => 1.0,
+            Hand::Right => -1.0,
+        }
+    }
+
     pub fn as_str(self) -> &'static str {
         match self {
             Hand::Left => "left",
@@ -494,15 +517,12 @@ impl Reacher {
             Some(plan) => plan.approach.at(now_s),
             None => self.measured_targets(&start),
         };
+        let to = self.measured_targets(&solution.configuration);
+        let approach = self.approach(from, to, hand, &goal_world, now_s);
         self.plan = Some(Plan {
             goal_world,
             hand,
-            approach: Approach {
-                from,
-                to: self.measured_targets(&solution.configuration),
-                start_s: now_s,
-                duration_s: self.params.approach_s,
-            },
+            approach,
         });
         self.counters.planned += 1;
         Ok(GoalOutcome::Planned {
@@ -536,6 +556,16 @@ impl Reacher {
             c.hand_orientation_cost,
         )
         .with_lm_damping(c.lm_damping)];
+        // The other hand tucked (position only, a cost, not a goal the solve must meet), so
+        // the solution's body does not lead with it into the furniture the goal stands on.
+        let other = hand.other();
+        let tuck = FrameTask::new(
+            self.hand_frame(other),
+            self.tuck_pose(start, other),
+            c.other_hand_position_cost,
+            0.0,
+        )
+        .with_lm_damping(c.lm_damping);
         let foot = |frame: usize| {
             FrameTask::new(
                 frame,
@@ -560,7 +590,15 @@ impl Reacher {
         let mut com = ComTask::new(start.com(), c.com_cost);
         com.cost = Vector3::new(c.com_cost, c.com_cost, 0.0);
         let posture = PostureTask::new(start.q().clone(), c.posture_cost);
-        let tasks: Vec<&dyn Task> = vec![&left_foot, &right_foot, &pelvis, &torso, &com, &posture];
+        let tasks: Vec<&dyn Task> = vec![
+            &left_foot,
+            &right_foot,
+            &pelvis,
+            &torso,
+            &com,
+            &posture,
+            &tuck,
+        ];
         let configuration_limit = ConfigurationLimit::default();
         let mut limits: Vec<&dyn Limit> = vec![&configuration_limit];
         if let Some(collision) = &self.collision {
@@ -573,6 +611,79 @@ impl Reacher {
             ..SolveOptions::default()
         };
         solve_to_tolerance(start, &goals, &tasks, &limits, &options)
+    }
+
+    /// The head's yaw frame: origin at `head_link`, x its forward direction on the ground
+    /// plane, z up (world).
+    pub fn head_yaw_frame(&self, configuration: &Configuration) -> Isometry3<f64> {
+        let head = configuration.frame_pose(self.frames.head_link);
+        let forward = head.rotation * Vector3::x();
+        let yaw = forward.y.atan2(forward.x);
+        Isometry3::from_parts(
+            head.translation,
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+        )
+    }
+
+    /// Where the non-reaching `hand` is tucked: `tuck_offset_m` in the head's yaw frame (y
+    /// mirrored for the right hand), with the hand's current orientation.
+    pub fn tuck_pose(&self, configuration: &Configuration, hand: Hand) -> Isometry3<f64> {
+        let [x, y, z] = self.params.tuck_offset_m;
+        let position = self.head_yaw_frame(configuration) * Point3::new(x, hand.side_sign() * y, z);
+        Isometry3::from_parts(
+            Translation3::from(position.coords),
+            configuration.frame_pose(self.hand_frame(hand)).rotation,
+        )
+    }
+
+    /// The reaching hand's waypoints from `start` to `end` (the solution's hand, on the goal):
+    /// straight up to the approach height (goal height + `approach_clearance_m`, or the
+    /// start's height if higher) without moving forward, horizontally over the goal, then
+    /// down onto it. A person's reach onto a counter: the hand never passes below the top
+    /// of the surface the goal rests on before it is over the goal.
+    pub fn hand_waypoints(
+        &self,
+        start: &Point3<f64>,
+        end: &Point3<f64>,
+        goal_world: &Point3<f64>,
+    ) -> Vec<Point3<f64>> {
+        let approach_z = (goal_world.z.max(end.z) + self.params.approach_clearance_m).max(start.z);
+        vec![
+            *start,
+            Point3::new(start.x, start.y, approach_z),
+            Point3::new(end.x, end.y, approach_z),
+            *end,
+        ]
+    }
+
+    /// The approach of the three targets from `from` to `to`: the head over `approach_s`,
+    /// the reaching hand along [`Self::hand_waypoints`] over `approach_s`, the other hand to
+    /// its end (its tuck) over `tuck_s`.
+    fn approach(
+        &self,
+        from: TargetPoses,
+        to: TargetPoses,
+        hand: Hand,
+        goal_world: &Point3<f64>,
+        now_s: f64,
+    ) -> Approach {
+        let duration_s = self.params.approach_s;
+        let i = hand.target_index();
+        let points = self.hand_waypoints(
+            &from[i].translation.vector.into(),
+            &to[i].translation.vector.into(),
+            goal_world,
+        );
+        let mut target_duration_s = [duration_s; 3];
+        target_duration_s[hand.other().target_index()] = self.params.tuck_s.min(duration_s);
+        Approach {
+            from,
+            to,
+            start_s: now_s,
+            duration_s,
+            target_duration_s,
+            hand_path: Some((i, WaypointPath::new(points, duration_s))),
+        }
     }
 
     /// The targets to publish at `now_s`: the approach while a goal is active (its end

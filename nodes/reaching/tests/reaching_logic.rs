@@ -195,16 +195,11 @@ fn a_pixel_with_depth_gives_hand_targets_on_the_goal_approached_smoothly() {
     // ... moves towards the solution without jumps ...
     let approach_s = s.reacher.params().approach_s;
     let end = s.reacher.targets(t0 + approach_s).unwrap();
-    let solution = end[1].translation.vector;
     let steps = 60;
-    let mut last = (start[1].translation.vector - solution).norm();
     let largest_step_m = (1..=steps)
         .map(|i| {
             let t = t0 + approach_s * f64::from(i) / f64::from(steps);
             let now = s.reacher.targets(t).unwrap();
-            let d = (now[1].translation.vector - solution).norm();
-            assert!(d <= last + 1e-12, "the hand target moved back");
-            last = d;
             let before = s
                 .reacher
                 .targets(t - approach_s / f64::from(steps))
@@ -214,9 +209,10 @@ fn a_pixel_with_depth_gives_hand_targets_on_the_goal_approached_smoothly() {
         .fold(0.0, f64::max);
     let total_m = distance(&start[1], &expected);
     assert!(total_m > 0.1, "the goal is {total_m} m from the hand");
-    // Min-jerk: the largest of 60 steps is 1.875/60 of the way, never the whole way.
+    // Min-jerk through waypoints (up, over, down): the largest of 60 steps is 1.875/60 of the
+    // path (at most twice the straight distance), never the whole way.
     assert!(
-        largest_step_m < 0.05 * total_m,
+        largest_step_m < 0.1 * total_m,
         "step {largest_step_m} of {total_m}"
     );
     // ... and ends with the hand target on the goal, held afterwards.
@@ -637,4 +633,148 @@ fn a_replanned_goal_keeps_its_hand_near_the_midline() {
         ),
         "{third:?}"
     );
+}
+
+/// A box-shaped counter in the pelvis frame: front face at `face_x`, top at `top_z`.
+struct Counter {
+    face_x: f64,
+    back_x: f64,
+    half_width: f64,
+    top_z: f64,
+}
+
+impl Counter {
+    /// Distance along a ray (pelvis frame) to the box's front face or top, if hit.
+    fn hit(&self, origin: &Point3<f64>, direction: &Vector3<f64>) -> Option<f64> {
+        let mut best: Option<f64> = None;
+        let mut consider = |t: f64, p: Point3<f64>, on_face: bool| {
+            let inside = if on_face {
+                p.y.abs() <= self.half_width && p.z <= self.top_z
+            } else {
+                p.x >= self.face_x && p.x <= self.back_x && p.y.abs() <= self.half_width
+            };
+            if t > 0.0 && inside && best.is_none_or(|b| t < b) {
+                best = Some(t);
+            }
+        };
+        if direction.x.abs() > 1e-12 {
+            let t = (self.face_x - origin.x) / direction.x;
+            consider(t, origin + direction * t, true);
+        }
+        if direction.z.abs() > 1e-12 {
+            let t = (self.top_z - origin.z) / direction.z;
+            consider(t, origin + direction * t, false);
+        }
+        best
+    }
+}
+
+#[test]
+fn a_goal_on_a_counter_is_reached_over_its_top_with_the_other_hand_tucked_behind() {
+    let mut s = scene();
+    let to_pelvis = pelvis_pose().inverse();
+    let carried = to_pelvis * Point3::from(s.frame("left_hand_track").translation.vector);
+    eprintln!(
+        "carried hand {carried}, head_link {} in pelvis",
+        to_pelvis * Point3::from(s.frame("head_link").translation.vector)
+    );
+    // The counter's front face just ahead of the carried hand, its top above it (the hand
+    // would go through the face on a straight line), the goal on the top near the front.
+    let counter = Counter {
+        face_x: carried.x + 0.04,
+        back_x: carried.x + 0.6,
+        half_width: 0.8,
+        top_z: carried.z + 0.12,
+    };
+    let goal_on_top = Point3::new(counter.face_x + 0.12, carried.y + 0.02, counter.top_z);
+    // A 160x120 depth image registered to the 640x480 color image (the same field of view).
+    let (dw, dh) = (160u32, 120u32);
+    let camera_world = s.frame(CAMERA_FRAME);
+    let camera_in_pelvis = to_pelvis * camera_world;
+    let depth = float_depth_image(dw, dh, |x, y| {
+        let u = (f64::from(x) + 0.5) * f64::from(WIDTH) / f64::from(dw) - 0.5;
+        let v = (f64::from(y) + 0.5) * f64::from(HEIGHT) / f64::from(dh) - 0.5;
+        let ray_camera = s.camera.deproject(u, v, 1.0).coords; // z = 1 in the optical frame
+        let origin = Point3::from(camera_in_pelvis.translation.vector);
+        let direction = camera_in_pelvis.rotation * ray_camera;
+        // t along a ray with optical z = 1 is the depth itself.
+        counter.hit(&origin, &direction).map_or(0.0, |t| t as f32)
+    });
+    s.reacher.on_depth_image(depth, 0.0).unwrap();
+    let (u, v, _) = s.pixel_of(&(pelvis_pose() * goal_on_top));
+    let outcome = s.reacher.on_goal(&pixel_goal(u, v), 0.0).unwrap();
+    let GoalOutcome::Planned {
+        hand, goal_world, ..
+    } = outcome
+    else {
+        panic!("not planned: {outcome:?}");
+    };
+    assert_eq!(hand, Hand::Left);
+    let goal = to_pelvis * goal_world;
+    assert!(
+        (goal.z - counter.top_z).abs() < 0.01 && goal.x > counter.face_x,
+        "the goal {goal} is not on the counter top"
+    );
+
+    // The head's yaw frame at the start: x forward.
+    let head = s.frame("head_link");
+    let forward = head.rotation * Vector3::x();
+    let head_yaw = Isometry3::from_parts(
+        head.translation,
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), forward.y.atan2(forward.x)),
+    )
+    .inverse();
+    let clearance_m = s.reacher.params().approach_clearance_m;
+    let approach_s = s.reacher.params().approach_s;
+    let steps = 400;
+    let mut lowest_over_counter = f64::INFINITY;
+    for i in 0..=steps {
+        let t = approach_s * f64::from(i) / f64::from(steps);
+        let [_, left, right] = s.reacher.targets(t).unwrap();
+        let hand = to_pelvis * Point3::from(left.translation.vector);
+        let horizontal_to_goal_m = (hand.xy() - goal.xy()).norm();
+        // Over the counter (or within a hand's size of its face) and not yet over the goal:
+        // above the top by the clearance.
+        if hand.x > counter.face_x - 0.02 && horizontal_to_goal_m > 0.01 {
+            lowest_over_counter = lowest_over_counter.min(hand.z - counter.top_z);
+            assert!(
+                hand.z >= counter.top_z + 0.9 * clearance_m,
+                "at {t:.2} s the hand target {hand} is {:.3} m above the top",
+                hand.z - counter.top_z
+            );
+        }
+        // Never inside the counter.
+        assert!(
+            !(hand.x > counter.face_x && hand.z < counter.top_z - 0.01),
+            "at {t:.2} s the hand target {hand} is inside the counter"
+        );
+        // The other hand stays behind the reaching hand (head yaw frame) and off the counter.
+        let reaching_x = (head_yaw * Point3::from(left.translation.vector)).x;
+        let other_x = (head_yaw * Point3::from(right.translation.vector)).x;
+        assert!(
+            other_x <= reaching_x + 1e-6,
+            "at {t:.2} s the other hand ({other_x:.3}) is ahead of the reaching hand ({reaching_x:.3})"
+        );
+        assert!((to_pelvis * Point3::from(right.translation.vector)).x < counter.face_x);
+    }
+    assert!(
+        lowest_over_counter.is_finite(),
+        "the hand never went over the counter"
+    );
+    let [head_end, left_end, right_end] = s.reacher.targets(approach_s).unwrap();
+    let head_track = s.frame("head_track");
+    assert!(distance(&left_end, &goal_world) <= GOAL_TOLERANCE_M);
+    // Tucked: well behind the reaching hand at the end, near the tuck pose.
+    let reaching_x = (head_yaw * Point3::from(left_end.translation.vector)).x;
+    let other = head_yaw * Point3::from(right_end.translation.vector);
+    let [tx, ty, tz] = s.reacher.params().tuck_offset_m;
+    eprintln!(
+        "reaching hand x {reaching_x:.3}, other hand {other} (tuck {tx}, {}, {tz}), head moved {:.3} m",
+        -ty,
+        distance(&head_end, &head_track.translation.vector.into())
+    );
+    assert!(other.x < reaching_x - 0.1);
+    assert!((other - Point3::new(tx, -ty, tz)).norm() < 0.05);
+    // The head (and so the body) leans no more than a few centimetres.
+    assert!(distance(&head_end, &head_track.translation.vector.into()) < 0.08);
 }
