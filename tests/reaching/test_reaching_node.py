@@ -170,7 +170,16 @@ def test_a_goal_pixel_is_approached_and_the_hand_target_ends_on_it(dds, procs, f
         path_m = np.linalg.norm(expected - measured)
         assert np.linalg.norm(np.array([p.x, p.y, p.z]) - measured) < 0.1 * path_m
         errors = [hand_error(m) for m in received]
-        assert errors[0] > 0.2 and all(b <= a + 1e-6 for a, b in zip(errors, errors[1:])), errors
+        assert errors[0] > 0.2, errors
+        # Up, over, down (README): small steps between messages, and the hand never comes
+        # below the goal's height once it has risen above it.
+        positions = np.array([[m.left_hand.position.x, m.left_hand.position.y,
+                               m.left_hand.position.z] for m in received])
+        steps = np.linalg.norm(np.diff(positions, axis=0), axis=1)
+        assert steps.max() < 0.2 * path_m, steps
+        risen = np.flatnonzero(positions[:, 2] > expected[2] + 0.05)
+        assert risen.size > 0, positions[:, 2]
+        assert positions[risen[0]:, 2].min() >= expected[2] - 1e-3, positions[:, 2]
         assert len(received) >= 10  # ~20 Hz over 1 s, not a jump
         # Held afterwards.
         time.sleep(0.5)
