@@ -218,6 +218,8 @@ pub struct Arbiter {
     pending: Option<PendingTransfer>,
     last_transfer_try_s: f64,
     last_projection_s: f64,
+    /// The stamp of the current tick (for messages the phase rules send).
+    tick_stamp: Time,
     counters: Counters,
     effects: Vec<Effect>,
 }
@@ -270,6 +272,7 @@ impl Arbiter {
             pending: None,
             last_transfer_try_s: f64::NEG_INFINITY,
             last_projection_s: f64::NEG_INFINITY,
+            tick_stamp: Time::default(),
             counters: Counters::default(),
             effects: Vec::new(),
         }
@@ -781,6 +784,32 @@ impl Arbiter {
                 ((z - p.z).abs() <= self.params.transfer.ray_surface_tolerance_m).then_some((u, v))
             });
         let Some((u, v)) = seen else {
+            if horizontal <= self.params.reach_distance_m && self.params.world_goal_when_unseen {
+                // Within reach but out of the reach view now (a table edge hides it, or it is
+                // below the view): reaching takes the placed point itself, in world.
+                if let Some(goal) = self.goal.as_mut() {
+                    goal.reaching_goal_sent_s = Some(now_s);
+                }
+                self.effects.push(Effect::ReachingGoal(PointStamped {
+                    header: Header {
+                        stamp: self.tick_stamp.clone(),
+                        frame_id: self.params.world_frame.clone(),
+                    },
+                    point: Point {
+                        x: goal_world.x,
+                        y: goal_world.y,
+                        z: goal_world.z,
+                    },
+                }));
+                self.set_phase(
+                    Phase::Transition,
+                    format!(
+                        "goal placed at ({:.3}, {:.3}, {:.3}) m in world, {horizontal:.2} m away, out of the reach view: reaching/goal sent in {}",
+                        goal_world.x, goal_world.y, goal_world.z, self.params.world_frame
+                    ),
+                );
+                return;
+            }
             self.set_phase(Phase::Navigating, format!("navigating; goal placed {horizontal:.2} m away, not in the reach camera's view"));
             return;
         };
@@ -826,6 +855,7 @@ impl Arbiter {
 
     /// One control period: phase rules, then the mux. Returns the wbc/targets message to send.
     pub fn tick(&mut self, now_s: f64, stamp: Time) -> Option<HandEyeTargets> {
+        self.tick_stamp = stamp.clone();
         self.step_phase(now_s);
         // The phase is settled before the output: every message carries its phase's source.
         let output = self.mux.tick(self.phase.source(), !self.estop, now_s)?;

@@ -123,6 +123,9 @@ pub struct Params {
     pub handover_s: f64,
     pub max_head_step_m: f64,
     pub reach_distance_m: f64,
+    /// A goal placed in 3D that is within reach but not in the reach view now is sent to
+    /// reaching as a world point.
+    pub world_goal_when_unseen: bool,
     pub transfer_period_s: f64,
     pub transition_timeout_s: f64,
     pub success_radius_m: f64,
@@ -153,6 +156,7 @@ impl Default for Params {
             handover_s: 1.0,
             max_head_step_m: 0.02,
             reach_distance_m: 0.6,
+            world_goal_when_unseen: true,
             transfer_period_s: 0.5,
             transition_timeout_s: 5.0,
             success_radius_m: 0.10,
@@ -209,6 +213,9 @@ impl Params {
         d.double("reach_distance_m", p.reach_distance_m)
             .range(0.05, 5.0)
             .description("goal closer than this (horizontally, from the head) and seen by the reach camera: transition");
+        d.bool("world_goal_when_unseen", p.world_goal_when_unseen).description(
+            "a goal placed in 3D, within reach but out of the reach view now: reaching/goal as a world point",
+        );
         d.double("transfer_period_s", p.transfer_period_s)
             .range(0.01, 60.0)
             .description("period of transfer attempts while navigating");
@@ -336,6 +343,9 @@ impl Params {
             handover_s: f("handover_s")?,
             max_head_step_m: f("max_head_step_m")?,
             reach_distance_m: f("reach_distance_m")?,
+            world_goal_when_unseen: node
+                .param::<bool>("world_goal_when_unseen")
+                .map_err(|e| param_err("world_goal_when_unseen", e.to_string()))?,
             transfer_period_s: f("transfer_period_s")?,
             transition_timeout_s: f("transition_timeout_s")?,
             success_radius_m: f("success_radius_m")?,

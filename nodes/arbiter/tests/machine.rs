@@ -533,3 +533,73 @@ fn measured_success_needs_a_fresh_hand_measurement_near_the_goal() {
         "{outcome:?}"
     );
 }
+
+#[test]
+fn a_placed_goal_within_reach_but_out_of_view_goes_to_reaching_as_a_world_point() {
+    let mut a = ready(Params {
+        reach_distance_m: 0.3,
+        ..params()
+    });
+    a.on_goal(&goal(1.0), 1.0).unwrap();
+    a.drain_effects();
+    let now = 1.1;
+    feed_sensors(&mut a, now);
+    let job = a.transfer_job(now).unwrap();
+    a.on_transfer_result(
+        job.id,
+        Ok(Transferred {
+            pixel: (31.5, 23.5),
+            inliers: 20,
+            matches: 30,
+        }),
+        0.01,
+        now,
+    );
+    let placed = a.goal_world().unwrap();
+    // Within reach; the depth there disagrees (something nearer hides the goal).
+    let mut head = PoseStamped::default();
+    head.header.frame_id = "world".into();
+    head.pose = pose(0.35, 0.0, 1.2);
+    let t = now + 1.0;
+    a.on_head_pose(&head, t).unwrap();
+    a.on_reach_color(image("rgb8", t), t).unwrap();
+    a.on_reach_depth(depth_image("32FC1", t, 0.12), t).unwrap();
+    track(&mut a, true, t);
+    a.tick(t, stamp(t));
+    assert_eq!(a.phase(), Phase::Transition, "{}", a.detail());
+    match &a.drain_effects()[..] {
+        [Effect::ReachingGoal(g)] => {
+            assert_eq!(g.header.frame_id, "world");
+            assert!(
+                (g.point.x - placed.x).abs() < 1e-9 && (g.point.z - placed.z).abs() < 1e-9,
+                "{g:?}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+    // Without the fallback it keeps navigating.
+    let mut b = ready(Params {
+        reach_distance_m: 0.3,
+        world_goal_when_unseen: false,
+        ..params()
+    });
+    b.on_goal(&goal(1.0), 1.0).unwrap();
+    feed_sensors(&mut b, now);
+    let job = b.transfer_job(now).unwrap();
+    b.on_transfer_result(
+        job.id,
+        Ok(Transferred {
+            pixel: (31.5, 23.5),
+            inliers: 20,
+            matches: 30,
+        }),
+        0.01,
+        now,
+    );
+    b.on_head_pose(&head, t).unwrap();
+    b.on_reach_color(image("rgb8", t), t).unwrap();
+    b.on_reach_depth(depth_image("32FC1", t, 0.12), t).unwrap();
+    track(&mut b, true, t);
+    b.tick(t, stamp(t));
+    assert_eq!(b.phase(), Phase::Navigating, "{}", b.detail());
+}
