@@ -88,6 +88,9 @@ pub struct Params {
     /// The reaching hand rises to the goal's height plus this before it moves forward over
     /// the goal's supporting surface, then comes down onto the goal (m).
     pub approach_clearance_m: f64,
+    /// While rising, the reaching hand draws back this far from the goal (horizontally), so
+    /// the wrist and forearm clear the surface's near edge (m).
+    pub approach_pullback_m: f64,
     /// The non-reaching hand's tuck position in the head's yaw frame (x forward, y towards the
     /// hand's own side, z up, origin at `head_link`), m.
     pub tuck_offset_m: [f64; 3],
@@ -114,7 +117,8 @@ impl Default for Params {
             depth_min_m: 0.1,
             depth_max_m: 4.0,
             approach_s: 2.5,
-            approach_clearance_m: 0.10,
+            approach_clearance_m: 0.15,
+            approach_pullback_m: 0.08,
             tuck_offset_m: [-0.03, 0.24, -0.15],
             tuck_s: 1.0,
             rate_hz: 30.0,
@@ -157,6 +161,11 @@ impl Params {
         d.double("approach_clearance_m", p.approach_clearance_m)
             .range(0.0, 1.0)
             .description("the reaching hand rises to the goal's height plus this, moves over the goal, then comes down");
+        d.double("approach_pullback_m", p.approach_pullback_m)
+            .range(0.0, 0.5)
+            .description(
+                "while rising, the reaching hand draws back this far from the goal (horizontally)",
+            );
         d.double("tuck.x_m", p.tuck_offset_m[0])
             .range(-1.0, 1.0)
             .description("non-reaching hand tuck position: forward of head_link in its yaw frame");
@@ -261,6 +270,7 @@ impl Params {
             depth_max_m: f("depth_max_m")?,
             approach_s: f("approach_s")?,
             approach_clearance_m: f("approach_clearance_m")?,
+            approach_pullback_m: f("approach_pullback_m")?,
             tuck_offset_m: [f("tuck.x_m")?, f("tuck.y_m")?, f("tuck.z_m")?],
             tuck_s: f("tuck_s")?,
             rate_hz: f("rate_hz")?,

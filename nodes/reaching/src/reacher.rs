@@ -31,6 +31,8 @@ pub const HAND_SWITCH_MARGIN_M: f64 = 0.1;
 
 /// The torso link (head and reach camera ride on it).
 pub const TORSO_FRAME: &str = "torso_link";
+/// The reaching hand draws back no closer than this ahead of the other hand's tuck (m).
+pub const TUCK_BEHIND_MARGIN_M: f64 = 0.03;
 
 fn invalid(reason: DropReason, detail: impl Into<String>) -> Invalid {
     Invalid {
@@ -518,7 +520,7 @@ impl Reacher {
             None => self.measured_targets(&start),
         };
         let to = self.measured_targets(&solution.configuration);
-        let approach = self.approach(from, to, hand, &goal_world, now_s);
+        let approach = self.approach(from, to, hand, &goal_world, &start, now_s);
         self.plan = Some(Plan {
             goal_world,
             hand,
@@ -637,8 +639,8 @@ impl Reacher {
     }
 
     /// The reaching hand's waypoints from `start` to `end` (the solution's hand, on the goal):
-    /// straight up to the approach height (goal height + `approach_clearance_m`, or the
-    /// start's height if higher) without moving forward, horizontally over the goal, then
+    /// up to the approach height (goal height + `approach_clearance_m`, or the start's
+    /// height if higher) while drawing back `approach_pullback_m` (never forward), horizontally over the goal, then
     /// down onto it. A person's reach onto a counter: the hand never passes below the top
     /// of the surface the goal rests on before it is over the goal.
     pub fn hand_waypoints(
@@ -646,11 +648,24 @@ impl Reacher {
         start: &Point3<f64>,
         end: &Point3<f64>,
         goal_world: &Point3<f64>,
+        max_pullback_m: f64,
     ) -> Vec<Point3<f64>> {
         let approach_z = (goal_world.z.max(end.z) + self.params.approach_clearance_m).max(start.z);
+        // Rising, the hand also draws back towards the body (away from the goal), so the
+        // wrist and forearm clear the near edge of the surface.
+        let towards_goal = Vector3::new(end.x - start.x, end.y - start.y, 0.0);
+        let pullback_m = self
+            .params
+            .approach_pullback_m
+            .min(0.5 * towards_goal.norm())
+            .min(max_pullback_m)
+            .max(0.0);
+        let back = towards_goal
+            .try_normalize(1e-9)
+            .map_or(Vector3::zeros(), |u| -u * pullback_m);
         vec![
             *start,
-            Point3::new(start.x, start.y, approach_z),
+            Point3::new(start.x + back.x, start.y + back.y, approach_z),
             Point3::new(end.x, end.y, approach_z),
             *end,
         ]
@@ -665,14 +680,20 @@ impl Reacher {
         to: TargetPoses,
         hand: Hand,
         goal_world: &Point3<f64>,
+        start: &Configuration,
         now_s: f64,
     ) -> Approach {
         let duration_s = self.params.approach_s;
         let i = hand.target_index();
+        // Drawing back stops a margin ahead of the other hand's tuck (it stays behind).
+        let head_yaw = self.head_yaw_frame(start);
+        let start_forward_m = (head_yaw.inverse() * Point3::from(from[i].translation.vector)).x;
+        let max_pullback_m = start_forward_m - self.params.tuck_offset_m[0] - TUCK_BEHIND_MARGIN_M;
         let points = self.hand_waypoints(
             &from[i].translation.vector.into(),
             &to[i].translation.vector.into(),
             goal_world,
+            max_pullback_m,
         );
         let mut target_duration_s = [duration_s; 3];
         target_duration_s[hand.other().target_index()] = self.params.tuck_s.min(duration_s);
