@@ -169,6 +169,8 @@ impl Params {
                 epsilon_px: get_f("lk.epsilon_px")?,
                 velocity_smoothing: get_f("lk.velocity_smoothing")?,
                 normalize_brightness: get_b("lk.normalize_brightness")?,
+                // The multi-scale matching fields keep the library defaults (not parameters yet).
+                ..LkConfig::default()
             },
             onnx_model_path: get_s("onnx.model_path")?,
             onnx_runtime_library: get_s("onnx.runtime_library")?,

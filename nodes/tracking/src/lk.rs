@@ -51,6 +51,22 @@ pub struct LkConfig {
     /// Normalise every frame's global mean and contrast before LK (exposure changes break the
     /// brightness-constancy assumption of LK; NCC and template matching are invariant already).
     pub normalize_brightness: bool,
+    /// Relative scale step of the multi-scale template search (the target grows or shrinks in
+    /// the image as the camera approaches or backs off; a fixed-size template stops matching).
+    pub scale_step: f64,
+    /// Largest template scale relative to the query (a ball clicked at 3 m seen from 0.4 m).
+    pub max_scale: f64,
+    /// Half-size of the window in which every accepted LK step is refined by multi-scale NCC
+    /// against the templates, pixels (LK inside a uniform blob slides; the templates hold the
+    /// blob's silhouette and do not).
+    pub refine_radius_px: i32,
+    /// While lost, the re-detection window grows by this much per frame, up to
+    /// `max_search_radius_px` (the camera keeps moving while the point is not seen).
+    pub search_growth_px: i32,
+    pub max_search_radius_px: i32,
+    /// Gaussian weighting of template pixels in the multi-scale matching, sigma as a fraction
+    /// of the template edge (0 = uniform weights).
+    pub match_weight_sigma: f64,
 }
 
 impl Default for LkConfig {
@@ -70,6 +86,12 @@ impl Default for LkConfig {
             epsilon_px: 0.01,
             velocity_smoothing: 0.5,
             normalize_brightness: true,
+            scale_step: 0.05,
+            max_scale: 8.0,
+            refine_radius_px: 6,
+            search_growth_px: 8,
+            max_search_radius_px: 112,
+            match_weight_sigma: 0.0,
         }
     }
 }
@@ -119,6 +141,30 @@ impl LkConfig {
                 self.search_radius_px
             ));
         }
+        if !(self.scale_step.is_finite() && self.scale_step >= 0.0 && self.scale_step < 0.5) {
+            return Err(format!(
+                "scale_step must be in [0, 0.5), got {}",
+                self.scale_step
+            ));
+        }
+        if !(self.max_scale.is_finite() && self.max_scale >= 1.0) {
+            return Err(format!("max_scale must be >= 1, got {}", self.max_scale));
+        }
+        if self.refine_radius_px < 0 || self.search_growth_px < 0 {
+            return Err("refine_radius_px and search_growth_px must be >= 0".into());
+        }
+        if self.max_search_radius_px < self.search_radius_px {
+            return Err(format!(
+                "max_search_radius_px must be >= search_radius_px, got {}",
+                self.max_search_radius_px
+            ));
+        }
+        if !(self.match_weight_sigma.is_finite() && self.match_weight_sigma >= 0.0) {
+            return Err(format!(
+                "match_weight_sigma must be >= 0, got {}",
+                self.match_weight_sigma
+            ));
+        }
         if self.max_iterations < 1 || self.epsilon_px.is_nan() || self.epsilon_px <= 0.0 {
             return Err("max_iterations must be >= 1 and epsilon_px > 0".into());
         }
@@ -145,6 +191,11 @@ struct Track {
     visible: bool,
     velocity: (f64, f64),
     last_seq: u64,
+    /// Image size of the target relative to the query image (templates are kept at the query's
+    /// scale: patches are sampled over `template_px · scale` pixels and resized down).
+    scale: f64,
+    /// Consecutive frames lost (widens the re-detection window).
+    lost_frames: u32,
 }
 
 /// The pyramidal LK backend.
@@ -153,15 +204,29 @@ pub struct LkBackend {
     track: Option<Track>,
     /// Pyramid (with derivatives) of the frame `last_seq`, reused as the next step's start.
     cached_pyramid: Option<(u64, Vector<Mat>)>,
+    /// Gaussian weights of template pixels for matching (CV_32F, template size): the clicked
+    /// object dominates; background seen next to it shifts by parallax as the camera moves.
+    match_weights: Mat,
 }
 
 impl LkBackend {
     pub fn new(config: LkConfig) -> Result<Self, TrackError> {
         config.validate().map_err(TrackError::BadImage)?;
+        let t = config.template_px;
+        let match_weights = if config.match_weight_sigma > 0.0 {
+            let sigma = f64::from(t) * config.match_weight_sigma;
+            let g = imgproc::get_gaussian_kernel(t, sigma, CV_32F)?;
+            let mut gt = Mat::default();
+            opencv::core::transpose(&g, &mut gt)?;
+            (&g * &gt).into_result()?.to_mat()?
+        } else {
+            Mat::default()
+        };
         Ok(Self {
             config,
             track: None,
             cached_pyramid: None,
+            match_weights,
         })
     }
 
@@ -236,16 +301,44 @@ impl LkBackend {
         Ok((q.x.is_finite() && q.y.is_finite()).then_some(q))
     }
 
-    fn patch(&self, gray: &Mat, p: PixelPoint) -> Result<Mat, TrackError> {
+    /// The `template_px`-square patch centred on `p` that covers `template_px · scale` image
+    /// pixels (resized down: templates stay at the query's scale).
+    fn patch(&self, gray: &Mat, p: PixelPoint, scale: f64) -> Result<Mat, TrackError> {
+        let t = self.config.template_px;
+        let side = scaled_side(t, scale);
         let mut patch = Mat::default();
         imgproc::get_rect_sub_pix(
             gray,
-            Size::new(self.config.template_px, self.config.template_px),
+            Size::new(side, side),
             Point2f::new(p.x as f32, p.y as f32),
             &mut patch,
             CV_32F,
         )?;
-        Ok(patch)
+        if side == t {
+            return Ok(patch);
+        }
+        let mut resized = Mat::default();
+        imgproc::resize(
+            &patch,
+            &mut resized,
+            Size::new(t, t),
+            0.0,
+            0.0,
+            imgproc::INTER_AREA,
+        )?;
+        Ok(resized)
+    }
+
+    /// Scales `scale · (1 + scale_step)^k` for k in `steps`, within [1 / max_scale, max_scale].
+    fn scales_around(&self, scale: f64, steps: std::ops::RangeInclusive<i32>) -> Vec<f64> {
+        let lo = 1.0 / self.config.max_scale;
+        let mut out: Vec<f64> = steps
+            .map(|k| {
+                (scale * (1.0 + self.config.scale_step).powi(k)).clamp(lo, self.config.max_scale)
+            })
+            .collect();
+        out.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
+        out
     }
 
     /// One tracking step from the previous frame (pyramid `prev`) onto `frame`.
@@ -258,8 +351,10 @@ impl LkBackend {
         let cfg = self.config.clone();
         let track = self.track.as_ref().expect("step needs a track");
         let p = track.position;
+        let scale = track.scale;
         let prediction = PixelPoint::new(p.x + track.velocity.0, p.y + track.velocity.1);
-        let mut accepted: Option<(PixelPoint, f64, f64)> = None; // (position, appearance score, confidence)
+        // (position, appearance score, confidence, scale)
+        let mut accepted: Option<(PixelPoint, f64, f64, f64)> = None;
 
         if track.visible {
             let p32 = Point2f::new(p.x as f32, p.y as f32);
@@ -270,7 +365,20 @@ impl LkBackend {
                         f64::from(((back.x - p32.x).powi(2) + (back.y - p32.y).powi(2)).sqrt());
                     let qp = PixelPoint::new(f64::from(q.x), f64::from(q.y));
                     if fb_err <= cfg.fb_threshold_px && frame.contains(&qp) {
-                        let patch = self.patch(&frame.gray, qp)?;
+                        // Refine position and scale on the templates near the LK answer.
+                        let (qp, new_scale) = match self.match_scaled(
+                            &frame.gray,
+                            qp,
+                            cfg.refine_radius_px,
+                            &self.scales_around(scale, -1..=1),
+                            false,
+                        )? {
+                            Some(m) if m.score >= cfg.ncc_threshold && frame.contains(&m.point) => {
+                                (m.point, m.scale)
+                            }
+                            _ => (qp, scale),
+                        };
+                        let patch = self.patch(&frame.gray, qp, new_scale)?;
                         let track = self.track.as_ref().expect("track");
                         let ncc_query = ncc(&patch, &track.query_template)?;
                         let ncc_recent = ncc(&patch, &track.recent_template)?;
@@ -278,7 +386,7 @@ impl LkBackend {
                         if score >= cfg.ncc_threshold && ncc_query >= cfg.ncc_query_floor {
                             let confidence =
                                 score.clamp(0.0, 1.0) * (1.0 - 0.5 * fb_err / cfg.fb_threshold_px);
-                            accepted = Some((qp, score, confidence));
+                            accepted = Some((qp, score, confidence, new_scale));
                         }
                     }
                 }
@@ -290,7 +398,7 @@ impl LkBackend {
 
         let track = self.track.as_mut().expect("track");
         let estimate = match accepted {
-            Some((q, score, confidence)) => {
+            Some((q, score, confidence, new_scale)) => {
                 let v = (q.x - p.x, q.y - p.y);
                 let a = cfg.velocity_smoothing;
                 track.velocity = if track.visible {
@@ -303,15 +411,11 @@ impl LkBackend {
                 };
                 track.position = q;
                 track.visible = true;
+                track.scale = new_scale;
+                track.lost_frames = 0;
                 if score >= cfg.template_update_threshold {
-                    let mut patch = Mat::default();
-                    imgproc::get_rect_sub_pix(
-                        &frame.gray,
-                        Size::new(cfg.template_px, cfg.template_px),
-                        Point2f::new(q.x as f32, q.y as f32),
-                        &mut patch,
-                        CV_32F,
-                    )?;
+                    let patch = self.patch(&frame.gray, q, new_scale)?;
+                    let track = self.track.as_mut().expect("track");
                     track.recent_template = patch;
                 }
                 Estimate {
@@ -328,6 +432,7 @@ impl LkBackend {
                     track.velocity.1 * (1.0 - cfg.velocity_smoothing),
                 );
                 track.visible = false;
+                track.lost_frames = track.lost_frames.saturating_add(1);
                 Estimate {
                     point: prediction,
                     visible: false,
@@ -335,81 +440,173 @@ impl LkBackend {
                 }
             }
         };
+        let track = self.track.as_mut().expect("track");
         track.last_seq = frame.seq;
         Ok(estimate)
     }
 
-    /// Searches both templates around `center`; returns the best location when it scores enough.
+    /// Best match of either template within `radius_px` of `center` over `scales`: the image
+    /// window is resized by 1/scale so the templates keep the query's resolution; `radius_px`
+    /// is in template (query-scale) pixels.
+    fn match_scaled(
+        &self,
+        gray: &Mat,
+        center: PixelPoint,
+        radius_px: i32,
+        scales: &[f64],
+        with_recent: bool,
+    ) -> Result<Option<ScaledMatch>, TrackError> {
+        let track = self.track.as_ref().expect("track");
+        let t = self.config.template_px;
+        let half_t = t / 2;
+        let mut best: Option<ScaledMatch> = None;
+        for &scale in scales {
+            let half = f64::from(radius_px + half_t) * scale;
+            let x0 = ((center.x - half).floor() as i32).max(0);
+            let y0 = ((center.y - half).floor() as i32).max(0);
+            let x1 = ((center.x + half).ceil() as i32 + 1).min(gray.cols());
+            let y1 = ((center.y + half).ceil() as i32 + 1).min(gray.rows());
+            let (w, h) = (x1 - x0, y1 - y0);
+            let (rw, rh) = (
+                (f64::from(w) / scale).round() as i32,
+                (f64::from(h) / scale).round() as i32,
+            );
+            if w < 1 || h < 1 || rw < t || rh < t {
+                continue;
+            }
+            let region = Mat::roi(gray, Rect::new(x0, y0, w, h))?;
+            let mut region_f = Mat::default();
+            region.convert_to(&mut region_f, CV_32F, 1.0, 0.0)?;
+            let region_f = if rw == w && rh == h {
+                region_f
+            } else {
+                let mut resized = Mat::default();
+                let interpolation = if scale > 1.0 {
+                    imgproc::INTER_AREA
+                } else {
+                    imgproc::INTER_LINEAR
+                };
+                imgproc::resize(
+                    &region_f,
+                    &mut resized,
+                    Size::new(rw, rh),
+                    0.0,
+                    0.0,
+                    interpolation,
+                )?;
+                resized
+            };
+            let (sx, sy) = (f64::from(w) / f64::from(rw), f64::from(h) / f64::from(rh));
+            let templates: &[&Mat] = if with_recent {
+                &[&track.query_template, &track.recent_template]
+            } else {
+                &[&track.query_template]
+            };
+            for template in templates {
+                let mut result = Mat::default();
+                if self.match_weights.empty() {
+                    imgproc::match_template(
+                        &region_f,
+                        *template,
+                        &mut result,
+                        imgproc::TM_CCOEFF_NORMED,
+                        &no_array(),
+                    )?;
+                } else {
+                    imgproc::match_template(
+                        &region_f,
+                        *template,
+                        &mut result,
+                        imgproc::TM_CCOEFF_NORMED,
+                        &self.match_weights,
+                    )?;
+                }
+                let mut max_val = 0.0;
+                let mut max_loc = Point::default();
+                opencv::core::min_max_loc(
+                    &result,
+                    None,
+                    Some(&mut max_val),
+                    None,
+                    Some(&mut max_loc),
+                    &no_array(),
+                )?;
+                if !max_val.is_finite() || best.as_ref().is_some_and(|b| b.score >= max_val) {
+                    continue;
+                }
+                let (dx, dy) = subpixel_peak(&result, max_loc)?;
+                // Distinctiveness: blank the peak's neighbourhood and look for a rival.
+                let mut rivals = result.clone();
+                let blank = Rect::new(max_loc.x - t / 2, max_loc.y - t / 2, t, t)
+                    & Rect::new(0, 0, rivals.cols(), rivals.rows());
+                Mat::roi_mut(&mut rivals, blank)?
+                    .set_to(&opencv::core::Scalar::all(-1.0), &no_array())?;
+                let mut rival = -1.0;
+                opencv::core::min_max_loc(
+                    &rivals,
+                    None,
+                    Some(&mut rival),
+                    None,
+                    None,
+                    &no_array(),
+                )?;
+                best = Some(ScaledMatch {
+                    point: PixelPoint::new(
+                        f64::from(x0) + (f64::from(max_loc.x + half_t) + dx + 0.5) * sx - 0.5,
+                        f64::from(y0) + (f64::from(max_loc.y + half_t) + dy + 0.5) * sy - 0.5,
+                    ),
+                    scale,
+                    score: max_val,
+                    rival,
+                });
+            }
+        }
+        Ok(best)
+    }
+
+    /// Searches both templates around `center` over a range of scales, in a window that widens
+    /// while the point stays lost; returns the best location when it scores enough and stands
+    /// out from its rivals.
     fn redetect(
         &self,
         gray: &Mat,
         center: PixelPoint,
-    ) -> Result<Option<(PixelPoint, f64, f64)>, TrackError> {
+    ) -> Result<Option<(PixelPoint, f64, f64, f64)>, TrackError> {
         let track = self.track.as_ref().expect("track");
-        let half_t = self.config.template_px / 2;
-        let r = self.config.search_radius_px + half_t;
-        let cx = center.x.round() as i32;
-        let cy = center.y.round() as i32;
-        let x0 = (cx - r).max(0);
-        let y0 = (cy - r).max(0);
-        let x1 = (cx + r + 1).min(gray.cols());
-        let y1 = (cy + r + 1).min(gray.rows());
-        if x1 - x0 < self.config.template_px || y1 - y0 < self.config.template_px {
-            return Ok(None);
-        }
-        let region = Mat::roi(gray, Rect::new(x0, y0, x1 - x0, y1 - y0))?;
-        let mut region_f = Mat::default();
-        region.convert_to(&mut region_f, CV_32F, 1.0, 0.0)?;
-        let mut best: Option<(PixelPoint, f64)> = None;
-        for template in [&track.query_template, &track.recent_template] {
-            let mut result = Mat::default();
-            imgproc::match_template(
-                &region_f,
-                template,
-                &mut result,
-                imgproc::TM_CCOEFF_NORMED,
-                &no_array(),
-            )?;
-            let mut max_val = 0.0;
-            let mut max_loc = Point::default();
-            opencv::core::min_max_loc(
-                &result,
-                None,
-                Some(&mut max_val),
-                None,
-                Some(&mut max_loc),
-                &no_array(),
-            )?;
-            if !max_val.is_finite() || max_val < self.config.redetect_threshold {
-                continue;
-            }
-            let (dx, dy) = subpixel_peak(&result, max_loc)?;
-            // Distinctiveness: blank the peak's neighbourhood and look for a rival.
-            let mut rivals = result.clone();
-            let t = self.config.template_px;
-            let blank = Rect::new(max_loc.x - t / 2, max_loc.y - t / 2, t, t)
-                & Rect::new(0, 0, rivals.cols(), rivals.rows());
-            Mat::roi_mut(&mut rivals, blank)?
-                .set_to(&opencv::core::Scalar::all(-1.0), &no_array())?;
-            let mut rival = -1.0;
-            opencv::core::min_max_loc(&rivals, None, Some(&mut rival), None, None, &no_array())?;
-            if max_val - rival < self.config.redetect_margin {
-                continue;
-            }
-            let p = PixelPoint::new(
-                f64::from(x0 + max_loc.x + half_t) + dx,
-                f64::from(y0 + max_loc.y + half_t) + dy,
-            );
-            if best.is_none_or(|(_, s)| max_val > s) {
-                best = Some((p, max_val));
-            }
-        }
-        Ok(best
-            .filter(|(_, s)| *s >= self.config.redetect_threshold)
-            .map(|(p, s)| {
-                // Only the query template's own score may refresh the recent template.
-                (p, 0.0, s.clamp(0.0, 1.0))
-            }))
+        let radius = (self.config.search_radius_px
+            + self.config.search_growth_px * track.lost_frames.min(1000) as i32)
+            .min(self.config.max_search_radius_px);
+        let scales = self.scales_around(track.scale, REDETECT_SCALE_STEPS);
+        Ok(self
+            .match_scaled(gray, center, radius, &scales, true)?
+            .filter(|m| {
+                m.score >= self.config.redetect_threshold
+                    && m.score - m.rival >= self.config.redetect_margin
+            })
+            // Only an LK step's appearance score may refresh the recent template.
+            .map(|m| (m.point, 0.0, m.score.clamp(0.0, 1.0), m.scale)))
+    }
+}
+
+/// Scale steps searched around the last scale when re-detecting (the target may have grown
+/// while LK was still following it at a stale scale, or while lost).
+const REDETECT_SCALE_STEPS: std::ops::RangeInclusive<i32> = -4..=8;
+
+/// A template match: where, at which scale, its score and the best score elsewhere in the window.
+struct ScaledMatch {
+    point: PixelPoint,
+    scale: f64,
+    score: f64,
+    rival: f64,
+}
+
+/// Odd patch side covering `template_px · scale` pixels.
+fn scaled_side(template_px: i32, scale: f64) -> i32 {
+    let side = ((f64::from(template_px) * scale).round() as i32).max(5);
+    if side % 2 == 0 {
+        side + 1
+    } else {
+        side
     }
 }
 
@@ -479,7 +676,7 @@ impl Backend for LkBackend {
         let frame = history
             .get(query_index)
             .ok_or_else(|| TrackError::BadImage("query frame not in history".into()))?;
-        let template = self.patch(&frame.gray, point)?;
+        let template = self.patch(&frame.gray, point, 1.0)?;
         self.track = Some(Track {
             recent_template: template.clone(),
             query_template: template,
@@ -487,6 +684,8 @@ impl Backend for LkBackend {
             visible: true,
             velocity: (0.0, 0.0),
             last_seq: frame.seq,
+            scale: 1.0,
+            lost_frames: 0,
         });
         let mut prev_pyr = self.pyramid(frame)?;
         let mut out = Vec::new();
