@@ -191,8 +191,9 @@ def pick_goal_pixel(client: Client, gt: GroundTruth, timeout_s: float):
 
 def arm_bridge(client: Client, timeout_s: float) -> None:
     state = client.subscribe("g1_bridge/state", "std_msgs/msg/String", "latched", keep=50)
-    state.wait_for(lambda m: m.data in ("PASSIVE", "ACTIVE", "RAMP"), timeout=timeout_s)
-    if state.messages[-1].data != "ACTIVE":
+    # The state is the phase name, optionally followed by ": detail" (e.g. "ACTIVE: not following: ...").
+    state.wait_for(lambda m: m.data.split(":")[0] in ("PASSIVE", "ACTIVE", "RAMP", "DAMPING"), timeout=timeout_s)
+    if not state.messages[-1].data.startswith("ACTIVE"):
         deadline = time.monotonic() + timeout_s
         # The first call may race discovery, and the bridge refuses to arm before the first valid
         # rt/lowstate and joint_command: retry until it accepts or the deadline passes.
@@ -207,7 +208,7 @@ def arm_bridge(client: Client, timeout_s: float) -> None:
             if time.monotonic() > deadline:
                 raise RuntimeError(f"g1_bridge did not arm within {timeout_s:.0f} s: {refusal}")
             time.sleep(0.5)
-    state.wait_for(lambda m: m.data == "ACTIVE", timeout=timeout_s)
+    state.wait_for(lambda m: m.data.startswith("ACTIVE"), timeout=timeout_s)
 
 
 def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str] = (), record_bag: bool = True,
@@ -319,6 +320,9 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
         result.duration_s = round(now[0] - t_goal, 2)
         result.final_hand_error_m = round(gt.hand_error_m(now[1], now[2]), 4)
         result.min_hand_error_m = round(min(min_err, result.final_hand_error_m), 4)
+        if result.time_to_reach_s is None and result.min_hand_error_m <= trial.success_radius_m:
+            # Reached between the last poll and the action's end: the end is when we know it.
+            result.time_to_reach_s = result.duration_s
         time.sleep(0.2)  # the last contact report
         result.collisions = gt.collisions_since(contacts_start)
         result.action_success = bool(response.result.success)

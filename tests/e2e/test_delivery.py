@@ -1,0 +1,95 @@
+"""End-to-end faults in the simulator (kinematic mode): point_tracker killed mid-walk (the launcher respawns it; the
+delivery recovers or stops with the reason) and estop mid-walk (the bridge damps at once, the action stops).
+
+Full deliveries per room and with the plug-in navigation node are not asserted here yet: on this machine the kitchen
+trial below succeeds in most runs but not all (the hand ends 0.03-0.11 m from the target's surface against a 0.10 m
+radius), and the lab trials lose the track; `tests/e2e/bench_delivery.py` measures them.
+
+Each test runs the whole graph with ``headctl launch`` and judges from the simulator's ground truth (delivery.py).
+They take one to two minutes each on a 2-core machine; the full 24-trial table is ``tests/e2e/bench_delivery.py``.
+
+Run: PYTHONPATH=tests .venv/bin/python -m harness.netns -- .venv/bin/python -m pytest tests/e2e/test_delivery.py
+"""
+from __future__ import annotations
+
+import os
+import re
+import signal
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from harness.pytest_plugin import require_executable
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # importlib import mode: the runner is a sibling file
+import delivery  # noqa: E402
+
+pytestmark = pytest.mark.dds
+
+SIM_LAUNCH = delivery.REPO_ROOT / "launch_configs" / "sim.yaml"
+#: The trial the faults are injected into (a kitchen table after a short walk: about 20 s wall each).
+ROOM_TRIALS = ["kitchen_l2_table_mid"]
+#: Sim seconds of walking before a fault is injected (the trial's NAVIGATING phase lasts about 10 s).
+FAULT_AFTER_S = 3.0
+#: How soon g1_bridge must report DAMPING after an estop, wall seconds (DESIGN.md: on the next LowCmd; the
+#: allowance covers DDS delivery and the harness's own polling on a loaded machine).
+ESTOP_TO_DAMPING_S = 0.5
+
+
+@pytest.fixture(autouse=True)
+def _graph_built():
+    for exe in ("headctl", "g1_bridge", "whole_body_controller", "point_tracker", "reaching", "navigation",
+                "arbiter"):
+        require_executable(exe)
+
+
+def _pid_of(lines, node: str) -> int:
+    pids = [int(m.group(1)) for line in lines
+            if (m := re.search(rf"\[{node}-\d+\]: process started with pid \[(\d+)\]", line))]
+    assert pids, f"no {node} in the launch output"
+    return pids[-1]
+
+
+def test_point_tracker_killed_mid_walk_recovers_or_stops_with_reason(tmp_path, ros_domain_id):
+    killed = {}
+
+    def kill_tracker(ctx: delivery.TrialContext) -> None:
+        if not killed and ctx.phase == "NAVIGATING" and ctx.t_s >= FAULT_AFTER_S:
+            pid = _pid_of(ctx.launcher.lines, "point_tracker")
+            os.kill(pid, signal.SIGKILL)
+            killed["pid"], killed["t"] = pid, ctx.t_s
+
+    r = delivery.run_trial(ROOM_TRIALS[0], tmp_path, SIM_LAUNCH, record_bag=False, video=False, plot=False,
+                           domain_id=ros_domain_id, during=kill_tracker)
+    assert killed, f"the fault was never injected: phases {r.phases}, {r.reason}"
+    log = (tmp_path / "launch.log").read_text()
+    assert _pid_of(log.splitlines(), "point_tracker") != killed["pid"], "the launcher did not respawn point_tracker"
+    assert r.collisions == []
+    if r.outcome != "success":  # stopping is allowed, but safely and saying why
+        assert r.phases[-1][1] == "STOPPED", r.phases
+        assert "track" in r.action_reason, r.action_reason
+
+
+def test_estop_mid_walk_damps_the_bridge_at_once_and_stops_the_action(tmp_path, ros_domain_id):
+    fault = {}
+
+    def estop(ctx: delivery.TrialContext) -> None:
+        if not fault and ctx.phase == "NAVIGATING" and ctx.t_s >= FAULT_AFTER_S:
+            fault["state"] = ctx.client.subscribe("g1_bridge/state", "std_msgs/msg/String", "latched", keep=50)
+            pub = ctx.client.publisher("estop", "std_msgs/msg/Bool", "latched")
+            pub.wait_for_subscribers(1, timeout=5.0)
+            fault["sent"] = time.monotonic()
+            pub.publish({"data": True})
+            fault["pub"] = pub
+            fault["state"].wait_for(lambda m: m.data.startswith("DAMPING"), timeout=10.0)
+            fault["damping_after_s"] = time.monotonic() - fault["sent"]
+
+    r = delivery.run_trial(ROOM_TRIALS[0], tmp_path, SIM_LAUNCH, record_bag=False, video=False, plot=False,
+                           domain_id=ros_domain_id, during=estop)
+    assert "sent" in fault, f"the estop was never sent: phases {r.phases}, {r.reason}"
+    assert fault["damping_after_s"] < ESTOP_TO_DAMPING_S, fault
+    assert r.phases[-1][1] == "STOPPED", r.phases
+    assert "estop" in r.action_reason.lower(), r.action_reason
+    assert not r.success
