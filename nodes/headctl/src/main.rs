@@ -45,7 +45,7 @@ enum Verb {
     Kinematics(kinematics::KinematicsCommand),
     /// Human data: Aria recordings to goal-conditioned navigation samples, camera-model tools.
     #[command(subcommand)]
-    Data(aria_data::cli::DataCommand),
+    Data(Box<aria_data::cli::DataCommand>),
 }
 
 fn main() {
@@ -57,7 +57,7 @@ fn main() {
         Verb::Bag(cmd) => bag::run(cmd),
         Verb::Topic(cmd) => topic::run(cmd),
         Verb::Kinematics(cmd) => kinematics::run(cmd),
-        Verb::Data(cmd) => aria_data::cli::run(cmd),
+        Verb::Data(cmd) => aria_data::cli::run(*cmd),
     };
     match result {
         Ok(code) => std::process::exit(code),
