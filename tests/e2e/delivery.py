@@ -271,6 +271,17 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
             except Exception as e:  # noqa: BLE001 - reported as the trial's error below
                 reply["error"] = e
 
+        def record_phases(seen: int) -> int:
+            """Appends and prints each new phase among the statuses after number ``seen``; returns the new count."""
+            for r in status.received[max(0, seen - (status.count - len(status.received))):]:
+                m = r.message
+                phase = PHASES[m.phase] if m.phase < len(PHASES) else str(m.phase)
+                t_rel = stamp_s(m.header) - t_goal
+                if not result.phases or result.phases[-1][1] != phase:
+                    result.phases.append([round(t_rel, 2), phase, m.detail])
+                    say(f"t={t_rel:6.1f} s  {phase:<10} {m.detail}  (distance {m.distance_m:.2f} m)")
+            return status.count
+
         waiter = threading.Thread(target=wait_result, daemon=True)
         waiter.start()
         seen_status = status.count
@@ -278,14 +289,7 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
         last_path_t = -1.0
         min_err = math.inf
         while waiter.is_alive() and time.monotonic() < wall_deadline:
-            for r in status.received[max(0, seen_status - (status.count - len(status.received))):]:
-                m = r.message
-                name_ = PHASES[m.phase] if m.phase < len(PHASES) else str(m.phase)
-                t_rel = stamp_s(m.header) - t_goal
-                if not result.phases or result.phases[-1][1] != name_:
-                    result.phases.append([round(t_rel, 2), name_, m.detail])
-                    say(f"t={t_rel:6.1f} s  {name_:<10} {m.detail}  (distance {m.distance_m:.2f} m)")
-            seen_status = status.count
+            seen_status = record_phases(seen_status)
             now = gt.latest()
             if now is not None:
                 t, frames, target = now
@@ -310,12 +314,7 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
         if "response" not in reply:
             raise TimeoutError(f"no action result within {trial.time_budget_s * wall_factor + 30:.0f} s wall clock")
         response = reply["response"]
-        for r in status.received[max(0, seen_status - (status.count - len(status.received))):]:
-            m = r.message
-            name_ = PHASES[m.phase] if m.phase < len(PHASES) else str(m.phase)
-            if not result.phases or result.phases[-1][1] != name_:
-                result.phases.append([round(stamp_s(m.header) - t_goal, 2), name_, m.detail])
-                say(f"t={stamp_s(m.header) - t_goal:6.1f} s  {name_:<10} {m.detail}")
+        record_phases(seen_status)  # the phases published while the result was on its way
         now = gt.latest()
         result.duration_s = round(now[0] - t_goal, 2)
         result.final_hand_error_m = round(gt.hand_error_m(now[1], now[2]), 4)
