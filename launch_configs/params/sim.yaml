@@ -34,6 +34,10 @@ reaching:
   ros__parameters:
     hand: auto
     approach_s: 2.0
+    # Touching, not grasping: a pose whose palm ends within 5 cm of the goal point is taken (the
+    # benchmark counts 10 cm from the target's surface); the default 1 cm turns away goals at the
+    # edge of the arm's reach (a high shelf).
+    reach_tolerance_m: 0.05
     rate_hz: 30.0
     state_timeout_s: 0.5
     depth_timeout_s: 1.0

@@ -23,6 +23,11 @@ use crate::transfer::{
 
 /// A navigation image and a track refer to the same image when their stamps agree this closely.
 pub const STAMP_MATCH_S: f64 = 1e-3;
+/// Head poses kept for matching images to the pose at their stamps (s).
+const HEAD_HISTORY_S: f64 = 3.0;
+/// An image whose stamp has no head pose this close is not used for a transfer (s): the head
+/// pose arrives at 30 Hz or faster.
+const HEAD_STAMP_TOLERANCE_S: f64 = 0.1;
 /// Feedback `distance_m` while the goal's distance is not known yet.
 pub const DISTANCE_UNKNOWN_M: f32 = -1.0;
 
@@ -176,6 +181,11 @@ struct ActiveGoal {
     /// When the reach camera last saw the goal (a transfer, or the depth agreeing with the
     /// placed goal's predicted pixel).
     seen_by_reach_s: f64,
+    /// `goal_world` came from a transfer into the reach image (not from navigation/goal).
+    placed_by_transfer: bool,
+    /// When the tracker first answered this goal's query (navigation/goal points are this
+    /// goal's from then on).
+    tracker_answered_s: Option<f64>,
 }
 
 /// Counts for diagnostics.
@@ -206,6 +216,9 @@ pub struct Arbiter {
     mux: Mux,
     estop: bool,
     head: Option<(Isometry3<f64>, f64)>,
+    /// Recent head poses by their stamps (oldest first): the transfer needs both cameras' poses
+    /// at their own images' times, which differ by the tracker's latency while walking.
+    head_history: VecDeque<(f64, Isometry3<f64>)>,
     /// Left and right hand (FK) and when the joint state was received.
     hands: Option<(Hands, f64)>,
     nav_images: VecDeque<Image>,
@@ -218,6 +231,8 @@ pub struct Arbiter {
     pending: Option<PendingTransfer>,
     last_transfer_try_s: f64,
     last_projection_s: f64,
+    /// The newest navigation/goal point and when it was received.
+    navigation_goal: Option<(Point3<f64>, f64)>,
     /// The stamp of the current tick (for messages the phase rules send).
     tick_stamp: Time,
     counters: Counters,
@@ -261,6 +276,7 @@ impl Arbiter {
             mux,
             estop: false,
             head: None,
+            head_history: VecDeque::new(),
             hands: None,
             nav_images: VecDeque::new(),
             nav_size: None,
@@ -272,6 +288,7 @@ impl Arbiter {
             pending: None,
             last_transfer_try_s: f64::NEG_INFINITY,
             last_projection_s: f64::NEG_INFINITY,
+            navigation_goal: None,
             tick_stamp: Time::default(),
             counters: Counters::default(),
             effects: Vec::new(),
@@ -426,6 +443,8 @@ impl Arbiter {
             reaching_goal_sent_s: None,
             last_transfer_error: None,
             seen_by_reach_s: f64::NEG_INFINITY,
+            placed_by_transfer: false,
+            tracker_answered_s: None,
         });
         self.pending = None;
         self.last_transfer_try_s = f64::NEG_INFINITY;
@@ -502,6 +521,7 @@ impl Arbiter {
                 return Ok(());
             }
             if msg.visible {
+                goal.tracker_answered_s.get_or_insert(now_s);
                 goal.last_visible_s = now_s;
                 goal.track = Some(((msg.x, msg.y), msg.header.stamp.clone()));
             }
@@ -520,7 +540,61 @@ impl Arbiter {
                 ),
             });
         }
-        self.head = Some((pose_to_isometry(&msg.pose), now_s));
+        let pose = pose_to_isometry(&msg.pose);
+        self.head = Some((pose, now_s));
+        let stamp = if msg.header.stamp.is_zero() {
+            now_s
+        } else {
+            stamp_s(&msg.header.stamp)
+        };
+        if self.head_history.back().is_some_and(|(t, _)| stamp < *t) {
+            // Time went back (a simulator reset, a bag looped): the old poses are of another run.
+            self.head_history.clear();
+        }
+        self.head_history.push_back((stamp, pose));
+        while self
+            .head_history
+            .front()
+            .is_some_and(|(t, _)| stamp - t > HEAD_HISTORY_S)
+        {
+            self.head_history.pop_front();
+        }
+        Ok(())
+    }
+
+    /// The head pose nearest `stamp` among the recent ones, when one is within
+    /// `HEAD_STAMP_TOLERANCE_S`.
+    fn head_pose_at(&self, stamp: f64) -> Option<Isometry3<f64>> {
+        self.head_history
+            .iter()
+            .min_by(|a, b| (a.0 - stamp).abs().total_cmp(&(b.0 - stamp).abs()))
+            .filter(|(t, _)| (t - stamp).abs() <= HEAD_STAMP_TOLERANCE_S)
+            .map(|(_, p)| *p)
+    }
+
+    /// navigation/goal: the goal's 3D point as navigation measured it (depth or triangulation).
+    /// Places the goal while no transfer into the reach image has (a high shelf the reach camera
+    /// never sees), when `use_navigation_goal` is set.
+    pub fn on_navigation_goal(&mut self, msg: &PointStamped, now_s: f64) -> Result<(), Invalid> {
+        check_finite("navigation goal", &[msg.point.x, msg.point.y, msg.point.z])?;
+        if !msg.header.frame_id.is_empty() && msg.header.frame_id != self.params.world_frame {
+            return Err(Invalid {
+                reason: DropReason::BadFrame,
+                detail: format!(
+                    "frame {} (expected {})",
+                    msg.header.frame_id, self.params.world_frame
+                ),
+            });
+        }
+        let answered = self
+            .goal
+            .as_ref()
+            .and_then(|g| g.tracker_answered_s)
+            .is_some_and(|t| now_s > t);
+        if answered {
+            let p = &msg.point;
+            self.navigation_goal = Some((Point3::new(p.x, p.y, p.z), now_s));
+        }
         Ok(())
     }
 
@@ -608,7 +682,14 @@ impl Arbiter {
             return None;
         }
         let camera = self.camera?;
-        let head_world = self.head_pose(now_s)?;
+        self.head_pose(now_s)?;
+        // Both cameras where they were when their images were taken: the track's image is
+        // older than the reach image by the tracker's latency, and the robot walks meanwhile.
+        let head_world = self.head_pose_at(stamp_s(&color.header.stamp))?;
+        let head_at_nav = self.head_pose_at(stamp_s(&stamp))?;
+        let reach_world = head_world * self.camera_in_head;
+        let nav_in_reach =
+            reach_world.inverse() * head_at_nav * self.camera_in_head * self.nav_in_reach;
         self.last_transfer_try_s = now_s;
         let result = (|| -> Result<TransferJob, Invalid> {
             let nav = GreyImage::from_image(nav)?;
@@ -628,7 +709,7 @@ impl Arbiter {
                 reach_size: (reach.width, reach.height),
                 depth: depth.clone(),
                 camera,
-                camera_world: head_world * self.camera_in_head,
+                camera_world: reach_world,
                 head_world,
             });
             Ok(TransferJob {
@@ -639,7 +720,7 @@ impl Arbiter {
                 depth,
                 nav_camera: self.nav_camera,
                 reach_camera: camera,
-                nav_in_reach: self.nav_in_reach,
+                nav_in_reach,
             })
         })();
         match result {
@@ -700,6 +781,7 @@ impl Arbiter {
             Ok((t, world, horizontal)) => {
                 self.counters.transfers_ok += 1;
                 goal.goal_world = Some(world);
+                goal.placed_by_transfer = true;
                 goal.seen_by_reach_s = now_s;
                 goal.distance_m = horizontal as f32;
                 goal.last_transfer_error = None;
@@ -874,6 +956,16 @@ impl Arbiter {
     fn step_phase(&mut self, now_s: f64) {
         if !self.phase.is_active() {
             return;
+        }
+        if self.phase == Phase::Navigating && self.params.use_navigation_goal {
+            let fresh = self
+                .navigation_goal
+                .filter(|(_, t)| now_s - t <= self.params.navigation_goal_timeout_s);
+            if let (Some(goal), Some((point, _))) = (self.goal.as_mut(), fresh) {
+                if !goal.placed_by_transfer {
+                    goal.goal_world = Some(point);
+                }
+            }
         }
         let Some(goal) = self.goal.as_ref() else {
             return;

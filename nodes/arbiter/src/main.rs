@@ -131,6 +131,8 @@ fn run(
         "localization/head_pose",
         qos::sensor(qos::SENSOR_DEFAULT_DEPTH),
     )?;
+    let (nav_goals, nav_goal_drops) =
+        node.create_checked_subscription::<PointStamped>("navigation/goal", qos::reliable())?;
     let (joints, joint_drops) = node.create_checked_subscription::<JointState>(
         "joint_states",
         qos::sensor(qos::SENSOR_DEFAULT_DEPTH),
@@ -171,7 +173,8 @@ fn run(
         let estops = estops.async_stream();
         let heads = heads.async_stream();
         let joints = joints.async_stream();
-        futures::pin_mut!(nav_images, colors, depths, infos, nav_infos, tracks, nav_targets, reach_targets, teleop_targets, estops, heads, joints);
+        let nav_goals = nav_goals.async_stream();
+        futures::pin_mut!(nav_images, colors, depths, infos, nav_infos, tracks, nav_targets, reach_targets, teleop_targets, estops, heads, joints, nav_goals);
         let mut active: Option<Handle> = None;
         // The stamp of this iteration's wbc/targets: a phase change made by the tick is stamped
         // the same on arbiter/status, so a listener can tell which phase every target is from.
@@ -214,6 +217,9 @@ fn run(
                 },
                 r = estops.select_next_some() => if let Ok((m, _)) = r {
                     arbiter.on_estop(m.data);
+                },
+                r = nav_goals.select_next_some() => if let Ok((m, _)) = r {
+                    match arbiter.on_navigation_goal(&m, now_s) { Ok(()) => nav_goal_drops.accept(), Err(why) => nav_goal_drops.drop_message(&why) }
                 },
                 r = heads.select_next_some() => if let Ok((m, _)) = r {
                     match arbiter.on_head_pose(&m, now_s) { Ok(()) => head_drops.accept(), Err(why) => head_drops.drop_message(&why) }

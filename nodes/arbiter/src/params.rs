@@ -126,6 +126,10 @@ pub struct Params {
     /// A goal placed in 3D that is within reach but not in the reach view now is sent to
     /// reaching as a world point.
     pub world_goal_when_unseen: bool,
+    /// Place the goal at navigation/goal's point while no transfer has placed it.
+    pub use_navigation_goal: bool,
+    /// An older navigation/goal point does not place the goal (s).
+    pub navigation_goal_timeout_s: f64,
     pub transfer_period_s: f64,
     pub transition_timeout_s: f64,
     pub success_radius_m: f64,
@@ -157,6 +161,8 @@ impl Default for Params {
             max_head_step_m: 0.02,
             reach_distance_m: 0.6,
             world_goal_when_unseen: true,
+            use_navigation_goal: true,
+            navigation_goal_timeout_s: 1.0,
             transfer_period_s: 0.5,
             transition_timeout_s: 5.0,
             success_radius_m: 0.10,
@@ -216,6 +222,12 @@ impl Params {
         d.bool("world_goal_when_unseen", p.world_goal_when_unseen).description(
             "a goal placed in 3D, within reach but out of the reach view now: reaching/goal as a world point",
         );
+        d.bool("use_navigation_goal", p.use_navigation_goal).description(
+            "while no transfer placed the goal, place it at navigation/goal's 3D point",
+        );
+        d.double("navigation_goal_timeout_s", p.navigation_goal_timeout_s)
+            .range(0.01, 60.0)
+            .description("an older navigation/goal point does not place the goal");
         d.double("transfer_period_s", p.transfer_period_s)
             .range(0.01, 60.0)
             .description("period of transfer attempts while navigating");
@@ -346,6 +358,10 @@ impl Params {
             world_goal_when_unseen: node
                 .param::<bool>("world_goal_when_unseen")
                 .map_err(|e| param_err("world_goal_when_unseen", e.to_string()))?,
+            use_navigation_goal: node
+                .param::<bool>("use_navigation_goal")
+                .map_err(|e| param_err("use_navigation_goal", e.to_string()))?,
+            navigation_goal_timeout_s: f("navigation_goal_timeout_s")?,
             transfer_period_s: f("transfer_period_s")?,
             transition_timeout_s: f("transition_timeout_s")?,
             success_radius_m: f("success_radius_m")?,

@@ -96,12 +96,19 @@ fn ready(params: Params) -> Arbiter {
     };
     info.k = [50.0, 0.0, 31.5, 0.0, 50.0, 23.5, 0.0, 0.0, 1.0];
     a.on_camera_info(&info).unwrap();
+    // The head pose when the navigation image was taken (the transfer needs it).
+    let mut head = PoseStamped::default();
+    head.header.frame_id = "world".into();
+    head.header.stamp = stamp(1.0);
+    head.pose = pose(0.0, 0.0, 1.2);
+    a.on_head_pose(&head, 1.0).unwrap();
     a
 }
 
 fn feed_sensors(a: &mut Arbiter, now: f64) {
     let mut head = PoseStamped::default();
     head.header.frame_id = "world".into();
+    head.header.stamp = stamp(now);
     head.pose = pose(0.0, 0.0, 1.2);
     a.on_head_pose(&head, now).unwrap();
     a.on_reach_color(image("rgb8", now), now).unwrap();
@@ -602,4 +609,83 @@ fn a_placed_goal_within_reach_but_out_of_view_goes_to_reaching_as_a_world_point(
     track(&mut b, true, t);
     b.tick(t, stamp(t));
     assert_eq!(b.phase(), Phase::Navigating, "{}", b.detail());
+}
+
+fn navigation_goal(x: f64, y: f64, z: f64) -> msgs::geometry_msgs::msg::PointStamped {
+    let mut g = msgs::geometry_msgs::msg::PointStamped::default();
+    g.header.frame_id = "world".into();
+    g.point.x = x;
+    g.point.y = y;
+    g.point.z = z;
+    g
+}
+
+#[test]
+fn navigation_goal_places_a_goal_the_reach_camera_never_sees() {
+    // A high shelf: the reach camera (looking down) never sees the goal, no transfer places it;
+    // navigation's 3D point does, and within reach it goes to reaching as a world point.
+    let mut a = ready(Params {
+        reach_distance_m: 0.6,
+        ..params()
+    });
+    a.on_goal(&goal(1.0), 1.0).unwrap();
+    a.drain_effects();
+    // Before the tracker answered this goal, a point is from an earlier query: ignored.
+    a.on_navigation_goal(&navigation_goal(5.0, 0.0, 1.4), 1.0)
+        .unwrap();
+    let mut t = 1.05;
+    feed_sensors(&mut a, t);
+    a.tick(t, stamp(t));
+    assert_eq!(a.goal_world(), None);
+    track(&mut a, true, t);
+    // Far away: placed, still navigating.
+    t += 0.05;
+    a.on_navigation_goal(&navigation_goal(1.5, 0.0, 1.4), t)
+        .unwrap();
+    feed_sensors(&mut a, t);
+    a.tick(t, stamp(t));
+    assert_eq!(a.phase(), Phase::Navigating, "{}", a.detail());
+    assert_eq!(a.goal_world(), Some(Point3::new(1.5, 0.0, 1.4)));
+    // Closer, refined by navigation: within reach, out of view -> reaching in world.
+    t += 0.2;
+    a.on_navigation_goal(&navigation_goal(0.5, 0.1, 1.4), t)
+        .unwrap();
+    feed_sensors(&mut a, t);
+    track(&mut a, true, t);
+    a.tick(t, stamp(t));
+    assert_eq!(a.phase(), Phase::Transition, "{}", a.detail());
+    match &a.drain_effects()[..] {
+        [Effect::ReachingGoal(g)] => {
+            assert_eq!(g.header.frame_id, "world");
+            assert_eq!((g.point.x, g.point.y, g.point.z), (0.5, 0.1, 1.4));
+        }
+        other => panic!("{other:?}"),
+    }
+    // A point in another frame is dropped with its reason.
+    let mut bad = navigation_goal(0.5, 0.1, 1.4);
+    bad.header.frame_id = "odom".into();
+    assert!(a.on_navigation_goal(&bad, t).is_err());
+    let nan = navigation_goal(f64::NAN, 0.1, 1.4);
+    assert!(a.on_navigation_goal(&nan, t).is_err());
+}
+
+#[test]
+fn the_transfer_puts_each_camera_where_it_was_when_its_image_was_taken() {
+    // The track's image is older than the reach image and the robot walked 0.2 m between them:
+    // the navigation camera's pose in the reach camera's frame carries that motion.
+    let mut a = ready(params());
+    a.on_goal(&goal(1.0), 1.0).unwrap();
+    let t = 1.3;
+    let mut head = PoseStamped::default();
+    head.header.frame_id = "world".into();
+    head.header.stamp = stamp(t);
+    head.pose = pose(0.2, 0.0, 1.2);
+    a.on_head_pose(&head, t).unwrap();
+    a.on_reach_color(image("rgb8", t), t).unwrap();
+    a.on_reach_depth(image("32FC1", t), t).unwrap();
+    let job = a.transfer_job(t).expect("a transfer is due");
+    // The reach camera looks along head x (optical z); it moved 0.2 m forward, so the nav camera
+    // of the older image is 0.2 m behind it: optical z = -0.2.
+    let offset = job.nav_in_reach.translation.vector;
+    assert!((offset - Vector3::new(0.0, 0.0, -0.2)).norm() < 1e-9, "{offset}");
 }

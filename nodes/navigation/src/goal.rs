@@ -16,6 +16,10 @@ pub struct GoalEstimatorConfig {
     pub min_parallax_rad: f64,
     /// An estimate whose rays miss it by more than this on average is rejected (m).
     pub max_residual_m: f64,
+    /// A ray from within this distance of the newest one replaces it instead of being added (m):
+    /// a robot standing still would otherwise fill the window with one viewpoint and lose the
+    /// baseline it walked.
+    pub min_ray_spacing_m: f64,
 }
 
 impl Default for GoalEstimatorConfig {
@@ -25,6 +29,7 @@ impl Default for GoalEstimatorConfig {
             min_baseline_m: 0.3,
             min_parallax_rad: 0.02,
             max_residual_m: 0.15,
+            min_ray_spacing_m: 0.05,
         }
     }
 }
@@ -55,6 +60,12 @@ impl GoalEstimator {
     }
 
     pub fn add(&mut self, ray: Ray) {
+        if let Some(newest) = self.rays.back_mut() {
+            if (newest.origin - ray.origin).norm() < self.config.min_ray_spacing_m {
+                *newest = ray;
+                return;
+            }
+        }
         self.rays.push_back(ray);
         while self.rays.len() > self.config.max_rays {
             self.rays.pop_front();
@@ -130,6 +141,21 @@ mod tests {
             ));
         }
         let est = e.estimate().unwrap();
+        assert!((est.position - goal).norm() < 1e-6, "{est:?}");
+    }
+
+    #[test]
+    fn standing_still_keeps_the_baseline_walked() {
+        let goal = Point3::new(3.0, 0.5, 1.4);
+        let mut e = GoalEstimator::new(GoalEstimatorConfig::default());
+        for k in 0..20 {
+            e.add(ray_to(Point3::new(0.1 * k as f64, 0.0, 1.2), goal));
+        }
+        // Far more rays than max_rays from where the robot stopped.
+        for _ in 0..500 {
+            e.add(ray_to(Point3::new(1.9, 0.0, 1.2), goal));
+        }
+        let est = e.estimate().expect("the walked baseline is still there");
         assert!((est.position - goal).norm() < 1e-6, "{est:?}");
     }
 

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use futures::StreamExt;
 use msgs::diagnostic_msgs::msg::{DiagnosticArray, DiagnosticStatus, KeyValue};
-use msgs::geometry_msgs::msg::PoseStamped;
+use msgs::geometry_msgs::msg::{Point, PointStamped, PoseStamped};
 use msgs::head_msgs::msg::{HandEyeTargets, TrackedPoint};
 use msgs::nav_msgs::msg::Path as PathMsg;
 use msgs::sensor_msgs::msg::{CameraInfo, Image};
@@ -144,6 +144,7 @@ fn run(
         node.create_checked_subscription::<CameraInfo>("reach_camera/camera_info", sensor())?;
     let targets = node.create_publisher::<HandEyeTargets>("navigation/targets", qos::reliable())?;
     let plans = node.create_publisher::<PathMsg>("navigation/plan", qos::reliable())?;
+    let goals = node.create_publisher::<PointStamped>("navigation/goal", qos::reliable())?;
     let diagnostics =
         node.create_publisher::<DiagnosticArray>("navigation/diagnostics", qos::reliable())?;
 
@@ -158,6 +159,7 @@ fn run(
     let rate = node.rate(params.rate_hz);
     let mut last_diagnostics_s = f64::NEG_INFINITY;
     let mut last_mode = std::mem::discriminant(navigator.mode());
+    let mut last_remembered = false;
     let world = params.navigator.world_frame.clone();
     let throttle = Throttle::default();
     log::info!(
@@ -259,11 +261,29 @@ fn run(
                         if let Err(e) = plans.publish(path_message(&plan, &world)) {
                             log::warn!("publishing the plan failed: {e:?}");
                         }
+                        if let Some(p) = plan.goal_point {
+                            let goal = PointStamped {
+                                header: Header { stamp: clock.now(), frame_id: world.clone() },
+                                point: Point { x: p.x, y: p.y, z: p.z },
+                            };
+                            if let Err(e) = goals.publish(goal) {
+                                log::warn!("publishing the goal failed: {e:?}");
+                            }
+                        }
                     }
                     ticks.add(started.elapsed().as_secs_f64());
                     if let (Some(tx), Some(request)) = (&onnx_tx, navigator.onnx_request(now_s)) {
                         if tx.send(request).is_err() {
                             anyhow::bail!("the onnx thread stopped");
+                        }
+                    }
+                    let remembered = navigator.on_remembered_goal(now_s);
+                    if remembered != last_remembered {
+                        last_remembered = remembered;
+                        if remembered {
+                            log::warn!("track lost: walking to the goal's last 3D position (goal_memory_s)");
+                        } else {
+                            log::info!("walking on the track again");
                         }
                     }
                     let mode = std::mem::discriminant(navigator.mode());

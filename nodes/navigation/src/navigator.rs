@@ -84,6 +84,11 @@ pub struct NavigatorConfig {
     /// A new plan starts from the measured eye instead of the commanded one when they are further
     /// apart (the robot was moved while holding, a simulator reset): a deliberate jump (m).
     pub restart_distance_m: f64,
+    /// geometric: after the track is lost (not visible, low confidence), keep walking to the goal's
+    /// last 3D position (from depth or triangulation) for this long (s); 0 holds at once. A goal
+    /// near the robot leaves the head camera's view (a low stool below it), the tracker drops small
+    /// goals for a while when walking: the walk must not stop short for that.
+    pub goal_memory_s: f64,
     pub carry: CarryPose,
 }
 
@@ -108,6 +113,7 @@ impl Default for NavigatorConfig {
             replan_period_s: 0.2,
             max_lead_m: 0.3,
             restart_distance_m: 1.0,
+            goal_memory_s: 10.0,
             carry: CarryPose::default(),
         }
     }
@@ -142,6 +148,9 @@ pub enum DistanceSource {
     Triangulated,
     /// Only the bearing is known: walking at the speed limit.
     Unknown,
+    /// The track is lost: the last 3D goal position (from depth or triangulation), within
+    /// `goal_memory_s`.
+    Remembered,
 }
 
 impl DistanceSource {
@@ -150,6 +159,7 @@ impl DistanceSource {
             DistanceSource::Depth => "depth",
             DistanceSource::Triangulated => "triangulated",
             DistanceSource::Unknown => "unknown",
+            DistanceSource::Remembered => "remembered",
         }
     }
 }
@@ -173,6 +183,9 @@ pub struct PlanRecord {
     pub status: Option<PlanStatus>,
     pub distance_m: Option<f64>,
     pub distance_source: Option<DistanceSource>,
+    /// Geometric: the goal's 3D position in world this plan measured (depth or triangulation;
+    /// not a remembered one), for `navigation/goal`.
+    pub goal_point: Option<nalgebra::Point3<f64>>,
 }
 
 /// What the ONNX worker must run: the image, the goal in it and the camera pose at its stamp.
@@ -221,6 +234,8 @@ pub struct Navigator {
     depth: Option<(DepthImage, f64)>,
     obstacles: ObstacleMap,
     goal: GoalEstimator,
+    /// The goal's last 3D position in world while the track was usable: (query_id, point, when).
+    remembered_goal: Option<(u32, nalgebra::Point3<f64>, f64)>,
     follower: Option<PlanFollower>,
     held: Option<HandEye>,
     /// The eye pose last commanded (through the published head target).
@@ -246,6 +261,7 @@ impl Navigator {
             planner: GeometricPlanner::new(config.planner.clone()),
             obstacles: ObstacleMap::new(config.obstacles.clone()),
             goal: GoalEstimator::new(config.goal.clone()),
+            remembered_goal: None,
             config,
             frames,
             nav_camera: None,
@@ -438,6 +454,7 @@ impl Navigator {
         if self.track.is_some_and(|t| t.query_id != msg.query_id) {
             // A new operator query: the rays of the old goal say nothing about the new one.
             self.goal.clear();
+            self.remembered_goal = None;
         }
         let track = Track {
             x: msg.x,
@@ -538,10 +555,11 @@ impl Navigator {
                 c.track_timeout_s
             ));
         }
-        if !track.visible {
+        let remembered = self.remembered_goal_at(now_s).is_some();
+        if !track.visible && !remembered {
             return Some("track lost (not visible)".into());
         }
-        if track.confidence < c.min_confidence {
+        if track.confidence < c.min_confidence && !remembered {
             return Some(format!(
                 "track confidence {:.2} below min_confidence {}",
                 track.confidence, c.min_confidence
@@ -573,6 +591,23 @@ impl Navigator {
         None
     }
 
+    /// The remembered 3D goal, when the track is not usable now and the memory may stand in for it
+    /// (geometric only: the onnx model needs a pixel).
+    fn remembered_goal_at(&self, now_s: f64) -> Option<nalgebra::Point3<f64>> {
+        let track = self.track?;
+        if self.config.backend != BackendKind::Geometric || self.track_usable(&track) {
+            return None;
+        }
+        let (query_id, point, when_s) = self.remembered_goal?;
+        (query_id == track.query_id && now_s - when_s <= self.config.goal_memory_s)
+            .then_some(point)
+    }
+
+    /// True while navigation walks on the remembered goal (the track lost).
+    pub fn on_remembered_goal(&self, now_s: f64) -> bool {
+        self.remembered_goal_at(now_s).is_some()
+    }
+
     /// The eye pose the next plan starts from: the one being commanded (no jump in the targets),
     /// unless it is more than `restart_distance_m` from the measured one (the robot was moved while
     /// holding, a simulator reset): then the measured one.
@@ -588,7 +623,32 @@ impl Navigator {
         }
     }
 
-    fn goal_info(&self, eye: &Isometry3<f64>, now_s: f64) -> Option<(GoalInfo, DistanceSource)> {
+    /// The goal's bearing and distance from `eye`, where the distance came from and, when measured
+    /// now, the goal's 3D point.
+    fn goal_info(
+        &mut self,
+        eye: &Isometry3<f64>,
+        now_s: f64,
+    ) -> Option<(GoalInfo, DistanceSource, Option<nalgebra::Point3<f64>>)> {
+        let eye_xy = Vector2::new(eye.translation.x, eye.translation.y);
+        if let Some(point) = self.remembered_goal_at(now_s) {
+            let to_goal = Vector2::new(point.x, point.y) - eye_xy;
+            let bearing = match to_goal.try_normalize(MIN_HORIZONTAL_RAY) {
+                Some(b) => b,
+                None => {
+                    let x = eye.rotation * nalgebra::Vector3::x();
+                    Vector2::new(x.x, x.y).try_normalize(1e-9)?
+                }
+            };
+            return Some((
+                GoalInfo {
+                    bearing,
+                    distance_m: Some(to_goal.norm()),
+                },
+                DistanceSource::Remembered,
+                None,
+            ));
+        }
         let track = self.track?;
         let cam = self.nav_camera?;
         let head = self.head_pose_at(track.stamp_s)?;
@@ -604,7 +664,6 @@ impl Navigator {
             Vector2::new(x.x, x.y).try_normalize(1e-9)?
         };
         // Distances are horizontal, from the current eye.
-        let eye_xy = Vector2::new(eye.translation.x, eye.translation.y);
         let from_depth = self.depth.as_ref().and_then(|(depth, received)| {
             if !self.config.use_depth || now_s - received > self.config.depth_timeout_s {
                 return None;
@@ -619,25 +678,26 @@ impl Navigator {
                 depth,
                 &self.config.ray_march,
             )?;
-            let hit = ray.at(s);
-            Some((Vector2::new(hit.x, hit.y) - eye_xy).norm())
+            Some(ray.at(s))
         });
-        let (distance_m, source) = match from_depth {
-            Some(d) => (Some(d), DistanceSource::Depth),
+        let (point, source) = match from_depth {
+            Some(hit) => (Some(hit), DistanceSource::Depth),
             None => match self.goal.estimate() {
-                Some(e) => (
-                    Some((Vector2::new(e.position.x, e.position.y) - eye_xy).norm()),
-                    DistanceSource::Triangulated,
-                ),
+                Some(e) => (Some(e.position), DistanceSource::Triangulated),
                 None => (None, DistanceSource::Unknown),
             },
         };
+        if let Some(p) = point {
+            self.remembered_goal = Some((track.query_id, p, now_s));
+        }
+        let distance_m = point.map(|p| (Vector2::new(p.x, p.y) - eye_xy).norm());
         Some((
             GoalInfo {
                 bearing,
                 distance_m,
             },
             source,
+            point,
         ))
     }
 
@@ -667,7 +727,7 @@ impl Navigator {
         };
         let eye = head * self.frames.nav_camera_in_head;
         let started = std::time::Instant::now();
-        let Some((measured_goal, source)) = self.goal_info(&eye, now_s) else {
+        let Some((measured_goal, source, goal_point)) = self.goal_info(&eye, now_s) else {
             self.counters.plan_failures += 1;
             return;
         };
@@ -701,6 +761,7 @@ impl Navigator {
             status: Some(plan.status),
             distance_m: goal.distance_m,
             distance_source: Some(source),
+            goal_point,
         };
         self.install_plan(record, &eye, compute_s);
     }
@@ -769,6 +830,7 @@ impl Navigator {
             status: None,
             distance_m: None,
             distance_source: None,
+            goal_point: None,
         };
         self.install_plan(record, &request.camera_in_world, compute_s);
         Ok(())
@@ -1235,6 +1297,27 @@ mod tests {
         );
         assert!(last.x - eye.translation.x > 1.0, "walks most of the way");
         assert_eq!(n.obstacle_cells(), 0, "the floor is no obstacle");
+        let measured = plan.goal_point.expect("a measured goal point");
+        assert!((measured - goal).norm() < 0.05, "goal point {measured}");
+
+        // The goal leaves the head camera's view (it is below it when close): the walk goes on
+        // to the goal's remembered 3D point, and holds once the memory is older than goal_memory_s.
+        let memory_s = n.config().goal_memory_s;
+        let t_lost = t + 0.5;
+        n.on_head_pose(&head_pose(&head, t_lost), t_lost).unwrap();
+        n.on_track(&track(u, v, false, t_lost), t_lost).unwrap();
+        let out = n.tick(t_lost).unwrap();
+        assert_eq!(out.source, HandEyeTargets::SOURCE_NAVIGATION);
+        assert!(n.on_remembered_goal(t_lost));
+        let plan = n.plan().unwrap();
+        assert_eq!(plan.distance_source, Some(DistanceSource::Remembered));
+        assert!((plan.distance_m.unwrap() - 2.0).abs() < 0.05);
+        assert_eq!(plan.goal_point, None, "a remembered point is not a new measurement");
+        let t_old = t + memory_s + 0.1;
+        n.on_head_pose(&head_pose(&head, t_old), t_old).unwrap();
+        n.on_track(&track(u, v, false, t_old), t_old).unwrap();
+        assert_eq!(n.tick(t_old).unwrap().source, HandEyeTargets::SOURCE_HOLD);
+        assert!(matches!(n.mode(), Mode::Holding(_)));
     }
 
     #[test]

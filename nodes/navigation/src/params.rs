@@ -123,6 +123,11 @@ impl Params {
             .description(
                 "a plan starts from the measured eye when the commanded one is further away",
             );
+        d.double("goal_memory_s", n.goal_memory_s)
+            .range(0.0, 3600.0)
+            .description(
+                "geometric: walk on to the goal's last 3D position this long after the track is lost",
+            );
         d.bool("use_depth", n.use_depth)
             .description("use reach_camera depth for obstacles and the goal distance");
         d.double("obstacles.floor_z_m", o.floor_z_m)
@@ -152,6 +157,9 @@ impl Params {
             .range(0.0, 100.0);
         d.double("goal.min_parallax_rad", g.min_parallax_rad)
             .range(0.0, 3.0);
+        d.double("goal.min_ray_spacing_m", g.min_ray_spacing_m)
+            .range(0.0, 10.0)
+            .description("a ray from closer to the newest one replaces it (keeps the baseline)");
         d.double("goal.max_residual_m", g.max_residual_m)
             .range(0.0, 100.0);
         d.int("image_queue_depth", 2)
@@ -222,6 +230,7 @@ impl Params {
                     min_baseline_m: f("goal.min_baseline_m")?,
                     min_parallax_rad: f("goal.min_parallax_rad")?,
                     max_residual_m: f("goal.max_residual_m")?,
+                    min_ray_spacing_m: f("goal.min_ray_spacing_m")?,
                 },
                 ray_march: RayMarch {
                     max_m: f("obstacles.max_range_m")?,
@@ -236,6 +245,7 @@ impl Params {
                 replan_period_s: f("replan_period_s")?,
                 max_lead_m: f("max_lead_m")?,
                 restart_distance_m: f("restart_distance_m")?,
+                goal_memory_s: f("goal_memory_s")?,
                 carry: CarryPose::default(),
             },
             model_path,
