@@ -54,6 +54,9 @@ navigation:
 arbiter:
   ros__parameters:
     reach_distance_m: 0.6   # goal this close (horizontally, from the head) and seen by the reach camera: reach
-    success_radius_m: 0.10  # the benchmark's success radius (tests/sim/scenarios)
+    # The benchmark counts 0.10 m from the target's surface (tests/sim/scenarios); the arbiter measures
+    # to the point it placed, and the hand stops where it is at success. Ending at 0.07 m keeps the few
+    # centimetres between the two measures from turning a touch into a miss.
+    success_radius_m: 0.07
     lost_timeout_s: 5.0     # the lk tracker drops a small target for up to ~2.5 s while walking at it (then re-detects)
     success_check: measured # the hand by FK of joint_states + head pose, not the commanded target

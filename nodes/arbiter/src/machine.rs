@@ -990,7 +990,9 @@ impl Arbiter {
                 let lost_s = now_s - goal.last_visible_s;
                 // A goal placed in 3D and seen by the reach camera lately survives the navigation
                 // view losing it (a low goal near the robot leaves that view).
-                let kept = placed && now_s - goal.seen_by_reach_s <= self.params.lost_timeout_s;
+                let kept = placed
+                    && (now_s - goal.seen_by_reach_s <= self.params.lost_timeout_s
+                        || lost_s <= self.params.placed_goal_memory_s);
                 if placed {
                     self.navigate_to_placed_goal(now_s);
                     if self.phase != Phase::Navigating {

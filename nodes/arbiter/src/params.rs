@@ -119,6 +119,9 @@ pub struct Params {
     pub source_timeout_s: f64,
     pub teleop_timeout_s: f64,
     pub lost_timeout_s: f64,
+    /// A goal placed in 3D survives losing the track for this long even when the reach camera
+    /// does not see it (navigation walks on to the same remembered point, its `goal_memory_s`).
+    pub placed_goal_memory_s: f64,
     pub default_timeout_s: f64,
     pub handover_s: f64,
     pub max_head_step_m: f64,
@@ -156,6 +159,7 @@ impl Default for Params {
             source_timeout_s: 0.5,
             teleop_timeout_s: 0.5,
             lost_timeout_s: 2.0,
+            placed_goal_memory_s: 10.0,
             default_timeout_s: 180.0,
             handover_s: 1.0,
             max_head_step_m: 0.02,
@@ -204,6 +208,9 @@ impl Params {
         d.double("teleop_timeout_s", p.teleop_timeout_s)
             .range(0.001, 60.0)
             .description("teleop/targets override every other source while newer than this");
+        d.double("placed_goal_memory_s", p.placed_goal_memory_s)
+            .range(0.0, 3600.0)
+            .description("a goal placed in 3D survives a lost track this long, seen by the reach camera or not");
         d.double("lost_timeout_s", p.lost_timeout_s)
             .range(0.0, 600.0)
             .description("goal track invisible or stale this long while navigating: STOPPED");
@@ -362,6 +369,7 @@ impl Params {
                 .param::<bool>("use_navigation_goal")
                 .map_err(|e| param_err("use_navigation_goal", e.to_string()))?,
             navigation_goal_timeout_s: f("navigation_goal_timeout_s")?,
+            placed_goal_memory_s: f("placed_goal_memory_s")?,
             transfer_period_s: f("transfer_period_s")?,
             transition_timeout_s: f("transition_timeout_s")?,
             success_radius_m: f("success_radius_m")?,

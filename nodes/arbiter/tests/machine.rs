@@ -689,3 +689,34 @@ fn the_transfer_puts_each_camera_where_it_was_when_its_image_was_taken() {
     let offset = job.nav_in_reach.translation.vector;
     assert!((offset - Vector3::new(0.0, 0.0, -0.2)).norm() < 1e-9, "{offset}");
 }
+
+#[test]
+fn a_placed_goal_out_of_view_survives_a_lost_track_for_placed_goal_memory_s() {
+    let mut a = ready(Params {
+        reach_distance_m: 0.3,
+        placed_goal_memory_s: 4.0,
+        ..params()
+    });
+    a.on_goal(&goal(1.0), 1.0).unwrap();
+    let mut now = 1.05;
+    track(&mut a, true, now);
+    a.on_navigation_goal(&navigation_goal(2.0, 0.0, 1.4), now + 0.01)
+        .unwrap();
+    feed_sensors(&mut a, now);
+    a.tick(now, stamp(now));
+    assert_eq!(a.goal_world(), Some(Point3::new(2.0, 0.0, 1.4)));
+    let lost_from = now;
+    while a.phase() == Phase::Navigating && now < 10.0 {
+        now += DT;
+        track(&mut a, false, now);
+        feed_sensors(&mut a, now);
+        a.tick(now, stamp(now));
+    }
+    assert_eq!(a.phase(), Phase::Stopped, "{}", a.detail());
+    let lost_s = now - lost_from;
+    assert!(
+        (lost_s - 4.0).abs() < 2.0 * DT,
+        "stopped after {lost_s} s, not after placed_goal_memory_s"
+    );
+    assert!(a.detail().starts_with("track lost for"), "{}", a.detail());
+}

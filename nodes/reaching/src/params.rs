@@ -50,6 +50,9 @@ pub struct IkParams {
     pub collision_avoidance: bool,
     /// Pulls the non-reaching hand to its tuck pose in the solution (0: the other hand is free).
     pub other_hand_position_cost: f64,
+    /// Keeps the head (and so the body) where it stands: the controller follows a head target
+    /// that moved by walking, into the furniture the goal stands on. 0: the head is free.
+    pub head_position_cost: f64,
 }
 
 impl Default for IkParams {
@@ -69,6 +72,7 @@ impl Default for IkParams {
             position_tolerance_m: 1e-3,
             collision_avoidance: true,
             other_hand_position_cost: 1.0,
+            head_position_cost: 2.0,
         }
     }
 }
@@ -226,6 +230,9 @@ impl Params {
             .range(1e-6, 1.0);
         d.bool("ik.collision_avoidance", ik.collision_avoidance)
             .description("hand-thigh capsule limits of the deployment");
+        d.double("ik.head_position_cost", ik.head_position_cost)
+            .range(0.0, 1e6)
+            .description("keeps the head where it stands (the controller walks a head target that moved)");
         d.double("ik.other_hand_position_cost", ik.other_hand_position_cost)
             .range(0.0, 1e6)
             .description("pulls the non-reaching hand to its tuck pose in the solution");
@@ -295,6 +302,7 @@ impl Params {
                 position_tolerance_m: f("ik.position_tolerance_m")?,
                 collision_avoidance: b("ik.collision_avoidance")?,
                 other_hand_position_cost: f("ik.other_hand_position_cost")?,
+                head_position_cost: f("ik.head_position_cost")?,
             },
         };
         params.validate()?;

@@ -579,6 +579,13 @@ impl Reacher {
         };
         let left_foot = foot(self.frames.left_foot);
         let right_foot = foot(self.frames.right_foot);
+        let head = FrameTask::new(
+            self.frames.head_link,
+            *start.frame_pose(self.frames.head_link),
+            c.head_position_cost,
+            0.0,
+        )
+        .with_lm_damping(c.lm_damping);
         let pelvis = OrientationTask::new(
             self.frames.pelvis,
             start.frame_pose(self.frames.pelvis).rotation,
@@ -600,6 +607,7 @@ impl Reacher {
             &com,
             &posture,
             &tuck,
+            &head,
         ];
         let configuration_limit = ConfigurationLimit::default();
         let mut limits: Vec<&dyn Limit> = vec![&configuration_limit];
