@@ -28,6 +28,9 @@ const HEAD_HISTORY_S: f64 = 3.0;
 /// An image whose stamp has no head pose this close is not used for a transfer (s): the head
 /// pose arrives at 30 Hz or faster.
 const HEAD_STAMP_TOLERANCE_S: f64 = 0.1;
+/// Head motion over the whole history below which the robot counts as standing still (m, rad).
+const STILL_M: f64 = 0.005;
+const STILL_RAD: f64 = 0.005;
 /// Feedback `distance_m` while the goal's distance is not known yet.
 pub const DISTANCE_UNKNOWN_M: f32 = -1.0;
 
@@ -564,12 +567,22 @@ impl Arbiter {
 
     /// The head pose nearest `stamp` among the recent ones, when one is within
     /// `HEAD_STAMP_TOLERANCE_S`.
+    /// An image older than the history is still usable when the robot has not moved over the
+    /// whole history (a still camera re-publishing one image).
     fn head_pose_at(&self, stamp: f64) -> Option<Isometry3<f64>> {
-        self.head_history
+        let (t, pose) = self
+            .head_history
             .iter()
-            .min_by(|a, b| (a.0 - stamp).abs().total_cmp(&(b.0 - stamp).abs()))
-            .filter(|(t, _)| (t - stamp).abs() <= HEAD_STAMP_TOLERANCE_S)
-            .map(|(_, p)| *p)
+            .min_by(|a, b| (a.0 - stamp).abs().total_cmp(&(b.0 - stamp).abs()))?;
+        if (t - stamp).abs() <= HEAD_STAMP_TOLERANCE_S {
+            return Some(*pose);
+        }
+        let (oldest_t, oldest) = self.head_history.front()?;
+        let still = self.head_history.iter().all(|(_, p)| {
+            (p.translation.vector - oldest.translation.vector).norm() <= STILL_M
+                && p.rotation.angle_to(&oldest.rotation) <= STILL_RAD
+        });
+        (stamp < *oldest_t && still).then_some(*oldest)
     }
 
     /// navigation/goal: the goal's 3D point as navigation measured it (depth or triangulation).

@@ -720,3 +720,36 @@ fn a_placed_goal_out_of_view_survives_a_lost_track_for_placed_goal_memory_s() {
     );
     assert!(a.detail().starts_with("track lost for"), "{}", a.detail());
 }
+
+#[test]
+fn a_track_older_than_the_head_history_is_not_transferred_while_walking() {
+    // The tracker lost the goal long ago: its last image's camera pose is unknown, and the ray
+    // placed from the current pose would hit the wrong surface.
+    let mut a = ready(params());
+    a.on_goal(&goal(1.0), 1.0).unwrap();
+    let mut now = 1.0;
+    let mut head = PoseStamped::default();
+    head.header.frame_id = "world".into();
+    while now < 5.0 {
+        now += 0.05;
+        head.header.stamp = stamp(now);
+        head.pose = pose(0.1 * (now - 1.0), 0.0, 1.2);
+        a.on_head_pose(&head, now).unwrap();
+    }
+    a.on_reach_color(image("rgb8", now), now).unwrap();
+    a.on_reach_depth(image("32FC1", now), now).unwrap();
+    assert!(a.transfer_job(now).is_none());
+    // Standing still the whole time, the old image's pose is the current one.
+    let mut b = ready(params());
+    b.on_goal(&goal(1.0), 1.0).unwrap();
+    let mut now = 1.0;
+    while now < 5.0 {
+        now += 0.05;
+        head.header.stamp = stamp(now);
+        head.pose = pose(0.0, 0.0, 1.2);
+        b.on_head_pose(&head, now).unwrap();
+    }
+    b.on_reach_color(image("rgb8", now), now).unwrap();
+    b.on_reach_depth(image("32FC1", now), now).unwrap();
+    assert!(b.transfer_job(now).is_some());
+}
