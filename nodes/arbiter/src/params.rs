@@ -229,9 +229,10 @@ impl Params {
         d.bool("world_goal_when_unseen", p.world_goal_when_unseen).description(
             "a goal placed in 3D, within reach but out of the reach view now: reaching/goal as a world point",
         );
-        d.bool("use_navigation_goal", p.use_navigation_goal).description(
-            "while no transfer placed the goal, place it at navigation/goal's 3D point",
-        );
+        d.bool("use_navigation_goal", p.use_navigation_goal)
+            .description(
+                "while no transfer placed the goal, place it at navigation/goal's 3D point",
+            );
         d.double("navigation_goal_timeout_s", p.navigation_goal_timeout_s)
             .range(0.01, 60.0)
             .description("an older navigation/goal point does not place the goal");

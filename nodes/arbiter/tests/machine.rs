@@ -687,7 +687,10 @@ fn the_transfer_puts_each_camera_where_it_was_when_its_image_was_taken() {
     // The reach camera looks along head x (optical z); it moved 0.2 m forward, so the nav camera
     // of the older image is 0.2 m behind it: optical z = -0.2.
     let offset = job.nav_in_reach.translation.vector;
-    assert!((offset - Vector3::new(0.0, 0.0, -0.2)).norm() < 1e-9, "{offset}");
+    assert!(
+        (offset - Vector3::new(0.0, 0.0, -0.2)).norm() < 1e-9,
+        "{offset}"
+    );
 }
 
 #[test]

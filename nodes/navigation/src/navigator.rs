@@ -599,8 +599,7 @@ impl Navigator {
             return None;
         }
         let (query_id, point, when_s) = self.remembered_goal?;
-        (query_id == track.query_id && now_s - when_s <= self.config.goal_memory_s)
-            .then_some(point)
+        (query_id == track.query_id && now_s - when_s <= self.config.goal_memory_s).then_some(point)
     }
 
     /// True while navigation walks on the remembered goal (the track lost).
@@ -1312,7 +1311,10 @@ mod tests {
         let plan = n.plan().unwrap();
         assert_eq!(plan.distance_source, Some(DistanceSource::Remembered));
         assert!((plan.distance_m.unwrap() - 2.0).abs() < 0.05);
-        assert_eq!(plan.goal_point, None, "a remembered point is not a new measurement");
+        assert_eq!(
+            plan.goal_point, None,
+            "a remembered point is not a new measurement"
+        );
         let t_old = t + memory_s + 0.1;
         n.on_head_pose(&head_pose(&head, t_old), t_old).unwrap();
         n.on_track(&track(u, v, false, t_old), t_old).unwrap();

@@ -232,7 +232,9 @@ impl Params {
             .description("hand-thigh capsule limits of the deployment");
         d.double("ik.head_position_cost", ik.head_position_cost)
             .range(0.0, 1e6)
-            .description("keeps the head where it stands (the controller walks a head target that moved)");
+            .description(
+                "keeps the head where it stands (the controller walks a head target that moved)",
+            );
         d.double("ik.other_hand_position_cost", ik.other_hand_position_cost)
             .range(0.0, 1e6)
             .description("pulls the non-reaching hand to its tuck pose in the solution");
