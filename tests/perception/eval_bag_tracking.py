@@ -132,7 +132,7 @@ def score(truth, pred, period_s: float, first: int):
     }
 
 
-def evaluate(run_dir: Path, binary: Path):
+def evaluate(run_dir: Path, binary: Path, lk: list[str] = ()):
     result = json.loads((run_dir / "result.json").read_text())
     bag = read(run_dir / "bag")
     images = bag[IMAGE]
@@ -153,7 +153,8 @@ def evaluate(run_dir: Path, binary: Path):
             arr = np.frombuffer(bytes(img.data), np.uint8).reshape(img.height, img.step)[:, :img.width * 3]
             Image.fromarray(arr.reshape(img.height, img.width, 3)).save(Path(d) / f"{i:05d}.png")
         proc = subprocess.run([str(binary), "--frames-dir", d, "--query-frame", str(first),
-                               "--x", str(truth[first][0]), "--y", str(truth[first][1])],
+                               "--x", str(truth[first][0]), "--y", str(truth[first][1]),
+                               *[a for kv in lk for a in ("--lk", kv)]],
                               capture_output=True, text=True, check=True)
     pred = {}
     for line in proc.stdout.splitlines():
@@ -179,10 +180,12 @@ def main() -> int:
     ap.add_argument("--bin", type=Path, default=Path(os.environ.get(
         "CARGO_TARGET_DIR", "target")) / "release" / "track_frames")
     ap.add_argument("--json", type=Path, help="write per-frame results here")
+    ap.add_argument("--lk", action="append", default=[], metavar="NAME=VALUE",
+                    help="an lk tunable for the replay (track_frames --lk), repeatable")
     args = ap.parse_args()
     all_frames = {}
     for run in args.runs:
-        summary, frames = evaluate(run, args.bin)
+        summary, frames = evaluate(run, args.bin, args.lk)
         all_frames[str(run)] = {"summary": summary, "frames": frames}
         print(json.dumps(summary))
     if args.json:

@@ -96,6 +96,9 @@ impl Params {
         d.double("goal_support_radius_m", p.goal_support_radius_m)
             .range(0.0, 5.0)
             .description("obstacles this close to the goal hold it and are not avoided");
+        d.double("support_clearance_m", p.support_clearance_m)
+            .range(0.0, 5.0)
+            .description("the eye stops this far from the goal's support when that comes before stop_distance_m");
         d.double("deviation_weight", p.deviation_weight)
             .range(0.0, 1e6);
         d.double("clearance_weight", p.clearance_weight)
@@ -212,6 +215,7 @@ impl Params {
                     candidates: i("candidates")? as usize,
                     max_deviation_rad: f("max_deviation_rad")?,
                     goal_support_radius_m: f("goal_support_radius_m")?,
+                    support_clearance_m: f("support_clearance_m")?,
                     deviation_weight: f("deviation_weight")?,
                     clearance_weight: f("clearance_weight")?,
                 },

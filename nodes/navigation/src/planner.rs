@@ -33,6 +33,10 @@ pub struct PlannerConfig {
     pub max_deviation_rad: f64,
     /// Obstacles this close to the goal belong to what holds it (a shelf, a stool) and are not avoided (m).
     pub goal_support_radius_m: f64,
+    /// The eye never walks closer than this to those support obstacles (m): the walk stops short of
+    /// `stop_distance_m` where the support comes first (a table leg at the corner it approaches, the
+    /// front of a counter whose goal was placed too far). The toes are about 0.06 m ahead of the eye.
+    pub support_clearance_m: f64,
     /// Cost weights.
     pub deviation_weight: f64,
     pub clearance_weight: f64,
@@ -52,6 +56,7 @@ impl Default for PlannerConfig {
             candidates: 41,
             max_deviation_rad: 1.3,
             goal_support_radius_m: 0.45,
+            support_clearance_m: 0.15,
             deviation_weight: 1.0,
             clearance_weight: 4.0,
         }
@@ -96,6 +101,9 @@ fn wrap(a: f64) -> f64 {
     (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
 }
 
+/// Resolution of the walk's check against the goal's support (m).
+const SUPPORT_STEP_M: f64 = 0.02;
+
 pub struct GeometricPlanner {
     pub config: PlannerConfig,
 }
@@ -136,16 +144,33 @@ impl GeometricPlanner {
         let reach_m = (speed * c.step_s * c.horizon as f64).min(walk_limit)
             + c.robot_radius_m
             + c.comfort_clearance_m;
-        let near: Vec<Point2<f64>> = obstacles
+        let (near, support): (Vec<Point2<f64>>, Vec<Point2<f64>>) = obstacles
             .points()
             .filter(|o| (o - start).norm() <= reach_m)
-            .filter(|o| ignore.map(|(g, r)| (o - g).norm() > r).unwrap_or(true))
-            .collect();
-        let clearance = |p: &Point2<f64>| {
-            near.iter()
+            .partition(|o| ignore.map(|(g, r)| (o - g).norm() > r).unwrap_or(true));
+        let nearest = |points: &[Point2<f64>], p: &Point2<f64>| {
+            points
+                .iter()
                 .map(|o| (o - p).norm_squared())
                 .fold(f64::INFINITY, f64::min)
                 .sqrt()
+        };
+        let clearance = |p: &Point2<f64>| nearest(&near, p);
+        // How far the eye may walk along `unit` before it comes within support_clearance_m of
+        // the goal's support.
+        let support_limit = |unit: &Vector2<f64>| -> f64 {
+            if support.is_empty() || !walk_limit.is_finite() {
+                return walk_limit;
+            }
+            let mut walked = 0.0;
+            while walked < walk_limit {
+                let next = (walked + SUPPORT_STEP_M).min(walk_limit);
+                if nearest(&support, &(start + unit * next)) < c.support_clearance_m {
+                    return walked;
+                }
+                walked = next;
+            }
+            walk_limit
         };
         let mut best: Option<(f64, f64)> = None; // (cost, direction)
         if speed > 0.0 {
@@ -180,13 +205,19 @@ impl GeometricPlanner {
             (true, Some(_)) => PlanStatus::Moving,
         };
         let direction = best.map(|(_, d)| d).unwrap_or(bearing);
+        let unit = Vector2::new(direction.cos(), direction.sin());
+        let walk_limit = support_limit(&unit);
+        let status = if status == PlanStatus::Moving && walk_limit < SUPPORT_STEP_M {
+            PlanStatus::Arrived
+        } else {
+            status
+        };
         if status != PlanStatus::Moving {
             speed = 0.0;
         }
 
         let mut poses = Vec::with_capacity(c.horizon);
         let mut yaw = yaw_of(&eye.rotation);
-        let unit = Vector2::new(direction.cos(), direction.sin());
         for s in 1..=c.horizon {
             let walked = (s as f64 * speed * c.step_s).min(walk_limit);
             let p = start + unit * walked;
@@ -308,5 +339,47 @@ mod tests {
         // Turning towards the goal in place, rate limited.
         let yaw = yaw_of(&plan.poses[0].rotation);
         assert!((yaw - 0.6 * 0.3).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_walk_stops_short_of_the_goal_support_it_would_touch() {
+        let p = GeometricPlanner::new(PlannerConfig::default());
+        let c = &p.config;
+        // The goal 1.0 m ahead, on a support whose near edge (a table leg, a counter front placed
+        // too far) is 0.4 m before the goal: within goal_support_radius_m, so not avoided, but the
+        // eye stops support_clearance_m before it instead of at stop_distance_m from the goal.
+        let goal = GoalInfo {
+            bearing: Vector2::x(),
+            distance_m: Some(1.0),
+        };
+        let free = p.plan(&eye(), &goal, &ObstacleMap::new(ObstacleConfig::default()));
+        let free_walk = free.poses.last().unwrap().translation.x;
+        assert!(
+            (free_walk - (1.0 - c.stop_distance_m)).abs() < 1e-9,
+            "{free_walk}"
+        );
+        let mut map = ObstacleMap::new(ObstacleConfig::default());
+        // Cell centres at x = 0.625, |y| <= 0.175: all within goal_support_radius_m of the goal.
+        for k in -3..=3 {
+            map.add_point(Point2::new(0.61, 0.05 * k as f64 + 0.01), 0.0);
+        }
+        let plan = p.plan(&eye(), &goal, &map);
+        let walked = plan.poses.last().unwrap().translation.x;
+        assert!(walked < free_walk, "{walked}");
+        let gap = 0.625 - walked;
+        assert!(
+            gap >= c.support_clearance_m - 0.03
+                && gap <= c.support_clearance_m + SUPPORT_STEP_M + 0.03,
+            "eye {gap} m from the support"
+        );
+        // Already that close: it stays.
+        let closer = Isometry3::translation(0.46, 0.0, 1.25);
+        let goal_close = GoalInfo {
+            bearing: Vector2::x(),
+            distance_m: Some(1.0 - 0.46),
+        };
+        let stay = p.plan(&closer, &goal_close, &map);
+        assert_eq!(stay.status, PlanStatus::Arrived);
+        assert_eq!(stay.speed_m_s, 0.0);
     }
 }

@@ -118,6 +118,8 @@ impl Params {
         d.double("lk.velocity_smoothing", lk.velocity_smoothing)
             .range(0.0, 1.0);
         d.bool("lk.normalize_brightness", lk.normalize_brightness);
+        d.bool("lk.color_projection", lk.color_projection)
+            .description("track on the query patch's main colour axis instead of luma");
         d.string("onnx.model_path", &p.onnx_model_path)
             .description("CoTracker3-online-style model (backend onnx)");
         d.string("onnx.runtime_library", &p.onnx_runtime_library)
@@ -169,6 +171,7 @@ impl Params {
                 epsilon_px: get_f("lk.epsilon_px")?,
                 velocity_smoothing: get_f("lk.velocity_smoothing")?,
                 normalize_brightness: get_b("lk.normalize_brightness")?,
+                color_projection: get_b("lk.color_projection")?,
                 // The multi-scale matching fields keep the library defaults (not parameters yet).
                 ..LkConfig::default()
             },

@@ -67,6 +67,10 @@ pub struct LkConfig {
     /// Gaussian weighting of template pixels in the multi-scale matching, sigma as a fraction
     /// of the template edge (0 = uniform weights).
     pub match_weight_sigma: f64,
+    /// Track on the colour image projected onto the query patch's main colour axis instead of
+    /// luma: a yellow ball on a beige shelf differs by ~13 grey levels but by ~120 along the
+    /// yellow–beige axis, and a few-pixel target needs that contrast to be tracked and re-found.
+    pub color_projection: bool,
 }
 
 impl Default for LkConfig {
@@ -76,7 +80,7 @@ impl Default for LkConfig {
             pyramid_levels: 3,
             fb_threshold_px: 1.0,
             template_px: 21,
-            ncc_threshold: 0.7,
+            ncc_threshold: 0.6,
             ncc_query_floor: 0.4,
             template_update_threshold: 0.8,
             search_radius_px: 48,
@@ -92,6 +96,7 @@ impl Default for LkConfig {
             search_growth_px: 8,
             max_search_radius_px: 112,
             match_weight_sigma: 0.0,
+            color_projection: true,
         }
     }
 }
@@ -181,6 +186,9 @@ impl LkConfig {
 /// Grey level mean and standard deviation frames are normalised to (leaves headroom both ways).
 const NORMALIZED_MEAN: f64 = 128.0;
 const NORMALIZED_STD: f64 = 48.0;
+/// Colour standard deviation (along the main axis, 8-bit levels) below which a query patch has no
+/// colour contrast worth projecting on: luma is used.
+const MIN_COLOR_STD: f64 = 4.0;
 
 struct Track {
     /// Query template and the most recent confidently accepted patch (CV_32F).
@@ -207,6 +215,9 @@ pub struct LkBackend {
     /// Gaussian weights of template pixels for matching (CV_32F, template size): the clicked
     /// object dominates; background seen next to it shifts by parallax as the camera moves.
     match_weights: Mat,
+    /// The active query's colour projection (1×4 CV_64F: weights for R, G, B and an offset),
+    /// when `color_projection` is on and the query patch has colour contrast.
+    projection: Option<Mat>,
 }
 
 impl LkBackend {
@@ -227,21 +238,82 @@ impl LkBackend {
             track: None,
             cached_pyramid: None,
             match_weights,
+            projection: None,
         })
     }
 
+    /// The single channel this backend tracks on: the colour projection of the query, or luma.
+    fn channel<'a>(&self, frame: &'a Frame) -> Result<std::borrow::Cow<'a, Mat>, TrackError> {
+        match &self.projection {
+            Some(m) if !frame.rgb.empty() => {
+                let mut out = Mat::default();
+                opencv::core::transform(&frame.rgb, &mut out, m)?;
+                Ok(std::borrow::Cow::Owned(out))
+            }
+            _ => Ok(std::borrow::Cow::Borrowed(&frame.gray)),
+        }
+    }
+
+    /// The principal colour axis of the `template_px` patch around `point` (RGB covariance),
+    /// scaled so that Σ|w| = 1 and offset so that the projection spans 0..=255 without
+    /// saturating. `None` when the patch has no colour contrast to speak of.
+    fn color_axis(&self, frame: &Frame, point: PixelPoint) -> Result<Option<Mat>, TrackError> {
+        if frame.rgb.empty() {
+            return Ok(None);
+        }
+        let t = self.config.template_px;
+        let mut patch = Mat::default();
+        imgproc::get_rect_sub_pix(
+            &frame.rgb,
+            Size::new(t, t),
+            Point2f::new(point.x as f32, point.y as f32),
+            &mut patch,
+            opencv::core::CV_32FC3,
+        )?;
+        let n = f64::from(t * t);
+        let mut mean = nalgebra::Vector3::zeros();
+        let mut second = nalgebra::Matrix3::zeros();
+        for y in 0..t {
+            for x in 0..t {
+                let px = patch.at_2d::<opencv::core::Vec3f>(y, x)?;
+                let v =
+                    nalgebra::Vector3::new(f64::from(px[0]), f64::from(px[1]), f64::from(px[2]));
+                mean += v;
+                second += v * v.transpose();
+            }
+        }
+        mean /= n;
+        let covariance = second / n - mean * mean.transpose();
+        let eigen = covariance.symmetric_eigen();
+        let (k, &variance) = eigen
+            .eigenvalues
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .expect("three eigenvalues");
+        if variance.sqrt() < MIN_COLOR_STD {
+            return Ok(None);
+        }
+        let axis = eigen.eigenvectors.column(k).into_owned();
+        let w = axis / axis.abs().sum();
+        let offset = -255.0 * w.iter().filter(|c| **c < 0.0).sum::<f64>();
+        Ok(Some(Mat::from_slice_2d(&[[w.x, w.y, w.z, offset]])?))
+    }
+
     fn pyramid(&self, frame: &Frame) -> Result<Vector<Mat>, TrackError> {
+        let channel = self.channel(frame)?;
+        let gray: &Mat = &channel;
         let mut normalized = Mat::default();
         let source = if self.config.normalize_brightness {
             let mut mean = opencv::core::Scalar::default();
             let mut std = opencv::core::Scalar::default();
-            opencv::core::mean_std_dev(&frame.gray, &mut mean, &mut std, &no_array())?;
+            opencv::core::mean_std_dev(gray, &mut mean, &mut std, &no_array())?;
             let alpha = if std[0] > 1.0 {
                 NORMALIZED_STD / std[0]
             } else {
                 1.0
             };
-            frame.gray.convert_to(
+            gray.convert_to(
                 &mut normalized,
                 -1,
                 alpha,
@@ -249,7 +321,7 @@ impl LkBackend {
             )?;
             &normalized
         } else {
-            &frame.gray
+            gray
         };
         let mut pyr = Vector::<Mat>::new();
         video::build_optical_flow_pyramid(
@@ -349,6 +421,8 @@ impl LkBackend {
         frame: &Frame,
     ) -> Result<Estimate, TrackError> {
         let cfg = self.config.clone();
+        let channel = self.channel(frame)?;
+        let gray: &Mat = &channel;
         let track = self.track.as_ref().expect("step needs a track");
         let p = track.position;
         let scale = track.scale;
@@ -367,7 +441,7 @@ impl LkBackend {
                     if fb_err <= cfg.fb_threshold_px && frame.contains(&qp) {
                         // Refine position and scale on the templates near the LK answer.
                         let (qp, new_scale) = match self.match_scaled(
-                            &frame.gray,
+                            gray,
                             qp,
                             cfg.refine_radius_px,
                             &self.scales_around(scale, -1..=1),
@@ -378,7 +452,7 @@ impl LkBackend {
                             }
                             _ => (qp, scale),
                         };
-                        let patch = self.patch(&frame.gray, qp, new_scale)?;
+                        let patch = self.patch(gray, qp, new_scale)?;
                         let track = self.track.as_ref().expect("track");
                         let ncc_query = ncc(&patch, &track.query_template)?;
                         let ncc_recent = ncc(&patch, &track.recent_template)?;
@@ -393,7 +467,7 @@ impl LkBackend {
             }
         }
         if accepted.is_none() {
-            accepted = self.redetect(&frame.gray, prediction)?;
+            accepted = self.redetect(gray, prediction)?;
         }
 
         let track = self.track.as_mut().expect("track");
@@ -414,7 +488,7 @@ impl LkBackend {
                 track.scale = new_scale;
                 track.lost_frames = 0;
                 if score >= cfg.template_update_threshold {
-                    let patch = self.patch(&frame.gray, q, new_scale)?;
+                    let patch = self.patch(gray, q, new_scale)?;
                     let track = self.track.as_mut().expect("track");
                     track.recent_template = patch;
                 }
@@ -667,6 +741,10 @@ impl Backend for LkBackend {
         "lk"
     }
 
+    fn needs_color(&self) -> bool {
+        self.config.color_projection
+    }
+
     fn start(
         &mut self,
         history: &History,
@@ -676,7 +754,15 @@ impl Backend for LkBackend {
         let frame = history
             .get(query_index)
             .ok_or_else(|| TrackError::BadImage("query frame not in history".into()))?;
-        let template = self.patch(&frame.gray, point, 1.0)?;
+        self.projection = if self.config.color_projection {
+            self.color_axis(frame, point)?
+        } else {
+            None
+        };
+        let template = {
+            let channel = self.channel(frame)?;
+            self.patch(&channel, point, 1.0)?
+        };
         self.track = Some(Track {
             recent_template: template.clone(),
             query_template: template,
@@ -730,5 +816,6 @@ impl Backend for LkBackend {
     fn reset(&mut self) {
         self.track = None;
         self.cached_pyramid = None;
+        self.projection = None;
     }
 }

@@ -293,3 +293,77 @@ fn wrongly_typed_images_are_errors_not_panics() {
     let m = tracking::image::mat_from_bytes(&[7u8; 20], 4, 4, 5, PixelFormat::Mono8).unwrap();
     assert_eq!((m.cols(), m.rows()), (4, 4));
 }
+
+/// A beige 640×480 image with a few dark lines and a small disk of the same luma as the beige
+/// but another colour (a yellow ball on a shelf board), centred at `(x, y)`.
+fn isoluminant_disk(x: f64, y: f64) -> Mat {
+    let beige = Scalar::new(210.0, 190.0, 160.0, 0.0);
+    // Rec. 601 luma 193 like the beige's 192.5, but yellow.
+    let yellow = Scalar::new(230.0, 200.0, 60.0, 0.0);
+    let mut img = Mat::new_rows_cols_with_default(480, 640, opencv::core::CV_8UC3, beige).unwrap();
+    for k in 0..6 {
+        let y0 = 60 + 70 * k;
+        imgproc::line(
+            &mut img,
+            opencv::core::Point::new(0, y0),
+            opencv::core::Point::new(639, y0),
+            Scalar::new(60.0, 50.0, 40.0, 0.0),
+            2,
+            imgproc::LINE_8,
+            0,
+        )
+        .unwrap();
+    }
+    // Drawn at 1/16 px precision.
+    imgproc::circle(
+        &mut img,
+        opencv::core::Point::new((x * 16.0).round() as i32, (y * 16.0).round() as i32),
+        4 * 16,
+        yellow,
+        -1,
+        imgproc::LINE_AA,
+        4,
+    )
+    .unwrap();
+    img
+}
+
+/// Largest error (px) over a 20-frame walk of the disk, `None` when the track was lost.
+fn track_isoluminant_disk(config: LkConfig) -> Option<f64> {
+    let mut tracker = PointTracker::new(Box::new(LkBackend::new(config).unwrap()), 30, 1_000);
+    let start = PixelPoint::new(300.0, 170.0);
+    tracker
+        .push_image(0, &isoluminant_disk(start.x, start.y), PixelFormat::Rgb8)
+        .unwrap();
+    tracker.query(0, start).unwrap();
+    let mut worst: f64 = 0.0;
+    for k in 1..=20 {
+        let truth = PixelPoint::new(start.x + 1.5 * k as f64, start.y + 0.5 * k as f64);
+        let update = tracker
+            .push_image(
+                k * PERIOD_NS,
+                &isoluminant_disk(truth.x, truth.y),
+                PixelFormat::Rgb8,
+            )
+            .unwrap()
+            .unwrap();
+        if !update.estimate.visible {
+            return None;
+        }
+        worst = worst.max(update.estimate.point.distance(&truth));
+    }
+    Some(worst)
+}
+
+#[test]
+fn a_target_of_the_backgrounds_luma_is_tracked_on_its_colour() {
+    let worst = track_isoluminant_disk(LkConfig::default())
+        .expect("the colour projection keeps the disk in sight");
+    assert!(worst < 1.0, "largest error {worst:.2} px");
+    // On luma alone the disk is invisible: the track is lost or stays on the background.
+    let luma = track_isoluminant_disk(LkConfig {
+        color_projection: false,
+        ..LkConfig::default()
+    });
+    assert!(luma.is_none_or(|e| e > 5.0), "luma tracked it: {luma:?}");
+}

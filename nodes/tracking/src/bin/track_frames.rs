@@ -31,6 +31,58 @@ struct Args {
     /// Images kept in the history (the node's default).
     #[arg(long, default_value_t = 30)]
     history: usize,
+    /// An lk tunable other than its default, as NAME=VALUE (repeatable): the node's `lk.*`
+    /// parameter names without the prefix, e.g. `--lk ncc_threshold=0.6 --lk color_projection=false`.
+    #[arg(long = "lk", value_name = "NAME=VALUE")]
+    lk: Vec<String>,
+}
+
+/// Applies `--lk NAME=VALUE` settings to the defaults.
+fn lk_config(settings: &[String]) -> Result<LkConfig> {
+    let mut c = LkConfig::default();
+    for s in settings {
+        let (name, value) = s
+            .split_once('=')
+            .with_context(|| format!("--lk {s}: expected NAME=VALUE"))?;
+        let f = || -> Result<f64> {
+            value
+                .parse::<f64>()
+                .with_context(|| format!("--lk {name}: {value} is not a number"))
+        };
+        let i = || -> Result<i32> {
+            value
+                .parse::<i32>()
+                .with_context(|| format!("--lk {name}: {value} is not an integer"))
+        };
+        match name {
+            "window_px" => c.window_px = i()?,
+            "pyramid_levels" => c.pyramid_levels = i()?,
+            "fb_threshold_px" => c.fb_threshold_px = f()?,
+            "template_px" => c.template_px = i()?,
+            "ncc_threshold" => c.ncc_threshold = f()?,
+            "ncc_query_floor" => c.ncc_query_floor = f()?,
+            "template_update_threshold" => c.template_update_threshold = f()?,
+            "search_radius_px" => c.search_radius_px = i()?,
+            "redetect_threshold" => c.redetect_threshold = f()?,
+            "redetect_margin" => c.redetect_margin = f()?,
+            "velocity_smoothing" => c.velocity_smoothing = f()?,
+            "scale_step" => c.scale_step = f()?,
+            "refine_radius_px" => c.refine_radius_px = i()?,
+            "match_weight_sigma" => c.match_weight_sigma = f()?,
+            "normalize_brightness" | "color_projection" => {
+                let b = value
+                    .parse::<bool>()
+                    .with_context(|| format!("--lk {name}: {value} is not true/false"))?;
+                if name == "normalize_brightness" {
+                    c.normalize_brightness = b;
+                } else {
+                    c.color_projection = b;
+                }
+            }
+            other => anyhow::bail!("--lk {other}: not an lk tunable this tool sets"),
+        }
+    }
+    Ok(c)
 }
 
 /// Nominal image period of the stamps given to the tracker (only their order matters here).
@@ -52,7 +104,7 @@ fn main() -> Result<()> {
     );
     let delay = args.query_delay.min(args.history.saturating_sub(1));
     let mut tracker = PointTracker::new(
-        Box::new(LkBackend::new(LkConfig::default())?),
+        Box::new(LkBackend::new(lk_config(&args.lk)?)?),
         args.history,
         1_000,
     );
