@@ -95,6 +95,9 @@ pub struct Params {
     /// While rising, the reaching hand draws back this far from the goal (horizontally), so
     /// the wrist and forearm clear the surface's near edge (m).
     pub approach_pullback_m: f64,
+    /// The hand aims this far above the goal point (m): the point is on the object's visible
+    /// surface, and a palm aimed at it puts the wrist into what the object stands on.
+    pub touch_offset_z_m: f64,
     /// The non-reaching hand's tuck position in the head's yaw frame (x forward, y towards the
     /// hand's own side, z up, origin at `head_link`), m.
     pub tuck_offset_m: [f64; 3],
@@ -123,6 +126,7 @@ impl Default for Params {
             approach_s: 2.5,
             approach_clearance_m: 0.15,
             approach_pullback_m: 0.08,
+            touch_offset_z_m: 0.03,
             tuck_offset_m: [-0.03, 0.24, -0.15],
             tuck_s: 1.0,
             rate_hz: 30.0,
@@ -165,6 +169,9 @@ impl Params {
         d.double("approach_clearance_m", p.approach_clearance_m)
             .range(0.0, 1.0)
             .description("the reaching hand rises to the goal's height plus this, moves over the goal, then comes down");
+        d.double("touch_offset_z_m", p.touch_offset_z_m)
+            .range(-0.5, 0.5)
+            .description("the hand aims this far above the goal point (the wrist clears what the object stands on)");
         d.double("approach_pullback_m", p.approach_pullback_m)
             .range(0.0, 0.5)
             .description(
@@ -280,6 +287,7 @@ impl Params {
             approach_s: f("approach_s")?,
             approach_clearance_m: f("approach_clearance_m")?,
             approach_pullback_m: f("approach_pullback_m")?,
+            touch_offset_z_m: f("touch_offset_z_m")?,
             tuck_offset_m: [f("tuck.x_m")?, f("tuck.y_m")?, f("tuck.z_m")?],
             tuck_s: f("tuck_s")?,
             rate_hz: f("rate_hz")?,

@@ -455,7 +455,8 @@ impl Reacher {
     pub fn on_goal(&mut self, goal: &PointStamped, now_s: f64) -> Result<GoalOutcome, Invalid> {
         self.counters.goals += 1;
         let start = self.current_configuration(now_s)?;
-        let goal_world = self.goal_in_world(goal, &start, now_s)?;
+        let goal_world =
+            self.goal_in_world(goal, &start, now_s)? + Vector3::z() * self.params.touch_offset_z_m;
         if let Some(plan) = &self.plan {
             if (plan.goal_world - goal_world).norm() <= self.params.replan_distance_m {
                 self.counters.kept += 1;

@@ -80,12 +80,21 @@ fn scene_with(params: Params) -> Scene {
     }
 }
 
+/// The defaults with the hand aimed at the goal point itself: these tests check the reach's
+/// geometry; `touch_offset_z_m` has its own test.
+fn aimed_at_the_point() -> Params {
+    Params {
+        touch_offset_z_m: 0.0,
+        ..Params::default()
+    }
+}
+
 fn scene() -> Scene {
     // Time in these tests runs ahead of the state messages; staleness has its own test.
     scene_with(Params {
         state_timeout_s: 100.0,
         depth_timeout_s: 1000.0,
-        ..Params::default()
+        ..aimed_at_the_point()
     })
 }
 
@@ -307,7 +316,7 @@ fn millimetre_depth_and_a_right_side_goal_pick_the_right_hand() {
 fn a_fixed_hand_parameter_overrides_the_closest_hand() {
     let mut s = scene_with(Params {
         hand: HandChoice::Right,
-        ..Params::default()
+        ..aimed_at_the_point()
     });
     let goal = left_goal(&s);
     let outcome = s.reacher.on_goal(&point_goal("world", &goal), 0.0).unwrap();
@@ -509,7 +518,7 @@ fn goals_need_a_recent_complete_robot_state() {
     assert_eq!(stale.reason, DropReason::StaleStamp);
 
     let model = Arc::new(load_model("").unwrap());
-    let mut fresh = Reacher::new(Params::default(), model).unwrap();
+    let mut fresh = Reacher::new(aimed_at_the_point(), model).unwrap();
     assert!(fresh
         .on_goal(&goal, 0.0)
         .unwrap_err()
@@ -554,13 +563,13 @@ fn parameter_rules() {
     assert!(Params::default().validate().is_ok());
     let even = Params {
         depth_window_px: 4,
-        ..Params::default()
+        ..aimed_at_the_point()
     };
     assert_eq!(even.validate().unwrap_err().name, "depth_window_px");
     let inverted = Params {
         depth_min_m: 5.0,
         depth_max_m: 1.0,
-        ..Params::default()
+        ..aimed_at_the_point()
     };
     assert_eq!(inverted.validate().unwrap_err().name, "depth_min_m");
 }
@@ -570,7 +579,7 @@ fn a_pixel_goal_needs_a_recent_depth_image() {
     let mut s = scene_with(Params {
         state_timeout_s: 100.0,
         depth_timeout_s: 1.0,
-        ..Params::default()
+        ..aimed_at_the_point()
     });
     let (u, v, z) = s.pixel_of(&left_goal(&s));
     s.reacher
@@ -777,4 +786,30 @@ fn a_goal_on_a_counter_is_reached_over_its_top_with_the_other_hand_tucked_behind
     assert!((other - Point3::new(tx, -ty, tz)).norm() < 0.05);
     // The head (and so the body) leans no more than a few centimetres.
     assert!(distance(&head_end, &head_track.translation.vector.into()) < 0.08);
+}
+
+#[test]
+fn the_hand_aims_touch_offset_z_m_above_the_goal_point() {
+    let mut s = scene_with(Params {
+        state_timeout_s: 100.0,
+        depth_timeout_s: 1000.0,
+        ..Params::default()
+    });
+    let offset = Params::default().touch_offset_z_m;
+    assert!(offset > 0.0);
+    let goal = left_goal(&s);
+    let outcome = s.reacher.on_goal(&point_goal("world", &goal), 0.0).unwrap();
+    assert!(
+        matches!(
+            outcome,
+            GoalOutcome::Planned {
+                hand: Hand::Left,
+                ..
+            }
+        ),
+        "{outcome:?}"
+    );
+    let end = s.reacher.targets(10.0).unwrap();
+    let aimed = Point3::new(goal.x, goal.y, goal.z + offset);
+    assert!(distance(&end[1], &aimed) <= GOAL_TOLERANCE_M);
 }
