@@ -500,15 +500,7 @@ impl Arbiter {
         msg: &HandEyeTargets,
         now_s: f64,
     ) -> Result<(), Invalid> {
-        if !msg.header.frame_id.is_empty() && msg.header.frame_id != self.params.world_frame {
-            return Err(Invalid {
-                reason: DropReason::BadFrame,
-                detail: format!(
-                    "frame {} (expected {})",
-                    msg.header.frame_id, self.params.world_frame
-                ),
-            });
-        }
+        self.check_world_frame(&msg.header.frame_id)?;
         let targets = Targets::from_message(msg)?;
         self.mux.on_sample(source, targets, now_s);
         Ok(())
@@ -534,15 +526,7 @@ impl Arbiter {
 
     pub fn on_head_pose(&mut self, msg: &PoseStamped, now_s: f64) -> Result<(), Invalid> {
         check_pose_stamped(msg)?;
-        if !msg.header.frame_id.is_empty() && msg.header.frame_id != self.params.world_frame {
-            return Err(Invalid {
-                reason: DropReason::BadFrame,
-                detail: format!(
-                    "frame {} (expected {})",
-                    msg.header.frame_id, self.params.world_frame
-                ),
-            });
-        }
+        self.check_world_frame(&msg.header.frame_id)?;
         let pose = pose_to_isometry(&msg.pose);
         self.head = Some((pose, now_s));
         let stamp = if msg.header.stamp.is_zero() {
@@ -585,20 +569,23 @@ impl Arbiter {
         (stamp < *oldest_t && still).then_some(*oldest)
     }
 
+    /// Messages in world carry `world_frame` or an empty frame id.
+    fn check_world_frame(&self, frame_id: &str) -> Result<(), Invalid> {
+        if frame_id.is_empty() || frame_id == self.params.world_frame {
+            return Ok(());
+        }
+        Err(Invalid {
+            reason: DropReason::BadFrame,
+            detail: format!("frame {frame_id} (expected {})", self.params.world_frame),
+        })
+    }
+
     /// navigation/goal: the goal's 3D point as navigation measured it (depth or triangulation).
     /// Places the goal while no transfer into the reach image has (a high shelf the reach camera
     /// never sees), when `use_navigation_goal` is set.
     pub fn on_navigation_goal(&mut self, msg: &PointStamped, now_s: f64) -> Result<(), Invalid> {
         check_finite("navigation goal", &[msg.point.x, msg.point.y, msg.point.z])?;
-        if !msg.header.frame_id.is_empty() && msg.header.frame_id != self.params.world_frame {
-            return Err(Invalid {
-                reason: DropReason::BadFrame,
-                detail: format!(
-                    "frame {} (expected {})",
-                    msg.header.frame_id, self.params.world_frame
-                ),
-            });
-        }
+        self.check_world_frame(&msg.header.frame_id)?;
         let answered = self
             .goal
             .as_ref()
