@@ -55,8 +55,9 @@ arbiter:
   ros__parameters:
     reach_distance_m: 0.6   # goal this close (horizontally, from the head) and seen by the reach camera: reach
     # The benchmark counts 0.10 m from the target's surface (tests/sim/scenarios); the arbiter measures
-    # to the point it placed, and the hand stops where it is at success. Ending at 0.07 m keeps the few
-    # centimetres between the two measures from turning a touch into a miss.
-    success_radius_m: 0.07
+    # to the point it placed (on the surface it saw), and the hand stops where it is at success, aimed
+    # reaching's touch_offset_z_m (0.05 m) above that point. 0.09 m leaves the hand room to arrive and
+    # keeps the few centimetres between the two measures from turning a touch into a miss.
+    success_radius_m: 0.09
     lost_timeout_s: 5.0     # the lk tracker drops a small target for up to ~2.5 s while walking at it (then re-detects)
     success_check: measured # the hand by FK of joint_states + head pose, not the commanded target

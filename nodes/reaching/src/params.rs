@@ -126,7 +126,7 @@ impl Default for Params {
             approach_s: 2.5,
             approach_clearance_m: 0.15,
             approach_pullback_m: 0.08,
-            touch_offset_z_m: 0.03,
+            touch_offset_z_m: 0.05,
             tuck_offset_m: [-0.03, 0.24, -0.15],
             tuck_s: 1.0,
             rate_hz: 30.0,

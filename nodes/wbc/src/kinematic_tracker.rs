@@ -2,10 +2,13 @@
 //!
 //! Each tick takes one velocity-limited QP step from the configuration it holds towards the three
 //! targets: the head tracking frame (pose), both hand tracking frames (position, and orientation at a low
-//! cost), feet kept on the ground under the pelvis, the pelvis upright and turned with the head, the
-//! centre of mass over the feet, and a posture regulariser. The feet follow the pelvis (a kinematic
-//! simulation moves the base directly), so the base goes where the head target leads. It is the baseline
-//! and the controller of the kinematic simulator, never a controller for real hardware.
+//! cost), feet kept on the ground where the head target puts them, the pelvis upright and turned with the
+//! head, the centre of mass over the feet, and a posture regulariser. The feet are placed under the
+//! *head target* (their standing offsets from it, in its yaw frame; a kinematic simulation moves the base
+//! directly), so the base goes where the head target leads and only there: a hand target far ahead
+//! bends the body but does not drag the feet after it (when the feet followed the pelvis, reaching a
+//! low stool walked the robot into it). It is the baseline and the controller of the kinematic
+//! simulator, never a controller for real hardware.
 
 use ik::kinematics::{Base, Model};
 use ik::{
@@ -61,7 +64,8 @@ struct Frames {
     pelvis: usize,
 }
 
-/// A foot's pose relative to the pelvis' yaw frame (planar offset and yaw), and its height above ground.
+/// A foot's pose relative to the head tracking frame's yaw frame (planar offset and yaw), and its
+/// height above ground.
 #[derive(Debug, Clone, Copy)]
 struct FootRest {
     planar_offset: Vector2<f64>,
@@ -132,16 +136,16 @@ impl KinematicTracker {
         Ok(tracker)
     }
 
-    fn pelvis_yaw_frame(&self) -> Isometry3<f64> {
-        let p = self.configuration.frame_pose(self.frames.pelvis);
+    /// The planar yaw frame of a head pose: at its ground projection, turned with its heading.
+    fn yaw_frame_of(pose: &Isometry3<f64>) -> Isometry3<f64> {
         Isometry3::from_parts(
-            Translation3::new(p.translation.x, p.translation.y, 0.0),
-            yaw_rotation(yaw(&p.rotation)),
+            Translation3::new(pose.translation.x, pose.translation.y, 0.0),
+            yaw_rotation(yaw(&pose.rotation)),
         )
     }
 
     fn foot_rest(&self, foot: usize) -> FootRest {
-        let yaw_frame = self.pelvis_yaw_frame();
+        let yaw_frame = Self::yaw_frame_of(self.configuration.frame_pose(self.frames.head));
         let pose = self.configuration.frame_pose(foot);
         let local = yaw_frame.inverse() * pose;
         FootRest {
@@ -151,8 +155,9 @@ impl KinematicTracker {
         }
     }
 
-    fn foot_target(&self, rest: &FootRest) -> Isometry3<f64> {
-        let yaw_frame = self.pelvis_yaw_frame();
+    /// Where a foot goes for a head target: its standing offset in the target's yaw frame.
+    fn foot_target(rest: &FootRest, head_target: &Isometry3<f64>) -> Isometry3<f64> {
+        let yaw_frame = Self::yaw_frame_of(head_target);
         let xy = yaw_frame * nalgebra::Point3::new(rest.planar_offset.x, rest.planar_offset.y, 0.0);
         Isometry3::from_parts(
             Translation3::new(xy.x, xy.y, rest.height_m),
@@ -187,13 +192,13 @@ impl KinematicTracker {
         .with_lm_damping(lm);
         let left_foot = FrameTask::new(
             self.frames.left_foot,
-            self.foot_target(&self.feet[0]),
+            Self::foot_target(&self.feet[0], &targets.head),
             c.foot_position,
             c.foot_orientation,
         );
         let right_foot = FrameTask::new(
             self.frames.right_foot,
-            self.foot_target(&self.feet[1]),
+            Self::foot_target(&self.feet[1], &targets.head),
             c.foot_position,
             c.foot_orientation,
         );
@@ -345,6 +350,33 @@ mod tests {
                 "feet on the ground"
             );
         }
+    }
+
+    #[test]
+    fn a_hand_target_out_of_reach_does_not_drag_the_feet_after_it() {
+        let model = model();
+        let mut t = standing(&model);
+        let start = t.sites();
+        let feet = |t: &KinematicTracker| {
+            [t.frames.left_foot, t.frames.right_foot]
+                .map(|f| t.configuration.frame_pose(f).translation.vector)
+        };
+        let feet_start = feet(&t);
+        let mut target = start;
+        // The head stays; the hand is asked for 1 m ahead, low (beyond the arm).
+        target.right_hand =
+            Isometry3::from_parts(Translation3::new(1.2, -0.2, 0.5), start.right_hand.rotation);
+        for _ in 0..300 {
+            t.step(&target, 1.0 / 30.0).unwrap();
+        }
+        for (now, then) in feet(&t).iter().zip(feet_start.iter()) {
+            assert!(
+                (now - then).norm() < 0.03,
+                "a foot moved {:.3} m",
+                (now - then).norm()
+            );
+        }
+        assert!(t.within_limits());
     }
 
     #[test]
