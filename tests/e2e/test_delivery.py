@@ -1,9 +1,10 @@
 """End-to-end faults in the simulator (kinematic mode): point_tracker killed mid-walk (the launcher respawns it; the
 delivery recovers or stops with the reason) and estop mid-walk (the bridge damps at once, the action stops).
 
-Full deliveries per room and with the plug-in navigation node are not asserted here yet: on this machine the kitchen
-trial below succeeds in most runs but not all (the hand ends 0.03-0.11 m from the target's surface against a 0.10 m
-radius), and the lab trials lose the track; `tests/e2e/bench_delivery.py` measures them.
+Full deliveries per room and with the plug-in navigation node are not asserted here: on this machine a trial's
+outcome still varies from run to run (kitchen_l1_counter_back, the main command's trial, succeeded in one of four
+runs in the last session: one touched the counter top with an elbow, two stopped short of the counter), so such a
+test would fail CI by chance. `tests/e2e/bench_delivery.py` measures them; README.md has the table.
 
 Each test runs the whole graph with ``headctl launch`` and judges from the simulator's ground truth (delivery.py).
 They take one to two minutes each on a 2-core machine; the full 24-trial table is ``tests/e2e/bench_delivery.py``.

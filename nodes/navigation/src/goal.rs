@@ -16,9 +16,9 @@ pub struct GoalEstimatorConfig {
     pub min_parallax_rad: f64,
     /// An estimate whose rays miss it by more than this on average is rejected (m).
     pub max_residual_m: f64,
-    /// A ray from within this distance of the newest one replaces it instead of being added (m):
-    /// a robot standing still would otherwise fill the window with one viewpoint and lose the
-    /// baseline it walked.
+    /// A ray from within this distance of the last kept one is not kept; it only stands in as the
+    /// newest until a ray from far enough comes (m): a robot standing still would otherwise fill
+    /// the window with one viewpoint and lose the baseline it walked.
     pub min_ray_spacing_m: f64,
 }
 
@@ -44,28 +44,35 @@ pub struct GoalEstimate {
 #[derive(Debug, Clone)]
 pub struct GoalEstimator {
     config: GoalEstimatorConfig,
+    /// Rays at least `min_ray_spacing_m` apart, oldest first.
     rays: VecDeque<Ray>,
+    /// The newest ray when it is too close to the last kept one.
+    tail: Option<Ray>,
 }
 
 impl GoalEstimator {
     pub fn new(config: GoalEstimatorConfig) -> Self {
         GoalEstimator {
             rays: VecDeque::with_capacity(config.max_rays + 1),
+            tail: None,
             config,
         }
     }
 
     pub fn clear(&mut self) {
         self.rays.clear();
+        self.tail = None;
     }
 
     pub fn add(&mut self, ray: Ray) {
-        if let Some(newest) = self.rays.back_mut() {
-            if (newest.origin - ray.origin).norm() < self.config.min_ray_spacing_m {
-                *newest = ray;
+        if let Some(kept) = self.rays.back() {
+            if (kept.origin - ray.origin).norm() < self.config.min_ray_spacing_m {
+                // Not far enough from the last kept ray: it stands in as the newest until one is.
+                self.tail = Some(ray);
                 return;
             }
         }
+        self.tail = None;
         self.rays.push_back(ray);
         while self.rays.len() > self.config.max_rays {
             self.rays.pop_front();
@@ -74,12 +81,16 @@ impl GoalEstimator {
 
     /// The newest ray (its direction is the goal's bearing).
     pub fn latest(&self) -> Option<&Ray> {
-        self.rays.back()
+        self.tail.as_ref().or(self.rays.back())
+    }
+
+    fn all_rays(&self) -> impl Iterator<Item = &Ray> {
+        self.rays.iter().chain(self.tail.as_ref())
     }
 
     /// Least-squares point closest to all rays, if the geometry allows one.
     pub fn estimate(&self) -> Option<GoalEstimate> {
-        let (first, last) = (self.rays.front()?, self.rays.back()?);
+        let (first, last) = (self.rays.front()?, self.latest()?);
         if (last.origin - first.origin).norm() < self.config.min_baseline_m {
             return None;
         }
@@ -90,7 +101,7 @@ impl GoalEstimator {
         // Σ (I − d dᵀ) x = Σ (I − d dᵀ) o
         let mut a = Matrix3::zeros();
         let mut b = Vector3::zeros();
-        for r in &self.rays {
+        for r in self.all_rays() {
             let d = r.direction.into_inner();
             let p = Matrix3::identity() - d * d.transpose();
             a += p;
@@ -99,7 +110,9 @@ impl GoalEstimator {
         let x = a.lu().solve(&b)?;
         let position = Point3::from(x);
         let mut residual = 0.0;
-        for r in &self.rays {
+        let mut count = 0usize;
+        for r in self.all_rays() {
+            count += 1;
             let v = position - r.origin;
             let along = v.dot(&r.direction);
             if along <= 0.0 {
@@ -107,7 +120,7 @@ impl GoalEstimator {
             }
             residual += (v - r.direction.into_inner() * along).norm();
         }
-        residual /= self.rays.len() as f64;
+        residual /= count as f64;
         (residual <= self.config.max_residual_m).then_some(GoalEstimate {
             position,
             residual_m: residual,
@@ -156,6 +169,18 @@ mod tests {
             e.add(ray_to(Point3::new(1.9, 0.0, 1.2), goal));
         }
         let est = e.estimate().expect("the walked baseline is still there");
+        assert!((est.position - goal).norm() < 1e-6, "{est:?}");
+    }
+
+    #[test]
+    fn walking_in_steps_shorter_than_the_spacing_still_triangulates() {
+        // 0.3 m/s at 10 Hz: 3 cm between rays, below min_ray_spacing_m.
+        let goal = Point3::new(3.0, 0.6, 0.9);
+        let mut e = GoalEstimator::new(GoalEstimatorConfig::default());
+        for k in 0..40 {
+            e.add(ray_to(Point3::new(0.03 * k as f64, 0.0, 1.6), goal));
+        }
+        let est = e.estimate().expect("1.2 m walked");
         assert!((est.position - goal).norm() < 1e-6, "{est:?}");
     }
 
