@@ -114,6 +114,9 @@ pub struct FrameTask {
     pub target: Isometry3<f64>,
     pub position_cost: f64,
     pub orientation_cost: f64,
+    /// Per world axis factor on `position_cost` (1, 1, 1 by default; (1, 1, 0) leaves the height
+    /// free, e.g. a head kept over the feet that may still crouch).
+    pub position_axes: Vector3<f64>,
     pub gain: f64,
     pub lm_damping: f64,
 }
@@ -130,6 +133,7 @@ impl FrameTask {
             target,
             position_cost,
             orientation_cost,
+            position_axes: Vector3::new(1.0, 1.0, 1.0),
             gain: 1.0,
             lm_damping: 0.0,
         }
@@ -137,6 +141,12 @@ impl FrameTask {
 
     pub fn with_lm_damping(mut self, lm_damping: f64) -> Self {
         self.lm_damping = lm_damping;
+        self
+    }
+
+    /// Weighs the position cost per world axis (see `position_axes`).
+    pub fn with_position_axes(mut self, axes: Vector3<f64>) -> Self {
+        self.position_axes = axes;
         self
     }
 
@@ -176,8 +186,12 @@ impl Task for FrameTask {
     }
 
     fn cost(&self) -> DVector<f64> {
-        let (p, o) = (self.position_cost, self.orientation_cost);
-        DVector::from_row_slice(&[p, p, p, o, o, o])
+        let (p, o, a) = (
+            self.position_cost,
+            self.orientation_cost,
+            self.position_axes,
+        );
+        DVector::from_row_slice(&[p * a.x, p * a.y, p * a.z, o, o, o])
     }
 
     fn gain(&self) -> f64 {

@@ -72,7 +72,7 @@ impl Default for IkParams {
             position_tolerance_m: 1e-3,
             collision_avoidance: true,
             other_hand_position_cost: 1.0,
-            head_position_cost: 0.5,
+            head_position_cost: 2.0,
         }
     }
 }

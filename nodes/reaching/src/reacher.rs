@@ -580,12 +580,14 @@ impl Reacher {
         };
         let left_foot = foot(self.frames.left_foot);
         let right_foot = foot(self.frames.right_foot);
+        // Horizontally only: crouching is tracked in place, leaning forward is walked.
         let head = FrameTask::new(
             self.frames.head_link,
             *start.frame_pose(self.frames.head_link),
             c.head_position_cost,
             0.0,
         )
+        .with_position_axes(Vector3::new(1.0, 1.0, 0.0))
         .with_lm_damping(c.lm_damping);
         let pelvis = OrientationTask::new(
             self.frames.pelvis,
