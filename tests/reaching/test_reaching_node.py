@@ -121,11 +121,16 @@ def deproject(frames, u, v, z):
     return t + r @ np.array([(u - CX) / FX * z, (v - CY) / FY * z, z])
 
 
+#: The hand aims this far above the goal point (the node's touch_offset_z_m, set explicitly here).
+TOUCH_OFFSET_Z_M = 0.05
+
+
 def start_reaching(procs):
     exe = require_executable("reaching")
     # A Python peer on a loaded machine: a generous state timeout; a short approach for the test.
     proc = procs.node(exe.name, ros_args=["-p", "approach_s:=1.0", "-p", "rate_hz:=20.0",
-                                          "-p", "state_timeout_s:=5.0"])
+                                          "-p", "state_timeout_s:=5.0",
+                                          "-p", f"touch_offset_z_m:={TOUCH_OFFSET_Z_M}"])
     proc.wait_for_output("waiting for camera", timeout=30)
     return proc
 
@@ -145,7 +150,7 @@ def world_goal(p):
 
 def test_a_goal_pixel_is_approached_and_the_hand_target_ends_on_it(dds, procs, frames):
     u, v, z = goal_pixel(frames, left_goal_world())
-    expected = deproject(frames, u, v, z)
+    expected = deproject(frames, u, v, z) + np.array([0.0, 0.0, TOUCH_OFFSET_Z_M])
     targets = dds.subscribe("reaching/targets", "head_msgs/msg/HandEyeTargets", "reliable", keep=1000)
     goals = dds.publisher("reaching/goal", "geometry_msgs/msg/PointStamped", "reliable")
     with RobotAndCamera(dds, frames["head_link"], depth_m=z):
