@@ -2,9 +2,9 @@
 delivery recovers or stops with the reason) and estop mid-walk (the bridge damps at once, the action stops).
 
 Full deliveries per room and with the plug-in navigation node are not asserted here: on this machine a trial's
-outcome still varies from run to run (kitchen_l1_counter_back, the main command's trial, succeeded in one of four
-runs in the last session: one touched the counter top with an elbow, two stopped short of the counter), so such a
-test would fail CI by chance. `tests/e2e/bench_delivery.py` measures them; README.md has the table.
+outcome still varies from run to run (kitchen_l1_counter_back, the main command's trial, succeeded in 4 of 9 runs
+in session 3 as the code changed: 3 stopped short of the counter, 2 touched its top with an elbow), so such a test
+would fail CI by chance. `tests/e2e/bench_delivery.py` measures them; README.md has the table.
 
 Each test runs the whole graph with ``headctl launch`` and judges from the simulator's ground truth (delivery.py).
 They take one to two minutes each on a 2-core machine; the full 24-trial table is ``tests/e2e/bench_delivery.py``.
