@@ -634,10 +634,7 @@ impl Navigator {
             let to_goal = Vector2::new(point.x, point.y) - eye_xy;
             let bearing = match to_goal.try_normalize(MIN_HORIZONTAL_RAY) {
                 Some(b) => b,
-                None => {
-                    let x = eye.rotation * nalgebra::Vector3::x();
-                    Vector2::new(x.x, x.y).try_normalize(1e-9)?
-                }
+                None => eye_forward(eye)?,
             };
             return Some((
                 GoalInfo {
@@ -659,8 +656,7 @@ impl Navigator {
         let bearing = if horizontal_norm > MIN_HORIZONTAL_RAY {
             horizontal / horizontal_norm
         } else {
-            let x = eye.rotation * nalgebra::Vector3::x();
-            Vector2::new(x.x, x.y).try_normalize(1e-9)?
+            eye_forward(eye)?
         };
         // Distances are horizontal, from the current eye.
         let from_depth = self.depth.as_ref().and_then(|(depth, received)| {
@@ -906,6 +902,12 @@ impl Navigator {
             }
         }
     }
+}
+
+/// The eye's heading on the ground plane: the bearing when the goal is straight below or above.
+fn eye_forward(eye: &Isometry3<f64>) -> Option<Vector2<f64>> {
+    let x = eye.rotation * nalgebra::Vector3::x();
+    Vector2::new(x.x, x.y).try_normalize(1e-9)
 }
 
 fn camera_from_info(info: &CameraInfo) -> Result<PinholeCamera, Invalid> {
