@@ -62,6 +62,8 @@ struct Frames {
     left_foot: usize,
     right_foot: usize,
     pelvis: usize,
+    /// `head_link` (at the waist) in the head tracking frame: both are fixed on `torso_link`.
+    waist_in_head: Isometry3<f64>,
 }
 
 /// A foot's pose relative to the head tracking frame's yaw frame (planar offset and yaw), and its
@@ -114,6 +116,8 @@ impl KinematicTracker {
             left_foot: frame("left_ankle_roll_link")?,
             right_foot: frame("right_ankle_roll_link")?,
             pelvis: frame("pelvis")?,
+            waist_in_head: configuration.frame_pose(frame("head_track")?).inverse()
+                * configuration.frame_pose(frame("head_link")?),
         };
         let posture = ik::g1::stand_posture(&model)?;
         let velocity_limit = VelocityLimit::from_model(&model);
@@ -136,16 +140,20 @@ impl KinematicTracker {
         Ok(tracker)
     }
 
-    /// The planar yaw frame of a head pose: at its ground projection, turned with its heading.
-    fn yaw_frame_of(pose: &Isometry3<f64>) -> Isometry3<f64> {
+    /// The stance frame of a head tracking pose: the ground projection of the waist (`head_link`) that
+    /// pose implies, turned with the head's heading. The feet stand in this frame. The waist, not the
+    /// head: a reach pitches the torso about the waist, which carries the head forward (0.15 m for a
+    /// low stool) but must not walk the feet forward with it (that put the hips into the stool's legs).
+    fn stance_frame_of(&self, head: &Isometry3<f64>) -> Isometry3<f64> {
+        let waist = head * self.frames.waist_in_head;
         Isometry3::from_parts(
-            Translation3::new(pose.translation.x, pose.translation.y, 0.0),
-            yaw_rotation(yaw(&pose.rotation)),
+            Translation3::new(waist.translation.x, waist.translation.y, 0.0),
+            yaw_rotation(yaw(&head.rotation)),
         )
     }
 
     fn foot_rest(&self, foot: usize) -> FootRest {
-        let yaw_frame = Self::yaw_frame_of(self.configuration.frame_pose(self.frames.head));
+        let yaw_frame = self.stance_frame_of(self.configuration.frame_pose(self.frames.head));
         let pose = self.configuration.frame_pose(foot);
         let local = yaw_frame.inverse() * pose;
         FootRest {
@@ -155,9 +163,9 @@ impl KinematicTracker {
         }
     }
 
-    /// Where a foot goes for a head target: its standing offset in the target's yaw frame.
-    fn foot_target(rest: &FootRest, head_target: &Isometry3<f64>) -> Isometry3<f64> {
-        let yaw_frame = Self::yaw_frame_of(head_target);
+    /// Where a foot goes for a head target: its standing offset in the target's stance frame.
+    fn foot_target(&self, rest: &FootRest, head_target: &Isometry3<f64>) -> Isometry3<f64> {
+        let yaw_frame = self.stance_frame_of(head_target);
         let xy = yaw_frame * nalgebra::Point3::new(rest.planar_offset.x, rest.planar_offset.y, 0.0);
         Isometry3::from_parts(
             Translation3::new(xy.x, xy.y, rest.height_m),
@@ -192,13 +200,13 @@ impl KinematicTracker {
         .with_lm_damping(lm);
         let left_foot = FrameTask::new(
             self.frames.left_foot,
-            Self::foot_target(&self.feet[0], &targets.head),
+            self.foot_target(&self.feet[0], &targets.head),
             c.foot_position,
             c.foot_orientation,
         );
         let right_foot = FrameTask::new(
             self.frames.right_foot,
-            Self::foot_target(&self.feet[1], &targets.head),
+            self.foot_target(&self.feet[1], &targets.head),
             c.foot_position,
             c.foot_orientation,
         );
@@ -376,6 +384,44 @@ mod tests {
                 (now - then).norm()
             );
         }
+        assert!(t.within_limits());
+    }
+
+    #[test]
+    fn a_head_target_pitched_forward_about_the_waist_bends_the_body_in_place() {
+        let model = model();
+        let mut t = standing(&model);
+        let start = t.sites();
+        let feet = |t: &KinematicTracker| {
+            [t.frames.left_foot, t.frames.right_foot]
+                .map(|f| t.configuration.frame_pose(f).translation.vector)
+        };
+        let feet_start = feet(&t);
+        // A reach to a low stool: the torso pitches 20° about the waist and the waist comes down
+        // 0.1 m, which carries the head 0.15 m forward.
+        let waist = start.head * t.frames.waist_in_head;
+        let bent_waist = Translation3::new(0.0, 0.0, -0.1)
+            * waist
+            * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 20f64.to_radians());
+        let mut target = start;
+        target.head = bent_waist * waist.inverse() * start.head;
+        assert!(target.head.translation.x - start.head.translation.x > 0.12);
+        for _ in 0..300 {
+            t.step(&target, 1.0 / 30.0).unwrap();
+        }
+        for (now, then) in feet(&t).iter().zip(feet_start.iter()) {
+            assert!(
+                (now - then).norm() < 0.03,
+                "a foot moved {:.3} m",
+                (now - then).norm()
+            );
+        }
+        let head = t.sites().head.translation.vector;
+        assert!(
+            (head - target.head.translation.vector).norm() < 0.05,
+            "the head is {:.3} m from its target",
+            (head - target.head.translation.vector).norm()
+        );
         assert!(t.within_limits());
     }
 
