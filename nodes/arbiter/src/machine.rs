@@ -785,10 +785,10 @@ impl Arbiter {
                 goal.seen_by_reach_s = now_s;
                 goal.distance_m = horizontal as f32;
                 goal.last_transfer_error = None;
-                if horizontal > self.params.reach_distance_m {
+                let reach_distance_m = self.params.reach_distance_for(&world);
+                if horizontal > reach_distance_m {
                     let detail = format!(
-                        "navigating; goal seen by the reach camera {horizontal:.2} m away (reach within {:.2} m)",
-                        self.params.reach_distance_m
+                        "navigating; goal seen by the reach camera {horizontal:.2} m away (reach within {reach_distance_m:.2} m)"
                     );
                     self.set_phase(Phase::Navigating, detail);
                 } else {
@@ -829,6 +829,7 @@ impl Arbiter {
         };
         let h = head.translation.vector;
         let horizontal = ((goal_world.x - h.x).powi(2) + (goal_world.y - h.y).powi(2)).sqrt();
+        let reach_distance_m = self.params.reach_distance_for(&goal_world);
         if let Some(goal) = self.goal.as_mut() {
             goal.distance_m = horizontal as f32;
         }
@@ -866,7 +867,7 @@ impl Arbiter {
                 ((z - p.z).abs() <= self.params.transfer.ray_surface_tolerance_m).then_some((u, v))
             });
         let Some((u, v)) = seen else {
-            if horizontal <= self.params.reach_distance_m && self.params.world_goal_when_unseen {
+            if horizontal <= reach_distance_m && self.params.world_goal_when_unseen {
                 // Within reach but out of the reach view now (a table edge hides it, or it is
                 // below the view): reaching takes the placed point itself, in world.
                 if let Some(goal) = self.goal.as_mut() {
@@ -898,7 +899,7 @@ impl Arbiter {
         if let Some(goal) = self.goal.as_mut() {
             goal.seen_by_reach_s = now_s;
         }
-        if horizontal > self.params.reach_distance_m {
+        if horizontal > reach_distance_m {
             return;
         }
         let stamp = color.header.stamp.clone();

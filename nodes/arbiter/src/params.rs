@@ -126,6 +126,11 @@ pub struct Params {
     pub handover_s: f64,
     pub max_head_step_m: f64,
     pub reach_distance_m: f64,
+    /// Goals at least this high (world z, the floor at 0) are reached with the arm raised: the
+    /// transition waits until they are within `high_goal_reach_distance_m` (navigation's
+    /// `high_goal_stop_distance_m` walks it there).
+    pub high_goal_min_z_m: f64,
+    pub high_goal_reach_distance_m: f64,
     /// A goal placed in 3D that is within reach but not in the reach view now is sent to
     /// reaching as a world point.
     pub world_goal_when_unseen: bool,
@@ -164,6 +169,8 @@ impl Default for Params {
             handover_s: 1.0,
             max_head_step_m: 0.02,
             reach_distance_m: 0.6,
+            high_goal_min_z_m: 1.2,
+            high_goal_reach_distance_m: 0.4,
             world_goal_when_unseen: true,
             use_navigation_goal: true,
             navigation_goal_timeout_s: 1.0,
@@ -183,6 +190,15 @@ impl Default for Params {
 }
 
 impl Params {
+    /// How close (horizontally, from the head) `goal` must be for the transition.
+    pub fn reach_distance_for(&self, goal: &nalgebra::Point3<f64>) -> f64 {
+        if goal.z >= self.high_goal_min_z_m {
+            self.high_goal_reach_distance_m
+        } else {
+            self.reach_distance_m
+        }
+    }
+
     pub fn declare(d: &mut Declarations) {
         let p = Params::default();
         let t = &p.transfer;
@@ -226,6 +242,12 @@ impl Params {
         d.double("reach_distance_m", p.reach_distance_m)
             .range(0.05, 5.0)
             .description("goal closer than this (horizontally, from the head) and seen by the reach camera: transition");
+        d.double("high_goal_min_z_m", p.high_goal_min_z_m)
+            .range(-10.0, 10.0)
+            .description("goals at least this high (world z, floor at 0) transition within high_goal_reach_distance_m");
+        d.double("high_goal_reach_distance_m", p.high_goal_reach_distance_m)
+            .range(0.05, 5.0)
+            .description("reach_distance_m for a high goal (the raised arm reaches less far)");
         d.bool("world_goal_when_unseen", p.world_goal_when_unseen).description(
             "a goal placed in 3D, within reach but out of the reach view now: reaching/goal as a world point",
         );
@@ -363,6 +385,8 @@ impl Params {
             handover_s: f("handover_s")?,
             max_head_step_m: f("max_head_step_m")?,
             reach_distance_m: f("reach_distance_m")?,
+            high_goal_min_z_m: f("high_goal_min_z_m")?,
+            high_goal_reach_distance_m: f("high_goal_reach_distance_m")?,
             world_goal_when_unseen: node
                 .param::<bool>("world_goal_when_unseen")
                 .map_err(|e| param_err("world_goal_when_unseen", e.to_string()))?,

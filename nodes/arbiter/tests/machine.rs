@@ -73,6 +73,9 @@ fn params() -> Params {
     Params {
         success_check: SuccessCheck::Commanded,
         transfer_period_s: 0.1,
+        // The fixtures' reach camera looks level from 1.2 m, so their goals are 1.2 m high: not
+        // "high" goals unless a test makes them so.
+        high_goal_min_z_m: 1.3,
         ..Params::default()
     }
 }
@@ -646,9 +649,33 @@ fn navigation_goal_places_a_goal_the_reach_camera_never_sees() {
     a.tick(t, stamp(t));
     assert_eq!(a.phase(), Phase::Navigating, "{}", a.detail());
     assert_eq!(a.goal_world(), Some(Point3::new(1.5, 0.0, 1.4)));
-    // Closer, refined by navigation: within reach, out of view -> reaching in world.
+    // Within reach_distance_m (0.6 m), but 1.4 m high: the raised arm reaches only
+    // high_goal_reach_distance_m (0.4 m) far, so it walks on.
     t += 0.2;
     a.on_navigation_goal(&navigation_goal(0.5, 0.1, 1.4), t)
+        .unwrap();
+    feed_sensors(&mut a, t);
+    track(&mut a, true, t);
+    a.tick(t, stamp(t));
+    assert_eq!(a.phase(), Phase::Navigating, "{}", a.detail());
+    // A goal as far but at table height is within reach.
+    let mut low = ready(Params {
+        reach_distance_m: 0.6,
+        ..params()
+    });
+    low.on_goal(&goal(1.0), 1.0).unwrap();
+    feed_sensors(&mut low, 1.05);
+    low.tick(1.05, stamp(1.05));
+    track(&mut low, true, 1.05);
+    low.on_navigation_goal(&navigation_goal(0.5, 0.1, 0.8), t)
+        .unwrap();
+    feed_sensors(&mut low, t);
+    track(&mut low, true, t);
+    low.tick(t, stamp(t));
+    assert_eq!(low.phase(), Phase::Transition, "{}", low.detail());
+    // Closer, refined by navigation: within reach, out of view -> reaching in world.
+    t += 0.2;
+    a.on_navigation_goal(&navigation_goal(0.35, 0.1, 1.4), t)
         .unwrap();
     feed_sensors(&mut a, t);
     track(&mut a, true, t);
@@ -657,7 +684,7 @@ fn navigation_goal_places_a_goal_the_reach_camera_never_sees() {
     match &a.drain_effects()[..] {
         [Effect::ReachingGoal(g)] => {
             assert_eq!(g.header.frame_id, "world");
-            assert_eq!((g.point.x, g.point.y, g.point.z), (0.5, 0.1, 1.4));
+            assert_eq!((g.point.x, g.point.y, g.point.z), (0.35, 0.1, 1.4));
         }
         other => panic!("{other:?}"),
     }

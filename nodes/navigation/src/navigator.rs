@@ -640,6 +640,7 @@ impl Navigator {
                 GoalInfo {
                     bearing,
                     distance_m: Some(to_goal.norm()),
+                    height_m: Some(point.z),
                 },
                 DistanceSource::Remembered,
                 None,
@@ -690,6 +691,7 @@ impl Navigator {
             GoalInfo {
                 bearing,
                 distance_m,
+                height_m: point.map(|p| p.z),
             },
             source,
             point,
@@ -738,6 +740,7 @@ impl Navigator {
                     Some(bearing) => GoalInfo {
                         bearing,
                         distance_m: Some(to_goal.norm()),
+                        height_m: measured_goal.height_m,
                     },
                     None => GoalInfo {
                         distance_m: Some(0.0),

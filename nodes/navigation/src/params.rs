@@ -78,6 +78,14 @@ impl Params {
         d.double("stop_distance_m", p.stop_distance_m)
             .range(0.0, 10.0)
             .description("horizontal distance from the goal where walking stops (geometric)");
+        d.double("high_goal_min_z_m", p.high_goal_min_z_m)
+            .range(-10.0, 10.0)
+            .description(
+                "goals at least this high (world z, floor at 0) stop at high_goal_stop_distance_m",
+            );
+        d.double("high_goal_stop_distance_m", p.high_goal_stop_distance_m)
+            .range(0.0, 10.0)
+            .description("horizontal distance from a high goal where walking stops (the raised arm reaches less far)");
         d.double("slow_down_distance_m", p.slow_down_distance_m)
             .range(0.001, 20.0)
             .description("distance over which the speed ramps down before stop_distance_m");
@@ -209,6 +217,8 @@ impl Params {
                     max_speed_m_s: f("max_speed_m_s")?,
                     max_yaw_rate_rad_s: f("max_yaw_rate_rad_s")?,
                     stop_distance_m: f("stop_distance_m")?,
+                    high_goal_min_z_m: f("high_goal_min_z_m")?,
+                    high_goal_stop_distance_m: f("high_goal_stop_distance_m")?,
                     slow_down_distance_m: f("slow_down_distance_m")?,
                     robot_radius_m: f("robot_radius_m")?,
                     comfort_clearance_m: f("comfort_clearance_m")?,

@@ -22,6 +22,12 @@ pub struct PlannerConfig {
     pub max_yaw_rate_rad_s: f64,
     /// Horizontal distance from the goal where walking stops (m).
     pub stop_distance_m: f64,
+    /// Goals at least this high (world z, the floor at 0) are reached with the arm raised, whose
+    /// horizontal reach is short: walking stops at `high_goal_stop_distance_m` instead (m).
+    pub high_goal_min_z_m: f64,
+    /// Horizontal eye–goal distance where walking stops for a high goal (m). From 0.45 m a high
+    /// shelf's ball was 0.05–0.06 m beyond the arm in 3 of 5 simulated trials.
+    pub high_goal_stop_distance_m: f64,
     /// Distance over which the speed ramps down before `stop_distance_m` (m).
     pub slow_down_distance_m: f64,
     /// Radius of the robot's footprint (m).
@@ -50,6 +56,8 @@ impl Default for PlannerConfig {
             max_speed_m_s: 0.3,
             max_yaw_rate_rad_s: 0.6,
             stop_distance_m: 0.45,
+            high_goal_min_z_m: 1.2,
+            high_goal_stop_distance_m: 0.3,
             slow_down_distance_m: 0.8,
             robot_radius_m: 0.28,
             comfort_clearance_m: 0.25,
@@ -90,6 +98,8 @@ pub struct GoalInfo {
     pub bearing: Vector2<f64>,
     /// Horizontal distance (m), when known.
     pub distance_m: Option<f64>,
+    /// The goal's height (world z, m), when known.
+    pub height_m: Option<f64>,
 }
 
 fn yaw_of(q: &UnitQuaternion<f64>) -> f64 {
@@ -113,13 +123,24 @@ impl GeometricPlanner {
         GeometricPlanner { config }
     }
 
-    fn speed_for(&self, distance_m: Option<f64>) -> f64 {
+    /// Where walking stops for `goal`: `stop_distance_m`, or `high_goal_stop_distance_m` for a goal
+    /// known to be at least `high_goal_min_z_m` high.
+    pub fn stop_distance_for(&self, goal: &GoalInfo) -> f64 {
         let c = &self.config;
-        match distance_m {
+        match goal.height_m {
+            Some(z) if z >= c.high_goal_min_z_m => c.high_goal_stop_distance_m,
+            _ => c.stop_distance_m,
+        }
+    }
+
+    fn speed_for(&self, goal: &GoalInfo) -> f64 {
+        let c = &self.config;
+        match goal.distance_m {
             None => c.max_speed_m_s,
             Some(d) => {
                 c.max_speed_m_s
-                    * ((d - c.stop_distance_m) / c.slow_down_distance_m.max(1e-6)).clamp(0.0, 1.0)
+                    * ((d - self.stop_distance_for(goal)) / c.slow_down_distance_m.max(1e-6))
+                        .clamp(0.0, 1.0)
             }
         }
     }
@@ -132,11 +153,12 @@ impl GeometricPlanner {
         let bearing = goal.bearing.y.atan2(goal.bearing.x);
         let goal_xy = goal.distance_m.map(|d| start + goal.bearing * d);
         let ignore = goal_xy.as_ref().map(|g| (g, c.goal_support_radius_m));
-        let mut speed = self.speed_for(goal.distance_m);
+        let mut speed = self.speed_for(goal);
         // Never plan to walk past the stopping point.
+        let stop_distance_m = self.stop_distance_for(goal);
         let walk_limit = goal
             .distance_m
-            .map(|d| (d - c.stop_distance_m).max(0.0))
+            .map(|d| (d - stop_distance_m).max(0.0))
             .unwrap_or(f64::INFINITY);
 
         // Only obstacles that a candidate path can come near matter (and cost): the ones within the
@@ -260,6 +282,7 @@ mod tests {
             &GoalInfo {
                 bearing: Vector2::x(),
                 distance_m: Some(5.0),
+                height_m: None,
             },
             &map,
         );
@@ -275,6 +298,7 @@ mod tests {
             &GoalInfo {
                 bearing: Vector2::x(),
                 distance_m: Some(0.85),
+                height_m: None,
             },
             &map,
         );
@@ -289,10 +313,36 @@ mod tests {
             &GoalInfo {
                 bearing: Vector2::x(),
                 distance_m: Some(0.4),
+                height_m: None,
             },
             &map,
         );
         assert_eq!(there.status, PlanStatus::Arrived);
+    }
+
+    #[test]
+    fn a_high_goal_is_walked_closer_to_than_a_low_one() {
+        let p = GeometricPlanner::new(PlannerConfig::default());
+        let c = &p.config;
+        let map = ObstacleMap::new(ObstacleConfig::default());
+        let goal = |height_m: Option<f64>| GoalInfo {
+            bearing: Vector2::x(),
+            distance_m: Some(0.4),
+            height_m,
+        };
+        // 0.4 m from a table top: there. From a high shelf's board: not yet.
+        let low = p.plan(&eye(), &goal(Some(0.8)), &map);
+        assert_eq!(low.status, PlanStatus::Arrived);
+        let unknown = p.plan(&eye(), &goal(None), &map);
+        assert_eq!(unknown.status, PlanStatus::Arrived);
+        let high = p.plan(&eye(), &goal(Some(1.45)), &map);
+        assert_eq!(high.status, PlanStatus::Moving);
+        let last = high.poses.last().unwrap().translation.x;
+        assert!(
+            (last - (0.4 - c.high_goal_stop_distance_m)).abs() < 1e-9,
+            "walks to {} m from the goal, not {last}",
+            c.high_goal_stop_distance_m
+        );
     }
 
     #[test]
@@ -305,6 +355,7 @@ mod tests {
         let goal = GoalInfo {
             bearing: Vector2::x(),
             distance_m: Some(4.0),
+            height_m: None,
         };
         let plan = p.plan(&eye(), &goal, &map);
         assert_eq!(plan.status, PlanStatus::Moving);
@@ -331,6 +382,7 @@ mod tests {
             &GoalInfo {
                 bearing: Vector2::y(),
                 distance_m: None,
+                height_m: None,
             },
             &map,
         );
@@ -351,6 +403,7 @@ mod tests {
         let goal = GoalInfo {
             bearing: Vector2::x(),
             distance_m: Some(1.0),
+            height_m: None,
         };
         let free = p.plan(&eye(), &goal, &ObstacleMap::new(ObstacleConfig::default()));
         let free_walk = free.poses.last().unwrap().translation.x;
@@ -377,6 +430,7 @@ mod tests {
         let goal_close = GoalInfo {
             bearing: Vector2::x(),
             distance_m: Some(1.0 - 0.46),
+            height_m: None,
         };
         let stay = p.plan(&closer, &goal_close, &map);
         assert_eq!(stay.status, PlanStatus::Arrived);

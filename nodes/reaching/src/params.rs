@@ -98,6 +98,19 @@ pub struct Params {
     /// The hand aims this far above the goal point (m): the point is on the object's visible
     /// surface, and a palm aimed at it puts the wrist into what the object stands on.
     pub touch_offset_z_m: f64,
+    /// Goals at least this high (world z, the floor at 0) are above the shoulders: the hand
+    /// cannot come down onto them, so it reaches them from the front (m).
+    pub high_goal_min_z_m: f64,
+    /// A high goal's hand aims this far in front of the goal point (horizontally, towards the
+    /// robot): the fingers, ahead of the palm, stay off the back of what holds it (m).
+    pub high_goal_standoff_m: f64,
+    /// A high goal's hand aims this far above the goal point instead of `touch_offset_z_m`: the
+    /// arm reaches up and forward with the hand in line, so the wrist is about 0.1 m below the
+    /// palm; at 0.05 m it was on the front edge of the shelf's board in 4 of 6 trials (m).
+    pub high_goal_lift_m: f64,
+    /// A high goal's hand rises to its aim's height this far in front of it, then moves forward
+    /// onto it (m).
+    pub high_goal_approach_m: f64,
     /// The non-reaching hand's tuck position in the head's yaw frame (x forward, y towards the
     /// hand's own side, z up, origin at `head_link`), m.
     pub tuck_offset_m: [f64; 3],
@@ -127,6 +140,10 @@ impl Default for Params {
             approach_clearance_m: 0.15,
             approach_pullback_m: 0.08,
             touch_offset_z_m: 0.05,
+            high_goal_min_z_m: 1.2,
+            high_goal_standoff_m: 0.03,
+            high_goal_lift_m: 0.09,
+            high_goal_approach_m: 0.2,
             tuck_offset_m: [-0.03, 0.24, -0.15],
             tuck_s: 1.0,
             rate_hz: 30.0,
@@ -172,6 +189,20 @@ impl Params {
         d.double("touch_offset_z_m", p.touch_offset_z_m)
             .range(-0.5, 0.5)
             .description("the hand aims this far above the goal point (the wrist clears what the object stands on)");
+        d.double("high_goal_min_z_m", p.high_goal_min_z_m)
+            .range(-10.0, 10.0)
+            .description(
+                "goals at least this high (world z, floor at 0) are reached from the front",
+            );
+        d.double("high_goal_standoff_m", p.high_goal_standoff_m)
+            .range(0.0, 0.5)
+            .description("a high goal's hand aims this far in front of it (towards the robot)");
+        d.double("high_goal_lift_m", p.high_goal_lift_m)
+            .range(-0.5, 0.5)
+            .description("a high goal's hand aims this far above it (instead of touch_offset_z_m)");
+        d.double("high_goal_approach_m", p.high_goal_approach_m)
+            .range(0.0, 1.0)
+            .description("a high goal's hand rises to its aim's height this far in front of it, then moves forward");
         d.double("approach_pullback_m", p.approach_pullback_m)
             .range(0.0, 0.5)
             .description(
@@ -288,6 +319,10 @@ impl Params {
             approach_clearance_m: f("approach_clearance_m")?,
             approach_pullback_m: f("approach_pullback_m")?,
             touch_offset_z_m: f("touch_offset_z_m")?,
+            high_goal_min_z_m: f("high_goal_min_z_m")?,
+            high_goal_standoff_m: f("high_goal_standoff_m")?,
+            high_goal_lift_m: f("high_goal_lift_m")?,
+            high_goal_approach_m: f("high_goal_approach_m")?,
             tuck_offset_m: [f("tuck.x_m")?, f("tuck.y_m")?, f("tuck.z_m")?],
             tuck_s: f("tuck_s")?,
             rate_hz: f("rate_hz")?,

@@ -455,8 +455,7 @@ impl Reacher {
     pub fn on_goal(&mut self, goal: &PointStamped, now_s: f64) -> Result<GoalOutcome, Invalid> {
         self.counters.goals += 1;
         let start = self.current_configuration(now_s)?;
-        let goal_world =
-            self.goal_in_world(goal, &start, now_s)? + Vector3::z() * self.params.touch_offset_z_m;
+        let goal_world = self.aim_point(&self.goal_in_world(goal, &start, now_s)?, &start);
         if let Some(plan) = &self.plan {
             if (plan.goal_world - goal_world).norm() <= self.params.replan_distance_m {
                 self.counters.kept += 1;
@@ -535,6 +534,28 @@ impl Reacher {
             iterations: solution.iterations,
             solve_time_s: solution.solve_time_s,
         })
+    }
+
+    /// Where the hand aims for a goal point on an object's visible surface: `touch_offset_z_m`
+    /// above it, or for a goal at least `high_goal_min_z_m` high (above the shoulders, reached
+    /// from the front) `high_goal_lift_m` above and `high_goal_standoff_m` in front of it,
+    /// towards `head_link`.
+    pub fn aim_point(&self, goal_world: &Point3<f64>, start: &Configuration) -> Point3<f64> {
+        if !self.is_high(goal_world) {
+            return goal_world + Vector3::z() * self.params.touch_offset_z_m;
+        }
+        let above = goal_world + Vector3::z() * self.params.high_goal_lift_m;
+        let head = start.frame_pose(self.frames.head_link).translation.vector;
+        let towards_robot = Vector3::new(head.x - goal_world.x, head.y - goal_world.y, 0.0);
+        match towards_robot.try_normalize(1e-9) {
+            Some(u) => above + u * self.params.high_goal_standoff_m,
+            None => above,
+        }
+    }
+
+    /// A goal reached from the front (see [`Self::aim_point`]).
+    pub fn is_high(&self, goal_world: &Point3<f64>) -> bool {
+        goal_world.z >= self.params.high_goal_min_z_m
     }
 
     /// The whole-body IK of the paper's reaching module: the hand to the goal, feet kept,
@@ -661,6 +682,24 @@ impl Reacher {
         goal_world: &Point3<f64>,
         max_pullback_m: f64,
     ) -> Vec<Point3<f64>> {
+        if self.is_high(goal_world) {
+            // Above the shoulders: up and forward to `high_goal_approach_m` in front of the aim, at
+            // its height, then forward onto it. Coming down onto it would ask the hand to rise
+            // above it first (out of reach); rising straight up from the carried pose is a
+            // singular pull on a hanging arm (the controller's hand stayed at the hip); a hand
+            // rising close to a shelf's front swept the wrist over its boards.
+            let towards_goal = Vector3::new(end.x - start.x, end.y - start.y, 0.0);
+            let before = towards_goal
+                .try_normalize(1e-9)
+                .map_or(Vector3::zeros(), |u| {
+                    -u * self.params.high_goal_approach_m.min(towards_goal.norm())
+                });
+            return vec![
+                *start,
+                Point3::new(end.x + before.x, end.y + before.y, end.z),
+                *end,
+            ];
+        }
         let approach_z = (goal_world.z.max(end.z) + self.params.approach_clearance_m).max(start.z);
         // Rising, the hand also draws back towards the body (away from the goal), so the
         // wrist and forearm clear the near edge of the surface.

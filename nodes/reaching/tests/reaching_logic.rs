@@ -813,3 +813,52 @@ fn the_hand_aims_touch_offset_z_m_above_the_goal_point() {
     let aimed = Point3::new(goal.x, goal.y, goal.z + offset);
     assert!(distance(&end[1], &aimed) <= GOAL_TOLERANCE_M);
 }
+
+#[test]
+fn a_goal_above_the_shoulders_is_reached_from_the_front_never_from_above() {
+    let params = Params {
+        state_timeout_s: 100.0,
+        depth_timeout_s: 1000.0,
+        reach_tolerance_m: 0.05,
+        ..Params::default()
+    };
+    let (standoff, high_z, before) = (
+        params.high_goal_standoff_m,
+        params.high_goal_min_z_m,
+        params.high_goal_approach_m,
+    );
+    let mut s = scene_with(params);
+    // A ball on a high shelf's board, ahead of the left shoulder (pelvis 0.79 m above the floor).
+    let goal = in_world(0.25, 0.15, 0.55);
+    assert!(goal.z > high_z, "{}", goal.z);
+    let outcome = s.reacher.on_goal(&point_goal("world", &goal), 0.0).unwrap();
+    let GoalOutcome::Planned {
+        hand, goal_world, ..
+    } = outcome
+    else {
+        panic!("{outcome:?}");
+    };
+    assert_eq!(hand, Hand::Left);
+    // Aimed high_goal_lift_m above the goal and standoff in front of it (towards the robot).
+    let head = s.frame("head_link").translation.vector;
+    let towards_robot = Vector3::new(head.x - goal.x, head.y - goal.y, 0.0).normalize();
+    let above = Vector3::z() * Params::default().high_goal_lift_m;
+    assert!((goal_world - (goal + above + towards_robot * standoff)).norm() < 1e-9);
+    // The hand comes forward and up to `high_goal_approach_m` in front of the aim, then forward
+    // at the aim's height: it is never above the aim by more than a centimetre, and once that
+    // close horizontally it is at the aim's height (it does not come down onto the board).
+    let mut highest = f64::NEG_INFINITY;
+    for k in 0..=100 {
+        let hand = s.reacher.targets(k as f64 * 0.05).unwrap()[1]
+            .translation
+            .vector;
+        highest = highest.max(hand.z);
+        let horizontal = ((hand.x - goal_world.x).powi(2) + (hand.y - goal_world.y).powi(2)).sqrt();
+        if horizontal < before - 0.005 {
+            assert!((hand.z - goal_world.z).abs() < 0.01, "{hand:?} at step {k}");
+        }
+    }
+    assert!(highest <= goal_world.z + 0.01, "the hand rose to {highest}");
+    let end = s.reacher.targets(10.0).unwrap();
+    assert!(distance(&end[1], &goal_world) <= 0.05);
+}

@@ -73,6 +73,7 @@ fn main() -> anyhow::Result<()> {
     let goal = GoalInfo {
         bearing: Vector2::x(),
         distance_m: Some(4.0),
+        height_m: None,
     };
     for cells in [0usize, 500, 2000] {
         let mut map = ObstacleMap::new(ObstacleConfig::default());
