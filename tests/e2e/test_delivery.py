@@ -1,13 +1,14 @@
-"""End-to-end faults in the simulator (kinematic mode): point_tracker killed mid-walk (the launcher respawns it; the
-delivery recovers or stops with the reason) and estop mid-walk (the bridge damps at once, the action stops).
+"""End-to-end deliveries in the simulator (kinematic mode): one trial per room, the same trial with `navigation`
+replaced by the Python plug-in node (launch_configs/sim_plugin_navigation.yaml), and two faults: point_tracker killed
+mid-walk (the launcher respawns it; the delivery recovers or stops with the reason) and estop mid-walk (the bridge
+damps at once, the action stops).
 
-Full deliveries per room and with the plug-in navigation node are not asserted here: on this machine a trial's
-outcome still varies from run to run (kitchen_l1_counter_back, the main command's trial, succeeded in 4 of 9 runs
-in session 3 as the code changed: 3 stopped short of the counter, 2 touched its top with an elbow), so such a test
-would fail CI by chance. `tests/e2e/bench_delivery.py` measures them; README.md has the table.
+The room trials are the ones that succeeded in every run of session 4 (kitchen_l2_counter_front 7 of 7,
+lab_l3_cabinet_top 9 of 9, with the plug-in navigation 3 of 3). Other trials still fail some runs (README.md's
+24-trial table); `tests/e2e/bench_delivery.py` measures them all.
 
-Each test runs the whole graph with ``headctl launch`` and judges from the simulator's ground truth (delivery.py).
-They take one to two minutes each on a 2-core machine; the full 24-trial table is ``tests/e2e/bench_delivery.py``.
+Each test runs the whole graph with ``headctl launch`` and judges from the simulator's ground truth (delivery.py):
+about 20-40 s wall each on a 2-core machine.
 
 Run: PYTHONPATH=tests .venv/bin/python -m harness.netns -- .venv/bin/python -m pytest tests/e2e/test_delivery.py
 """
@@ -30,8 +31,11 @@ import delivery  # noqa: E402
 pytestmark = pytest.mark.dds
 
 SIM_LAUNCH = delivery.REPO_ROOT / "launch_configs" / "sim.yaml"
+PLUGIN_LAUNCH = delivery.REPO_ROOT / "launch_configs" / "sim_plugin_navigation.yaml"
+#: One trial per room: a delivery that must succeed, furniture untouched.
+ROOM_TRIALS = {"kitchen": "kitchen_l2_counter_front", "lab": "lab_l3_cabinet_top"}
 #: The trial the faults are injected into (a kitchen table after a short walk: about 20 s wall each).
-ROOM_TRIALS = ["kitchen_l2_table_mid"]
+FAULT_TRIAL = "kitchen_l2_table_mid"
 #: Sim seconds of walking before a fault is injected (the trial's NAVIGATING phase lasts about 10 s).
 FAULT_AFTER_S = 3.0
 #: How soon g1_bridge must report DAMPING after an estop, wall seconds (DESIGN.md: on the next LowCmd; the
@@ -53,6 +57,30 @@ def _pid_of(lines, node: str) -> int:
     return pids[-1]
 
 
+def _assert_delivered(r: delivery.TrialResult) -> None:
+    assert r.collisions == [], f"touched {r.collisions}"
+    assert r.outcome == "success", f"{r.outcome}: {r.reason}; phases {r.phases}"
+    assert r.action_success, r.action_reason
+    assert r.time_to_reach_s is not None and r.time_to_reach_s <= 60.0, r.time_to_reach_s
+    assert [p[1] for p in r.phases][-2:] == ["REACHING", "SUCCEEDED"], r.phases
+
+
+@pytest.mark.parametrize("room", sorted(ROOM_TRIALS))
+def test_a_delivery_in_each_room_reaches_the_target_without_touching_furniture(room, tmp_path, ros_domain_id):
+    r = delivery.run_trial(ROOM_TRIALS[room], tmp_path, SIM_LAUNCH, record_bag=False, video=False, plot=False,
+                           domain_id=ros_domain_id)
+    _assert_delivered(r)
+
+
+def test_the_delivery_succeeds_with_navigation_replaced_by_the_python_plugin(tmp_path, ros_domain_id):
+    r = delivery.run_trial(ROOM_TRIALS["lab"], tmp_path, PLUGIN_LAUNCH, record_bag=False, video=False, plot=False,
+                           domain_id=ros_domain_id)
+    log = (tmp_path / "launch.log").read_text()
+    # The plug-in's own start line: the node named `navigation` was the Python walker, not the Rust node.
+    assert "[navigation]: goal-bearing walker" in log, "the plug-in navigation did not run"
+    _assert_delivered(r)
+
+
 def test_point_tracker_killed_mid_walk_recovers_or_stops_with_reason(tmp_path, ros_domain_id):
     killed = {}
 
@@ -62,7 +90,7 @@ def test_point_tracker_killed_mid_walk_recovers_or_stops_with_reason(tmp_path, r
             os.kill(pid, signal.SIGKILL)
             killed["pid"], killed["t"] = pid, ctx.t_s
 
-    r = delivery.run_trial(ROOM_TRIALS[0], tmp_path, SIM_LAUNCH, record_bag=False, video=False, plot=False,
+    r = delivery.run_trial(FAULT_TRIAL, tmp_path, SIM_LAUNCH, record_bag=False, video=False, plot=False,
                            domain_id=ros_domain_id, during=kill_tracker)
     assert killed, f"the fault was never injected: phases {r.phases}, {r.reason}"
     log = (tmp_path / "launch.log").read_text()
@@ -87,7 +115,7 @@ def test_estop_mid_walk_damps_the_bridge_at_once_and_stops_the_action(tmp_path, 
             fault["state"].wait_for(lambda m: m.data.startswith("DAMPING"), timeout=10.0)
             fault["damping_after_s"] = time.monotonic() - fault["sent"]
 
-    r = delivery.run_trial(ROOM_TRIALS[0], tmp_path, SIM_LAUNCH, record_bag=False, video=False, plot=False,
+    r = delivery.run_trial(FAULT_TRIAL, tmp_path, SIM_LAUNCH, record_bag=False, video=False, plot=False,
                            domain_id=ros_domain_id, during=estop)
     assert "sent" in fault, f"the estop was never sent: phases {r.phases}, {r.reason}"
     assert fault["damping_after_s"] < ESTOP_TO_DAMPING_S, fault

@@ -242,6 +242,17 @@ pub struct Arbiter {
     effects: Vec<Effect>,
 }
 
+/// A pixel (integer coordinates at pixel centres) moved into `[0, width - 1] x [0, height - 1]`: a
+/// point up to half a pixel outside those centres is still on the image's border pixel, and
+/// reaching (like `node_runtime::drops::check_pixel`) takes only coordinates from 0 up (a
+/// transfer at v = -0.03 was dropped as outside the image and the delivery failed).
+fn into_image((u, v): (f64, f64), (width, height): (u32, u32)) -> (f64, f64) {
+    (
+        u.clamp(0.0, f64::from(width.max(1) - 1)),
+        v.clamp(0.0, f64::from(height.max(1) - 1)),
+    )
+}
+
 fn stamp_s(t: &Time) -> f64 {
     f64::from(t.sec) + f64::from(t.nanosec) * 1e-9
 }
@@ -752,7 +763,8 @@ impl Arbiter {
             return;
         }
         let p = &self.params;
-        let outcome = result.map_err(|e| e.to_string()).and_then(|t| {
+        let outcome = result.map_err(|e| e.to_string()).and_then(|mut t| {
+            t.pixel = into_image(t.pixel, pending.reach_size);
             let (u, v) = t.pixel;
             let z = pending
                 .depth
@@ -865,7 +877,8 @@ impl Arbiter {
                     (self.params.depth_min_m, self.params.depth_max_m),
                 )?;
                 ((z - p.z).abs() <= self.params.transfer.ray_surface_tolerance_m).then_some((u, v))
-            });
+            })
+            .map(|uv| into_image(uv, (camera.width, camera.height)));
         let Some((u, v)) = seen else {
             if horizontal <= reach_distance_m && self.params.world_goal_when_unseen {
                 // Within reach but out of the reach view now (a table edge hides it, or it is

@@ -783,3 +783,36 @@ fn a_track_older_than_the_head_history_is_not_transferred_while_walking() {
     b.on_reach_depth(image("32FC1", now), now).unwrap();
     assert!(b.transfer_job(now).is_some());
 }
+
+#[test]
+fn a_transfer_half_a_pixel_outside_the_reach_image_is_sent_on_its_border_pixel() {
+    // depth_ray put a goal at the reach image's edge at -0.03 (inside the border pixel, whose
+    // centre is 0); reaching takes pixels from 0 up and dropped it, and the delivery failed.
+    let mut a = ready(Params {
+        reach_distance_m: 1.0, // the fixture's edge pixel is 0.68 m away
+        ..params()
+    });
+    a.on_goal(&goal(1.0), 1.0).unwrap();
+    a.drain_effects();
+    let now = 1.1;
+    feed_sensors(&mut a, now);
+    let job = a.transfer_job(now).unwrap();
+    a.on_transfer_result(
+        job.id,
+        Ok(Transferred {
+            pixel: (-0.03, 23.5),
+            inliers: 20,
+            matches: 30,
+        }),
+        0.01,
+        now,
+    );
+    assert_eq!(a.phase(), Phase::Transition, "{}", a.detail());
+    match &a.drain_effects()[..] {
+        [Effect::ReachingGoal(g)] => {
+            assert_eq!((g.point.x, g.point.y), (0.0, 23.5));
+            assert!(node_runtime::drops::check_pixel(g.point.x, g.point.y, W, H).is_ok());
+        }
+        other => panic!("{other:?}"),
+    }
+}
