@@ -118,6 +118,21 @@ fn feed_sensors(a: &mut Arbiter, now: f64) {
     a.on_reach_depth(image("32FC1", now), now).unwrap();
 }
 
+/// A transfer due at `now` that placed the goal at `pixel` of the reach image.
+fn transfer_ok(a: &mut Arbiter, pixel: (f64, f64), now: f64) {
+    let job = a.transfer_job(now).unwrap();
+    a.on_transfer_result(
+        job.id,
+        Ok(Transferred {
+            pixel,
+            inliers: 20,
+            matches: 30,
+        }),
+        0.01,
+        now,
+    );
+}
+
 fn track(a: &mut Arbiter, visible: bool, now: f64) {
     let m = TrackedPoint {
         x: 20.0,
@@ -269,17 +284,7 @@ fn a_goal_out_of_reach_keeps_navigating_and_reports_its_distance() {
     assert_eq!(a.distance_m(), DISTANCE_UNKNOWN_M);
     let now = 1.1;
     feed_sensors(&mut a, now);
-    let job = a.transfer_job(now).unwrap();
-    a.on_transfer_result(
-        job.id,
-        Ok(Transferred {
-            pixel: (31.5, 23.5),
-            inliers: 20,
-            matches: 30,
-        }),
-        0.01,
-        now,
-    );
+    transfer_ok(&mut a, (31.5, 23.5), now);
     assert_eq!(a.phase(), Phase::Navigating);
     assert!((a.distance_m() - 0.6).abs() < 1e-5, "{}", a.distance_m());
     assert!(a
@@ -430,17 +435,7 @@ fn a_goal_placed_in_3d_survives_losing_the_track_and_is_reached_by_projection() 
     a.drain_effects();
     let now = 1.1;
     feed_sensors(&mut a, now);
-    let job = a.transfer_job(now).unwrap();
-    a.on_transfer_result(
-        job.id,
-        Ok(Transferred {
-            pixel: (31.5, 23.5),
-            inliers: 20,
-            matches: 30,
-        }),
-        0.01,
-        now,
-    );
+    transfer_ok(&mut a, (31.5, 23.5), now);
     assert_eq!(a.phase(), Phase::Navigating);
     // The navigation view loses the goal for longer than lost_timeout_s: still navigating.
     let mut t = now;
@@ -486,17 +481,7 @@ fn measured_success_needs_a_fresh_hand_measurement_near_the_goal() {
     feed_sensors(&mut a, now);
     a.on_targets(Source::Navigation, &targets(0.0, (0.3, 0.15, 0.8)), now)
         .unwrap();
-    let job = a.transfer_job(now).unwrap();
-    a.on_transfer_result(
-        job.id,
-        Ok(Transferred {
-            pixel: (31.5, 23.5),
-            inliers: 20,
-            matches: 30,
-        }),
-        0.01,
-        now,
-    );
+    transfer_ok(&mut a, (31.5, 23.5), now);
     assert_eq!(a.phase(), Phase::Transition);
     let goal = a.goal_world().unwrap();
     // Reaching commands the hand onto the goal: not enough, the measured hand is elsewhere.
@@ -554,17 +539,7 @@ fn a_placed_goal_within_reach_but_out_of_view_goes_to_reaching_as_a_world_point(
     a.drain_effects();
     let now = 1.1;
     feed_sensors(&mut a, now);
-    let job = a.transfer_job(now).unwrap();
-    a.on_transfer_result(
-        job.id,
-        Ok(Transferred {
-            pixel: (31.5, 23.5),
-            inliers: 20,
-            matches: 30,
-        }),
-        0.01,
-        now,
-    );
+    transfer_ok(&mut a, (31.5, 23.5), now);
     let placed = a.goal_world().unwrap();
     // Within reach; the depth there disagrees (something nearer hides the goal).
     let mut head = PoseStamped::default();
@@ -595,17 +570,7 @@ fn a_placed_goal_within_reach_but_out_of_view_goes_to_reaching_as_a_world_point(
     });
     b.on_goal(&goal(1.0), 1.0).unwrap();
     feed_sensors(&mut b, now);
-    let job = b.transfer_job(now).unwrap();
-    b.on_transfer_result(
-        job.id,
-        Ok(Transferred {
-            pixel: (31.5, 23.5),
-            inliers: 20,
-            matches: 30,
-        }),
-        0.01,
-        now,
-    );
+    transfer_ok(&mut b, (31.5, 23.5), now);
     b.on_head_pose(&head, t).unwrap();
     b.on_reach_color(image("rgb8", t), t).unwrap();
     b.on_reach_depth(depth_image("32FC1", t, 0.12), t).unwrap();
@@ -796,17 +761,7 @@ fn a_transfer_half_a_pixel_outside_the_reach_image_is_sent_on_its_border_pixel()
     a.drain_effects();
     let now = 1.1;
     feed_sensors(&mut a, now);
-    let job = a.transfer_job(now).unwrap();
-    a.on_transfer_result(
-        job.id,
-        Ok(Transferred {
-            pixel: (-0.03, 23.5),
-            inliers: 20,
-            matches: 30,
-        }),
-        0.01,
-        now,
-    );
+    transfer_ok(&mut a, (-0.03, 23.5), now);
     assert_eq!(a.phase(), Phase::Transition, "{}", a.detail());
     match &a.drain_effects()[..] {
         [Effect::ReachingGoal(g)] => {

@@ -322,6 +322,11 @@ mod tests {
         .unwrap()
     }
 
+    fn feet_of(t: &KinematicTracker) -> [Vector3<f64>; 2] {
+        [t.frames.left_foot, t.frames.right_foot]
+            .map(|f| t.configuration.frame_pose(f).translation.vector)
+    }
+
     #[test]
     fn the_base_follows_a_walking_head_target_and_the_feet_stay_on_the_ground() {
         let model = model();
@@ -365,11 +370,7 @@ mod tests {
         let model = model();
         let mut t = standing(&model);
         let start = t.sites();
-        let feet = |t: &KinematicTracker| {
-            [t.frames.left_foot, t.frames.right_foot]
-                .map(|f| t.configuration.frame_pose(f).translation.vector)
-        };
-        let feet_start = feet(&t);
+        let feet_start = feet_of(&t);
         let mut target = start;
         // The head stays; the hand is asked for 1 m ahead, low (beyond the arm).
         target.right_hand =
@@ -377,7 +378,7 @@ mod tests {
         for _ in 0..300 {
             t.step(&target, 1.0 / 30.0).unwrap();
         }
-        for (now, then) in feet(&t).iter().zip(feet_start.iter()) {
+        for (now, then) in feet_of(&t).iter().zip(feet_start.iter()) {
             assert!(
                 (now - then).norm() < 0.03,
                 "a foot moved {:.3} m",
@@ -392,11 +393,7 @@ mod tests {
         let model = model();
         let mut t = standing(&model);
         let start = t.sites();
-        let feet = |t: &KinematicTracker| {
-            [t.frames.left_foot, t.frames.right_foot]
-                .map(|f| t.configuration.frame_pose(f).translation.vector)
-        };
-        let feet_start = feet(&t);
+        let feet_start = feet_of(&t);
         // A reach to a low stool: the torso pitches 20° about the waist and the waist comes down
         // 0.1 m, which carries the head 0.15 m forward.
         let waist = start.head * t.frames.waist_in_head;
@@ -409,7 +406,7 @@ mod tests {
         for _ in 0..300 {
             t.step(&target, 1.0 / 30.0).unwrap();
         }
-        for (now, then) in feet(&t).iter().zip(feet_start.iter()) {
+        for (now, then) in feet_of(&t).iter().zip(feet_start.iter()) {
             assert!(
                 (now - then).norm() < 0.03,
                 "a foot moved {:.3} m",
