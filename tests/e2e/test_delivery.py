@@ -3,9 +3,10 @@ replaced by the Python plug-in node (launch_configs/sim_plugin_navigation.yaml),
 mid-walk (the launcher respawns it; the delivery recovers or stops with the reason) and estop mid-walk (the bridge
 damps at once, the action stops).
 
-The room trials are the ones that succeeded in every run of session 4 (kitchen_l2_counter_front 7 of 7,
-lab_l3_cabinet_top 9 of 9, with the plug-in navigation 3 of 3). Other trials still fail some runs (README.md's
-24-trial table); `tests/e2e/bench_delivery.py` measures them all.
+The room trials are the ones that succeeded in every run of session 4 (kitchen_l2_counter_front 6 of 6,
+lab_l3_cabinet_top 9 of 9; with the plug-in navigation 2 of 3, the failure a border-pixel bug of the arbiter fixed
+since). Other trials still fail some runs (README.md's 24-trial table); `tests/e2e/bench_delivery.py` measures
+them all.
 
 Each test runs the whole graph with ``headctl launch`` and judges from the simulator's ground truth (delivery.py):
 about 20-40 s wall each on a 2-core machine.
