@@ -308,8 +308,10 @@ def test_a_second_lowcmd_writer_is_warned_about(dds, procs):
     with FakeG1(dds) as robot:
         proc = start_bridge(procs)
         robot.cmds.wait_for_count(5, timeout=20)
-        intruder = dds.publisher("/lowcmd", "unitree_hg/msg/LowCmd", "reliable")
-        intruder.publish({})
+        # The bridge finds other writers by discovery: creating one is enough. Writing on it is not done on
+        # purpose: the write is delivered in-process to FakeG1's own rt/lowcmd reader, and a write there hung
+        # this test (cyclonedds DataWriter.write never returned, twice in about ten CI runs).
+        dds.publisher("/lowcmd", "unitree_hg/msg/LowCmd", "reliable")
         proc.wait_for_output(r"other writer\(s\) on rt/lowcmd", timeout=10)
 
 
