@@ -10,7 +10,7 @@ pub mod reacher;
 pub use approach::{min_jerk, Approach, TargetPoses, WaypointPath};
 pub use depth::{float_depth_image, DepthImage};
 pub use params::{HandChoice, IkParams, ParamError, Params};
-pub use reacher::{Counters, GoalOutcome, Hand, Reacher, HEAD_POSE_FRAME};
+pub use reacher::{Aim, Counters, GoalOutcome, Hand, Reacher, HEAD_POSE_FRAME};
 
 /// The URDF of this repository, used when `urdf_path` is empty.
 pub const DEFAULT_URDF: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../urdf/g1_29dof.urdf");

@@ -113,6 +113,14 @@ pub struct Counters {
     pub unreachable: u64,
 }
 
+/// Where the hand aims for a goal, and how it gets there (see [`Reacher::aim`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Aim {
+    pub point: Point3<f64>,
+    /// Above the shoulders: approached along [`Reacher::front_waypoints`], not from above.
+    pub from_front: bool,
+}
+
 #[derive(Debug, Clone)]
 struct Plan {
     goal_world: Point3<f64>,
@@ -455,7 +463,8 @@ impl Reacher {
     pub fn on_goal(&mut self, goal: &PointStamped, now_s: f64) -> Result<GoalOutcome, Invalid> {
         self.counters.goals += 1;
         let start = self.current_configuration(now_s)?;
-        let goal_world = self.aim_point(&self.goal_in_world(goal, &start, now_s)?, &start);
+        let aim = self.aim(&self.goal_in_world(goal, &start, now_s)?, &start);
+        let goal_world = aim.point;
         if let Some(plan) = &self.plan {
             if (plan.goal_world - goal_world).norm() <= self.params.replan_distance_m {
                 self.counters.kept += 1;
@@ -520,7 +529,7 @@ impl Reacher {
             None => self.measured_targets(&start),
         };
         let to = self.measured_targets(&solution.configuration);
-        let approach = self.approach(from, to, hand, &goal_world, &start, now_s);
+        let approach = self.approach(from, to, hand, &aim, &start, now_s);
         self.plan = Some(Plan {
             goal_world,
             hand,
@@ -537,23 +546,30 @@ impl Reacher {
     }
 
     /// Where the hand aims for a goal point on an object's visible surface: `touch_offset_z_m`
-    /// above it, or for a goal at least `high_goal_min_z_m` high (above the shoulders, reached
-    /// from the front) `high_goal_lift_m` above and `high_goal_standoff_m` in front of it,
-    /// towards `head_link`.
-    pub fn aim_point(&self, goal_world: &Point3<f64>, start: &Configuration) -> Point3<f64> {
+    /// above it, or for a goal above the shoulders ([`Self::is_high`], reached from the front)
+    /// `high_goal_lift_m` above and `high_goal_standoff_m` in front of it, towards `head_link`.
+    pub fn aim(&self, goal_world: &Point3<f64>, start: &Configuration) -> Aim {
         if !self.is_high(goal_world) {
-            return goal_world + Vector3::z() * self.params.touch_offset_z_m;
+            return Aim {
+                point: goal_world + Vector3::z() * self.params.touch_offset_z_m,
+                from_front: false,
+            };
         }
         let above = goal_world + Vector3::z() * self.params.high_goal_lift_m;
         let head = start.frame_pose(self.frames.head_link).translation.vector;
         let towards_robot = Vector3::new(head.x - goal_world.x, head.y - goal_world.y, 0.0);
-        match towards_robot.try_normalize(1e-9) {
+        let point = match towards_robot.try_normalize(1e-9) {
             Some(u) => above + u * self.params.high_goal_standoff_m,
             None => above,
+        };
+        Aim {
+            point,
+            from_front: true,
         }
     }
 
-    /// A goal reached from the front (see [`Self::aim_point`]).
+    /// A goal at least `high_goal_min_z_m` high: above the shoulders, reached from the front
+    /// (see [`Self::aim_point`] and [`Self::front_waypoints`]).
     pub fn is_high(&self, goal_world: &Point3<f64>) -> bool {
         goal_world.z >= self.params.high_goal_min_z_m
     }
@@ -682,24 +698,6 @@ impl Reacher {
         goal_world: &Point3<f64>,
         max_pullback_m: f64,
     ) -> Vec<Point3<f64>> {
-        if self.is_high(goal_world) {
-            // Above the shoulders: up and forward to `high_goal_approach_m` in front of the aim, at
-            // its height, then forward onto it. Coming down onto it would ask the hand to rise
-            // above it first (out of reach); rising straight up from the carried pose is a
-            // singular pull on a hanging arm (the controller's hand stayed at the hip); a hand
-            // rising close to a shelf's front swept the wrist over its boards.
-            let towards_goal = Vector3::new(end.x - start.x, end.y - start.y, 0.0);
-            let before = towards_goal
-                .try_normalize(1e-9)
-                .map_or(Vector3::zeros(), |u| {
-                    -u * self.params.high_goal_approach_m.min(towards_goal.norm())
-                });
-            return vec![
-                *start,
-                Point3::new(end.x + before.x, end.y + before.y, end.z),
-                *end,
-            ];
-        }
         let approach_z = (goal_world.z.max(end.z) + self.params.approach_clearance_m).max(start.z);
         // Rising, the hand also draws back towards the body (away from the goal), so the
         // wrist and forearm clear the near edge of the surface.
@@ -721,15 +719,35 @@ impl Reacher {
         ]
     }
 
+    /// The reaching hand's waypoints to a goal above the shoulders: up and forward to
+    /// `high_goal_approach_m` in front of `end` (the aim), at its height, then forward onto it.
+    /// Coming down onto it would ask the hand to rise above it first (out of reach); rising
+    /// straight up from the carried pose is a singular pull on a hanging arm (the controller's
+    /// hand stayed at the hip); a hand rising close to a shelf's front swept the wrist over its
+    /// boards.
+    pub fn front_waypoints(&self, start: &Point3<f64>, end: &Point3<f64>) -> Vec<Point3<f64>> {
+        let towards_goal = Vector3::new(end.x - start.x, end.y - start.y, 0.0);
+        let before = towards_goal
+            .try_normalize(1e-9)
+            .map_or(Vector3::zeros(), |u| {
+                -u * self.params.high_goal_approach_m.min(towards_goal.norm())
+            });
+        vec![
+            *start,
+            Point3::new(end.x + before.x, end.y + before.y, end.z),
+            *end,
+        ]
+    }
+
     /// The approach of the three targets from `from` to `to`: the head over `approach_s`,
-    /// the reaching hand along [`Self::hand_waypoints`] over `approach_s`, the other hand to
-    /// its end (its tuck) over `tuck_s`.
+    /// the reaching hand along [`Self::hand_waypoints`] (or [`Self::front_waypoints`] for an aim
+    /// from the front) over `approach_s`, the other hand to its end (its tuck) over `tuck_s`.
     fn approach(
         &self,
         from: TargetPoses,
         to: TargetPoses,
         hand: Hand,
-        goal_world: &Point3<f64>,
+        aim: &Aim,
         start: &Configuration,
         now_s: f64,
     ) -> Approach {
@@ -739,12 +757,15 @@ impl Reacher {
         let head_yaw = self.head_yaw_frame(start);
         let start_forward_m = (head_yaw.inverse() * Point3::from(from[i].translation.vector)).x;
         let max_pullback_m = start_forward_m - self.params.tuck_offset_m[0] - TUCK_BEHIND_MARGIN_M;
-        let points = self.hand_waypoints(
-            &from[i].translation.vector.into(),
-            &to[i].translation.vector.into(),
-            goal_world,
-            max_pullback_m,
+        let (hand_start, hand_end) = (
+            from[i].translation.vector.into(),
+            to[i].translation.vector.into(),
         );
+        let points = if aim.from_front {
+            self.front_waypoints(&hand_start, &hand_end)
+        } else {
+            self.hand_waypoints(&hand_start, &hand_end, &aim.point, max_pullback_m)
+        };
         let mut target_duration_s = [duration_s; 3];
         target_duration_s[hand.other().target_index()] = self.params.tuck_s.min(duration_s);
         Approach {
