@@ -4,10 +4,10 @@
 //! targets: the head tracking frame (pose), both hand tracking frames (position, and orientation at a low
 //! cost), feet kept on the ground where the head target puts them, the pelvis upright and turned with the
 //! head, the centre of mass over the feet, and a posture regulariser. The feet are placed under the
-//! *head target* (their standing offsets from it, in its yaw frame; a kinematic simulation moves the base
-//! directly), so the base goes where the head target leads and only there: a hand target far ahead
-//! bends the body but does not drag the feet after it (when the feet followed the pelvis, reaching a
-//! low stool walked the robot into it). It is the baseline and the controller of the kinematic
+//! waist the *head target* implies (their standing offsets in its stance frame, see `stance_frame_of`;
+//! a kinematic simulation moves the base directly), so the base goes where the head target leads and
+//! only there: a hand target far ahead bends the body but does not drag the feet after it (when the
+//! feet followed the pelvis, reaching a low stool walked the robot into it). It is the baseline and the controller of the kinematic
 //! simulator, never a controller for real hardware.
 
 use ik::kinematics::{Base, Model};
@@ -66,8 +66,8 @@ struct Frames {
     waist_in_head: Isometry3<f64>,
 }
 
-/// A foot's pose relative to the head tracking frame's yaw frame (planar offset and yaw), and its
-/// height above ground.
+/// A foot's pose relative to the stance frame of the head tracking frame (planar offset and yaw),
+/// and its height above ground.
 #[derive(Debug, Clone, Copy)]
 struct FootRest {
     planar_offset: Vector2<f64>,
@@ -327,6 +327,17 @@ mod tests {
             .map(|f| t.configuration.frame_pose(f).translation.vector)
     }
 
+    /// Neither foot moved 3 cm from `start`.
+    fn assert_feet_stayed(t: &KinematicTracker, start: &[Vector3<f64>; 2]) {
+        for (now, then) in feet_of(t).iter().zip(start.iter()) {
+            assert!(
+                (now - then).norm() < 0.03,
+                "a foot moved {:.3} m",
+                (now - then).norm()
+            );
+        }
+    }
+
     #[test]
     fn the_base_follows_a_walking_head_target_and_the_feet_stay_on_the_ground() {
         let model = model();
@@ -378,13 +389,7 @@ mod tests {
         for _ in 0..300 {
             t.step(&target, 1.0 / 30.0).unwrap();
         }
-        for (now, then) in feet_of(&t).iter().zip(feet_start.iter()) {
-            assert!(
-                (now - then).norm() < 0.03,
-                "a foot moved {:.3} m",
-                (now - then).norm()
-            );
-        }
+        assert_feet_stayed(&t, &feet_start);
         assert!(t.within_limits());
     }
 
@@ -406,13 +411,7 @@ mod tests {
         for _ in 0..300 {
             t.step(&target, 1.0 / 30.0).unwrap();
         }
-        for (now, then) in feet_of(&t).iter().zip(feet_start.iter()) {
-            assert!(
-                (now - then).norm() < 0.03,
-                "a foot moved {:.3} m",
-                (now - then).norm()
-            );
-        }
+        assert_feet_stayed(&t, &feet_start);
         let head = t.sites().head.translation.vector;
         assert!(
             (head - target.head.translation.vector).norm() < 0.05,
