@@ -588,6 +588,14 @@ fn navigation_goal(x: f64, y: f64, z: f64) -> msgs::geometry_msgs::msg::PointSta
     g
 }
 
+/// One tick at `t` with navigation's goal at `point`, fresh sensors and a visible track.
+fn navigation_step(a: &mut Arbiter, (x, y, z): (f64, f64, f64), t: f64) {
+    a.on_navigation_goal(&navigation_goal(x, y, z), t).unwrap();
+    feed_sensors(a, t);
+    track(a, true, t);
+    a.tick(t, stamp(t));
+}
+
 #[test]
 fn navigation_goal_places_a_goal_the_reach_camera_never_sees() {
     // A high shelf: the reach camera (looking down) never sees the goal, no transfer places it;
@@ -617,11 +625,7 @@ fn navigation_goal_places_a_goal_the_reach_camera_never_sees() {
     // Within reach_distance_m (0.6 m), but 1.4 m high: the raised arm reaches only
     // high_goal_reach_distance_m (0.4 m) far, so it walks on.
     t += 0.2;
-    a.on_navigation_goal(&navigation_goal(0.5, 0.1, 1.4), t)
-        .unwrap();
-    feed_sensors(&mut a, t);
-    track(&mut a, true, t);
-    a.tick(t, stamp(t));
+    navigation_step(&mut a, (0.5, 0.1, 1.4), t);
     assert_eq!(a.phase(), Phase::Navigating, "{}", a.detail());
     // A goal as far but at table height is within reach.
     let mut low = ready(Params {
@@ -632,19 +636,11 @@ fn navigation_goal_places_a_goal_the_reach_camera_never_sees() {
     feed_sensors(&mut low, 1.05);
     low.tick(1.05, stamp(1.05));
     track(&mut low, true, 1.05);
-    low.on_navigation_goal(&navigation_goal(0.5, 0.1, 0.8), t)
-        .unwrap();
-    feed_sensors(&mut low, t);
-    track(&mut low, true, t);
-    low.tick(t, stamp(t));
+    navigation_step(&mut low, (0.5, 0.1, 0.8), t);
     assert_eq!(low.phase(), Phase::Transition, "{}", low.detail());
     // Closer, refined by navigation: within reach, out of view -> reaching in world.
     t += 0.2;
-    a.on_navigation_goal(&navigation_goal(0.35, 0.1, 1.4), t)
-        .unwrap();
-    feed_sensors(&mut a, t);
-    track(&mut a, true, t);
-    a.tick(t, stamp(t));
+    navigation_step(&mut a, (0.35, 0.1, 1.4), t);
     assert_eq!(a.phase(), Phase::Transition, "{}", a.detail());
     match &a.drain_effects()[..] {
         [Effect::ReachingGoal(g)] => {
