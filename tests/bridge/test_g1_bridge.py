@@ -310,7 +310,7 @@ def test_a_second_lowcmd_writer_is_warned_about(dds, procs):
         robot.cmds.wait_for_count(5, timeout=20)
         # The bridge finds other writers by discovery: creating one is enough. Writing on it is not done on
         # purpose: the write is delivered in-process to FakeG1's own rt/lowcmd reader, and a write there hung
-        # this test (cyclonedds DataWriter.write never returned, twice in about ten CI runs).
+        # this test (cyclonedds DataWriter.write never returned; seen in two clean-clone CI checks).
         dds.publisher("/lowcmd", "unitree_hg/msg/LowCmd", "reliable")
         proc.wait_for_output(r"other writer\(s\) on rt/lowcmd", timeout=10)
 
