@@ -246,11 +246,19 @@ pub struct Arbiter {
 /// point up to half a pixel outside those centres is still on the image's border pixel, and
 /// reaching (like `node_runtime::drops::check_pixel`) takes only coordinates from 0 up (a
 /// transfer at v = -0.03 was dropped as outside the image and the delivery failed).
+/// A pixel further outside is left as it is (it is not in the image).
 fn into_image((u, v): (f64, f64), (width, height): (u32, u32)) -> (f64, f64) {
-    (
-        u.clamp(0.0, f64::from(width.max(1) - 1)),
-        v.clamp(0.0, f64::from(height.max(1) - 1)),
-    )
+    let onto_border = |x: f64, size: u32| {
+        let last = f64::from(size.max(1) - 1);
+        if (-0.5..0.0).contains(&x) {
+            0.0
+        } else if x > last && x < last + 0.5 {
+            last
+        } else {
+            x
+        }
+    };
+    (onto_border(u, width), onto_border(v, height))
 }
 
 fn stamp_s(t: &Time) -> f64 {

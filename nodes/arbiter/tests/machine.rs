@@ -766,4 +766,16 @@ fn a_transfer_half_a_pixel_outside_the_reach_image_is_sent_on_its_border_pixel()
         }
         other => panic!("{other:?}"),
     }
+    // A transfer further outside is not in the image: nothing is placed or sent.
+    let mut b = ready(Params {
+        reach_distance_m: 1.0,
+        ..params()
+    });
+    b.on_goal(&goal(1.0), 1.0).unwrap();
+    b.drain_effects();
+    feed_sensors(&mut b, now);
+    transfer_ok(&mut b, (-20.0, 23.5), now);
+    assert_eq!(b.phase(), Phase::Navigating, "{}", b.detail());
+    assert_eq!(b.goal_world(), None);
+    assert!(b.drain_effects().is_empty());
 }
