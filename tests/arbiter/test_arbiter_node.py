@@ -240,6 +240,16 @@ def start_arbiter(procs, *extra, matcher="orb"):
     return proc
 
 
+def action_client(dds):
+    """The deliver action's client, made once the arbiter runs. Made before, its endpoints are
+    announced to the arbiter's participant in one burst on discovery, and about one run in eight
+    the arbiter's get_result reply never reached the client although the arbiter had sent it
+    (6 of 50 runs; 0 of 40 with the client made after; most likely rustdds had not matched the
+    client's reply reader from that burst).
+    A ROS 2 user's client (`ros2 action send_goal`) joins a running server the same way."""
+    return dds.action_client("deliver", "head_msgs/action/Deliver")
+
+
 def phase_of(statuses, stamp_s):
     """The phase arbiter/status reported last at or before ``stamp_s``."""
     phase = "IDLE"
@@ -282,9 +292,9 @@ def test_a_delivery_runs_navigating_transition_reaching_succeeded_with_one_sourc
                                                                                             goal_nav):
     wbc, status = subscriptions(dds)
     diagnostics = dds.subscribe("arbiter/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "reliable", keep=100)
-    client = dds.action_client("deliver", "head_msgs/action/Deliver")
     with World(dds, goal_nav) as world:
         node = start_arbiter(procs, matcher=matcher)
+        client = action_client(dds)
         wait_until(lambda: world.nav_stamp is not None, 10, "the first navigation image")
         time.sleep(1.0)  # images, camera_info and head pose arrive
         goal_id = send_goal(client, world)
@@ -342,9 +352,9 @@ def test_a_delivery_runs_navigating_transition_reaching_succeeded_with_one_sourc
 
 def test_cancel_mid_way_holds_the_pose_and_a_stale_source_is_never_forwarded(dds, procs):
     wbc, status = subscriptions(dds)
-    client = dds.action_client("deliver", "head_msgs/action/Deliver")
     with World(dds) as world:
         start_arbiter(procs)
+        client = action_client(dds)
         wait_until(lambda: world.nav_stamp is not None, 10, "the first navigation image")
         time.sleep(1.0)
         goal_id = send_goal(client, world)
@@ -375,17 +385,21 @@ def test_cancel_mid_way_holds_the_pose_and_a_stale_source_is_never_forwarded(dds
 
 def test_losing_the_track_stops_with_the_reason(dds, procs):
     wbc, status = subscriptions(dds)
-    client = dds.action_client("deliver", "head_msgs/action/Deliver")
     with World(dds) as world:
         world.reach_shows_goal = False  # only the navigation view had the goal
-        start_arbiter(procs)
+        node = start_arbiter(procs)
+        client = action_client(dds)
         wait_until(lambda: world.nav_stamp is not None, 10, "the first navigation image")
         time.sleep(1.0)
         goal_id = send_goal(client, world)
         wbc.wait_for(lambda m: m.source == 0, timeout=10)
         world.track_visible = False
         lost_at = time.monotonic()
-        result = client.get_result(goal_id, timeout=10)
+        try:
+            result = client.get_result(goal_id, timeout=10)
+        except TimeoutError as e:
+            raise AssertionError(f"no result: {PHASE[status.messages[-1].phase]} {status.messages[-1].detail}\n"
+                                 f"{node.output[-3000:]}") from e
         took = time.monotonic() - lost_at
         assert result.status == STATUS_ABORTED and not result.result.success
         assert result.result.reason.startswith("track lost for"), result.result.reason
@@ -407,9 +421,9 @@ def test_bad_goals_are_rejected_and_bad_parameters_exit_2(dds, procs):
                                                   "-p", f"transfer.onnx.runtime_library:={runtime[0]}"])
         assert no_model.wait(timeout=20) == 2
         assert "parameter 'transfer.onnx.model_path'" in no_model.output and "does not exist" in no_model.output
-    client = dds.action_client("deliver", "head_msgs/action/Deliver")
     with World(dds) as world:
         node = start_arbiter(procs)
+        client = action_client(dds)
         wait_until(lambda: world.nav_stamp is not None, 10, "the first navigation image")
         time.sleep(1.0)
         client.send_goal_service.wait_for_service(timeout=20)

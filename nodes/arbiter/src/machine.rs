@@ -23,6 +23,9 @@ use crate::transfer::{
 
 /// A navigation image and a track refer to the same image when their stamps agree this closely.
 pub const STAMP_MATCH_S: f64 = 1e-3;
+/// Reach color and depth images kept for pairing them by stamp: the two arrive one after the
+/// other (each is serialised on its own), so the newest of each is often not one frame.
+const REACH_HISTORY: usize = 3;
 /// Head poses kept for matching images to the pose at their stamps (s).
 const HEAD_HISTORY_S: f64 = 3.0;
 /// An image whose stamp has no head pose this close is not used for a transfer (s): the head
@@ -226,8 +229,9 @@ pub struct Arbiter {
     hands: Option<(Hands, f64)>,
     nav_images: VecDeque<Image>,
     nav_size: Option<(u32, u32)>,
-    reach_color: Option<(Image, f64)>,
-    reach_depth: Option<(Image, f64)>,
+    /// Recent reach color and depth images with their arrival times (oldest first).
+    reach_colors: VecDeque<(Image, f64)>,
+    reach_depths: VecDeque<(Image, f64)>,
     camera: Option<Pinhole>,
     newest_query_id: Option<u32>,
     next_transfer_id: u64,
@@ -302,8 +306,8 @@ impl Arbiter {
             hands: None,
             nav_images: VecDeque::new(),
             nav_size: None,
-            reach_color: None,
-            reach_depth: None,
+            reach_colors: VecDeque::new(),
+            reach_depths: VecDeque::new(),
             camera: None,
             newest_query_id: None,
             next_transfer_id: 1,
@@ -637,10 +641,7 @@ impl Arbiter {
             });
         }
         self.nav_size = Some((msg.width, msg.height));
-        self.nav_images.push_back(msg);
-        while self.nav_images.len() > self.params.nav_history {
-            self.nav_images.pop_front();
-        }
+        push_bounded(&mut self.nav_images, msg, self.params.nav_history);
         Ok(())
     }
 
@@ -651,7 +652,7 @@ impl Arbiter {
                 detail: "empty image".into(),
             });
         }
-        self.reach_color = Some((msg, now_s));
+        push_bounded(&mut self.reach_colors, (msg, now_s), REACH_HISTORY);
         Ok(())
     }
 
@@ -662,7 +663,7 @@ impl Arbiter {
                 detail: format!("depth encoding {}", msg.encoding),
             });
         }
-        self.reach_depth = Some((msg, now_s));
+        push_bounded(&mut self.reach_depths, (msg, now_s), REACH_HISTORY);
         Ok(())
     }
 
@@ -687,7 +688,6 @@ impl Arbiter {
         if now_s - self.last_transfer_try_s < self.params.transfer_period_s {
             return None;
         }
-        let fresh = |t: f64| now_s - t <= self.params.state_timeout_s;
         let goal = self.goal.as_ref()?;
         let ((gx, gy), stamp) = goal.track.clone()?;
         let nav = self
@@ -695,11 +695,12 @@ impl Arbiter {
             .iter()
             .rev()
             .find(|m| (stamp_s(&m.header.stamp) - stamp_s(&stamp)).abs() <= STAMP_MATCH_S)?;
-        let (color, color_t) = self.reach_color.as_ref()?;
-        let (depth, depth_t) = self.reach_depth.as_ref()?;
-        if !fresh(*color_t) || !fresh(*depth_t) {
-            return None;
-        }
+        let (color, depth) = reach_frame(
+            &self.reach_colors,
+            &self.reach_depths,
+            self.params.reach_sync_tolerance_s,
+            |t| now_s - t <= self.params.state_timeout_s,
+        )?;
         let camera = self.camera?;
         self.head_pose(now_s)?;
         // Both cameras where they were when their images were taken: the track's image is
@@ -857,15 +858,15 @@ impl Arbiter {
             return;
         }
         self.last_projection_s = now_s;
-        let fresh = |t: f64| now_s - t <= self.params.state_timeout_s;
-        let (Some(camera), Some((color, color_t)), Some((depth, depth_t))) =
-            (self.camera, &self.reach_color, &self.reach_depth)
-        else {
+        let frame = reach_frame(
+            &self.reach_colors,
+            &self.reach_depths,
+            self.params.reach_sync_tolerance_s,
+            |t| now_s - t <= self.params.state_timeout_s,
+        );
+        let (Some(camera), Some((color, depth))) = (self.camera, frame) else {
             return;
         };
-        if !fresh(*color_t) || !fresh(*depth_t) {
-            return;
-        }
         let p = (head * self.camera_in_head).inverse() * goal_world;
         let seen = (p.z > 0.0)
             .then(|| camera.project(&p.coords))
@@ -1083,5 +1084,36 @@ impl Arbiter {
             return true;
         }
         false
+    }
+}
+
+/// The newest reach color image whose depth image has arrived (stamps within `tolerance_s`),
+/// both arrived within `fresh`: one frame of the RGB-D camera.
+fn reach_frame<'a>(
+    colors: &'a VecDeque<(Image, f64)>,
+    depths: &'a VecDeque<(Image, f64)>,
+    tolerance_s: f64,
+    fresh: impl Fn(f64) -> bool,
+) -> Option<(&'a Image, &'a Image)> {
+    colors
+        .iter()
+        .rev()
+        .filter(|(_, t)| fresh(*t))
+        .find_map(|(color, _)| {
+            let stamp = stamp_s(&color.header.stamp);
+            depths
+                .iter()
+                .rev()
+                .filter(|(_, t)| fresh(*t))
+                .find(|(d, _)| (stamp_s(&d.header.stamp) - stamp).abs() <= tolerance_s + 1e-9)
+                .map(|(depth, _)| (color, depth))
+        })
+}
+
+/// Appends `item`, dropping the oldest beyond `max_len`.
+fn push_bounded<T>(queue: &mut VecDeque<T>, item: T, max_len: usize) {
+    queue.push_back(item);
+    while queue.len() > max_len {
+        queue.pop_front();
     }
 }

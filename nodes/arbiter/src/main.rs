@@ -284,8 +284,9 @@ fn run(
                     arbiter.on_transfer_result(id, result, took_s, clock.now_secs());
                 },
                 r = results.select_next_some() => {
-                    if let Err(e) = r {
-                        log::warn!("sending a goal result failed: {e:?}");
+                    match r {
+                        Ok(()) => log::debug!("goal result sent"),
+                        Err(e) => log::warn!("sending a goal result failed: {e:?}"),
                     }
                 },
                 ok = tick => {

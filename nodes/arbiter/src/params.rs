@@ -147,6 +147,9 @@ pub struct Params {
     pub depth_max_m: f64,
     pub state_timeout_s: f64,
     pub nav_history: usize,
+    /// A reach color image and a depth image are one frame when their stamps differ by at most
+    /// this (s); 0 asks for equal stamps (an aligned RGB-D camera stamps both alike).
+    pub reach_sync_tolerance_s: f64,
     pub image_queue_depth: usize,
     pub transfer: TransferParams,
 }
@@ -183,6 +186,7 @@ impl Default for Params {
             depth_max_m: 4.0,
             state_timeout_s: 0.5,
             nav_history: 30,
+            reach_sync_tolerance_s: 0.005,
             image_queue_depth: 2,
             transfer: TransferParams::default(),
         }
@@ -285,6 +289,11 @@ impl Params {
         d.int("nav_history", p.nav_history as i64)
             .range(1.0, 1000.0)
             .description("navigation images kept to find the one a track refers to");
+        d.double("reach_sync_tolerance_s", p.reach_sync_tolerance_s)
+            .range(0.0, 1.0)
+            .description(
+                "a reach color and a depth image whose stamps differ by at most this are one frame",
+            );
         d.int("image_queue_depth", p.image_queue_depth as i64)
             .range(1.0, 100.0)
             .description("best-effort keep-last depth of the image subscriptions");
@@ -404,6 +413,7 @@ impl Params {
             depth_max_m: f("depth_max_m")?,
             state_timeout_s: f("state_timeout_s")?,
             nav_history: i("nav_history")? as usize,
+            reach_sync_tolerance_s: f("reach_sync_tolerance_s")?,
             image_queue_depth: i("image_queue_depth")? as usize,
             transfer: TransferParams {
                 matcher,

@@ -779,3 +779,62 @@ fn a_transfer_half_a_pixel_outside_the_reach_image_is_sent_on_its_border_pixel()
     assert_eq!(b.goal_world(), None);
     assert!(b.drain_effects().is_empty());
 }
+
+#[test]
+fn a_transfer_pairs_the_reach_color_with_the_depth_of_its_own_frame() {
+    // Color and depth arrive one after the other: the newest color's depth may not be here
+    // yet, and the newest depth may be a frame older. The transfer takes one frame.
+    let mut a = ready(params());
+    a.on_goal(&goal(1.0), 1.0).unwrap();
+    let now = 1.5;
+    for t in [1.4, 1.45, 1.5] {
+        let mut head = PoseStamped::default();
+        head.header.frame_id = "world".into();
+        head.header.stamp = stamp(t);
+        head.pose = pose(0.0, 0.0, 1.2);
+        a.on_head_pose(&head, t).unwrap();
+    }
+    track(&mut a, true, now);
+    a.on_reach_depth(depth_image("32FC1", 1.4, 0.9), 1.4)
+        .unwrap();
+    a.on_reach_color(image("rgb8", 1.45), 1.45).unwrap();
+    a.on_reach_depth(depth_image("32FC1", 1.45, 0.5), 1.46)
+        .unwrap();
+    a.on_reach_color(image("rgb8", 1.5), 1.5).unwrap(); // its depth is still on the way
+    let job = a.transfer_job(now).expect("a transfer of the 1.45 s frame");
+    assert!(
+        job.depth.metres.iter().all(|&d| d == 0.5),
+        "the depth of the color's frame"
+    );
+    a.on_transfer_result(
+        job.id,
+        Ok(Transferred {
+            pixel: (31.5, 23.5),
+            inliers: 20,
+            matches: 30,
+        }),
+        0.01,
+        now,
+    );
+    let effects = a.drain_effects();
+    assert!(
+        effects
+            .iter()
+            .any(|e| matches!(e, Effect::ReachingGoal(g) if g.header.stamp == stamp(1.45))),
+        "reaching/goal refers to the paired frame: {effects:?}"
+    );
+
+    // A color whose depth never comes (stamps 20 ms apart, tolerance 5 ms): no transfer from it.
+    let mut b = ready(params());
+    b.on_goal(&goal(1.0), 1.0).unwrap();
+    let mut head = PoseStamped::default();
+    head.header.frame_id = "world".into();
+    head.header.stamp = stamp(now);
+    head.pose = pose(0.0, 0.0, 1.2);
+    b.on_head_pose(&head, now).unwrap();
+    track(&mut b, true, now);
+    b.on_reach_color(image("rgb8", 1.5), 1.5).unwrap();
+    b.on_reach_depth(depth_image("32FC1", 1.48, 0.5), 1.5)
+        .unwrap();
+    assert!(b.transfer_job(now).is_none());
+}
