@@ -141,7 +141,7 @@ impl Default for Params {
             approach_pullback_m: 0.08,
             touch_offset_z_m: 0.05,
             high_goal_min_z_m: 1.2,
-            high_goal_standoff_m: 0.03,
+            high_goal_standoff_m: 0.07,
             high_goal_lift_m: 0.09,
             high_goal_approach_m: 0.2,
             tuck_offset_m: [-0.03, 0.24, -0.15],
