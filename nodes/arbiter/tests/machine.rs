@@ -108,12 +108,17 @@ fn ready(params: Params) -> Arbiter {
     a
 }
 
-fn feed_sensors(a: &mut Arbiter, now: f64) {
+/// localization/head_pose stamped and received at `t`: the head 1.2 m above the origin.
+fn head_pose_at(a: &mut Arbiter, t: f64) {
     let mut head = PoseStamped::default();
     head.header.frame_id = "world".into();
-    head.header.stamp = stamp(now);
+    head.header.stamp = stamp(t);
     head.pose = pose(0.0, 0.0, 1.2);
-    a.on_head_pose(&head, now).unwrap();
+    a.on_head_pose(&head, t).unwrap();
+}
+
+fn feed_sensors(a: &mut Arbiter, now: f64) {
+    head_pose_at(a, now);
     a.on_reach_color(image("rgb8", now), now).unwrap();
     a.on_reach_depth(image("32FC1", now), now).unwrap();
 }
@@ -788,11 +793,7 @@ fn a_transfer_pairs_the_reach_color_with_the_depth_of_its_own_frame() {
     a.on_goal(&goal(1.0), 1.0).unwrap();
     let now = 1.5;
     for t in [1.4, 1.45, 1.5] {
-        let mut head = PoseStamped::default();
-        head.header.frame_id = "world".into();
-        head.header.stamp = stamp(t);
-        head.pose = pose(0.0, 0.0, 1.2);
-        a.on_head_pose(&head, t).unwrap();
+        head_pose_at(&mut a, t);
     }
     track(&mut a, true, now);
     a.on_reach_depth(depth_image("32FC1", 1.4, 0.9), 1.4)
@@ -827,11 +828,7 @@ fn a_transfer_pairs_the_reach_color_with_the_depth_of_its_own_frame() {
     // A color whose depth never comes (stamps 20 ms apart, tolerance 5 ms): no transfer from it.
     let mut b = ready(params());
     b.on_goal(&goal(1.0), 1.0).unwrap();
-    let mut head = PoseStamped::default();
-    head.header.frame_id = "world".into();
-    head.header.stamp = stamp(now);
-    head.pose = pose(0.0, 0.0, 1.2);
-    b.on_head_pose(&head, now).unwrap();
+    head_pose_at(&mut b, now);
     track(&mut b, true, now);
     b.on_reach_color(image("rgb8", 1.5), 1.5).unwrap();
     b.on_reach_depth(depth_image("32FC1", 1.48, 0.5), 1.5)
