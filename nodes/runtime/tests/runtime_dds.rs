@@ -26,6 +26,9 @@ use node_runtime::{
 };
 
 const TIMEOUT: Duration = Duration::from_secs(20);
+/// One test's participants at a time: run in parallel threads, the action round trip lost its
+/// result request or reply in 3 of 15 runs on this 2-core machine.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 /// How long the action test's server waits before answering (see its comment).
 const RESULT_DISCOVERY_GRACE: Duration = Duration::from_secs(2);
 
@@ -106,6 +109,7 @@ where
 
 #[test]
 fn parameter_services_answer_like_ros2_param() {
+    let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let domain = 1;
     let target = start(
         "param_target",
@@ -218,6 +222,7 @@ fn parameter_services_answer_like_ros2_param() {
 
 #[test]
 fn service_round_trip_on_the_cyclone_mapping() {
+    let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let domain = 2;
     let mut server_node = start(
         "trigger_server",
@@ -254,6 +259,7 @@ fn service_round_trip_on_the_cyclone_mapping() {
 
 #[test]
 fn sim_time_follows_clock() {
+    let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let domain = 3;
     let sim = start(
         "sim_clock_user",
@@ -313,6 +319,7 @@ fn sim_time_follows_clock() {
 
 #[test]
 fn action_round_trip_goal_feedback_result() {
+    let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     use msgs::head_msgs::action::{DeliverFeedback, DeliverGoal, DeliverResult};
     use node_runtime::ros2_client::action::{AsyncActionServer, GoalEndStatus, GoalStatusEnum};
     let domain = 4;
