@@ -244,10 +244,20 @@ def action_client(dds):
     """The deliver action's client, made once the arbiter runs. Made before, its endpoints are
     announced to the arbiter's participant in one burst on discovery, and about one run in eight
     the arbiter's get_result reply never reached the client although the arbiter had sent it
-    (6 of 50 runs; 0 of 40 with the client made after; most likely rustdds had not matched the
-    client's reply reader from that burst).
+    (6 of 50 runs; 0 of 40 with the client made after). The cause is not found: the runtime's own
+    action test, server made first, lost a result too until its tests ran one at a time.
     A ROS 2 user's client (`ros2 action send_goal`) joins a running server the same way."""
     return dds.action_client("deliver", "head_msgs/action/Deliver")
+
+
+def get_result(client, goal_id, status, node, timeout):
+    """The goal's result; when none comes, fails with the last arbiter/status and the node's output."""
+    try:
+        return client.get_result(goal_id, timeout=timeout)
+    except TimeoutError as e:
+        last = status.messages[-1] if status.messages else None
+        raise AssertionError(f"no result: {PHASE[last.phase] + ' ' + last.detail if last else 'no status'}\n"
+                             f"{node.output[-3000:]}") from e
 
 
 def phase_of(statuses, stamp_s):
@@ -303,11 +313,7 @@ def test_a_delivery_runs_navigating_transition_reaching_succeeded_with_one_sourc
         time.sleep(1.5)  # navigating with the goal out of reach (depth 1.5 m)
         assert PHASE[status.messages[-1].phase] == "NAVIGATING", status.messages[-1]
         world.depth_rate_m_s = 0.4  # approaching: the goal comes within reach
-        try:
-            result = client.get_result(goal_id, timeout=40)
-        except TimeoutError as e:
-            raise AssertionError(f"no result: {PHASE[status.messages[-1].phase]} {status.messages[-1].detail}\n"
-                                 f"{node.output[-3000:]}") from e
+        result = get_result(client, goal_id, status, node, timeout=40)
         assert result.status == STATUS_SUCCEEDED, (result.status, result.result.reason, node.output[-2000:])
         assert result.result.success and 0.0 <= result.result.hand_error_m <= 0.10, result.result
         # reaching/goal: the transferred pixel, stamped with the reach image it refers to.
@@ -395,11 +401,7 @@ def test_losing_the_track_stops_with_the_reason(dds, procs):
         wbc.wait_for(lambda m: m.source == 0, timeout=10)
         world.track_visible = False
         lost_at = time.monotonic()
-        try:
-            result = client.get_result(goal_id, timeout=10)
-        except TimeoutError as e:
-            raise AssertionError(f"no result: {PHASE[status.messages[-1].phase]} {status.messages[-1].detail}\n"
-                                 f"{node.output[-3000:]}") from e
+        result = get_result(client, goal_id, status, node, timeout=10)
         took = time.monotonic() - lost_at
         assert result.status == STATUS_ABORTED and not result.result.success
         assert result.result.reason.startswith("track lost for"), result.result.reason
