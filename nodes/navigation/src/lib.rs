@@ -25,4 +25,5 @@ pub mod obstacles;
 pub mod onnx_model;
 pub mod params;
 pub mod planner;
+pub mod route;
 pub mod targets;

@@ -40,6 +40,9 @@ impl Default for ObstacleConfig {
 pub struct ObstacleMap {
     config: ObstacleConfig,
     cells: HashMap<(i32, i32), f64>,
+    /// Cells the depth camera saw (floor or obstacle), with when: a route prefers ground it knows
+    /// over ground it assumes free.
+    seen: HashMap<(i32, i32), f64>,
 }
 
 impl ObstacleMap {
@@ -47,11 +50,18 @@ impl ObstacleMap {
         ObstacleMap {
             config,
             cells: HashMap::new(),
+            seen: HashMap::new(),
         }
     }
 
     pub fn clear(&mut self) {
         self.cells.clear();
+        self.seen.clear();
+    }
+
+    fn key(&self, p: &Point2<f64>) -> (i32, i32) {
+        let c = self.config.cell_m;
+        ((p.x / c).floor() as i32, (p.y / c).floor() as i32)
     }
 
     /// Adds a depth image (row-major, metres along the optical axis; 0, NaN or inf = no reading).
@@ -86,28 +96,41 @@ impl ObstacleMap {
                 }
                 let p = optical_in_world * camera.deproject(u as f64, v as f64, z);
                 let height = p.z - c.floor_z_m;
+                let key = (
+                    (p.x / c.cell_m).floor() as i32,
+                    (p.y / c.cell_m).floor() as i32,
+                );
+                self.seen.insert(key, now_s);
                 if height < c.min_height_m || height > c.max_height_m {
                     continue;
                 }
                 if robot_xy.is_some_and(|r| (Point2::new(p.x, p.y) - r).norm() < c.self_radius_m) {
                     continue;
                 }
-                let key = (
-                    (p.x / c.cell_m).floor() as i32,
-                    (p.y / c.cell_m).floor() as i32,
-                );
                 self.cells.insert(key, now_s);
             }
         }
         let memory = c.memory_s;
         self.cells.retain(|_, seen| now_s - *seen <= memory);
+        self.seen.retain(|_, seen| now_s - *seen <= memory);
+    }
+
+    /// Whether the depth camera saw the cell of `p` (floor or obstacle) within `memory_s`.
+    pub fn is_seen(&self, p: &Point2<f64>) -> bool {
+        self.seen.contains_key(&self.key(p))
+    }
+
+    /// Marks the cell of `p` as seen (for tests and for other sensors).
+    pub fn mark_seen(&mut self, p: Point2<f64>, now_s: f64) {
+        let key = self.key(&p);
+        self.seen.insert(key, now_s);
     }
 
     /// Adds one obstacle point (for tests and for other sensors).
     pub fn add_point(&mut self, p: Point2<f64>, now_s: f64) {
-        let c = self.config.cell_m;
-        self.cells
-            .insert(((p.x / c).floor() as i32, (p.y / c).floor() as i32), now_s);
+        let key = self.key(&p);
+        self.cells.insert(key, now_s);
+        self.seen.insert(key, now_s);
     }
 
     /// Obstacle cell centres.
@@ -171,6 +194,9 @@ mod tests {
         });
         map.add_depth(&cam, &pose, &depth, 0.0);
         assert!(!map.is_empty());
+        // What it saw is known ground; behind the camera nothing was seen.
+        assert!(map.is_seen(&Point2::new(2.02, 0.0)));
+        assert!(!map.is_seen(&Point2::new(-1.0, 0.0)));
         assert!(
             map.points().all(|p| (p.x - 2.0).abs() < 0.06),
             "only the wall"

@@ -9,6 +9,7 @@ use crate::goal::GoalEstimatorConfig;
 use crate::navigator::{BackendKind, NavigatorConfig};
 use crate::obstacles::ObstacleConfig;
 use crate::planner::PlannerConfig;
+use crate::route::RouteConfig;
 use crate::targets::CarryPose;
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -111,6 +112,42 @@ impl Params {
             .range(0.0, 1e6);
         d.double("clearance_weight", p.clearance_weight)
             .range(0.0, 1e6);
+        let r = &p.route;
+        d.bool("route.enabled", r.enabled).description(
+            "walk a route searched on the obstacle map when the goal's position is known",
+        );
+        d.double("route.cell_m", r.cell_m)
+            .range(0.01, 1.0)
+            .description("resolution of the route's grid");
+        d.double("route.margin_m", r.margin_m)
+            .range(0.0, 20.0)
+            .description("the route's grid: the box around the eye and the goal plus this margin");
+        d.double("route.clearance_weight", r.clearance_weight)
+            .range(0.0, 1e6)
+            .description(
+                "route cost per metre walked and per metre closer to an obstacle than comfortable",
+            );
+        d.double(
+            "route.approach_clearance_weight",
+            r.approach_clearance_weight,
+        )
+        .range(0.0, 1e6)
+        .description(
+            "route cost (m) per metre the approach point is closer to an obstacle than comfortable",
+        );
+        d.double("route.unseen_cost_factor", r.unseen_cost_factor)
+            .range(0.0, 1e6)
+            .description(
+                "a route over ground the depth camera has not seen costs (1 + this) per metre",
+            );
+        d.double("route.support_front_half_angle_rad", r.support_front_half_angle_rad)
+            .range(0.0, std::f64::consts::PI)
+            .description("the goal's support may come support_clearance_m close only within this angle of the goal's direction");
+        d.double("arrive_tolerance_m", p.arrive_tolerance_m)
+            .range(0.0, 10.0)
+            .description(
+                "on a route: arrived within stop_distance_m and this far from the route's end",
+            );
         d.double("track_timeout_s", n.track_timeout_s)
             .range(0.001, 3600.0)
             .description("an older track counts as lost: hold");
@@ -228,6 +265,16 @@ impl Params {
                     support_clearance_m: f("support_clearance_m")?,
                     deviation_weight: f("deviation_weight")?,
                     clearance_weight: f("clearance_weight")?,
+                    route: RouteConfig {
+                        enabled: b("route.enabled")?,
+                        cell_m: f("route.cell_m")?,
+                        margin_m: f("route.margin_m")?,
+                        clearance_weight: f("route.clearance_weight")?,
+                        approach_clearance_weight: f("route.approach_clearance_weight")?,
+                        unseen_cost_factor: f("route.unseen_cost_factor")?,
+                        support_front_half_angle_rad: f("route.support_front_half_angle_rad")?,
+                    },
+                    arrive_tolerance_m: f("arrive_tolerance_m")?,
                 },
                 obstacles: ObstacleConfig {
                     floor_z_m: f("obstacles.floor_z_m")?,

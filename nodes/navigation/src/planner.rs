@@ -7,6 +7,7 @@
 //! Speed is the robot's limit far from the goal and falls linearly to zero at `stop_distance_m`.
 
 use crate::obstacles::ObstacleMap;
+use crate::route::{plan_route, point_along, Clearances, RouteConfig};
 use nalgebra::{Isometry3, Point2, Translation3, UnitQuaternion, Vector2, Vector3};
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -46,6 +47,12 @@ pub struct PlannerConfig {
     /// Cost weights.
     pub deviation_weight: f64,
     pub clearance_weight: f64,
+    /// With the goal's position known, walk a route searched on the obstacle map (around what lies
+    /// between, to the roomiest place within reach) instead of bending the straight line.
+    pub route: RouteConfig,
+    /// On a route, the walk has arrived when the eye is within the stopping distance and at most
+    /// this far from the route's end (m): the end moves a little with every new depth image.
+    pub arrive_tolerance_m: f64,
 }
 
 impl Default for PlannerConfig {
@@ -67,6 +74,8 @@ impl Default for PlannerConfig {
             support_clearance_m: 0.15,
             deviation_weight: 1.0,
             clearance_weight: 4.0,
+            route: RouteConfig::default(),
+            arrive_tolerance_m: 0.1,
         }
     }
 }
@@ -89,6 +98,9 @@ pub struct Plan {
     /// Walking direction minus bearing (rad).
     pub deviation_rad: f64,
     pub status: PlanStatus,
+    /// The length of the route walked (m); `None` when the plan bends the straight line instead
+    /// (the goal's distance unknown, the route search off or without a route).
+    pub route_length_m: Option<f64>,
 }
 
 /// What the planner knows about the goal.
@@ -145,11 +157,124 @@ impl GeometricPlanner {
         }
     }
 
-    /// Plans from the current eye pose.
+    /// Plans from the current eye pose: along a route on the obstacle map when the goal's position
+    /// is known and a route exists, else by bending the straight line ([`Self::plan_rollout`]).
     pub fn plan(&self, eye: &Isometry3<f64>, goal: &GoalInfo, obstacles: &ObstacleMap) -> Plan {
+        self.plan_on_route(eye, goal, obstacles)
+            .unwrap_or_else(|| self.plan_rollout(eye, goal, obstacles))
+    }
+
+    /// The eye poses of a walk along `path` (from the eye) for `walk_m` at `speed`, turning
+    /// towards the goal (its position when known, else the bearing) within the yaw-rate limit.
+    fn poses_along(
+        &self,
+        eye: &Isometry3<f64>,
+        path: &[Point2<f64>],
+        walk_m: f64,
+        speed: f64,
+        goal_xy: Option<Point2<f64>>,
+        bearing: f64,
+    ) -> Vec<Isometry3<f64>> {
+        let c = &self.config;
+        let height = eye.translation.z;
+        let mut poses = Vec::with_capacity(c.horizon);
+        let mut yaw = yaw_of(&eye.rotation);
+        for s in 1..=c.horizon {
+            let walked = (s as f64 * speed * c.step_s).min(walk_m);
+            let p = point_along(path, walked);
+            let face = match goal_xy {
+                Some(g) if (g - p).norm() > 1e-3 => (g.y - p.y).atan2(g.x - p.x),
+                _ => bearing,
+            };
+            let max_turn = c.max_yaw_rate_rad_s * c.step_s;
+            yaw = wrap(yaw + wrap(face - yaw).clamp(-max_turn, max_turn));
+            poses.push(Isometry3::from_parts(
+                Translation3::new(p.x, p.y, height),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+            ));
+        }
+        poses
+    }
+
+    /// The walk along a route searched on the obstacle map ([`crate::route`]), or `None` without
+    /// the goal's distance or without a route.
+    fn plan_on_route(
+        &self,
+        eye: &Isometry3<f64>,
+        goal: &GoalInfo,
+        obstacles: &ObstacleMap,
+    ) -> Option<Plan> {
+        let c = &self.config;
+        if !c.route.enabled {
+            return None;
+        }
+        let distance_m = goal.distance_m?;
+        let start = Point2::new(eye.translation.x, eye.translation.y);
+        let goal_xy = start + goal.bearing * distance_m;
+        let stop_distance_m = self.stop_distance_for(goal);
+        let (others, support): (Vec<Point2<f64>>, Vec<Point2<f64>>) = obstacles
+            .points()
+            .partition(|o| (o - goal_xy).norm() > c.goal_support_radius_m);
+        let route = plan_route(
+            &c.route,
+            &Clearances {
+                robot_radius_m: c.robot_radius_m,
+                support_clearance_m: c.support_clearance_m,
+                comfort_clearance_m: c.comfort_clearance_m,
+            },
+            start,
+            goal_xy,
+            stop_distance_m,
+            &others,
+            &support,
+            &|p| obstacles.is_seen(p),
+        )?;
+        let remaining_m = route.length_m;
+        let arrived = (distance_m <= stop_distance_m && remaining_m <= c.arrive_tolerance_m)
+            || remaining_m < SUPPORT_STEP_M;
+        let speed = if arrived {
+            0.0
+        } else {
+            c.max_speed_m_s * (remaining_m / c.slow_down_distance_m.max(1e-6)).clamp(0.0, 1.0)
+        };
+        let bearing = goal.bearing.y.atan2(goal.bearing.x);
+        let first = route
+            .points
+            .get(1)
+            .map(|p| p - start)
+            .filter(|v| v.norm() > 1e-9)
+            .map(|v| v.y.atan2(v.x))
+            .unwrap_or(bearing);
+        Some(Plan {
+            poses: self.poses_along(
+                eye,
+                &route.points,
+                remaining_m,
+                speed,
+                Some(goal_xy),
+                bearing,
+            ),
+            speed_m_s: speed,
+            deviation_rad: wrap(first - bearing),
+            status: if arrived {
+                PlanStatus::Arrived
+            } else {
+                PlanStatus::Moving
+            },
+            route_length_m: Some(remaining_m),
+        })
+    }
+
+    /// Plans by rolling out directions around the goal's bearing (no route: the goal's distance
+    /// unknown, or the map offers none).
+    pub fn plan_rollout(
+        &self,
+        eye: &Isometry3<f64>,
+        goal: &GoalInfo,
+        obstacles: &ObstacleMap,
+    ) -> Plan {
         let c = &self.config;
         let start = Point2::new(eye.translation.x, eye.translation.y);
-        let height = eye.translation.z;
         let bearing = goal.bearing.y.atan2(goal.bearing.x);
         let goal_xy = goal.distance_m.map(|d| start + goal.bearing * d);
         let ignore = goal_xy.as_ref().map(|g| (g, c.goal_support_radius_m));
@@ -238,28 +363,13 @@ impl GeometricPlanner {
             speed = 0.0;
         }
 
-        let mut poses = Vec::with_capacity(c.horizon);
-        let mut yaw = yaw_of(&eye.rotation);
-        for s in 1..=c.horizon {
-            let walked = (s as f64 * speed * c.step_s).min(walk_limit);
-            let p = start + unit * walked;
-            // Face the goal: towards its position if known, else along the bearing.
-            let face = match goal_xy {
-                Some(g) if (g - p).norm() > 1e-3 => (g.y - p.y).atan2(g.x - p.x),
-                _ => bearing,
-            };
-            let max_turn = c.max_yaw_rate_rad_s * c.step_s;
-            yaw = wrap(yaw + wrap(face - yaw).clamp(-max_turn, max_turn));
-            poses.push(Isometry3::from_parts(
-                Translation3::new(p.x, p.y, height),
-                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
-            ));
-        }
+        let path = [start, start + unit * walk_limit.min(1e6)];
         Plan {
-            poses,
+            poses: self.poses_along(eye, &path, walk_limit, speed, goal_xy, bearing),
             speed_m_s: speed,
             deviation_rad: wrap(direction - bearing),
             status,
+            route_length_m: None,
         }
     }
 }
@@ -370,6 +480,45 @@ mod tests {
     }
 
     #[test]
+    fn with_the_goal_placed_it_walks_a_route_around_what_lies_between() {
+        let p = GeometricPlanner::new(PlannerConfig::default());
+        // A counter 1.6 m wide across the straight line, the goal 0.2 m behind its far edge: the
+        // rollout would walk into the counter's front and stop; the route goes round its end.
+        let mut map = ObstacleMap::new(ObstacleConfig::default());
+        for i in 0..16 {
+            for k in -10..22 {
+                map.add_point(Point2::new(1.0 + 0.05 * i as f64, 0.05 * k as f64), 0.0);
+            }
+        }
+        let goal = GoalInfo {
+            bearing: Vector2::x(),
+            distance_m: Some(2.0),
+            height_m: Some(0.9),
+        };
+        let plan = p.plan(&eye(), &goal, &map);
+        assert_eq!(plan.status, PlanStatus::Moving);
+        let route_m = plan.route_length_m.expect("a route");
+        assert!(route_m > 2.0, "{route_m}");
+        // Round the nearer (south, y < -0.5) end, keeping the robot's radius from the counter.
+        assert!(plan.deviation_rad < -0.3, "{}", plan.deviation_rad);
+        for q in &plan.poses {
+            let xy = Point2::new(q.translation.x, q.translation.y);
+            assert!(map.clearance(&xy, None) >= p.config.robot_radius_m - 1e-6);
+        }
+        // Without the goal's distance there is nothing to route to: the rollout's straight walk.
+        let unknown = p.plan(
+            &eye(),
+            &GoalInfo {
+                distance_m: None,
+                height_m: None,
+                ..goal
+            },
+            &map,
+        );
+        assert_eq!(unknown.route_length_m, None);
+    }
+
+    #[test]
     fn a_wall_all_around_blocks() {
         let p = GeometricPlanner::new(PlannerConfig::default());
         let mut map = ObstacleMap::new(ObstacleConfig::default());
@@ -412,9 +561,15 @@ mod tests {
             "{free_walk}"
         );
         let mut map = ObstacleMap::new(ObstacleConfig::default());
-        // Cell centres at x = 0.625, |y| <= 0.175: all within goal_support_radius_m of the goal.
-        for k in -3..=3 {
-            map.add_point(Point2::new(0.61, 0.05 * k as f64 + 0.01), 0.0);
+        // A counter whose front (cell centres at x = 0.625) is 0.375 m before the goal, 2.4 m wide:
+        // the front's middle is within goal_support_radius_m of the goal.
+        for i in 0..18 {
+            for k in -24..24 {
+                map.add_point(
+                    Point2::new(0.61 + 0.05 * i as f64, 0.05 * k as f64 + 0.01),
+                    0.0,
+                );
+            }
         }
         let plan = p.plan(&eye(), &goal, &map);
         let walked = plan.poses.last().unwrap().translation.x;

@@ -1,0 +1,638 @@
+//! A route to the goal over the obstacle map, for the `geometric` backend.
+//!
+//! The local rollout of [`crate::planner`] only bends the straight line to the goal, so it never walks
+//! around an island whose far side holds the goal, and it arrives at a shelf at whatever angle it came
+//! from, its legs and elbows against the side panel. This module searches the obstacle map instead: a
+//! grid over the start, the goal and a margin; a cell is free when the eye there keeps `robot_radius_m`
+//! from every obstacle and `support_clearance_m` from the goal's support (the obstacles within
+//! `goal_support_radius_m` of the goal, which the robot must come close to); walking costs its length
+//! plus a penalty for passing closer than the comfortable clearance. The route ends at an *approach
+//! cell*, a free cell within the stopping distance of the goal, whose own discomfort is charged too, so
+//! of the places the arm could reach from the search takes the one with the most room around the body
+//! (in front of a shelf rather than beside its panel) unless that costs much more walking.
+//!
+//! The search is A* (the `pathfinding` crate) with one virtual node after every approach cell, so the
+//! approach cell's charge is part of the optimum. The grid route is then shortened by line of sight
+//! (never passing closer to an obstacle than the grid route did).
+
+use nalgebra::{Point2, Vector2};
+use pathfinding::prelude::astar;
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RouteConfig {
+    /// Search on the map at all; off, the planner only bends the straight line (the rollout).
+    pub enabled: bool,
+    /// Grid resolution (m).
+    pub cell_m: f64,
+    /// The grid covers the box around the start and the goal plus this much on every side (m):
+    /// room to walk around what lies between them.
+    pub margin_m: f64,
+    /// Cost of walking past an obstacle closer than comfortable: metres of route per metre walked
+    /// and per metre of missing clearance.
+    pub clearance_weight: f64,
+    /// Cost of an approach cell closer to an obstacle than comfortable: metres of route per metre of
+    /// missing clearance. Large: a few extra steps to stand square in front of a shelf are worth it.
+    pub approach_clearance_weight: f64,
+    /// Walking over ground the depth camera has not seen costs this much more per metre (×(1 +
+    /// factor)): the camera looks where the eye looks, at the goal, so a route through unseen ground
+    /// may pass an obstacle nobody saw (a counter behind the robot's shoulder).
+    pub unseen_cost_factor: f64,
+    /// The goal's support may come as close as `support_clearance_m` only within this angle of the
+    /// direction to the goal (rad); beside and behind the robot it is kept `robot_radius_m` away like
+    /// any obstacle (a shelf's side panel next to the hips, a cabinet's corner at the carried hand).
+    pub support_front_half_angle_rad: f64,
+}
+
+impl Default for RouteConfig {
+    fn default() -> Self {
+        RouteConfig {
+            enabled: true,
+            cell_m: 0.05,
+            margin_m: 1.0,
+            clearance_weight: 4.0,
+            approach_clearance_weight: 12.0,
+            unseen_cost_factor: 2.0,
+            support_front_half_angle_rad: 0.8,
+        }
+    }
+}
+
+/// Clearances the route keeps, from the planner's configuration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Clearances {
+    /// From obstacles that do not hold the goal (m).
+    pub robot_radius_m: f64,
+    /// From the goal's support (m).
+    pub support_clearance_m: f64,
+    /// Clearance beyond `robot_radius_m` that still counts as uncomfortable (m).
+    pub comfort_clearance_m: f64,
+}
+
+/// A route from the start to an approach cell.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Route {
+    /// Polyline in world, from the start to the approach point.
+    pub points: Vec<Point2<f64>>,
+    /// Its length (m).
+    pub length_m: f64,
+    /// Where it ends: the eye stands there to reach.
+    pub approach: Point2<f64>,
+    /// The eye at the approach point is this much closer to an obstacle than comfortable (m).
+    pub approach_discomfort_m: f64,
+}
+
+/// Route costs are integers (A* needs an ordered cost) in units of 0.1 mm.
+const COST_PER_M: f64 = 1e4;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+enum Node {
+    Cell(i32, i32),
+    /// Reached from an approach cell: the end of every route.
+    Arrived,
+}
+
+/// The search grid with, per cell, the effective clearance of an eye standing there.
+struct Grid {
+    origin: Point2<f64>,
+    cell_m: f64,
+    nx: i32,
+    ny: i32,
+    /// min(distance to non-support, distance to support + (robot radius − support clearance)),
+    /// capped: free ⇔ ≥ robot_radius_m.
+    clearance: Vec<f64>,
+}
+
+impl Grid {
+    fn centre(&self, i: i32, j: i32) -> Point2<f64> {
+        Point2::new(
+            self.origin.x + (i as f64 + 0.5) * self.cell_m,
+            self.origin.y + (j as f64 + 0.5) * self.cell_m,
+        )
+    }
+
+    fn index_of(&self, p: &Point2<f64>) -> Option<(i32, i32)> {
+        let i = ((p.x - self.origin.x) / self.cell_m).floor() as i32;
+        let j = ((p.y - self.origin.y) / self.cell_m).floor() as i32;
+        (i >= 0 && j >= 0 && i < self.nx && j < self.ny).then_some((i, j))
+    }
+
+    fn clearance_at(&self, i: i32, j: i32) -> f64 {
+        self.clearance[(j * self.nx + i) as usize]
+    }
+
+    /// Stamps `points` into the clearance field: each cell within `reach_m` of a point gets
+    /// min(its value, distance + `offset(cell centre, point)`).
+    fn stamp(
+        &mut self,
+        points: &[Point2<f64>],
+        reach_m: f64,
+        offset_m: impl Fn(&Point2<f64>, &Point2<f64>) -> f64,
+    ) {
+        let r = (reach_m / self.cell_m).ceil() as i32 + 1;
+        for p in points {
+            let ci = ((p.x - self.origin.x) / self.cell_m).floor() as i32;
+            let cj = ((p.y - self.origin.y) / self.cell_m).floor() as i32;
+            for j in (cj - r).max(0)..=(cj + r).min(self.ny - 1) {
+                for i in (ci - r).max(0)..=(ci + r).min(self.nx - 1) {
+                    let centre = self.centre(i, j);
+                    let d = (centre - p).norm() + offset_m(&centre, p);
+                    let k = (j * self.nx + i) as usize;
+                    if d < self.clearance[k] {
+                        self.clearance[k] = d;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Plans a route for an eye at `start` to a goal at `goal`, standing within `stop_distance_m` of it.
+///
+/// `obstacles` are avoided by `robot_radius_m`, `support` (what holds the goal) by
+/// `support_clearance_m` where it lies ahead (towards the goal), else by `robot_radius_m`. When no
+/// free cell lies within `stop_distance_m` (a goal placed behind the front of its counter), the free
+/// cells nearest the goal are the approach cells. `seen` tells ground the camera saw from ground
+/// assumed free. `None` when no route exists on the grid (walled in, or the goal beyond every free
+/// cell).
+#[allow(clippy::too_many_arguments)]
+pub fn plan_route(
+    config: &RouteConfig,
+    clear: &Clearances,
+    start: Point2<f64>,
+    goal: Point2<f64>,
+    stop_distance_m: f64,
+    obstacles: &[Point2<f64>],
+    support: &[Point2<f64>],
+    seen: &dyn Fn(&Point2<f64>) -> bool,
+) -> Option<Route> {
+    let cell_m = config.cell_m.max(1e-3);
+    let lo =
+        Point2::new(start.x.min(goal.x), start.y.min(goal.y)) - Vector2::repeat(config.margin_m);
+    let hi =
+        Point2::new(start.x.max(goal.x), start.y.max(goal.y)) + Vector2::repeat(config.margin_m);
+    // The goal at a cell's centre: a walk straight along a grid axis ends exactly at the stopping
+    // distance.
+    let below = |g: f64, l: f64| g - (((g - l) / cell_m).ceil() + 0.5) * cell_m;
+    let lo = Point2::new(below(goal.x, lo.x), below(goal.y, lo.y));
+    let nx = ((hi.x - lo.x) / cell_m).ceil() as i32;
+    let ny = ((hi.y - lo.y) / cell_m).ceil() as i32;
+    let comfortable_m = clear.robot_radius_m + clear.comfort_clearance_m;
+    let mut grid = Grid {
+        origin: lo,
+        cell_m,
+        nx,
+        ny,
+        clearance: vec![comfortable_m; (nx * ny) as usize],
+    };
+    grid.stamp(obstacles, comfortable_m, |_, _| 0.0);
+    let support_offset_m = clear.robot_radius_m - clear.support_clearance_m;
+    let cos_front = config.support_front_half_angle_rad.cos();
+    grid.stamp(
+        support,
+        comfortable_m + support_offset_m.abs(),
+        |centre, p| {
+            let ahead = goal - centre;
+            let to_support = p - centre;
+            let in_front = ahead.norm() < 1e-9
+                || to_support.norm() < 1e-9
+                || ahead.dot(&to_support) >= cos_front * ahead.norm() * to_support.norm();
+            if in_front {
+                support_offset_m
+            } else {
+                0.0
+            }
+        },
+    );
+    let unseen: Vec<bool> = (0..ny)
+        .flat_map(|j| (0..nx).map(move |i| (i, j)))
+        .map(|(i, j)| !seen(&grid.centre(i, j)))
+        .collect();
+
+    let free = |i: i32, j: i32| grid.clearance_at(i, j) >= clear.robot_radius_m;
+    let discomfort = |i: i32, j: i32| (comfortable_m - grid.clearance_at(i, j)).max(0.0);
+    let goal_distance = |i: i32, j: i32| (grid.centre(i, j) - goal).norm();
+
+    // Approach cells: free and within the stopping distance, else the free cells nearest the goal.
+    let mut nearest_free_m = f64::INFINITY;
+    for j in 0..ny {
+        for i in 0..nx {
+            if free(i, j) {
+                nearest_free_m = nearest_free_m.min(goal_distance(i, j));
+            }
+        }
+    }
+    if !nearest_free_m.is_finite() {
+        return None;
+    }
+    // (+1 µm: a cell centred exactly on the stopping circle is in.)
+    let approach_within_m = stop_distance_m.max(nearest_free_m + 0.5 * cell_m) + 1e-6;
+    let is_approach = |i: i32, j: i32| free(i, j) && goal_distance(i, j) <= approach_within_m;
+
+    let start_cell = grid.index_of(&start)?;
+    let to_cost = |m: f64| (m * COST_PER_M).round() as u64;
+    let successors = |node: &Node| -> Vec<(Node, u64)> {
+        let Node::Cell(i, j) = *node else {
+            return Vec::new();
+        };
+        let mut next = Vec::with_capacity(9);
+        if is_approach(i, j) {
+            next.push((
+                Node::Arrived,
+                to_cost(config.approach_clearance_weight * discomfort(i, j)),
+            ));
+        }
+        let here = grid.clearance_at(i, j);
+        for (di, dj) in [
+            (1, 0),
+            (-1, 0),
+            (0, 1),
+            (0, -1),
+            (1, 1),
+            (1, -1),
+            (-1, 1),
+            (-1, -1),
+        ] {
+            let (a, b) = (i + di, j + dj);
+            if a < 0 || b < 0 || a >= nx || b >= ny {
+                continue;
+            }
+            // From a cell that is not free (the map changed under the robot) only ways out.
+            if !(free(a, b) || grid.clearance_at(a, b) > here) {
+                continue;
+            }
+            let step_m = cell_m * ((di * di + dj * dj) as f64).sqrt();
+            let mut penalty = config.clearance_weight * 0.5 * (discomfort(i, j) + discomfort(a, b));
+            if unseen[(b * nx + a) as usize] {
+                penalty += config.unseen_cost_factor;
+            }
+            next.push((Node::Cell(a, b), to_cost(step_m * (1.0 + penalty))));
+        }
+        next
+    };
+    // Admissible: every route walks at least to the stopping circle.
+    let heuristic = |node: &Node| match *node {
+        Node::Cell(i, j) => to_cost((goal_distance(i, j) - approach_within_m).max(0.0)),
+        Node::Arrived => 0,
+    };
+    let (nodes, _) = astar(
+        &Node::Cell(start_cell.0, start_cell.1),
+        successors,
+        heuristic,
+        |n| *n == Node::Arrived,
+    )?;
+    let cells: Vec<(i32, i32)> = nodes
+        .iter()
+        .filter_map(|n| match n {
+            Node::Cell(i, j) => Some((*i, *j)),
+            Node::Arrived => None,
+        })
+        .collect();
+    let &(ai, aj) = cells.last()?;
+    let mut raw: Vec<Point2<f64>> = cells.iter().map(|&(i, j)| grid.centre(i, j)).collect();
+    // The start as it is, not its cell's centre.
+    raw[0] = start;
+    let points = shorten(&grid, &raw, &cells);
+    let length_m = points.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+    Some(Route {
+        approach: *points.last()?,
+        points,
+        length_m,
+        approach_discomfort_m: discomfort(ai, aj),
+    })
+}
+
+/// Line-of-sight shortening: from each kept point, the furthest later point reachable in a straight
+/// line that never comes closer to an obstacle than the grid route between them does.
+fn shorten(grid: &Grid, raw: &[Point2<f64>], cells: &[(i32, i32)]) -> Vec<Point2<f64>> {
+    let mut out = vec![raw[0]];
+    let mut from = 0;
+    while from + 1 < raw.len() {
+        let mut best = from + 1;
+        let mut floor = f64::INFINITY;
+        for to in from + 1..raw.len() {
+            let (i, j) = cells[to];
+            floor = floor.min(grid.clearance_at(i, j));
+            if segment_keeps(grid, &raw[from], &raw[to], floor) {
+                best = to;
+            }
+        }
+        out.push(raw[best]);
+        from = best;
+    }
+    out
+}
+
+/// Every sample of the segment a→b (every half cell) has a clearance of at least `floor` (cells off
+/// the grid count as clear).
+fn segment_keeps(grid: &Grid, a: &Point2<f64>, b: &Point2<f64>, floor: f64) -> bool {
+    let length = (b - a).norm();
+    let samples = (length / (0.5 * grid.cell_m)).ceil().max(1.0) as usize;
+    (0..=samples).all(|k| {
+        let p = a + (b - a) * (k as f64 / samples as f64);
+        grid.index_of(&p)
+            .map(|(i, j)| grid.clearance_at(i, j) >= floor - 1e-9)
+            .unwrap_or(true)
+    })
+}
+
+/// The point `distance_m` along `points` (the last one beyond its end).
+pub fn point_along(points: &[Point2<f64>], distance_m: f64) -> Point2<f64> {
+    let mut left = distance_m.max(0.0);
+    for w in points.windows(2) {
+        let seg = (w[1] - w[0]).norm();
+        if left <= seg && seg > 0.0 {
+            return w[0] + (w[1] - w[0]) * (left / seg);
+        }
+        left -= seg;
+    }
+    *points.last().expect("a route has points")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn all_seen(_: &Point2<f64>) -> bool {
+        true
+    }
+
+    fn clearances() -> Clearances {
+        Clearances {
+            robot_radius_m: 0.28,
+            support_clearance_m: 0.15,
+            comfort_clearance_m: 0.25,
+        }
+    }
+
+    /// Cell centres of an axis-aligned box's outline and inside, 0.05 m apart.
+    fn solid_box(x0: f64, y0: f64, x1: f64, y1: f64) -> Vec<Point2<f64>> {
+        let mut out = Vec::new();
+        let mut x = x0;
+        while x <= x1 + 1e-9 {
+            let mut y = y0;
+            while y <= y1 + 1e-9 {
+                out.push(Point2::new(x, y));
+                y += 0.05;
+            }
+            x += 0.05;
+        }
+        out
+    }
+
+    fn split(
+        points: Vec<Point2<f64>>,
+        goal: &Point2<f64>,
+        radius_m: f64,
+    ) -> (Vec<Point2<f64>>, Vec<Point2<f64>>) {
+        points
+            .into_iter()
+            .partition(|p| (p - goal).norm() > radius_m)
+    }
+
+    fn min_clearance(route: &Route, points: &[Point2<f64>]) -> f64 {
+        let mut worst = f64::INFINITY;
+        for w in route.points.windows(2) {
+            for k in 0..=20 {
+                let p = w[0] + (w[1] - w[0]) * (k as f64 / 20.0);
+                for o in points {
+                    worst = worst.min((p - o).norm());
+                }
+            }
+        }
+        worst
+    }
+
+    #[test]
+    fn an_open_floor_gives_the_straight_line_to_the_stopping_circle() {
+        let route = plan_route(
+            &RouteConfig::default(),
+            &clearances(),
+            Point2::new(0.0, 0.0),
+            Point2::new(3.0, 0.0),
+            0.45,
+            &[],
+            &[],
+            &all_seen,
+        )
+        .unwrap();
+        assert!(
+            (route.approach - Point2::new(2.55, 0.0)).norm() < 0.06,
+            "{:?}",
+            route.approach
+        );
+        assert!((route.length_m - 2.55).abs() < 0.06, "{}", route.length_m);
+        assert!(route.points.len() <= 3, "{:?}", route.points);
+    }
+
+    #[test]
+    fn it_walks_around_an_island_to_a_goal_on_its_far_side() {
+        // An island 1.6 × 0.8 m between the robot (north) and the goal's side (south): the goal lies
+        // on the island 0.2 m from its south edge, so only the south side is near enough.
+        let goal = Point2::new(0.6, -0.1);
+        let (obstacles, support) = split(solid_box(-0.6, -0.3, 1.0, 0.5), &goal, 0.45);
+        let start = Point2::new(0.3, 1.3);
+        let route = plan_route(
+            &RouteConfig::default(),
+            &clearances(),
+            start,
+            goal,
+            0.45,
+            &obstacles,
+            &support,
+            &all_seen,
+        )
+        .unwrap();
+        assert!((route.approach - goal).norm() <= 0.45 + 1e-9);
+        assert!(
+            route.approach.y < -0.3,
+            "approach {:?} is south of the island",
+            route.approach
+        );
+        assert!(min_clearance(&route, &obstacles) >= 0.28 - 1e-6);
+        assert!(min_clearance(&route, &support) >= 0.15 - 1e-6);
+        // Around one end (the east end is nearer), not through.
+        assert!(
+            route.length_m > 2.0 && route.length_m < 4.0,
+            "{}",
+            route.length_m
+        );
+    }
+
+    #[test]
+    fn a_shelf_is_approached_square_to_its_front_not_beside_its_panel() {
+        // A shelf facing +x: boards 0.4 m deep from x = -0.4 to 0, side panels at y = ±0.5; the goal
+        // 0.06 m behind the front, 0.3 m from the panel at y = +0.5. The robot comes from the +y side.
+        let goal = Point2::new(-0.06, 0.2);
+        let mut shelf = solid_box(-0.4, -0.5, -0.35, 0.5); // back
+        shelf.extend(solid_box(-0.4, 0.45, 0.0, 0.5)); // panel +y
+        shelf.extend(solid_box(-0.4, -0.5, 0.0, -0.45)); // panel -y
+        shelf.extend(solid_box(-0.4, -0.5, 0.0, 0.5)); // boards (seen from above)
+        let (obstacles, support) = split(shelf, &goal, 0.45);
+        let start = Point2::new(0.6, 2.0);
+        let stop_m = 0.3;
+        let route = plan_route(
+            &RouteConfig::default(),
+            &clearances(),
+            start,
+            goal,
+            stop_m,
+            &obstacles,
+            &support,
+            &all_seen,
+        )
+        .unwrap();
+        let from_goal = route.approach - goal;
+        assert!(from_goal.norm() <= stop_m + 1e-9);
+        // In front (+x) and not drawn towards the panel (the bearing within 30° of the shelf's normal).
+        let angle = from_goal.y.atan2(from_goal.x).abs();
+        assert!(
+            angle < 30f64.to_radians(),
+            "approach at {:.0}° from the normal",
+            angle.to_degrees()
+        );
+        // Without the approach charge the nearest point of the circle wins: at the panel's side.
+        let greedy = plan_route(
+            &RouteConfig {
+                approach_clearance_weight: 0.0,
+                ..RouteConfig::default()
+            },
+            &clearances(),
+            start,
+            goal,
+            stop_m,
+            &obstacles,
+            &support,
+            &all_seen,
+        )
+        .unwrap();
+        let g = greedy.approach - goal;
+        assert!(
+            g.y.atan2(g.x) > angle,
+            "the charge turns the approach towards the normal"
+        );
+    }
+
+    #[test]
+    fn a_goal_behind_its_counter_front_is_approached_as_near_as_the_clearance_allows() {
+        // The goal 0.4 m behind a counter's front (a misplaced goal): the front's middle is its
+        // support (kept 0.15 m from), the rest of the counter an obstacle (0.28 m); no free cell lies
+        // within 0.45 m of the goal.
+        let goal = Point2::new(-0.4, 0.0);
+        let (obstacles, support) = split(solid_box(-1.2, -1.0, 0.0, 1.0), &goal, 0.45);
+        let route = plan_route(
+            &RouteConfig::default(),
+            &clearances(),
+            Point2::new(2.0, 0.0),
+            goal,
+            0.45,
+            &obstacles,
+            &support,
+            &all_seen,
+        )
+        .unwrap();
+        let a = route.approach;
+        assert!(a.x >= 0.15 - 1e-9 && a.x < 0.3 && a.y.abs() < 0.1, "{a:?}");
+    }
+
+    #[test]
+    fn a_walled_in_goal_has_no_route() {
+        let goal = Point2::new(3.0, 0.0);
+        // A ring wall of radius 0.9 m around the goal (inside the grid), beyond its support radius.
+        let wall: Vec<Point2<f64>> = (0..240)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::TAU / 240.0;
+                goal + Vector2::new(a.cos(), a.sin()) * 0.9
+            })
+            .collect();
+        let route = plan_route(
+            &RouteConfig::default(),
+            &clearances(),
+            Point2::new(0.0, 0.0),
+            goal,
+            0.45,
+            &wall,
+            &[],
+            &all_seen,
+        );
+        assert!(route.is_none(), "{route:?}");
+    }
+
+    #[test]
+    fn a_route_prefers_ground_the_camera_saw() {
+        // A wall across the way, its north end nearer: with everything seen the route goes north;
+        // with only the south side seen (the camera looked that way) it goes south.
+        let wall = solid_box(2.0, -0.7, 2.05, 0.4);
+        let plan = |seen: &dyn Fn(&Point2<f64>) -> bool| {
+            plan_route(
+                &RouteConfig::default(),
+                &clearances(),
+                Point2::new(0.0, 0.0),
+                Point2::new(4.0, 0.0),
+                0.45,
+                &wall,
+                &[],
+                seen,
+            )
+            .unwrap()
+        };
+        let north = plan(&all_seen);
+        assert!(north.points.iter().any(|p| p.y > 0.4), "{:?}", north.points);
+        let south = plan(&|p: &Point2<f64>| p.y < 0.0);
+        assert!(
+            south.points.iter().any(|p| p.y < -0.7),
+            "{:?}",
+            south.points
+        );
+        assert!(south.length_m > north.length_m);
+    }
+
+    #[test]
+    fn the_support_beside_the_robot_is_kept_as_far_as_any_obstacle() {
+        // A goal on a board with a panel 0.3 m to its side (y = +0.3), the open side towards +x.
+        // Standing 0.3 m in front of the goal the panel is beside the body: no approach cell lies
+        // within 0.28 m of it, though the board ahead may come as close as 0.15 m.
+        let goal = Point2::new(0.0, 0.0);
+        let mut shelf = solid_box(-0.4, -0.5, 0.05, 0.25); // boards up to 0.05 in front of the goal
+        shelf.extend(solid_box(-0.4, 0.3, 0.05, 0.35)); // the panel
+        let (obstacles, support) = split(shelf, &goal, 0.45);
+        // Without the approach charge: the nearest cell of the circle, on the panel's side.
+        let route = plan_route(
+            &RouteConfig {
+                approach_clearance_weight: 0.0,
+                ..RouteConfig::default()
+            },
+            &clearances(),
+            Point2::new(1.5, 1.5),
+            goal,
+            0.3,
+            &obstacles,
+            &support,
+            &all_seen,
+        )
+        .unwrap();
+        let a = route.approach;
+        let panel = solid_box(-0.4, 0.3, 0.05, 0.35);
+        let to_panel = panel
+            .iter()
+            .map(|p| (p - a).norm())
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            to_panel >= 0.28 - 1e-6,
+            "approach {a:?} is {to_panel} m from the panel"
+        );
+        assert!((a - goal).norm() <= 0.3 + 1e-6);
+    }
+
+    #[test]
+    fn point_along_walks_the_polyline() {
+        let pts = [
+            Point2::new(0.0, 0.0),
+            Point2::new(1.0, 0.0),
+            Point2::new(1.0, 1.0),
+        ];
+        assert!((point_along(&pts, 0.5) - Point2::new(0.5, 0.0)).norm() < 1e-12);
+        assert!((point_along(&pts, 1.5) - Point2::new(1.0, 0.5)).norm() < 1e-12);
+        assert!((point_along(&pts, 5.0) - Point2::new(1.0, 1.0)).norm() < 1e-12);
+    }
+}
