@@ -318,7 +318,8 @@ def test_relay_turns_targets_into_tf_and_draws_the_track(dds, procs):
 # The viewer layouts (neither viewer runs here: structure and topic names)
 
 #: Topics the graph publishes (DESIGN.md's node table, the bridge's README) and the relay's outputs.
-GRAPH_TOPICS = {"/robot_description", "/tf", "/tf_static", "/navigation/plan", "/nav_camera/image_raw",
+GRAPH_TOPICS = {"/robot_description", "/tf", "/tf_static", "/navigation/plan", "/navigation/route",
+                "/navigation/obstacles", "/nav_camera/image_raw",
                 "/nav_camera/camera_info", "/reach_camera/color/image_raw", "/reach_camera/camera_info",
                 "/g1_bridge/state", "/arbiter/status", "/wbc/targets", "/point_tracker/track",
                 "/localization/head_pose", "/operator_view/targets", "/operator_view/nav_image"}

@@ -6,16 +6,18 @@ use std::path::Path;
 use std::time::Instant;
 
 use futures::StreamExt;
+use msgs::builtin_interfaces::msg::Time;
 use msgs::diagnostic_msgs::msg::{DiagnosticArray, DiagnosticStatus, KeyValue};
-use msgs::geometry_msgs::msg::{Point, PointStamped, PoseStamped};
+use msgs::geometry_msgs::msg::{Point, PointStamped, Pose, PoseStamped, Quaternion};
 use msgs::head_msgs::msg::{HandEyeTargets, TrackedPoint};
-use msgs::nav_msgs::msg::Path as PathMsg;
+use msgs::nav_msgs::msg::{MapMetaData, OccupancyGrid, Path as PathMsg};
 use msgs::sensor_msgs::msg::{CameraInfo, Image};
 use msgs::std_msgs::msg::Header;
 use navigation::frames::HeadFrames;
 use navigation::navigator::{
-    path_message, targets_message, BackendKind, Mode, Navigator, OnnxRequest,
+    path_message, route_message, targets_message, BackendKind, Mode, Navigator, OnnxRequest,
 };
+use navigation::obstacles::Occupancy;
 use navigation::onnx_model::{OnnxNavigator, Prediction};
 use navigation::params::Params;
 use node_runtime::{qos, RosNode, Throttle};
@@ -145,6 +147,9 @@ fn run(
     let targets = node.create_publisher::<HandEyeTargets>("navigation/targets", qos::reliable())?;
     let plans = node.create_publisher::<PathMsg>("navigation/plan", qos::reliable())?;
     let goals = node.create_publisher::<PointStamped>("navigation/goal", qos::reliable())?;
+    let routes = node.create_publisher::<PathMsg>("navigation/route", qos::reliable())?;
+    let obstacle_maps =
+        node.create_publisher::<OccupancyGrid>("navigation/obstacles", qos::reliable())?;
     let diagnostics =
         node.create_publisher::<DiagnosticArray>("navigation/diagnostics", qos::reliable())?;
 
@@ -158,6 +163,7 @@ fn run(
     let clock = node.clock().clone();
     let rate = node.rate(params.rate_hz);
     let mut last_diagnostics_s = f64::NEG_INFINITY;
+    let mut last_obstacle_map_s = f64::NEG_INFINITY;
     let mut last_mode = std::mem::discriminant(navigator.mode());
     let mut last_remembered = false;
     let world = params.navigator.world_frame.clone();
@@ -261,6 +267,9 @@ fn run(
                         if let Err(e) = plans.publish(path_message(&plan, &world)) {
                             log::warn!("publishing the plan failed: {e:?}");
                         }
+                        if let Err(e) = routes.publish(route_message(&plan, &world)) {
+                            log::warn!("publishing the route failed: {e:?}");
+                        }
                         if let Some(p) = plan.goal_point {
                             let goal = PointStamped {
                                 header: Header { stamp: clock.now(), frame_id: world.clone() },
@@ -295,6 +304,17 @@ fn run(
                             Mode::Waiting(why) => log::info!("waiting: {why}"),
                         }
                     }
+                    if params.obstacle_map_period_s > 0.0
+                        && now_s - last_obstacle_map_s >= params.obstacle_map_period_s
+                    {
+                        last_obstacle_map_s = now_s;
+                        if let Some(grid) = navigator.obstacles().occupancy() {
+                            let message = occupancy_message(&grid, &world, clock.now());
+                            if let Err(e) = obstacle_maps.publish(message) {
+                                log::warn!("publishing the obstacle map failed: {e:?}");
+                            }
+                        }
+                    }
                     if now_s - last_diagnostics_s >= DIAGNOSTICS_PERIOD_S {
                         last_diagnostics_s = now_s;
                         let array = DiagnosticArray {
@@ -309,6 +329,36 @@ fn run(
             }
         }
     })
+}
+
+/// The `navigation/obstacles` message of the obstacle map (the floor at z = 0 of `frame_id`).
+fn occupancy_message(grid: &Occupancy, frame_id: &str, stamp: Time) -> OccupancyGrid {
+    OccupancyGrid {
+        header: Header {
+            stamp: stamp.clone(),
+            frame_id: frame_id.to_owned(),
+        },
+        info: MapMetaData {
+            map_load_time: stamp,
+            resolution: grid.cell_m as f32,
+            width: grid.width,
+            height: grid.height,
+            origin: Pose {
+                position: Point {
+                    x: grid.origin.x,
+                    y: grid.origin.y,
+                    z: 0.0,
+                },
+                orientation: Quaternion {
+                    x: 0.0,
+                    y: 0.0,
+                    z: 0.0,
+                    w: 1.0,
+                },
+            },
+        },
+        data: grid.data.clone(),
+    }
 }
 
 /// The navigation state for `navigation/diagnostics`.

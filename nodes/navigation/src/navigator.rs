@@ -186,6 +186,9 @@ pub struct PlanRecord {
     /// Geometric: the goal's 3D position in world this plan measured (depth or triangulation;
     /// not a remembered one), for `navigation/goal`.
     pub goal_point: Option<nalgebra::Point3<f64>>,
+    /// Geometric on a route: the whole route from the eye to where it stands to reach (world, at the
+    /// eye's height), for `navigation/route`; empty otherwise.
+    pub route: Vec<nalgebra::Point3<f64>>,
 }
 
 /// What the ONNX worker must run: the image, the goal in it and the camera pose at its stamp.
@@ -303,6 +306,11 @@ impl Navigator {
 
     pub fn obstacle_cells(&self) -> usize {
         self.obstacles.len()
+    }
+
+    /// The obstacle map the geometric planner walks on (for `navigation/obstacles`).
+    pub fn obstacles(&self) -> &ObstacleMap {
+        &self.obstacles
     }
 
     /// A plan made since the last call (for `navigation/plan`).
@@ -755,6 +763,11 @@ impl Navigator {
         let record = PlanRecord {
             made_s: now_s,
             step_s: self.config.planner.step_s,
+            route: plan
+                .route
+                .iter()
+                .map(|p| nalgebra::Point3::new(p.x, p.y, start.translation.z))
+                .collect(),
             eye_poses: plan.poses,
             status: Some(plan.status),
             distance_m: goal.distance_m,
@@ -829,6 +842,7 @@ impl Navigator {
             distance_m: None,
             distance_source: None,
             goal_point: None,
+            route: Vec::new(),
         };
         self.install_plan(record, &request.camera_in_world, compute_s);
         Ok(())
@@ -985,6 +999,39 @@ pub fn path_message(plan: &PlanRecord, frame_id: &str) -> msgs::nav_msgs::msg::P
             })
             .collect(),
     }
+}
+
+/// The `navigation/route` message of a plan: the route's corners, each facing along the next leg
+/// (empty when the plan has no route).
+pub fn route_message(plan: &PlanRecord, frame_id: &str) -> msgs::nav_msgs::msg::Path {
+    use msgs::builtin_interfaces::msg::Time;
+    use msgs::geometry_msgs::msg::Pose;
+    use msgs::std_msgs::msg::Header;
+    let header = Header {
+        stamp: Time::from_secs_f64(plan.made_s),
+        frame_id: frame_id.to_owned(),
+    };
+    let points = &plan.route;
+    let poses = points
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            let leg = match (points.get(k + 1), k.checked_sub(1).map(|j| &points[j])) {
+                (Some(next), _) => next - p,
+                (None, Some(before)) => p - before,
+                (None, None) => nalgebra::Vector3::x(),
+            };
+            let yaw = leg.y.atan2(leg.x);
+            PoseStamped {
+                header: header.clone(),
+                pose: Pose::from_isometry(&Isometry3::from_parts(
+                    nalgebra::Translation3::new(p.x, p.y, p.z),
+                    nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), yaw),
+                )),
+            }
+        })
+        .collect();
+    msgs::nav_msgs::msg::Path { header, poses }
 }
 
 #[cfg(test)]

@@ -36,6 +36,22 @@ impl Default for ObstacleConfig {
     }
 }
 
+/// Occupancy values of [`Occupancy::data`] (those of nav_msgs/OccupancyGrid).
+pub const OCCUPIED: i8 = 100;
+pub const FREE: i8 = 0;
+pub const UNKNOWN: i8 = -1;
+
+/// An occupancy grid in world: cell (0, 0) has its corner at `origin`, rows along +x.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Occupancy {
+    pub origin: Point2<f64>,
+    pub cell_m: f64,
+    pub width: u32,
+    pub height: u32,
+    /// Row-major from cell (0, 0).
+    pub data: Vec<i8>,
+}
+
 #[derive(Debug, Clone)]
 pub struct ObstacleMap {
     config: ObstacleConfig,
@@ -141,6 +157,39 @@ impl ObstacleMap {
             .map(move |(i, j)| Point2::new((*i as f64 + 0.5) * c, (*j as f64 + 0.5) * c))
     }
 
+    /// The map as an occupancy grid over the box of the cells it knows (`navigation/obstacles`, what
+    /// RViz and Foxglove draw): [`OCCUPIED`] for an obstacle, [`FREE`] for ground the camera saw,
+    /// [`UNKNOWN`] for the rest. `None` while the map knows no cell.
+    pub fn occupancy(&self) -> Option<Occupancy> {
+        let keys = self.cells.keys().chain(self.seen.keys());
+        let (mut lo, mut hi) = ((i32::MAX, i32::MAX), (i32::MIN, i32::MIN));
+        for &(i, j) in keys {
+            lo = (lo.0.min(i), lo.1.min(j));
+            hi = (hi.0.max(i), hi.1.max(j));
+        }
+        if lo.0 > hi.0 {
+            return None;
+        }
+        let width = (hi.0 - lo.0 + 1) as u32;
+        let height = (hi.1 - lo.1 + 1) as u32;
+        let mut data = vec![UNKNOWN; (width * height) as usize];
+        let index = |(i, j): (i32, i32)| ((j - lo.1) as u32 * width + (i - lo.0) as u32) as usize;
+        for &key in self.seen.keys() {
+            data[index(key)] = FREE;
+        }
+        for &key in self.cells.keys() {
+            data[index(key)] = OCCUPIED;
+        }
+        let c = self.config.cell_m;
+        Some(Occupancy {
+            origin: Point2::new(lo.0 as f64 * c, lo.1 as f64 * c),
+            cell_m: c,
+            width,
+            height,
+            data,
+        })
+    }
+
     pub fn len(&self) -> usize {
         self.cells.len()
     }
@@ -166,6 +215,25 @@ impl ObstacleMap {
 mod tests {
     use super::*;
     use nalgebra::{Translation3, UnitQuaternion, Vector3};
+
+    #[test]
+    fn the_occupancy_grid_tells_obstacles_from_seen_and_unknown_ground() {
+        let mut map = ObstacleMap::new(ObstacleConfig::default());
+        assert_eq!(map.occupancy(), None);
+        // Cells of 0.05 m: an obstacle at cell (2, -1), ground seen at cells (0, 0) and (-1, 1).
+        map.add_point(Point2::new(0.12, -0.03), 0.0);
+        map.mark_seen(Point2::new(0.01, 0.01), 0.0);
+        map.mark_seen(Point2::new(-0.04, 0.06), 0.0);
+        let grid = map.occupancy().unwrap();
+        assert_eq!((grid.width, grid.height), (4, 3));
+        assert!((grid.origin - Point2::new(-0.05, -0.05)).norm() < 1e-12);
+        let at = |i: u32, j: u32| grid.data[(j * grid.width + i) as usize];
+        assert_eq!(at(3, 0), OCCUPIED);
+        assert_eq!(at(1, 1), FREE);
+        assert_eq!(at(0, 2), FREE);
+        assert_eq!(at(0, 0), UNKNOWN);
+        assert_eq!(grid.data.iter().filter(|&&v| v == UNKNOWN).count(), 9);
+    }
 
     #[test]
     fn a_box_in_front_is_seen_and_the_floor_is_not() {

@@ -36,6 +36,8 @@ pub struct Params {
     pub urdf_path: String,
     pub rate_hz: f64,
     pub image_queue_depth: usize,
+    /// Period of `navigation/obstacles` (s); 0: not published.
+    pub obstacle_map_period_s: f64,
 }
 
 impl Params {
@@ -213,6 +215,9 @@ impl Params {
         d.int("image_queue_depth", 2)
             .range(1.0, 100.0)
             .description("best-effort keep-last depth of the image subscriptions");
+        d.double("obstacle_map_period_s", 0.5)
+            .range(0.0, 3600.0)
+            .description("period of navigation/obstacles (nav_msgs/OccupancyGrid), 0: off");
     }
 
     pub fn from_node(node: &RosNode) -> Result<Self, ParamError> {
@@ -315,6 +320,7 @@ impl Params {
             urdf_path: s("urdf_path")?,
             rate_hz: f("rate_hz")?,
             image_queue_depth: i("image_queue_depth")? as usize,
+            obstacle_map_period_s: f("obstacle_map_period_s")?,
         };
         params.validate()?;
         Ok(params)
@@ -373,6 +379,7 @@ mod tests {
             urdf_path: String::new(),
             rate_hz: 30.0,
             image_queue_depth: 2,
+            obstacle_map_period_s: 0.5,
         }
     }
 

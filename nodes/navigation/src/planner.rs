@@ -101,6 +101,8 @@ pub struct Plan {
     /// The length of the route walked (m); `None` when the plan bends the straight line instead
     /// (the goal's distance unknown, the route search off or without a route).
     pub route_length_m: Option<f64>,
+    /// The whole route from the eye to the approach point (world, m); empty without a route.
+    pub route: Vec<Point2<f64>>,
 }
 
 /// What the planner knows about the goal.
@@ -262,6 +264,7 @@ impl GeometricPlanner {
                 PlanStatus::Moving
             },
             route_length_m: Some(remaining_m),
+            route: route.points,
         })
     }
 
@@ -370,6 +373,7 @@ impl GeometricPlanner {
             deviation_rad: wrap(direction - bearing),
             status,
             route_length_m: None,
+            route: Vec::new(),
         }
     }
 }
