@@ -1347,6 +1347,28 @@ mod tests {
             "stops before the goal"
         );
         assert!(last.x - eye.translation.x > 1.0, "walks most of the way");
+        // The route (navigation/route) runs from the eye to floor the reach camera saw within the
+        // stopping distance, before the goal, at eye height, each pose facing along its leg.
+        let route = &plan.route;
+        assert!(
+            route.len() >= 2,
+            "a known distance walks a route: {route:?}"
+        );
+        let (first, end) = (route[0], route[route.len() - 1]);
+        assert!((first.coords - eye.translation.vector).norm() < 1e-9);
+        let end_to_goal = nalgebra::Vector2::new(goal.x - end.x, goal.y - end.y);
+        assert!(
+            end_to_goal.norm() <= 0.45 + 0.03 && end_to_goal.x > 0.2,
+            "{end}"
+        );
+        assert!(route.iter().all(|p| (p.z - eye.translation.z).abs() < 1e-9));
+        let message = route_message(plan, "world");
+        assert_eq!(message.poses.len(), route.len());
+        assert_eq!(message.header.frame_id, "world");
+        for pose in &message.poses {
+            let facing = pose.pose.to_isometry().unwrap().rotation * nalgebra::Vector3::x();
+            assert!(facing.x > 0.5, "walks towards the goal: {facing}");
+        }
         assert_eq!(n.obstacle_cells(), 0, "the floor is no obstacle");
         let measured = plan.goal_point.expect("a measured goal point");
         assert!((measured - goal).norm() < 0.05, "goal point {measured}");

@@ -142,6 +142,11 @@ impl Params {
             .description(
                 "a route over ground the depth camera has not seen costs (1 + this) per metre",
             );
+        d.double("route.unseen_approach_cost_m", r.unseen_approach_cost_m)
+            .range(0.0, 1e6)
+            .description(
+                "route cost (m) of standing to reach on ground the depth camera has not seen",
+            );
         d.double("route.support_front_half_angle_rad", r.support_front_half_angle_rad)
             .range(0.0, std::f64::consts::PI)
             .description("the goal's support may come support_clearance_m close only within this angle of the goal's direction");
@@ -277,6 +282,7 @@ impl Params {
                         clearance_weight: f("route.clearance_weight")?,
                         approach_clearance_weight: f("route.approach_clearance_weight")?,
                         unseen_cost_factor: f("route.unseen_cost_factor")?,
+                        unseen_approach_cost_m: f("route.unseen_approach_cost_m")?,
                         support_front_half_angle_rad: f("route.support_front_half_angle_rad")?,
                     },
                     arrive_tolerance_m: f("arrive_tolerance_m")?,

@@ -38,6 +38,10 @@ pub struct RouteConfig {
     /// factor)): the camera looks where the eye looks, at the goal, so a route through unseen ground
     /// may pass an obstacle nobody saw (a counter behind the robot's shoulder).
     pub unseen_cost_factor: f64,
+    /// Standing on ground the depth camera never saw costs this much (m of route): beside a goal on
+    /// furniture it is as often the support's own top (an island's far half, hidden behind the face
+    /// the camera saw) as floor.
+    pub unseen_approach_cost_m: f64,
     /// The goal's support may come as close as `support_clearance_m` only within this angle of the
     /// direction to the goal (rad); beside and behind the robot it is kept `robot_radius_m` away like
     /// any obstacle (a shelf's side panel next to the hips, a cabinet's corner at the carried hand).
@@ -53,6 +57,7 @@ impl Default for RouteConfig {
             clearance_weight: 4.0,
             approach_clearance_weight: 12.0,
             unseen_cost_factor: 2.0,
+            unseen_approach_cost_m: 3.0,
             support_front_half_angle_rad: 0.8,
         }
     }
@@ -227,7 +232,16 @@ pub fn plan_route(
     }
     // (+1 µm: a cell centred exactly on the stopping circle is in.)
     let approach_within_m = stop_distance_m.max(nearest_free_m + 0.5 * cell_m) + 1e-6;
+    let is_unseen = |i: i32, j: i32| unseen[(j * nx + i) as usize];
     let is_approach = |i: i32, j: i32| free(i, j) && goal_distance(i, j) <= approach_within_m;
+    // What standing there costs beyond the walk (m): missing comfort, unseen ground.
+    let approach_cost_m = |i: i32, j: i32| {
+        let mut cost = config.approach_clearance_weight * discomfort(i, j);
+        if is_unseen(i, j) {
+            cost += config.unseen_approach_cost_m;
+        }
+        cost
+    };
 
     let start_cell = grid.index_of(&start)?;
     let to_cost = |m: f64| (m * COST_PER_M).round() as u64;
@@ -237,10 +251,7 @@ pub fn plan_route(
         };
         let mut next = Vec::with_capacity(9);
         if is_approach(i, j) {
-            next.push((
-                Node::Arrived,
-                to_cost(config.approach_clearance_weight * discomfort(i, j)),
-            ));
+            next.push((Node::Arrived, to_cost(approach_cost_m(i, j))));
         }
         let here = grid.clearance_at(i, j);
         for (di, dj) in [
@@ -263,7 +274,7 @@ pub fn plan_route(
             }
             let step_m = cell_m * ((di * di + dj * dj) as f64).sqrt();
             let mut penalty = config.clearance_weight * 0.5 * (discomfort(i, j) + discomfort(a, b));
-            if unseen[(b * nx + a) as usize] {
+            if is_unseen(a, b) {
                 penalty += config.unseen_cost_factor;
             }
             next.push((Node::Cell(a, b), to_cost(step_m * (1.0 + penalty))));
@@ -585,6 +596,40 @@ mod tests {
             south.points
         );
         assert!(south.length_m > north.length_m);
+    }
+
+    #[test]
+    fn it_stands_where_the_camera_saw_floor_when_such_a_place_is_within_reach() {
+        // Open floor; the camera saw only the ground south of y = -0.2 near the goal. The straight
+        // walk would end at (2.55, 0) on unknown ground (as often the top of the goal's own
+        // support, out of the camera's sight, as floor); a place on the seen ground within the
+        // stopping distance costs a few centimetres more walking and is taken instead. Unseen ground as good as seen (to
+        // walk and to stand on) gives the straight walk back.
+        let goal = Point2::new(3.0, 0.0);
+        let seen = |p: &Point2<f64>| p.y < -0.2 && p.x > 2.0;
+        let plan = |config: &RouteConfig| {
+            plan_route(
+                config,
+                &clearances(),
+                Point2::new(0.0, 0.0),
+                goal,
+                0.45,
+                &[],
+                &[],
+                &seen,
+            )
+            .unwrap()
+        };
+        let route = plan(&RouteConfig::default());
+        assert!(seen(&route.approach), "{route:?}");
+        assert!((route.approach - goal).norm() <= 0.45 + 1e-9);
+        let careless = plan(&RouteConfig {
+            unseen_approach_cost_m: 0.0,
+            unseen_cost_factor: 0.0,
+            ..RouteConfig::default()
+        });
+        assert!(!seen(&careless.approach), "{careless:?}");
+        assert!(careless.length_m < route.length_m);
     }
 
     #[test]
