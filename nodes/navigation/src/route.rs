@@ -16,7 +16,7 @@
 //! (never passing closer to an obstacle than the grid route did).
 
 use nalgebra::{Point2, Vector2};
-use pathfinding::prelude::astar;
+use pathfinding::prelude::{astar, bfs_reach};
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -157,9 +157,9 @@ impl Grid {
 /// `obstacles` are avoided by `robot_radius_m`, `support` (what holds the goal) by
 /// `support_clearance_m` where it lies ahead (towards the goal), else by `robot_radius_m`. When no
 /// free cell lies within `stop_distance_m` (a goal placed behind the front of its counter), the free
-/// cells nearest the goal are the approach cells. `seen` tells ground the camera saw from ground
-/// assumed free. `None` when no route exists on the grid (walled in, or the goal beyond every free
-/// cell).
+/// cells nearest the goal that the start can reach are the approach cells. `seen` tells ground the camera saw from ground
+/// assumed free. `None` when no route exists on the grid: the robot walled in, no free cell within
+/// its reach.
 #[allow(clippy::too_many_arguments)]
 pub fn plan_route(
     config: &RouteConfig,
@@ -218,15 +218,39 @@ pub fn plan_route(
     let discomfort = |i: i32, j: i32| (comfortable_m - grid.clearance_at(i, j)).max(0.0);
     let goal_distance = |i: i32, j: i32| (grid.centre(i, j) - goal).norm();
 
-    // Approach cells: free and within the stopping distance, else the free cells nearest the goal.
-    let mut nearest_free_m = f64::INFINITY;
-    for j in 0..ny {
-        for i in 0..nx {
-            if free(i, j) {
-                nearest_free_m = nearest_free_m.min(goal_distance(i, j));
-            }
-        }
-    }
+    const STEPS: [(i32, i32); 8] = [
+        (1, 0),
+        (-1, 0),
+        (0, 1),
+        (0, -1),
+        (1, 1),
+        (1, -1),
+        (-1, 1),
+        (-1, -1),
+    ];
+    // The cells one step from (i, j). From a cell that is not free (the map changed under the
+    // robot) only ways out.
+    let grid_ref = &grid;
+    let neighbours = |i: i32, j: i32| {
+        let here = grid_ref.clearance_at(i, j);
+        STEPS.iter().filter_map(move |&(di, dj)| {
+            let (a, b) = (i + di, j + dj);
+            let inside = a >= 0 && b >= 0 && a < nx && b < ny;
+            let way = inside && (free(a, b) || grid_ref.clearance_at(a, b) > here);
+            way.then_some((a, b, di, dj))
+        })
+    };
+    let start_cell = grid.index_of(&start)?;
+    // Approach cells: free, reachable and within the stopping distance, else the reachable free
+    // cells nearest the goal. Only reachable ones: a hole the camera left in a table's top reads
+    // as a free cell next to the goal, and aiming at it would leave no route at all.
+    let reachable = bfs_reach(start_cell, |&(i, j)| {
+        neighbours(i, j).map(|(a, b, _, _)| (a, b))
+    });
+    let nearest_free_m = reachable
+        .filter(|&(i, j)| free(i, j))
+        .map(|(i, j)| goal_distance(i, j))
+        .fold(f64::INFINITY, f64::min);
     if !nearest_free_m.is_finite() {
         return None;
     }
@@ -243,7 +267,6 @@ pub fn plan_route(
         cost
     };
 
-    let start_cell = grid.index_of(&start)?;
     let to_cost = |m: f64| (m * COST_PER_M).round() as u64;
     let successors = |node: &Node| -> Vec<(Node, u64)> {
         let Node::Cell(i, j) = *node else {
@@ -253,25 +276,7 @@ pub fn plan_route(
         if is_approach(i, j) {
             next.push((Node::Arrived, to_cost(approach_cost_m(i, j))));
         }
-        let here = grid.clearance_at(i, j);
-        for (di, dj) in [
-            (1, 0),
-            (-1, 0),
-            (0, 1),
-            (0, -1),
-            (1, 1),
-            (1, -1),
-            (-1, 1),
-            (-1, -1),
-        ] {
-            let (a, b) = (i + di, j + dj);
-            if a < 0 || b < 0 || a >= nx || b >= ny {
-                continue;
-            }
-            // From a cell that is not free (the map changed under the robot) only ways out.
-            if !(free(a, b) || grid.clearance_at(a, b) > here) {
-                continue;
-            }
+        for (a, b, di, dj) in neighbours(i, j) {
             let step_m = cell_m * ((di * di + dj * dj) as f64).sqrt();
             let mut penalty = config.clearance_weight * 0.5 * (discomfort(i, j) + discomfort(a, b));
             if is_unseen(a, b) {
@@ -547,9 +552,37 @@ mod tests {
     }
 
     #[test]
-    fn a_walled_in_goal_has_no_route() {
+    fn a_hole_in_the_tables_top_is_not_taken_for_a_place_to_stand() {
+        // A 0.7 m table round the goal whose top the camera saw only as a 0.1 m rim: its unseen
+        // middle reads as free cells right at the goal, which no walk reaches. The robot stands at
+        // the table's edge instead, as near as its support and sides allow.
+        let goal = Point2::new(0.0, 0.0);
+        let rim: Vec<Point2<f64>> = solid_box(-0.35, -0.35, 0.35, 0.35)
+            .into_iter()
+            .filter(|p| p.x.abs().max(p.y.abs()) > 0.25 + 1e-9)
+            .collect();
+        let (obstacles, support) = split(rim, &goal, 0.45);
+        let route = plan_route(
+            &RouteConfig::default(),
+            &clearances(),
+            Point2::new(2.0, 0.1),
+            goal,
+            0.45,
+            &obstacles,
+            &support,
+            &all_seen,
+        )
+        .expect("a route to the table's edge");
+        let a = route.approach;
+        assert!(a.x.abs().max(a.y.abs()) >= 0.35 + 0.15 - 1e-9, "{a:?}");
+        assert!((a - goal).norm() < 0.6, "{a:?}");
+    }
+
+    #[test]
+    fn a_walled_in_goal_is_approached_as_near_as_the_wall_allows() {
         let goal = Point2::new(3.0, 0.0);
-        // A ring wall of radius 0.9 m around the goal (inside the grid), beyond its support radius.
+        // A ring wall of radius 0.9 m around the goal (inside the grid), beyond its support radius:
+        // the free ground inside is out of reach, the route ends outside the wall.
         let wall: Vec<Point2<f64>> = (0..240)
             .map(|k| {
                 let a = k as f64 * std::f64::consts::TAU / 240.0;
@@ -561,6 +594,35 @@ mod tests {
             &clearances(),
             Point2::new(0.0, 0.0),
             goal,
+            0.45,
+            &wall,
+            &[],
+            &all_seen,
+        )
+        .expect("a route to the wall");
+        let from_goal_m = (route.approach - goal).norm();
+        assert!(
+            from_goal_m > 0.9 + 0.28 - 1e-9 && from_goal_m < 0.9 + 0.28 + 0.1,
+            "{route:?}"
+        );
+        assert!(min_clearance(&route, &wall) >= 0.28 - 1e-9, "{route:?}");
+    }
+
+    #[test]
+    fn a_start_walled_in_has_no_route() {
+        // The robot inside a ring wall 0.2 m round it, no way out that gains clearance everywhere.
+        let start = Point2::new(0.0, 0.0);
+        let wall: Vec<Point2<f64>> = (0..120)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::TAU / 120.0;
+                start + Vector2::new(a.cos(), a.sin()) * 0.2
+            })
+            .collect();
+        let route = plan_route(
+            &RouteConfig::default(),
+            &clearances(),
+            start,
+            Point2::new(3.0, 0.0),
             0.45,
             &wall,
             &[],
