@@ -260,8 +260,18 @@ fn stamp_secs(t: &msgs::builtin_interfaces::msg::Time) -> f64 {
 
 impl Navigator {
     pub fn new(config: NavigatorConfig, frames: HeadFrames) -> Self {
+        // The carried hands relative to the eye, for the route to keep them off obstacles.
+        let eye_to_track = frames.eye_to_head_track();
+        let in_eye = |hand: &Isometry3<f64>| {
+            let p = eye_to_track * nalgebra::Point3::from(hand.translation.vector);
+            Vector2::new(p.x, p.y)
+        };
+        let hands = [
+            in_eye(&config.carry.left_hand),
+            in_eye(&config.carry.right_hand),
+        ];
         Navigator {
-            planner: GeometricPlanner::new(config.planner.clone()),
+            planner: GeometricPlanner::new(config.planner.clone()).with_carried_hands(hands),
             obstacles: ObstacleMap::new(config.obstacles.clone()),
             goal: GoalEstimator::new(config.goal.clone()),
             remembered_goal: None,

@@ -150,6 +150,9 @@ impl Params {
         d.double("route.support_front_half_angle_rad", r.support_front_half_angle_rad)
             .range(0.0, std::f64::consts::PI)
             .description("the goal's support may come support_clearance_m close only within this angle of the goal's direction");
+        d.double("route.hand_clearance_m", r.hand_clearance_m)
+            .range(0.0, 1.0)
+            .description("the carried hands keep this far from obstacles other than the goal's support (m); 0 turns the check off");
         d.double("arrive_tolerance_m", p.arrive_tolerance_m)
             .range(0.0, 10.0)
             .description(
@@ -284,6 +287,7 @@ impl Params {
                         unseen_cost_factor: f("route.unseen_cost_factor")?,
                         unseen_approach_cost_m: f("route.unseen_approach_cost_m")?,
                         support_front_half_angle_rad: f("route.support_front_half_angle_rad")?,
+                        hand_clearance_m: f("route.hand_clearance_m")?,
                     },
                     arrive_tolerance_m: f("arrive_tolerance_m")?,
                 },

@@ -130,11 +130,22 @@ const SUPPORT_STEP_M: f64 = 0.02;
 
 pub struct GeometricPlanner {
     pub config: PlannerConfig,
+    /// Where the carried hands ride relative to the eye (x ahead, y left; m), kept clear of
+    /// obstacles by the route ([`RouteConfig::hand_clearance_m`]).
+    pub carried_hands_in_eye_m: [Vector2<f64>; 2],
 }
 
 impl GeometricPlanner {
     pub fn new(config: PlannerConfig) -> Self {
-        GeometricPlanner { config }
+        GeometricPlanner {
+            config,
+            carried_hands_in_eye_m: [Vector2::zeros(); 2],
+        }
+    }
+
+    pub fn with_carried_hands(mut self, hands_in_eye_m: [Vector2<f64>; 2]) -> Self {
+        self.carried_hands_in_eye_m = hands_in_eye_m;
+        self
     }
 
     /// Where walking stops for `goal`: `stop_distance_m`, or `high_goal_stop_distance_m` for a goal
@@ -223,6 +234,7 @@ impl GeometricPlanner {
                 robot_radius_m: c.robot_radius_m,
                 support_clearance_m: c.support_clearance_m,
                 comfort_clearance_m: c.comfort_clearance_m,
+                carried_hands_in_eye_m: self.carried_hands_in_eye_m,
             },
             start,
             goal_xy,

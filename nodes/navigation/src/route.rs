@@ -46,6 +46,12 @@ pub struct RouteConfig {
     /// direction to the goal (rad); beside and behind the robot it is kept `robot_radius_m` away like
     /// any obstacle (a shelf's side panel next to the hips, a cabinet's corner at the carried hand).
     pub support_front_half_angle_rad: f64,
+    /// The carried hands (`Clearances::carried_hands_in_eye_m`) keep at least this far from the
+    /// obstacles that do not hold the goal (m): they ride 0.22 m from the eye, ahead and to the
+    /// sides, so the eye's `robot_radius_m` leaves them 0.06 m, less than a mapped cell's offset
+    /// from the real edge (up to 0.035 m) plus the wrist's own size; a table's corner passed on
+    /// the way touched a wrist.
+    pub hand_clearance_m: f64,
 }
 
 impl Default for RouteConfig {
@@ -59,6 +65,7 @@ impl Default for RouteConfig {
             unseen_cost_factor: 2.0,
             unseen_approach_cost_m: 3.0,
             support_front_half_angle_rad: 0.8,
+            hand_clearance_m: 0.08,
         }
     }
 }
@@ -72,6 +79,9 @@ pub struct Clearances {
     pub support_clearance_m: f64,
     /// Clearance beyond `robot_radius_m` that still counts as uncomfortable (m).
     pub comfort_clearance_m: f64,
+    /// Where the carried hands ride, horizontally, relative to an eye facing the goal (m; x ahead,
+    /// y to the left). Zero: no check beyond `robot_radius_m`.
+    pub carried_hands_in_eye_m: [Vector2<f64>; 2],
 }
 
 /// A route from the start to an approach cell.
@@ -98,6 +108,7 @@ enum Node {
 }
 
 /// The search grid with, per cell, the effective clearance of an eye standing there.
+#[derive(Clone)]
 struct Grid {
     origin: Point2<f64>,
     cell_m: f64,
@@ -209,6 +220,37 @@ pub fn plan_route(
             }
         },
     );
+    // The carried hands: a cell where one would come within hand_clearance_m of an obstacle (the
+    // eye facing the goal, as the plan turns it) is not free. Its clearance grows with the hand's,
+    // so a robot already standing there still finds the ways out.
+    if config.hand_clearance_m > 0.0 {
+        let mut near = Grid {
+            clearance: vec![config.hand_clearance_m; (nx * ny) as usize],
+            ..grid.clone()
+        };
+        near.stamp(obstacles, config.hand_clearance_m, |_, _| 0.0);
+        for j in 0..ny {
+            for i in 0..nx {
+                let centre = grid.centre(i, j);
+                let Some(ahead) = (goal - centre).try_normalize(1e-9) else {
+                    continue;
+                };
+                let left = Vector2::new(-ahead.y, ahead.x);
+                let hand_m = clear
+                    .carried_hands_in_eye_m
+                    .iter()
+                    .filter(|h| h.norm() > 0.0)
+                    .filter_map(|h| near.index_of(&(centre + ahead * h.x + left * h.y)))
+                    .map(|(a, b)| near.clearance_at(a, b))
+                    .fold(config.hand_clearance_m, f64::min);
+                if hand_m < config.hand_clearance_m {
+                    let k = (j * nx + i) as usize;
+                    let limit = clear.robot_radius_m - (config.hand_clearance_m - hand_m);
+                    grid.clearance[k] = grid.clearance[k].min(limit);
+                }
+            }
+        }
+    }
     let unseen: Vec<bool> = (0..ny)
         .flat_map(|j| (0..nx).map(move |i| (i, j)))
         .map(|(i, j)| !seen(&grid.centre(i, j)))
@@ -378,6 +420,7 @@ mod tests {
             robot_radius_m: 0.28,
             support_clearance_m: 0.15,
             comfort_clearance_m: 0.25,
+            carried_hands_in_eye_m: [Vector2::zeros(); 2],
         }
     }
 
@@ -576,6 +619,72 @@ mod tests {
         let a = route.approach;
         assert!(a.x.abs().max(a.y.abs()) >= 0.35 + 0.15 - 1e-9, "{a:?}");
         assert!((a - goal).norm() < 0.6, "{a:?}");
+    }
+
+    #[test]
+    fn the_carried_hands_keep_clear_of_a_gap_the_robot_walks_through() {
+        // Two walls with a 0.58 m gap, the goal beyond it at an angle: the eye passes the gap's
+        // middle at robot_radius_m from both ends, facing the goal, and its right hand (0.16 m
+        // ahead, 0.15 m right) swings 0.07 m from the south wall's end. Asked to keep the hands
+        // 0.15 m away, the route goes round the south wall instead.
+        let goal = Point2::new(1.6, -0.4);
+        let mut walls = solid_box(0.95, -0.9, 1.0, 0.0);
+        walls.extend(solid_box(0.95, 0.58, 1.0, 2.0));
+        let hands = [Vector2::new(0.16, 0.15), Vector2::new(0.16, -0.15)];
+        let plan = |config: &RouteConfig| {
+            let clear = Clearances {
+                carried_hands_in_eye_m: hands,
+                ..clearances()
+            };
+            let route = plan_route(
+                config,
+                &clear,
+                Point2::new(0.0, 0.0),
+                goal,
+                0.45,
+                &walls,
+                &[],
+                &all_seen,
+            )
+            .unwrap();
+            // The hands' worst clearance along the route, the eye facing the goal.
+            let mut worst = f64::INFINITY;
+            for w in route.points.windows(2) {
+                for k in 0..=40 {
+                    let eye = w[0] + (w[1] - w[0]) * (k as f64 / 40.0);
+                    let ahead = (goal - eye).normalize();
+                    let left = Vector2::new(-ahead.y, ahead.x);
+                    for h in &hands {
+                        let hand = eye + ahead * h.x + left * h.y;
+                        for o in &walls {
+                            worst = worst.min((hand - o).norm());
+                        }
+                    }
+                }
+            }
+            (route, worst)
+        };
+        let careful = RouteConfig {
+            hand_clearance_m: 0.15,
+            ..RouteConfig::default()
+        };
+        let (route, worst) = plan(&careful);
+        assert!((route.approach - goal).norm() <= 0.45 + 1e-6, "{route:?}");
+        // Within one cell's half diagonal: the check is made at cell centres.
+        assert!(
+            worst >= careful.hand_clearance_m - 0.036,
+            "{worst} {route:?}"
+        );
+        assert!(route.points.iter().any(|p| p.y < -0.9), "{route:?}");
+        let careless = RouteConfig {
+            hand_clearance_m: 0.0,
+            ..RouteConfig::default()
+        };
+        let (route, worst) = plan(&careless);
+        assert!(
+            worst < careful.hand_clearance_m - 0.036,
+            "{worst} {route:?}"
+        );
     }
 
     #[test]
