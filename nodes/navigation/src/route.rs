@@ -439,6 +439,16 @@ mod tests {
         out
     }
 
+    /// `n` points on a circle of `radius_m` round `centre`: a ring wall.
+    fn ring(centre: Point2<f64>, radius_m: f64, n: usize) -> Vec<Point2<f64>> {
+        (0..n)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::TAU / n as f64;
+                centre + Vector2::new(a.cos(), a.sin()) * radius_m
+            })
+            .collect()
+    }
+
     fn split(
         points: Vec<Point2<f64>>,
         goal: &Point2<f64>,
@@ -692,12 +702,7 @@ mod tests {
         let goal = Point2::new(3.0, 0.0);
         // A ring wall of radius 0.9 m around the goal (inside the grid), beyond its support radius:
         // the free ground inside is out of reach, the route ends outside the wall.
-        let wall: Vec<Point2<f64>> = (0..240)
-            .map(|k| {
-                let a = k as f64 * std::f64::consts::TAU / 240.0;
-                goal + Vector2::new(a.cos(), a.sin()) * 0.9
-            })
-            .collect();
+        let wall = ring(goal, 0.9, 240);
         let route = plan_route(
             &RouteConfig::default(),
             &clearances(),
@@ -721,12 +726,7 @@ mod tests {
     fn a_start_walled_in_has_no_route() {
         // The robot inside a ring wall 0.2 m round it, no way out that gains clearance everywhere.
         let start = Point2::new(0.0, 0.0);
-        let wall: Vec<Point2<f64>> = (0..120)
-            .map(|k| {
-                let a = k as f64 * std::f64::consts::TAU / 120.0;
-                start + Vector2::new(a.cos(), a.sin()) * 0.2
-            })
-            .collect();
+        let wall = ring(start, 0.2, 120);
         let route = plan_route(
             &RouteConfig::default(),
             &clearances(),
