@@ -108,7 +108,6 @@ enum Node {
 }
 
 /// The search grid with, per cell, the effective clearance of an eye standing there.
-#[derive(Clone)]
 struct Grid {
     origin: Point2<f64>,
     cell_m: f64,
@@ -168,9 +167,9 @@ impl Grid {
 /// `obstacles` are avoided by `robot_radius_m`, `support` (what holds the goal) by
 /// `support_clearance_m` where it lies ahead (towards the goal), else by `robot_radius_m`. When no
 /// free cell lies within `stop_distance_m` (a goal placed behind the front of its counter), the free
-/// cells nearest the goal that the start can reach are the approach cells. `seen` tells ground the camera saw from ground
-/// assumed free. `None` when no route exists on the grid: the robot walled in, no free cell within
-/// its reach.
+/// cells nearest the goal that the start can reach are the approach cells. `seen` tells ground the
+/// camera saw from ground assumed free. `None` when no route exists on the grid: the robot walled
+/// in, no free cell within its reach.
 #[allow(clippy::too_many_arguments)]
 pub fn plan_route(
     config: &RouteConfig,
@@ -223,10 +222,20 @@ pub fn plan_route(
     // The carried hands: a cell where one would come within hand_clearance_m of an obstacle (the
     // eye facing the goal, as the plan turns it) is not free. Its clearance grows with the hand's,
     // so a robot already standing there still finds the ways out.
-    if config.hand_clearance_m > 0.0 {
+    let hands: Vec<Vector2<f64>> = clear
+        .carried_hands_in_eye_m
+        .iter()
+        .copied()
+        .filter(|h| h.norm() > 0.0)
+        .collect();
+    if config.hand_clearance_m > 0.0 && !hands.is_empty() {
+        // Distance to the nearest obstacle, capped at hand_clearance_m, on the same cells.
         let mut near = Grid {
+            origin: grid.origin,
+            cell_m,
+            nx,
+            ny,
             clearance: vec![config.hand_clearance_m; (nx * ny) as usize],
-            ..grid.clone()
         };
         near.stamp(obstacles, config.hand_clearance_m, |_, _| 0.0);
         for j in 0..ny {
@@ -236,10 +245,8 @@ pub fn plan_route(
                     continue;
                 };
                 let left = Vector2::new(-ahead.y, ahead.x);
-                let hand_m = clear
-                    .carried_hands_in_eye_m
+                let hand_m = hands
                     .iter()
-                    .filter(|h| h.norm() > 0.0)
                     .filter_map(|h| near.index_of(&(centre + ahead * h.x + left * h.y)))
                     .map(|(a, b)| near.clearance_at(a, b))
                     .fold(config.hand_clearance_m, f64::min);
@@ -774,8 +781,8 @@ mod tests {
         // Open floor; the camera saw only the ground south of y = -0.2 near the goal. The straight
         // walk would end at (2.55, 0) on unknown ground (as often the top of the goal's own
         // support, out of the camera's sight, as floor); a place on the seen ground within the
-        // stopping distance costs a few centimetres more walking and is taken instead. Unseen ground as good as seen (to
-        // walk and to stand on) gives the straight walk back.
+        // stopping distance costs a few centimetres more walking and is taken instead. Unseen
+        // ground as good as seen (to walk and to stand on) gives the straight walk back.
         let goal = Point2::new(3.0, 0.0);
         let seen = |p: &Point2<f64>| p.y < -0.2 && p.x > 2.0;
         let plan = |config: &RouteConfig| {
