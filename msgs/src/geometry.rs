@@ -132,8 +132,10 @@ mod tests {
 
     #[test]
     fn bad_quaternions_are_rejected() {
-        let mut q = Quaternion::default();
-        q.w = 0.5;
+        let mut q = Quaternion {
+            w: 0.5,
+            ..Quaternion::default()
+        };
         assert!(matches!(q.to_rotation(), Err(GeometryError::NotUnit(_))));
         q.w = f64::NAN;
         assert_eq!(q.to_rotation(), Err(GeometryError::NonFinite));

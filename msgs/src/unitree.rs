@@ -305,8 +305,10 @@ mod tests {
 
     #[test]
     fn lowstate_crc_matches_reference() {
-        let mut s = LowState::default();
-        s.tick = 1234;
+        let mut s = LowState {
+            tick: 1234,
+            ..LowState::default()
+        };
         s.imu_state.quaternion = [1.0, 0.0, 0.0, 0.0];
         s.imu_state.temperature = -3;
         s.motor_state[7].q = 0.5;
