@@ -263,8 +263,7 @@ impl Navigator {
         // The carried hands relative to the eye, for the route to keep them off obstacles.
         let eye_to_track = frames.eye_to_head_track();
         let in_eye = |hand: &Isometry3<f64>| {
-            let p = eye_to_track * nalgebra::Point3::from(hand.translation.vector);
-            Vector2::new(p.x, p.y)
+            (eye_to_track * nalgebra::Point3::from(hand.translation.vector)).coords
         };
         let hands = [
             in_eye(&config.carry.left_hand),

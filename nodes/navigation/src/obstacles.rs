@@ -52,10 +52,39 @@ pub struct Occupancy {
     pub data: Vec<i8>,
 }
 
+/// One obstacle cell of the map.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct ObstacleCell {
+    /// When a depth point last fell in it (s).
+    seen_s: f64,
+    /// The highest obstacle point seen in it while remembered (world z, m): the carried hands pass
+    /// over what stays well below them (a chair's seat), not over a table's top.
+    top_z_m: f64,
+}
+
+/// Records an obstacle point at world height `z_m` in cell `key`.
+fn insert_cell(
+    cells: &mut HashMap<(i32, i32), ObstacleCell>,
+    key: (i32, i32),
+    z_m: f64,
+    now_s: f64,
+) {
+    cells
+        .entry(key)
+        .and_modify(|cell| {
+            cell.seen_s = now_s;
+            cell.top_z_m = cell.top_z_m.max(z_m);
+        })
+        .or_insert(ObstacleCell {
+            seen_s: now_s,
+            top_z_m: z_m,
+        });
+}
+
 #[derive(Debug, Clone)]
 pub struct ObstacleMap {
     config: ObstacleConfig,
-    cells: HashMap<(i32, i32), f64>,
+    cells: HashMap<(i32, i32), ObstacleCell>,
     /// Cells the depth camera saw (floor or obstacle), with when: a route prefers ground it knows
     /// over ground it assumes free.
     seen: HashMap<(i32, i32), f64>,
@@ -123,11 +152,11 @@ impl ObstacleMap {
                 if robot_xy.is_some_and(|r| (Point2::new(p.x, p.y) - r).norm() < c.self_radius_m) {
                     continue;
                 }
-                self.cells.insert(key, now_s);
+                insert_cell(&mut self.cells, key, p.z, now_s);
             }
         }
         let memory = c.memory_s;
-        self.cells.retain(|_, seen| now_s - *seen <= memory);
+        self.cells.retain(|_, cell| now_s - cell.seen_s <= memory);
         self.seen.retain(|_, seen| now_s - *seen <= memory);
     }
 
@@ -142,19 +171,34 @@ impl ObstacleMap {
         self.seen.insert(key, now_s);
     }
 
-    /// Adds one obstacle point (for tests and for other sensors).
+    /// Adds one obstacle point of unknown height, taken as tall as anything (for tests and for other
+    /// sensors).
     pub fn add_point(&mut self, p: Point2<f64>, now_s: f64) {
+        self.add_point_with_top(p, f64::INFINITY, now_s);
+    }
+
+    /// Adds one obstacle point whose top is at world height `top_z_m`.
+    pub fn add_point_with_top(&mut self, p: Point2<f64>, top_z_m: f64, now_s: f64) {
         let key = self.key(&p);
-        self.cells.insert(key, now_s);
+        insert_cell(&mut self.cells, key, top_z_m, now_s);
         self.seen.insert(key, now_s);
+    }
+
+    fn centre(&self, (i, j): (i32, i32)) -> Point2<f64> {
+        let c = self.config.cell_m;
+        Point2::new((i as f64 + 0.5) * c, (j as f64 + 0.5) * c)
     }
 
     /// Obstacle cell centres.
     pub fn points(&self) -> impl Iterator<Item = Point2<f64>> + '_ {
-        let c = self.config.cell_m;
+        self.cells.keys().map(|&key| self.centre(key))
+    }
+
+    /// Obstacle cell centres with the highest point seen in each (world z, m).
+    pub fn points_with_tops(&self) -> impl Iterator<Item = (Point2<f64>, f64)> + '_ {
         self.cells
-            .keys()
-            .map(move |(i, j)| Point2::new((*i as f64 + 0.5) * c, (*j as f64 + 0.5) * c))
+            .iter()
+            .map(|(&key, cell)| (self.centre(key), cell.top_z_m))
     }
 
     /// The map as an occupancy grid over the box of the cells it knows (`navigation/obstacles`, what
@@ -268,6 +312,14 @@ mod tests {
         assert!(
             map.points().all(|p| (p.x - 2.0).abs() < 0.06),
             "only the wall"
+        );
+        // Each wall cell keeps the highest point seen in it (the top row, 1 + 0.235 * 2 m), not
+        // the last one written (the rows run downwards to 0.61 m).
+        assert!(
+            map.points_with_tops()
+                .all(|(_, top)| (top - 1.47).abs() < 1e-6),
+            "{:?}",
+            map.points_with_tops().map(|(_, t)| t).collect::<Vec<_>>()
         );
         map.add_depth(&cam, &pose, &vec![0.0; 64 * 48], 30.0);
         assert!(map.is_empty(), "forgotten after memory_s");

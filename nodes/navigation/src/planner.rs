@@ -7,7 +7,7 @@
 //! Speed is the robot's limit far from the goal and falls linearly to zero at `stop_distance_m`.
 
 use crate::obstacles::ObstacleMap;
-use crate::route::{plan_route, point_along, Clearances, RouteConfig};
+use crate::route::{plan_route_on, point_along, Clearances, RouteConfig, RouteMap};
 use nalgebra::{Isometry3, Point2, Translation3, UnitQuaternion, Vector2, Vector3};
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -133,6 +133,9 @@ pub struct GeometricPlanner {
     /// Where the carried hands ride relative to the eye (x ahead, y left; m), kept clear of
     /// obstacles by the route ([`RouteConfig::hand_clearance_m`]).
     pub carried_hands_in_eye_m: [Vector2<f64>; 2],
+    /// How far the lower carried hand rides below the eye (m): obstacles whose top stays
+    /// [`RouteConfig::hand_clearance_m`] below it pass under the hands.
+    pub carried_hands_below_eye_m: f64,
 }
 
 impl GeometricPlanner {
@@ -140,11 +143,17 @@ impl GeometricPlanner {
         GeometricPlanner {
             config,
             carried_hands_in_eye_m: [Vector2::zeros(); 2],
+            carried_hands_below_eye_m: 0.0,
         }
     }
 
-    pub fn with_carried_hands(mut self, hands_in_eye_m: [Vector2<f64>; 2]) -> Self {
-        self.carried_hands_in_eye_m = hands_in_eye_m;
+    /// Declares where the carried hands ride relative to the eye (x ahead, y left, z up; m).
+    pub fn with_carried_hands(mut self, hands_in_eye_m: [Vector3<f64>; 2]) -> Self {
+        self.carried_hands_in_eye_m = hands_in_eye_m.map(|h| h.xy());
+        self.carried_hands_below_eye_m = hands_in_eye_m
+            .iter()
+            .map(|h| -h.z)
+            .fold(f64::NEG_INFINITY, f64::max);
         self
     }
 
@@ -225,10 +234,23 @@ impl GeometricPlanner {
         let start = Point2::new(eye.translation.x, eye.translation.y);
         let goal_xy = start + goal.bearing * distance_m;
         let stop_distance_m = self.stop_distance_for(goal);
-        let (others, support): (Vec<Point2<f64>>, Vec<Point2<f64>>) = obstacles
-            .points()
-            .partition(|o| (o - goal_xy).norm() > c.goal_support_radius_m);
-        let route = plan_route(
+        // Obstacle cell centres with their tops (world z).
+        type Cells = Vec<(Point2<f64>, f64)>;
+        let (others, support): (Cells, Cells) = obstacles
+            .points_with_tops()
+            .partition(|(o, _)| (o - goal_xy).norm() > c.goal_support_radius_m);
+        // What meets the carried hands: obstacles whose top comes within hand_clearance_m of the
+        // lowest hand's height; the rest pass under them.
+        let hand_min_top_z_m =
+            eye.translation.z - self.carried_hands_below_eye_m - c.route.hand_clearance_m;
+        let hand_obstacles: Vec<Point2<f64>> = others
+            .iter()
+            .filter(|(_, top_z_m)| *top_z_m >= hand_min_top_z_m)
+            .map(|(o, _)| *o)
+            .collect();
+        let others: Vec<Point2<f64>> = others.into_iter().map(|(o, _)| o).collect();
+        let support: Vec<Point2<f64>> = support.into_iter().map(|(o, _)| o).collect();
+        let route = plan_route_on(
             &c.route,
             &Clearances {
                 robot_radius_m: c.robot_radius_m,
@@ -239,9 +261,12 @@ impl GeometricPlanner {
             start,
             goal_xy,
             stop_distance_m,
-            &others,
-            &support,
-            &|p| obstacles.is_seen(p),
+            &RouteMap {
+                obstacles: &others,
+                support: &support,
+                hand_obstacles: &hand_obstacles,
+                seen: &|p| obstacles.is_seen(p),
+            },
         )?;
         let remaining_m = route.length_m;
         let arrived = (distance_m <= stop_distance_m && remaining_m <= c.arrive_tolerance_m)
@@ -556,6 +581,52 @@ mod tests {
         // Turning towards the goal in place, rate limited.
         let yaw = yaw_of(&plan.poses[0].rotation);
         assert!((yaw - 0.6 * 0.3).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_carried_hands_pass_over_low_obstacles_but_not_beside_tall_ones() {
+        // Two walls across the way with a 0.65 m gap (cell centres), the goal beyond it at an
+        // angle: the eye fits through the gap's middle, but its right hand swings within 0.2 m of
+        // the south wall's end. Walls of a low stool's height (0.35 m) pass under the hands (0.6 m
+        // below the 1.25 m eye, kept 0.2 m clear): the route goes through the gap. Walls of a
+        // counter's height (0.9 m) would come near a hand: it goes round them.
+        let planner = GeometricPlanner::new(PlannerConfig {
+            route: RouteConfig {
+                hand_clearance_m: 0.2,
+                ..RouteConfig::default()
+            },
+            ..PlannerConfig::default()
+        })
+        .with_carried_hands([
+            Vector3::new(0.16, 0.15, -0.6),
+            Vector3::new(0.16, -0.15, -0.6),
+        ]);
+        let goal_xy = Point2::new(1.6, -0.4);
+        let goal = GoalInfo {
+            bearing: goal_xy.coords.normalize(),
+            distance_m: Some(goal_xy.coords.norm()),
+            height_m: None,
+        };
+        let route_with_walls_of = |top_z_m: f64| {
+            let mut map = ObstacleMap::new(ObstacleConfig::default());
+            for x in [0.975, 1.025] {
+                for k in 0..18 {
+                    map.add_point_with_top(Point2::new(x, -0.025 - 0.05 * k as f64), top_z_m, 0.0);
+                }
+                for k in 0..29 {
+                    map.add_point_with_top(Point2::new(x, 0.625 + 0.05 * k as f64), top_z_m, 0.0);
+                }
+            }
+            let plan = planner.plan(&eye(), &goal, &map);
+            assert!(plan.route_length_m.is_some(), "{top_z_m}: no route");
+            plan.route
+        };
+        let through_the_gap =
+            |route: &[Point2<f64>]| route.iter().all(|p| p.y > -0.875 && p.y < 2.0);
+        let low = route_with_walls_of(0.35);
+        assert!(through_the_gap(&low), "{low:?}");
+        let tall = route_with_walls_of(0.9);
+        assert!(!through_the_gap(&tall), "{tall:?}");
     }
 
     #[test]

@@ -162,14 +162,20 @@ impl Grid {
     }
 }
 
-/// Plans a route for an eye at `start` to a goal at `goal`, standing within `stop_distance_m` of it.
-///
-/// `obstacles` are avoided by `robot_radius_m`, `support` (what holds the goal) by
-/// `support_clearance_m` where it lies ahead (towards the goal), else by `robot_radius_m`. When no
-/// free cell lies within `stop_distance_m` (a goal placed behind the front of its counter), the free
-/// cells nearest the goal that the start can reach are the approach cells. `seen` tells ground the
-/// camera saw from ground assumed free. `None` when no route exists on the grid: the robot walled
-/// in, no free cell within its reach.
+/// What a route is searched over (world, m).
+pub struct RouteMap<'a> {
+    /// Obstacles that do not hold the goal.
+    pub obstacles: &'a [Point2<f64>],
+    /// The goal's support: the obstacles within `goal_support_radius_m` of the goal.
+    pub support: &'a [Point2<f64>],
+    /// Those of `obstacles` tall enough to meet the carried hands; the rest pass under them (a
+    /// chair's seat beside the table the goal is on).
+    pub hand_obstacles: &'a [Point2<f64>],
+    /// Whether the depth camera saw the ground at a point.
+    pub seen: &'a dyn Fn(&Point2<f64>) -> bool,
+}
+
+/// [`plan_route_on`] with every obstacle tall enough to meet the carried hands.
 #[allow(clippy::too_many_arguments)]
 pub fn plan_route(
     config: &RouteConfig,
@@ -181,6 +187,38 @@ pub fn plan_route(
     support: &[Point2<f64>],
     seen: &dyn Fn(&Point2<f64>) -> bool,
 ) -> Option<Route> {
+    let map = RouteMap {
+        obstacles,
+        support,
+        hand_obstacles: obstacles,
+        seen,
+    };
+    plan_route_on(config, clear, start, goal, stop_distance_m, &map)
+}
+
+/// Plans a route for an eye at `start` to a goal at `goal`, standing within `stop_distance_m` of it.
+///
+/// `obstacles` are avoided by `robot_radius_m`, `support` (what holds the goal) by
+/// `support_clearance_m` where it lies ahead (towards the goal), else by `robot_radius_m`. When no
+/// free cell lies within `stop_distance_m` (a goal placed behind the front of its counter), the free
+/// cells nearest the goal that the start can reach are the approach cells. The carried hands keep
+/// `hand_clearance_m` from `hand_obstacles`. `seen` tells ground the camera saw from ground assumed
+/// free. `None` when no route exists on the grid: the robot walled
+/// in, no free cell within its reach.
+pub fn plan_route_on(
+    config: &RouteConfig,
+    clear: &Clearances,
+    start: Point2<f64>,
+    goal: Point2<f64>,
+    stop_distance_m: f64,
+    map: &RouteMap,
+) -> Option<Route> {
+    let RouteMap {
+        obstacles,
+        support,
+        hand_obstacles,
+        seen,
+    } = *map;
     let cell_m = config.cell_m.max(1e-3);
     let lo =
         Point2::new(start.x.min(goal.x), start.y.min(goal.y)) - Vector2::repeat(config.margin_m);
@@ -237,7 +275,7 @@ pub fn plan_route(
             ny,
             clearance: vec![config.hand_clearance_m; (nx * ny) as usize],
         };
-        near.stamp(obstacles, config.hand_clearance_m, |_, _| 0.0);
+        near.stamp(hand_obstacles, config.hand_clearance_m, |_, _| 0.0);
         for j in 0..ny {
             for i in 0..nx {
                 let centre = grid.centre(i, j);
