@@ -28,6 +28,7 @@ pub const STAMP_MATCH_S: f64 = 1e-3;
 const REACH_HISTORY: usize = 3;
 /// Head poses kept for matching images to the pose at their stamps (s).
 const HEAD_HISTORY_S: f64 = 3.0;
+const _: () = assert!(crate::params::MAX_STALLED_S < HEAD_HISTORY_S);
 /// An image whose stamp has no head pose this close is not used for a transfer (s): the head
 /// pose arrives at 30 Hz or faster.
 const HEAD_STAMP_TOLERANCE_S: f64 = 0.1;
@@ -592,6 +593,25 @@ impl Arbiter {
         (stamp < *oldest_t && still).then_some(*oldest)
     }
 
+    /// Whether the head has stood still (within `stalled_tolerance_m`) over the last `stalled_s`
+    /// of head poses: navigation stopped where it could, or holds.
+    fn stalled(&self) -> bool {
+        let Some((newest_t, newest)) = self.head_history.back() else {
+            return false;
+        };
+        let since = newest_t - self.params.stalled_s;
+        let covered = self.head_history.front().is_some_and(|(t, _)| *t <= since);
+        covered
+            && self
+                .head_history
+                .iter()
+                .filter(|(t, _)| *t >= since)
+                .all(|(_, p)| {
+                    (p.translation.vector - newest.translation.vector).norm()
+                        <= self.params.stalled_tolerance_m
+                })
+    }
+
     /// Messages in world carry `world_frame` or an empty frame id.
     fn check_world_frame(&self, frame_id: &str) -> Result<(), Invalid> {
         if frame_id.is_empty() || frame_id == self.params.world_frame {
@@ -790,6 +810,7 @@ impl Arbiter {
             let horizontal = ((world.x - head.x).powi(2) + (world.y - head.y).powi(2)).sqrt();
             Ok((t, world, horizontal))
         });
+        let stalled = self.stalled();
         let Some(goal) = self.goal.as_mut() else {
             return;
         };
@@ -806,7 +827,7 @@ impl Arbiter {
                 goal.seen_by_reach_s = now_s;
                 goal.distance_m = horizontal as f32;
                 goal.last_transfer_error = None;
-                let reach_distance_m = self.params.reach_distance_for(&world);
+                let reach_distance_m = self.params.reach_distance_for(&world, stalled);
                 if horizontal > reach_distance_m {
                     let detail = format!(
                         "navigating; goal seen by the reach camera {horizontal:.2} m away (reach within {reach_distance_m:.2} m)"
@@ -850,7 +871,7 @@ impl Arbiter {
         };
         let h = head.translation.vector;
         let horizontal = ((goal_world.x - h.x).powi(2) + (goal_world.y - h.y).powi(2)).sqrt();
-        let reach_distance_m = self.params.reach_distance_for(&goal_world);
+        let reach_distance_m = self.params.reach_distance_for(&goal_world, self.stalled());
         if let Some(goal) = self.goal.as_mut() {
             goal.distance_m = horizontal as f32;
         }

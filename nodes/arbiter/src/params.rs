@@ -3,6 +3,9 @@
 
 use node_runtime::{Declarations, RosNode};
 
+/// The longest `stalled_s`: the arbiter remembers 3 s of head poses (`machine::HEAD_HISTORY_S`).
+pub const MAX_STALLED_S: f64 = 2.5;
+
 /// A parameter with a bad value: the node prints this one line and exits with code 2.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("parameter '{name}': {reason}")]
@@ -131,6 +134,14 @@ pub struct Params {
     /// `high_goal_stop_distance_m` walks it there).
     pub high_goal_min_z_m: f64,
     pub high_goal_reach_distance_m: f64,
+    /// When the robot has stood still for `stalled_s` while navigating (navigation stopped at
+    /// the nearest place it could stand, short of its stopping distance: a chair before the
+    /// table), a goal below `high_goal_min_z_m` is reached from as far as this (m); reaching
+    /// still refuses one its IK cannot reach. At most `reach_distance_m`: off.
+    pub stalled_reach_distance_m: f64,
+    pub stalled_s: f64,
+    /// The head moving less than this over `stalled_s` counts as standing still (m).
+    pub stalled_tolerance_m: f64,
     /// A goal placed in 3D that is within reach but not in the reach view now is sent to
     /// reaching as a world point.
     pub world_goal_when_unseen: bool,
@@ -174,6 +185,9 @@ impl Default for Params {
             reach_distance_m: 0.6,
             high_goal_min_z_m: 1.2,
             high_goal_reach_distance_m: 0.4,
+            stalled_reach_distance_m: 0.7,
+            stalled_s: 2.0,
+            stalled_tolerance_m: 0.03,
             world_goal_when_unseen: true,
             use_navigation_goal: true,
             navigation_goal_timeout_s: 1.0,
@@ -194,10 +208,13 @@ impl Default for Params {
 }
 
 impl Params {
-    /// How close (horizontally, from the head) `goal` must be for the transition.
-    pub fn reach_distance_for(&self, goal: &nalgebra::Point3<f64>) -> f64 {
+    /// How close (horizontally, from the head) `goal` must be for the transition; `stalled`: the
+    /// robot has stood still for `stalled_s` while navigating.
+    pub fn reach_distance_for(&self, goal: &nalgebra::Point3<f64>, stalled: bool) -> f64 {
         if goal.z >= self.high_goal_min_z_m {
             self.high_goal_reach_distance_m
+        } else if stalled {
+            self.reach_distance_m.max(self.stalled_reach_distance_m)
         } else {
             self.reach_distance_m
         }
@@ -252,6 +269,15 @@ impl Params {
         d.double("high_goal_reach_distance_m", p.high_goal_reach_distance_m)
             .range(0.05, 5.0)
             .description("reach_distance_m for a high goal (the raised arm reaches less far)");
+        d.double("stalled_reach_distance_m", p.stalled_reach_distance_m)
+            .range(0.0, 5.0)
+            .description("robot still for stalled_s while navigating: a goal below high_goal_min_z_m transitions within this (at most reach_distance_m: off)");
+        d.double("stalled_s", p.stalled_s)
+            .range(0.1, MAX_STALLED_S)
+            .description("how long the head must stand still while navigating for stalled_reach_distance_m (s)");
+        d.double("stalled_tolerance_m", p.stalled_tolerance_m)
+            .range(0.0, 1.0)
+            .description("head movement over stalled_s that still counts as standing still (m)");
         d.bool("world_goal_when_unseen", p.world_goal_when_unseen).description(
             "a goal placed in 3D, within reach but out of the reach view now: reaching/goal as a world point",
         );
@@ -396,6 +422,9 @@ impl Params {
             reach_distance_m: f("reach_distance_m")?,
             high_goal_min_z_m: f("high_goal_min_z_m")?,
             high_goal_reach_distance_m: f("high_goal_reach_distance_m")?,
+            stalled_reach_distance_m: f("stalled_reach_distance_m")?,
+            stalled_s: f("stalled_s")?,
+            stalled_tolerance_m: f("stalled_tolerance_m")?,
             world_goal_when_unseen: node
                 .param::<bool>("world_goal_when_unseen")
                 .map_err(|e| param_err("world_goal_when_unseen", e.to_string()))?,

@@ -76,6 +76,9 @@ fn params() -> Params {
         // The fixtures' reach camera looks level from 1.2 m, so their goals are 1.2 m high: not
         // "high" goals unless a test makes them so.
         high_goal_min_z_m: 1.3,
+        // The fixtures' head never moves, so it would always count as stalled; the tests of
+        // stalled_reach_distance_m turn it on.
+        stalled_reach_distance_m: 0.0,
         ..Params::default()
     }
 }
@@ -582,6 +585,64 @@ fn a_placed_goal_within_reach_but_out_of_view_goes_to_reaching_as_a_world_point(
     track(&mut b, true, t);
     b.tick(t, stamp(t));
     assert_eq!(b.phase(), Phase::Navigating, "{}", b.detail());
+}
+
+#[test]
+fn a_goal_just_beyond_reach_is_reached_once_the_robot_has_stood_still() {
+    // Navigation stops where it can stand (a chair before the table), 0.6 m from the goal:
+    // beyond reach_distance_m (0.3 m here) but within stalled_reach_distance_m. While the head
+    // has not stood still for stalled_s it keeps navigating; once it has, the transition starts.
+    let mut a = ready(Params {
+        reach_distance_m: 0.3,
+        stalled_reach_distance_m: 0.7,
+        stalled_s: 2.0,
+        stalled_tolerance_m: 0.03,
+        ..params()
+    });
+    a.on_goal(&goal(1.0), 1.0).unwrap();
+    let mut t = 1.0;
+    let step = |a: &mut Arbiter, t: f64| {
+        feed_sensors(a, t);
+        transfer_ok(a, (31.5, 23.5), t);
+        a.drain_effects()
+            .iter()
+            .any(|e| matches!(e, Effect::ReachingGoal(_)))
+    };
+    // Still since t = 1.0, but not for 2 s yet (the last step ends at t = 2.92).
+    while t < 2.8 {
+        t += 0.12;
+        assert!(!step(&mut a, t), "at {t}: {}", a.detail());
+        assert_eq!(a.phase(), Phase::Navigating);
+    }
+    // A step of 0.1 m at t = 2.95: the robot was walking, the clock restarts.
+    // Still again for less than 2 s until t = 4.84, then for more.
+    let mut moved = PoseStamped::default();
+    moved.header.frame_id = "world".into();
+    moved.header.stamp = stamp(2.95);
+    moved.pose = pose(0.1, 0.0, 1.2);
+    a.on_head_pose(&moved, 2.95).unwrap();
+    while t < 4.8 {
+        t += 0.12;
+        assert!(!step(&mut a, t), "at {t}: {}", a.detail());
+        assert_eq!(a.phase(), Phase::Navigating);
+    }
+    t += 0.12;
+    assert!(step(&mut a, t), "{}", a.detail());
+    assert_eq!(a.phase(), Phase::Transition, "{}", a.detail());
+
+    // Off (stalled_reach_distance_m at most reach_distance_m): it waits for navigation.
+    let mut off = ready(Params {
+        reach_distance_m: 0.3,
+        stalled_reach_distance_m: 0.0,
+        ..params()
+    });
+    off.on_goal(&goal(1.0), 1.0).unwrap();
+    let mut t = 1.0;
+    while t < 6.0 {
+        t += 0.12;
+        assert!(!step(&mut off, t));
+    }
+    assert_eq!(off.phase(), Phase::Navigating);
 }
 
 fn navigation_goal(x: f64, y: f64, z: f64) -> msgs::geometry_msgs::msg::PointStamped {
