@@ -28,7 +28,6 @@ pub const STAMP_MATCH_S: f64 = 1e-3;
 const REACH_HISTORY: usize = 3;
 /// Head poses kept for matching images to the pose at their stamps (s).
 const HEAD_HISTORY_S: f64 = 3.0;
-const _: () = assert!(crate::params::MAX_STALLED_S < HEAD_HISTORY_S);
 /// An image whose stamp has no head pose this close is not used for a transfer (s): the head
 /// pose arrives at 30 Hz or faster.
 const HEAD_STAMP_TOLERANCE_S: f64 = 0.1;
@@ -226,6 +225,8 @@ pub struct Arbiter {
     /// Recent head poses by their stamps (oldest first): the transfer needs both cameras' poses
     /// at their own images' times, which differ by the tracker's latency while walking.
     head_history: VecDeque<(f64, Isometry3<f64>)>,
+    /// Where the head has stood (within `stalled_tolerance_m`) since when (stamp, s).
+    still_since: Option<(f64, Isometry3<f64>)>,
     /// Left and right hand (FK) and when the joint state was received.
     hands: Option<(Hands, f64)>,
     nav_images: VecDeque<Image>,
@@ -304,6 +305,7 @@ impl Arbiter {
             estop: false,
             head: None,
             head_history: VecDeque::new(),
+            still_since: None,
             hands: None,
             nav_images: VecDeque::new(),
             nav_size: None,
@@ -561,6 +563,14 @@ impl Arbiter {
         if self.head_history.back().is_some_and(|(t, _)| stamp < *t) {
             // Time went back (a simulator reset, a bag looped): the old poses are of another run.
             self.head_history.clear();
+            self.still_since = None;
+        }
+        let moved = self.still_since.is_none_or(|(_, anchor)| {
+            (pose.translation.vector - anchor.translation.vector).norm()
+                > self.params.stalled_tolerance_m
+        });
+        if moved {
+            self.still_since = Some((stamp, pose));
         }
         self.head_history.push_back((stamp, pose));
         while self
@@ -593,23 +603,13 @@ impl Arbiter {
         (stamp < *oldest_t && still).then_some(*oldest)
     }
 
-    /// Whether the head has stood still (within `stalled_tolerance_m`) over the last `stalled_s`
-    /// of head poses: navigation stopped where it could, or holds.
+    /// Whether the head has stood still (within `stalled_tolerance_m` of where it stopped) for
+    /// `stalled_s` of head pose stamps: navigation stopped where it could, or holds.
     fn stalled(&self) -> bool {
-        let Some((newest_t, newest)) = self.head_history.back() else {
-            return false;
-        };
-        let since = newest_t - self.params.stalled_s;
-        let covered = self.head_history.front().is_some_and(|(t, _)| *t <= since);
-        covered
-            && self
-                .head_history
-                .iter()
-                .filter(|(t, _)| *t >= since)
-                .all(|(_, p)| {
-                    (p.translation.vector - newest.translation.vector).norm()
-                        <= self.params.stalled_tolerance_m
-                })
+        match (self.still_since, self.head_history.back()) {
+            (Some((since, _)), Some((newest, _))) => newest - since >= self.params.stalled_s,
+            _ => false,
+        }
     }
 
     /// Messages in world carry `world_frame` or an empty frame id.

@@ -3,9 +3,6 @@
 
 use node_runtime::{Declarations, RosNode};
 
-/// The longest `stalled_s`: the arbiter remembers 3 s of head poses (`machine::HEAD_HISTORY_S`).
-pub const MAX_STALLED_S: f64 = 2.5;
-
 /// A parameter with a bad value: the node prints this one line and exits with code 2.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("parameter '{name}': {reason}")]
@@ -139,8 +136,10 @@ pub struct Params {
     /// table), a goal below `high_goal_min_z_m` is reached from as far as this (m); reaching
     /// still refuses one its IK cannot reach. At most `reach_distance_m`: off.
     pub stalled_reach_distance_m: f64,
+    /// Long enough for the reach camera's placement of the goal to settle: the first placements
+    /// of a small low goal can be 0.2 m off (the depth ray past a stool's ball onto the floor).
     pub stalled_s: f64,
-    /// The head moving less than this over `stalled_s` counts as standing still (m).
+    /// The head staying within this of where it stopped counts as standing still (m).
     pub stalled_tolerance_m: f64,
     /// A goal placed in 3D that is within reach but not in the reach view now is sent to
     /// reaching as a world point.
@@ -186,7 +185,7 @@ impl Default for Params {
             high_goal_min_z_m: 1.2,
             high_goal_reach_distance_m: 0.4,
             stalled_reach_distance_m: 0.7,
-            stalled_s: 2.0,
+            stalled_s: 6.0,
             stalled_tolerance_m: 0.03,
             world_goal_when_unseen: true,
             use_navigation_goal: true,
@@ -273,11 +272,15 @@ impl Params {
             .range(0.0, 5.0)
             .description("robot still for stalled_s while navigating: a goal below high_goal_min_z_m transitions within this (at most reach_distance_m: off)");
         d.double("stalled_s", p.stalled_s)
-            .range(0.1, MAX_STALLED_S)
-            .description("how long the head must stand still while navigating for stalled_reach_distance_m (s)");
+            .range(0.1, 1e6)
+            .description(
+            "how long the head must stand still while navigating for stalled_reach_distance_m (s)",
+        );
         d.double("stalled_tolerance_m", p.stalled_tolerance_m)
             .range(0.0, 1.0)
-            .description("head movement over stalled_s that still counts as standing still (m)");
+            .description(
+                "the head staying within this of where it stopped counts as standing still (m)",
+            );
         d.bool("world_goal_when_unseen", p.world_goal_when_unseen).description(
             "a goal placed in 3D, within reach but out of the reach view now: reaching/goal as a world point",
         );

@@ -600,34 +600,44 @@ fn a_goal_just_beyond_reach_is_reached_once_the_robot_has_stood_still() {
         ..params()
     });
     a.on_goal(&goal(1.0), 1.0).unwrap();
-    let mut t = 1.0;
+    // Each step: a new navigation image with the goal tracked in it (the transfer needs the
+    // head pose at the image's stamp), fresh sensors, a transfer that places the goal 0.6 m away.
     let step = |a: &mut Arbiter, t: f64| {
         feed_sensors(a, t);
+        a.on_nav_image(image("rgb8", t)).unwrap();
+        let mut seen = TrackedPoint {
+            x: 20.0,
+            y: 30.0,
+            visible: true,
+            confidence: 0.9,
+            query_id: 1,
+            ..TrackedPoint::default()
+        };
+        seen.header.stamp = stamp(t);
+        a.on_track(&seen, t).unwrap();
         transfer_ok(a, (31.5, 23.5), t);
         a.drain_effects()
             .iter()
             .any(|e| matches!(e, Effect::ReachingGoal(_)))
     };
-    // Still since t = 1.0, but not for 2 s yet (the last step ends at t = 2.92).
-    while t < 2.8 {
-        t += 0.12;
-        assert!(!step(&mut a, t), "at {t}: {}", a.detail());
+    let at = |k: u32| 1.0 + 0.12 * f64::from(k);
+    // Still since t = 1.0, but not for 2 s yet (the last step is at t = 2.92).
+    for k in 1..=16 {
+        assert!(!step(&mut a, at(k)), "at {}: {}", at(k), a.detail());
         assert_eq!(a.phase(), Phase::Navigating);
     }
-    // A step of 0.1 m at t = 2.95: the robot was walking, the clock restarts.
-    // Still again for less than 2 s until t = 4.84, then for more.
+    // A step of 0.1 m at t = 2.95 and back at t = 3.04: the robot was walking, the clock
+    // restarts. Still again for less than 2 s until t = 4.96, then for more.
     let mut moved = PoseStamped::default();
     moved.header.frame_id = "world".into();
     moved.header.stamp = stamp(2.95);
     moved.pose = pose(0.1, 0.0, 1.2);
     a.on_head_pose(&moved, 2.95).unwrap();
-    while t < 4.8 {
-        t += 0.12;
-        assert!(!step(&mut a, t), "at {t}: {}", a.detail());
+    for k in 17..=33 {
+        assert!(!step(&mut a, at(k)), "at {}: {}", at(k), a.detail());
         assert_eq!(a.phase(), Phase::Navigating);
     }
-    t += 0.12;
-    assert!(step(&mut a, t), "{}", a.detail());
+    assert!(step(&mut a, at(34)), "{}", a.detail());
     assert_eq!(a.phase(), Phase::Transition, "{}", a.detail());
 
     // Off (stalled_reach_distance_m at most reach_distance_m): it waits for navigation.
@@ -637,10 +647,8 @@ fn a_goal_just_beyond_reach_is_reached_once_the_robot_has_stood_still() {
         ..params()
     });
     off.on_goal(&goal(1.0), 1.0).unwrap();
-    let mut t = 1.0;
-    while t < 6.0 {
-        t += 0.12;
-        assert!(!step(&mut off, t));
+    for k in 1..=50 {
+        assert!(!step(&mut off, at(k)));
     }
     assert_eq!(off.phase(), Phase::Navigating);
 }
