@@ -183,6 +183,9 @@ struct ActiveGoal {
     goal_world: Option<Point3<f64>>,
     distance_m: f32,
     reaching_goal_sent_s: Option<f64>,
+    /// The transition started only because the robot stood still (`stalled_reach_distance_m`):
+    /// when reaching refuses the goal from there, navigation goes on instead of failing.
+    tentative_transition: bool,
     last_transfer_error: Option<String>,
     /// When the reach camera last saw the goal (a transfer, or the depth agreeing with the
     /// placed goal's predicted pixel).
@@ -205,6 +208,8 @@ pub struct Counters {
     pub transfers: u64,
     pub transfers_ok: u64,
     pub transfer_time_s_total: f64,
+    /// Transitions tried because the robot stood still that reaching refused.
+    pub tentative_transitions_refused: u64,
 }
 
 /// Left and right hand positions in world.
@@ -470,6 +475,7 @@ impl Arbiter {
             goal_world: None,
             distance_m: DISTANCE_UNKNOWN_M,
             reaching_goal_sent_s: None,
+            tentative_transition: false,
             last_transfer_error: None,
             seen_by_reach_s: f64::NEG_INFINITY,
             placed_by_transfer: false,
@@ -835,6 +841,8 @@ impl Arbiter {
                     self.set_phase(Phase::Navigating, detail);
                 } else {
                     goal.reaching_goal_sent_s = Some(now_s);
+                    goal.tentative_transition =
+                        horizontal > self.params.reach_distance_for(&world, false);
                     self.effects.push(Effect::ReachingGoal(PointStamped {
                         header: Header {
                             stamp: pending.reach_stamp,
@@ -913,8 +921,10 @@ impl Arbiter {
             if horizontal <= reach_distance_m && self.params.world_goal_when_unseen {
                 // Within reach but out of the reach view now (a table edge hides it, or it is
                 // below the view): reaching takes the placed point itself, in world.
+                let tentative = horizontal > self.params.reach_distance_for(&goal_world, false);
                 if let Some(goal) = self.goal.as_mut() {
                     goal.reaching_goal_sent_s = Some(now_s);
+                    goal.tentative_transition = tentative;
                 }
                 self.effects.push(Effect::ReachingGoal(PointStamped {
                     header: Header {
@@ -946,8 +956,10 @@ impl Arbiter {
             return;
         }
         let stamp = color.header.stamp.clone();
+        let tentative = horizontal > self.params.reach_distance_for(&goal_world, false);
         if let Some(goal) = self.goal.as_mut() {
             goal.reaching_goal_sent_s = Some(now_s);
+            goal.tentative_transition = tentative;
         }
         self.effects.push(Effect::ReachingGoal(PointStamped {
             header: Header {
@@ -1058,11 +1070,32 @@ impl Arbiter {
                 if answered {
                     self.set_phase(Phase::Reaching, "reaching: handing over from navigation");
                 } else if now_s - sent_s > self.params.transition_timeout_s {
-                    let reason = format!(
-                        "reaching gave no targets within {:.1} s of reaching/goal",
-                        self.params.transition_timeout_s
-                    );
-                    self.finish(Phase::Failed, EndStatus::Aborted, reason, None);
+                    if goal.tentative_transition {
+                        // Reaching refused the goal from where navigation stopped: walking on
+                        // (or standing) is no worse than before the try. Another try needs
+                        // another stalled_s of standing still.
+                        let detail = format!(
+                            "navigating; reaching gave no targets from {:.2} m (where the robot stopped)",
+                            goal.distance_m
+                        );
+                        if let Some(goal) = self.goal.as_mut() {
+                            goal.tentative_transition = false;
+                            // The try does not count as time the goal went unseen: the track
+                            // and the reach camera are not followed during the transition.
+                            let tried_s = now_s - sent_s;
+                            goal.last_visible_s = (goal.last_visible_s + tried_s).min(now_s);
+                            goal.seen_by_reach_s = (goal.seen_by_reach_s + tried_s).min(now_s);
+                        }
+                        self.still_since = None;
+                        self.counters.tentative_transitions_refused += 1;
+                        self.set_phase(Phase::Navigating, detail);
+                    } else {
+                        let reason = format!(
+                            "reaching gave no targets within {:.1} s of reaching/goal",
+                            self.params.transition_timeout_s
+                        );
+                        self.finish(Phase::Failed, EndStatus::Aborted, reason, None);
+                    }
                 }
             }
             Phase::Reaching => {

@@ -413,6 +413,10 @@ fn status(node: &RosNode, arbiter: &Arbiter) -> DiagnosticStatus {
         kv("stopped", c.stopped.to_string()),
         kv("transfers", c.transfers.to_string()),
         kv("transfers_ok", c.transfers_ok.to_string()),
+        kv(
+            "tentative_transitions_refused",
+            c.tentative_transitions_refused.to_string(),
+        ),
         kv("transfer_mean_ms", format!("{mean_transfer_ms:.1}")),
         kv("forwarded_navigation", forwarded[0].to_string()),
         kv("forwarded_reaching", forwarded[1].to_string()),

@@ -639,6 +639,46 @@ fn a_goal_just_beyond_reach_is_reached_once_the_robot_has_stood_still() {
     }
     assert!(step(&mut a, at(34)), "{}", a.detail());
     assert_eq!(a.phase(), Phase::Transition, "{}", a.detail());
+    // Reaching gives no targets (its IK cannot reach the goal from here): after
+    // transition_timeout_s the delivery navigates on instead of failing, and tries again only
+    // after standing still for another stalled_s.
+    let timeout_s = a.params().transition_timeout_s;
+    let mut k = 35;
+    while at(k) <= at(34) + timeout_s {
+        a.tick(at(k), stamp(at(k)));
+        assert_eq!(a.phase(), Phase::Transition, "at {}: {}", at(k), a.detail());
+        k += 1;
+    }
+    a.tick(at(k), stamp(at(k)));
+    assert_eq!(a.phase(), Phase::Navigating, "{}", a.detail());
+    assert!(
+        a.detail().contains("reaching gave no targets"),
+        "{}",
+        a.detail()
+    );
+    let retry_from = at(k);
+    let mut retried = None;
+    for k in k + 1..k + 40 {
+        if step(&mut a, at(k)) {
+            retried = Some(at(k));
+            break;
+        }
+    }
+    let retried = retried.expect("a second try after standing still again");
+    assert!(retried - retry_from >= 2.0, "{retry_from} {retried}");
+    // A transition within reach_distance_m that reaching does not answer still fails.
+    let mut near = ready(Params {
+        reach_distance_m: 0.7,
+        ..params()
+    });
+    near.on_goal(&goal(1.0), 1.0).unwrap();
+    assert!(step(&mut near, at(1)));
+    let mut k = 2;
+    while near.phase() == Phase::Transition && k < 200 {
+        near.tick(at(k), stamp(at(k)));
+        k += 1;
+    }
+    assert_eq!(near.phase(), Phase::Failed, "{}", near.detail());
 
     // Off (stalled_reach_distance_m at most reach_distance_m): it waits for navigation.
     let mut off = ready(Params {
