@@ -234,22 +234,22 @@ impl GeometricPlanner {
         let start = Point2::new(eye.translation.x, eye.translation.y);
         let goal_xy = start + goal.bearing * distance_m;
         let stop_distance_m = self.stop_distance_for(goal);
-        // Obstacle cell centres with their tops (world z).
-        type Cells = Vec<(Point2<f64>, f64)>;
-        let (others, support): (Cells, Cells) = obstacles
-            .points_with_tops()
-            .partition(|(o, _)| (o - goal_xy).norm() > c.goal_support_radius_m);
-        // What meets the carried hands: obstacles whose top comes within hand_clearance_m of the
-        // lowest hand's height; the rest pass under them.
+        // The goal's support (obstacles near the goal), the others, and of those what meets the
+        // carried hands: obstacles whose top comes within hand_clearance_m of the lowest hand's
+        // height; the rest pass under them.
         let hand_min_top_z_m =
             eye.translation.z - self.carried_hands_below_eye_m - c.route.hand_clearance_m;
-        let hand_obstacles: Vec<Point2<f64>> = others
-            .iter()
-            .filter(|(_, top_z_m)| *top_z_m >= hand_min_top_z_m)
-            .map(|(o, _)| *o)
-            .collect();
-        let others: Vec<Point2<f64>> = others.into_iter().map(|(o, _)| o).collect();
-        let support: Vec<Point2<f64>> = support.into_iter().map(|(o, _)| o).collect();
+        let (mut others, mut support, mut hand_obstacles) = (Vec::new(), Vec::new(), Vec::new());
+        for (o, top_z_m) in obstacles.points_with_tops() {
+            if (o - goal_xy).norm() <= c.goal_support_radius_m {
+                support.push(o);
+                continue;
+            }
+            if top_z_m >= hand_min_top_z_m {
+                hand_obstacles.push(o);
+            }
+            others.push(o);
+        }
         let route = plan_route_on(
             &c.route,
             &Clearances {
