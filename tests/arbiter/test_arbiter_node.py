@@ -207,7 +207,9 @@ class World:
                                         "x": self.goal_nav[0], "y": self.goal_nav[1], "visible": self.track_visible,
                                         "confidence": 0.9 if self.track_visible else 0.0,
                                         "query_id": len(self.queries.messages)})
-            goals = self.reach_goals.messages
+            # Reaching answers goals on its reach images; a goal of another frame or image gets no
+            # targets (and must not stop this thread: it also publishes the track).
+            goals = [g for g in self.reach_goals.messages if g.header.frame_id == "reach_camera_color_optical_frame"]
             if goals:
                 if self.reach_start is None:
                     g = goals[-1]
@@ -232,7 +234,10 @@ def secs_dict(s):
 
 def start_arbiter(procs, *extra, matcher="orb"):
     exe = require_executable("arbiter")
-    args = ["-p", f"transfer.matcher:={matcher}", "-p", "success_check:=commanded", "-p", f"max_head_step_m:={MAX_HEAD_STEP_M}",
+    # The canned head pose stands still while navigation "walks": the standing-still rule
+    # (stalled_reach_distance_m) would start tentative transitions from the unit tests' geometry,
+    # so these scenarios switch it off; machine.rs tests it.
+    args = ["-p", "stalled_reach_distance_m:=0.0", "-p", f"transfer.matcher:={matcher}", "-p", "success_check:=commanded", "-p", f"max_head_step_m:={MAX_HEAD_STEP_M}",
             "-p", "transfer_period_s:=0.3", "-p", "lost_timeout_s:=1.0", "-p", "state_timeout_s:=2.0",
             "-p", "source_timeout_s:=0.4", *extra]
     proc = procs.node(exe.name, ros_args=args)

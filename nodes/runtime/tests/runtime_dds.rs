@@ -31,6 +31,8 @@ const TIMEOUT: Duration = Duration::from_secs(20);
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 /// How long the action test's server waits before answering (see its comment).
 const RESULT_DISCOVERY_GRACE: Duration = Duration::from_secs(2);
+/// How long the action client waits for a result before it asks again.
+const RESULT_RETRY: Duration = Duration::from_secs(4);
 
 fn start(
     name: &str,
@@ -383,9 +385,20 @@ fn action_round_trip_goal_feedback_result() {
             _ = smol::Timer::after(TIMEOUT).fuse() => panic!("no goal response"),
         };
         assert!(response.accepted);
-        futures::select! {
-            r = client.async_request_result(goal_id).fuse() => r.unwrap(),
-            _ = smol::Timer::after(TIMEOUT).fuse() => panic!("no result"),
+        // The server answers the first result request it reads for the goal. One sent while its
+        // result reader has not yet matched our writer is never read (a loaded CI runner lost
+        // one), so the client asks again every RESULT_RETRY and keeps waiting on every request
+        // it sent: a slow answer to the first one still counts.
+        let deadline = Instant::now() + TIMEOUT;
+        let mut requests = futures::stream::FuturesUnordered::new();
+        loop {
+            requests.push(client.async_request_result(goal_id.clone()));
+            futures::select! {
+                r = futures::StreamExt::select_next_some(&mut requests) => break r.unwrap(),
+                _ = smol::Timer::after(RESULT_RETRY).fuse() => {
+                    assert!(Instant::now() < deadline, "no result");
+                }
+            }
         }
     });
     assert_eq!(status, GoalStatusEnum::Succeeded);
