@@ -11,6 +11,7 @@ use msgs::sensor_msgs::msg::{CameraInfo, Image};
 use msgs::std_msgs::msg::Header;
 use nalgebra::{Isometry3, Point3};
 use node_runtime::drops::{check_finite, check_pose_stamped, DropReason, Invalid};
+use tracking::gate::JumpGate;
 
 use crate::params::{Params, SuccessCheck};
 use crate::robot::{DepthImage, Pinhole};
@@ -192,6 +193,8 @@ struct ActiveGoal {
     seen_by_reach_s: f64,
     /// `goal_world` came from a transfer into the reach image (not from navigation/goal).
     placed_by_transfer: bool,
+    /// Refuses transfers that jump away from the place believed so far.
+    placement_gate: JumpGate,
     /// When the tracker first answered this goal's query (navigation/goal points are this
     /// goal's from then on).
     tracker_answered_s: Option<f64>,
@@ -210,6 +213,8 @@ pub struct Counters {
     pub transfer_time_s_total: f64,
     /// Transitions tried because the robot stood still that reaching refused.
     pub tentative_transitions_refused: u64,
+    /// Transfers not believed: they placed the goal far from where transfers had placed it.
+    pub placements_refused: u64,
 }
 
 /// Left and right hand positions in world.
@@ -479,6 +484,10 @@ impl Arbiter {
             last_transfer_error: None,
             seen_by_reach_s: f64::NEG_INFINITY,
             placed_by_transfer: false,
+            placement_gate: JumpGate::new(
+                self.params.placement_max_jump_m,
+                self.params.placement_jump_confirm_s,
+            ),
             tracker_answered_s: None,
         });
         self.pending = None;
@@ -824,6 +833,15 @@ impl Arbiter {
             Err(why) => {
                 let detail = format!("navigating; goal not placed in the reach image: {why}");
                 goal.last_transfer_error = Some(why);
+                self.set_phase(Phase::Navigating, detail);
+            }
+            Ok((_, world, _)) if !goal.placement_gate.check(world, now_s) => {
+                self.counters.placements_refused += 1;
+                let believed = goal.placement_gate.accepted().unwrap_or(world);
+                let detail = format!(
+                    "navigating; a transfer placed the goal {:.2} m from where it was placed before: not believed yet",
+                    (world - believed).norm()
+                );
                 self.set_phase(Phase::Navigating, detail);
             }
             Ok((t, world, horizontal)) => {

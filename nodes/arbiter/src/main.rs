@@ -417,6 +417,7 @@ fn status(node: &RosNode, arbiter: &Arbiter) -> DiagnosticStatus {
             "tentative_transitions_refused",
             c.tentative_transitions_refused.to_string(),
         ),
+        kv("placements_refused", c.placements_refused.to_string()),
         kv("transfer_mean_ms", format!("{mean_transfer_ms:.1}")),
         kv("forwarded_navigation", forwarded[0].to_string()),
         kv("forwarded_reaching", forwarded[1].to_string()),

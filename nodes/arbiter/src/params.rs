@@ -141,6 +141,11 @@ pub struct Params {
     pub stalled_s: f64,
     /// The head staying within this of where it stopped counts as standing still (m).
     pub stalled_tolerance_m: f64,
+    /// A transfer that places the goal farther than this from where transfers placed it before
+    /// is not believed until placements there have agreed for `placement_jump_confirm_s` (m; 0
+    /// believes every one): the ray through a small goal can miss it and meet the floor behind.
+    pub placement_max_jump_m: f64,
+    pub placement_jump_confirm_s: f64,
     /// A goal placed in 3D that is within reach but not in the reach view now is sent to
     /// reaching as a world point.
     pub world_goal_when_unseen: bool,
@@ -187,6 +192,8 @@ impl Default for Params {
             stalled_reach_distance_m: 0.7,
             stalled_s: 6.0,
             stalled_tolerance_m: 0.03,
+            placement_max_jump_m: 0.4,
+            placement_jump_confirm_s: 2.0,
             world_goal_when_unseen: true,
             use_navigation_goal: true,
             navigation_goal_timeout_s: 1.0,
@@ -281,6 +288,14 @@ impl Params {
             .description(
                 "the head staying within this of where it stopped counts as standing still (m)",
             );
+        d.double("placement_max_jump_m", p.placement_max_jump_m)
+            .range(0.0, 100.0)
+            .description(
+                "a transfer placing the goal this far from its earlier place is refused (0: off)",
+            );
+        d.double("placement_jump_confirm_s", p.placement_jump_confirm_s)
+            .range(0.0, 3600.0)
+            .description("... until placements there have agreed this long (s)");
         d.bool("world_goal_when_unseen", p.world_goal_when_unseen).description(
             "a goal placed in 3D, within reach but out of the reach view now: reaching/goal as a world point",
         );
@@ -428,6 +443,8 @@ impl Params {
             stalled_reach_distance_m: f("stalled_reach_distance_m")?,
             stalled_s: f("stalled_s")?,
             stalled_tolerance_m: f("stalled_tolerance_m")?,
+            placement_max_jump_m: f("placement_max_jump_m")?,
+            placement_jump_confirm_s: f("placement_jump_confirm_s")?,
             world_goal_when_unseen: node
                 .param::<bool>("world_goal_when_unseen")
                 .map_err(|e| param_err("world_goal_when_unseen", e.to_string()))?,

@@ -944,3 +944,44 @@ fn a_transfer_pairs_the_reach_color_with_the_depth_of_its_own_frame() {
         .unwrap();
     assert!(b.transfer_job(now).is_none());
 }
+
+#[test]
+fn a_transfer_that_jumps_away_from_the_placed_goal_is_believed_only_once_it_has_held() {
+    // The ray through a small goal missed it and met the floor behind: one transfer's placement
+    // jumps by more than placement_max_jump_m. It neither moves the goal nor starts a transition
+    // until placements there have agreed for placement_jump_confirm_s.
+    let p = params();
+    let confirm_s = p.placement_jump_confirm_s;
+    let mut a = ready(p);
+    a.on_goal(&goal(1.0), 1.0).unwrap();
+    let far_depth_m = 1.5;
+    let see = |a: &mut Arbiter, pixel: (f64, f64), now: f64| {
+        head_pose_at(a, now);
+        track(a, true, now);
+        a.on_reach_color(image("rgb8", now), now).unwrap();
+        a.on_reach_depth(depth_image("32FC1", now, far_depth_m), now)
+            .unwrap();
+        transfer_ok(a, pixel, now);
+        a.tick(now, stamp(now));
+    };
+    // The centre pixel at 1.5 m: placed 1.6 m ahead of the head, out of reach.
+    see(&mut a, (31.5, 23.5), 1.2);
+    let placed = a.goal_world().unwrap();
+    assert!(
+        (placed - Point3::new(1.6, 0.0, 1.2)).norm() < 1e-6,
+        "{placed}"
+    );
+    // The bottom row at the same depth: 0.7 m lower.
+    let jumped = (31.5, 47.0);
+    see(&mut a, jumped, 1.4);
+    assert_eq!(a.phase(), Phase::Navigating);
+    assert_eq!(a.goal_world(), Some(placed), "{}", a.detail());
+    assert!(a.detail().contains("not believed"), "{}", a.detail());
+    assert_eq!(a.counters().placements_refused, 1);
+    see(&mut a, jumped, 1.4 + confirm_s / 2.0);
+    assert_eq!(a.goal_world(), Some(placed));
+    see(&mut a, jumped, 1.4 + confirm_s + 0.1);
+    let moved = a.goal_world().unwrap();
+    assert!((moved - placed).norm() > 0.6, "held for confirm_s: {moved}");
+    assert_eq!(a.counters().placements_refused, 2);
+}

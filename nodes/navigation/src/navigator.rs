@@ -15,6 +15,7 @@
 //!   resumes from the frozen pose.
 
 use std::collections::VecDeque;
+use tracking::gate::JumpGate;
 
 use msgs::geometry_msgs::msg::PoseStamped;
 use msgs::head_msgs::msg::{HandEyeTargets, TrackedPoint};
@@ -89,6 +90,11 @@ pub struct NavigatorConfig {
     /// near the robot leaves the head camera's view (a low stool below it), the tracker drops small
     /// goals for a while when walking: the walk must not stop short for that.
     pub goal_memory_s: f64,
+    /// A measured 3D goal farther than this from the one believed so far is not believed until
+    /// measurements there have agreed for `goal_jump_confirm_s` (m; 0 believes every one): the ray
+    /// through a small goal near the image's edge can miss it and meet the floor behind.
+    pub goal_max_jump_m: f64,
+    pub goal_jump_confirm_s: f64,
     pub carry: CarryPose,
 }
 
@@ -114,6 +120,8 @@ impl Default for NavigatorConfig {
             max_lead_m: 0.3,
             restart_distance_m: 1.0,
             goal_memory_s: 10.0,
+            goal_max_jump_m: 0.4,
+            goal_jump_confirm_s: 2.0,
             carry: CarryPose::default(),
         }
     }
@@ -209,6 +217,8 @@ pub struct Counters {
     pub plan_failures: u64,
     /// Ticks on which the plan paused because the commanded eye was `max_lead_m` ahead.
     pub lead_pauses: u64,
+    /// 3D goal measurements not believed (a jump away from the goal believed so far).
+    pub goal_jumps_refused: u64,
     /// Time of the last plan's computation (s): the geometric planner, or ONNX preprocessing + inference.
     pub last_plan_compute_s: f64,
     pub max_plan_compute_s: f64,
@@ -239,6 +249,8 @@ pub struct Navigator {
     goal: GoalEstimator,
     /// The goal's last 3D position in world while the track was usable: (query_id, point, when).
     remembered_goal: Option<(u32, nalgebra::Point3<f64>, f64)>,
+    /// Refuses measured goals that jump away from the believed one (`goal_max_jump_m`).
+    goal_gate: JumpGate,
     follower: Option<PlanFollower>,
     held: Option<HandEye>,
     /// The eye pose last commanded (through the published head target).
@@ -274,6 +286,7 @@ impl Navigator {
             obstacles: ObstacleMap::new(config.obstacles.clone()),
             goal: GoalEstimator::new(config.goal.clone()),
             remembered_goal: None,
+            goal_gate: JumpGate::new(config.goal_max_jump_m, config.goal_jump_confirm_s),
             config,
             frames,
             nav_camera: None,
@@ -472,6 +485,7 @@ impl Navigator {
             // A new operator query: the rays of the old goal say nothing about the new one.
             self.goal.clear();
             self.remembered_goal = None;
+            self.goal_gate.reset();
         }
         let track = Track {
             x: msg.x,
@@ -701,6 +715,21 @@ impl Navigator {
             },
         };
         if let Some(p) = point {
+            if !self.goal_gate.check(p, now_s) {
+                // Not believed: walk on to the goal believed so far, as if the track were lost.
+                self.counters.goal_jumps_refused += 1;
+                let believed = self.goal_gate.accepted()?;
+                let to_goal = Vector2::new(believed.x, believed.y) - eye_xy;
+                return Some((
+                    GoalInfo {
+                        bearing: to_goal.try_normalize(MIN_HORIZONTAL_RAY).unwrap_or(bearing),
+                        distance_m: Some(to_goal.norm()),
+                        height_m: Some(believed.z),
+                    },
+                    DistanceSource::Remembered,
+                    None,
+                ));
+            }
             self.remembered_goal = Some((track.query_id, p, now_s));
         }
         let distance_m = point.map(|p| (Vector2::new(p.x, p.y) - eye_xy).norm());
@@ -1403,6 +1432,38 @@ mod tests {
         n.on_track(&track(u, v, false, t_old), t_old).unwrap();
         assert_eq!(n.tick(t_old).unwrap().source, HandEyeTargets::SOURCE_HOLD);
         assert!(matches!(n.mode(), Mode::Holding(_)));
+
+        // The goal seen again, then its pixel's ray misses it and meets the floor 1 m behind (a
+        // small goal at the image's edge): not believed, the walk goes on to the goal believed so
+        // far, until measurements there have agreed for goal_jump_confirm_s.
+        let behind = nalgebra::Point3::new(goal.x + 1.0, 0.0, 0.0);
+        let (bu, bv) = cam.project(&(optical.inverse() * behind)).unwrap();
+        let confirm_s = n.config().goal_jump_confirm_s;
+        let see = |n: &mut Navigator, (u, v): (f64, f64), t: f64| {
+            n.on_head_pose(&head_pose(&head, t), t).unwrap();
+            n.on_depth(&depth, t).unwrap();
+            n.on_track(&track(u, v, true, t), t).unwrap();
+            n.tick(t).unwrap();
+            let plan = n.plan().unwrap();
+            (
+                plan.distance_source,
+                plan.distance_m.unwrap(),
+                plan.goal_point,
+            )
+        };
+        let t_seen = t_old + 0.5;
+        let (source, d, _) = see(&mut n, (u, v), t_seen);
+        assert_eq!(source, Some(DistanceSource::Depth));
+        assert!((d - 2.0).abs() < 0.05, "{d}");
+        let (source, d, point) = see(&mut n, (bu, bv), t_seen + 0.3);
+        assert_eq!(source, Some(DistanceSource::Remembered));
+        assert!((d - 2.0).abs() < 0.05, "the jump is not believed: {d}");
+        assert_eq!(point, None, "nor published as a measurement");
+        assert_eq!(n.counters().goal_jumps_refused, 1);
+        let (source, d, point) = see(&mut n, (bu, bv), t_seen + 0.3 + confirm_s + 0.1);
+        assert_eq!(source, Some(DistanceSource::Depth));
+        assert!((d - 3.0).abs() < 0.05, "held for goal_jump_confirm_s: {d}");
+        assert!(point.is_some());
     }
 
     #[test]

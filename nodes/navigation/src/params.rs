@@ -220,6 +220,12 @@ impl Params {
             .description("a ray from closer to the newest one replaces it (keeps the baseline)");
         d.double("goal.max_residual_m", g.max_residual_m)
             .range(0.0, 100.0);
+        d.double("goal.max_jump_m", n.goal_max_jump_m)
+            .range(0.0, 100.0)
+            .description("a measured goal this far from the believed one is refused (0: off)");
+        d.double("goal.jump_confirm_s", n.goal_jump_confirm_s)
+            .range(0.0, 3600.0)
+            .description("... until measurements there have agreed this long");
         d.int("image_queue_depth", 2)
             .range(1.0, 100.0)
             .description("best-effort keep-last depth of the image subscriptions");
@@ -322,6 +328,8 @@ impl Params {
                 max_lead_m: f("max_lead_m")?,
                 restart_distance_m: f("restart_distance_m")?,
                 goal_memory_s: f("goal_memory_s")?,
+                goal_max_jump_m: f("goal.max_jump_m")?,
+                goal_jump_confirm_s: f("goal.jump_confirm_s")?,
                 carry: CarryPose::default(),
             },
             model_path,
