@@ -392,7 +392,7 @@ fn action_round_trip_goal_feedback_result() {
         let deadline = Instant::now() + TIMEOUT;
         let mut requests = futures::stream::FuturesUnordered::new();
         loop {
-            requests.push(client.async_request_result(goal_id.clone()));
+            requests.push(client.async_request_result(goal_id));
             futures::select! {
                 r = futures::StreamExt::select_next_some(&mut requests) => break r.unwrap(),
                 _ = smol::Timer::after(RESULT_RETRY).fuse() => {
