@@ -666,6 +666,31 @@ fn a_goal_just_beyond_reach_is_reached_once_the_robot_has_stood_still() {
     }
     let retried = retried.expect("a second try after standing still again");
     assert!(retried - retry_from >= 2.0, "{retry_from} {retried}");
+    // The try's time does not count as the goal going unseen (neither the track nor the reach
+    // camera is followed during a transition): with placed_goal_memory_s shorter than
+    // transition_timeout_s, a refused try navigates on instead of stopping for a lost track.
+    let mut short = ready(Params {
+        reach_distance_m: 0.3,
+        stalled_reach_distance_m: 0.7,
+        stalled_s: 2.0,
+        placed_goal_memory_s: 3.0,
+        ..params()
+    });
+    assert!(short.params().transition_timeout_s > 3.0);
+    short.on_goal(&goal(1.0), 1.0).unwrap();
+    let mut k = 1;
+    while !step(&mut short, at(k)) {
+        k += 1;
+        assert!(k < 100, "{}", short.detail());
+    }
+    while short.phase() == Phase::Transition {
+        k += 1;
+        short.tick(at(k), stamp(at(k)));
+    }
+    assert_eq!(short.phase(), Phase::Navigating, "{}", short.detail());
+    let later = at(k) + 0.5;
+    short.tick(later, stamp(later));
+    assert_eq!(short.phase(), Phase::Navigating, "{}", short.detail());
     // A transition within reach_distance_m that reaching does not answer still fails.
     let mut near = ready(Params {
         reach_distance_m: 0.7,
