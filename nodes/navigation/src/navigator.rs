@@ -662,20 +662,7 @@ impl Navigator {
     ) -> Option<(GoalInfo, DistanceSource, Option<nalgebra::Point3<f64>>)> {
         let eye_xy = Vector2::new(eye.translation.x, eye.translation.y);
         if let Some(point) = self.remembered_goal_at(now_s) {
-            let to_goal = Vector2::new(point.x, point.y) - eye_xy;
-            let bearing = match to_goal.try_normalize(MIN_HORIZONTAL_RAY) {
-                Some(b) => b,
-                None => eye_forward(eye)?,
-            };
-            return Some((
-                GoalInfo {
-                    bearing,
-                    distance_m: Some(to_goal.norm()),
-                    height_m: Some(point.z),
-                },
-                DistanceSource::Remembered,
-                None,
-            ));
+            return remembered_goal_info(eye_xy, &point, || eye_forward(eye));
         }
         let track = self.track?;
         let cam = self.nav_camera?;
@@ -719,16 +706,7 @@ impl Navigator {
                 // Not believed: walk on to the goal believed so far, as if the track were lost.
                 self.counters.goal_jumps_refused += 1;
                 let believed = self.goal_gate.accepted()?;
-                let to_goal = Vector2::new(believed.x, believed.y) - eye_xy;
-                return Some((
-                    GoalInfo {
-                        bearing: to_goal.try_normalize(MIN_HORIZONTAL_RAY).unwrap_or(bearing),
-                        distance_m: Some(to_goal.norm()),
-                        height_m: Some(believed.z),
-                    },
-                    DistanceSource::Remembered,
-                    None,
-                ));
+                return remembered_goal_info(eye_xy, &believed, || Some(bearing));
             }
             self.remembered_goal = Some((track.query_id, p, now_s));
         }
@@ -960,6 +938,30 @@ impl Navigator {
 }
 
 /// The eye's heading on the ground plane: the bearing when the goal is straight below or above.
+/// The goal info of walking to a goal point not measured now (remembered, or believed over a
+/// refused measurement): bearing and distance from the eye, `fallback` bearing when the point is
+/// straight above or below it. Not a measurement, so no point to publish.
+fn remembered_goal_info(
+    eye_xy: Vector2<f64>,
+    point: &nalgebra::Point3<f64>,
+    fallback: impl FnOnce() -> Option<Vector2<f64>>,
+) -> Option<(GoalInfo, DistanceSource, Option<nalgebra::Point3<f64>>)> {
+    let to_goal = Vector2::new(point.x, point.y) - eye_xy;
+    let bearing = match to_goal.try_normalize(MIN_HORIZONTAL_RAY) {
+        Some(b) => b,
+        None => fallback()?,
+    };
+    Some((
+        GoalInfo {
+            bearing,
+            distance_m: Some(to_goal.norm()),
+            height_m: Some(point.z),
+        },
+        DistanceSource::Remembered,
+        None,
+    ))
+}
+
 fn eye_forward(eye: &Isometry3<f64>) -> Option<Vector2<f64>> {
     let x = eye.rotation * nalgebra::Vector3::x();
     Vector2::new(x.x, x.y).try_normalize(1e-9)
