@@ -1,9 +1,14 @@
 //! Obstacles in the horizontal plane, from a depth camera (the reach camera looks down in front of the
 //! robot). Points between `min_height_m` and `max_height_m` above the floor are obstacles; they are kept
-//! on a coarse grid in world coordinates for `memory_s`, so what left the view is still avoided.
+//! on a coarse grid in world coordinates, so what left the view is still avoided. A remembered cell
+//! (obstacle or seen ground) is forgotten `memory_s` after the camera last saw it, counting only the
+//! time the camera looked past it (a depth reading beyond it at its pixel): out of view, occluded or
+//! still there it is kept. A robot standing at a counter cannot see the floor under its own feet;
+//! forgetting that floor after `memory_s` made the place it stands look unknown and sent it walking
+//! again (kitchen_l1_island_mid).
 
 use crate::camera::PinholeCamera;
-use nalgebra::{Isometry3, Point2};
+use nalgebra::{Isometry3, Point2, Point3};
 use std::collections::HashMap;
 
 #[derive(Debug, Clone, PartialEq)]
@@ -19,6 +24,9 @@ pub struct ObstacleConfig {
     /// Depth points closer than this (horizontally) to the robot's axis are its own body — the
     /// carried hands and arms are in the reach camera's view — not obstacles (m).
     pub self_radius_m: f64,
+    /// A remembered cell ages only while the depth at its pixel lies this much beyond it (m): the
+    /// camera looks past it, so what was there is gone.
+    pub look_past_margin_m: f64,
 }
 
 impl Default for ObstacleConfig {
@@ -32,6 +40,7 @@ impl Default for ObstacleConfig {
             cell_m: 0.05,
             memory_s: 20.0,
             self_radius_m: 0.45,
+            look_past_margin_m: 0.1,
         }
     }
 }
@@ -153,6 +162,37 @@ impl ObstacleMap {
                     continue;
                 }
                 insert_cell(&mut self.cells, key, p.z, now_s);
+            }
+        }
+        // Cells this image did not hit: fresh again unless the camera looked past them.
+        let world_to_optical = optical_in_world.inverse();
+        let cell_m = c.cell_m;
+        let floor_z_m = c.floor_z_m;
+        let looked_past = |key: (i32, i32), z_m: f64| {
+            let centre = Point3::new(
+                (key.0 as f64 + 0.5) * cell_m,
+                (key.1 as f64 + 0.5) * cell_m,
+                z_m,
+            );
+            let q = world_to_optical * centre;
+            let Some((u, v)) = camera.project(&q) else {
+                return false;
+            };
+            let (u, v) = (u.round(), v.round());
+            if !(u >= 0.0 && v >= 0.0 && u < w as f64 && v < h as f64) {
+                return false;
+            }
+            let measured = depth_m[v as usize * w + u as usize] as f64;
+            measured.is_finite() && measured > 0.0 && measured > q.z + c.look_past_margin_m
+        };
+        for (&key, cell) in self.cells.iter_mut() {
+            if cell.seen_s < now_s && !looked_past(key, cell.top_z_m) {
+                cell.seen_s = now_s;
+            }
+        }
+        for (&key, seen_s) in self.seen.iter_mut() {
+            if *seen_s < now_s && !looked_past(key, floor_z_m) {
+                *seen_s = now_s;
             }
         }
         let memory = c.memory_s;
@@ -321,10 +361,23 @@ mod tests {
             "{:?}",
             map.points_with_tops().map(|(_, t)| t).collect::<Vec<_>>()
         );
+        // Turned away (no reading anywhere) it remembers the wall past memory_s; looking past it
+        // (the wall gone, readings 3 m away) for memory_s, it forgets it.
         map.add_depth(&cam, &pose, &vec![0.0; 64 * 48], 30.0);
-        assert!(map.is_empty(), "forgotten after memory_s");
+        assert!(!map.is_empty(), "kept while out of sight");
+        map.add_depth(&cam, &pose, &vec![3.0; 64 * 48], 31.0);
+        assert!(
+            !map.is_empty(),
+            "kept for memory_s after the camera looked past it"
+        );
+        map.add_depth(&cam, &pose, &vec![3.0; 64 * 48], 52.0);
+        assert!(
+            map.points().all(|p| (p.x - 2.0).abs() > 0.06),
+            "forgotten memory_s after the camera first looked past it"
+        );
         // Seen from a robot standing 1.8 m from the wall the wall
         // stays; from one standing at the wall, it is the robot's own body (0.7 m self radius here).
+        map.clear();
         map.add_depth_around(&cam, &pose, &depth, 31.0, Some(Point2::new(0.2, 0.0)));
         assert!(!map.is_empty());
         map.clear();

@@ -147,12 +147,20 @@ impl Params {
             .description(
                 "route cost (m) of standing to reach on ground the depth camera has not seen",
             );
+        d.double("route.seen_approach_extra_m", r.seen_approach_extra_m)
+            .range(0.0, 10.0)
+            .description(
+                "with no seen ground to stand on within stop_distance_m, seen ground up to this much further out is a place to stand too (m)",
+            );
         d.double("route.support_front_half_angle_rad", r.support_front_half_angle_rad)
             .range(0.0, std::f64::consts::PI)
             .description("the goal's support may come support_clearance_m close only within this angle of the goal's direction");
         d.double("route.hand_clearance_m", r.hand_clearance_m)
             .range(0.0, 1.0)
             .description("the carried hands keep this far from obstacles other than the goal's support (m); 0 turns the check off");
+        d.double("route.hand_support_radius_m", r.hand_support_radius_m)
+            .range(0.0, 10.0)
+            .description("only the goal's support within this of the goal may come closer to the carried hands than route.hand_clearance_m (m)");
         d.double("arrive_tolerance_m", p.arrive_tolerance_m)
             .range(0.0, 10.0)
             .description(
@@ -201,6 +209,11 @@ impl Params {
         d.int("obstacles.pixel_stride", o.pixel_stride as i64)
             .range(1.0, 64.0);
         d.double("obstacles.cell_m", o.cell_m).range(0.005, 1.0);
+        d.double("obstacles.look_past_margin_m", o.look_past_margin_m)
+            .range(0.0, 10.0)
+            .description(
+                "a remembered cell ages (obstacles.memory_s) only while the depth at its pixel lies this much beyond it (m)",
+            );
         d.double("obstacles.self_radius_m", o.self_radius_m)
             .range(0.0, 5.0)
             .description(
@@ -292,8 +305,10 @@ impl Params {
                         approach_clearance_weight: f("route.approach_clearance_weight")?,
                         unseen_cost_factor: f("route.unseen_cost_factor")?,
                         unseen_approach_cost_m: f("route.unseen_approach_cost_m")?,
+                        seen_approach_extra_m: f("route.seen_approach_extra_m")?,
                         support_front_half_angle_rad: f("route.support_front_half_angle_rad")?,
                         hand_clearance_m: f("route.hand_clearance_m")?,
+                        hand_support_radius_m: f("route.hand_support_radius_m")?,
                     },
                     arrive_tolerance_m: f("arrive_tolerance_m")?,
                 },
@@ -306,6 +321,7 @@ impl Params {
                     cell_m: f("obstacles.cell_m")?,
                     memory_s: f("obstacles.memory_s")?,
                     self_radius_m: f("obstacles.self_radius_m")?,
+                    look_past_margin_m: f("obstacles.look_past_margin_m")?,
                 },
                 goal: GoalEstimatorConfig {
                     max_rays: i("goal.max_rays")? as usize,

@@ -241,7 +241,14 @@ impl GeometricPlanner {
             eye.translation.z - self.carried_hands_below_eye_m - c.route.hand_clearance_m;
         let (mut others, mut support, mut hand_obstacles) = (Vec::new(), Vec::new(), Vec::new());
         for (o, top_z_m) in obstacles.points_with_tops() {
-            if (o - goal_xy).norm() <= c.goal_support_radius_m {
+            let from_goal_m = (o - goal_xy).norm();
+            if from_goal_m <= c.goal_support_radius_m {
+                // Only the support's edge next to the goal may come to the carried hands: they
+                // end the walk there, under or over it. Farther out are its corners and legs
+                // (kitchen_l2_table_mid: a wrist against the corner leg of the goal's table).
+                if from_goal_m > c.route.hand_support_radius_m && top_z_m >= hand_min_top_z_m {
+                    hand_obstacles.push(o);
+                }
                 support.push(o);
                 continue;
             }
@@ -627,6 +634,83 @@ mod tests {
         assert!(through_the_gap(&low), "{low:?}");
         let tall = route_with_walls_of(0.9);
         assert!(!through_the_gap(&tall), "{tall:?}");
+    }
+
+    #[test]
+    fn the_carried_hands_keep_clear_of_the_corners_of_the_goals_table() {
+        // kitchen_l2_table_mid: a 0.7 m table (top 0.75 m, above the hands carried 0.56 m below
+        // the 1.23 m eye), the goal 0.21 m from its north edge, a stool north of it between the
+        // table and the robot. The roomy places to stand are off the table's north-west corner,
+        // and standing there put the right wrist against the corner leg. The hands may come to the
+        // table's edge next to the goal, not to its corners.
+        let hands = [
+            Vector3::new(0.22, 0.15, -0.56),
+            Vector3::new(0.22, -0.15, -0.56),
+        ];
+        let planner = |hand_support_radius_m: f64| {
+            GeometricPlanner::new(PlannerConfig {
+                route: RouteConfig {
+                    hand_support_radius_m,
+                    ..RouteConfig::default()
+                },
+                ..PlannerConfig::default()
+            })
+            .with_carried_hands(hands)
+        };
+        let mut map = ObstacleMap::new(ObstacleConfig::default());
+        let mut table = Vec::new();
+        // The cells the camera mapped (kitchen_l2_table_mid's map when the wrist touched).
+        for i in 0..15 {
+            for j in 0..15 {
+                let p = Point2::new(1.925 + 0.05 * i as f64, -0.825 + 0.05 * j as f64);
+                map.add_point_with_top(p, 0.75, 0.0);
+                table.push(p);
+            }
+        }
+        for i in 0..8 {
+            for j in 0..8 {
+                let p = Point2::new(2.225 + 0.05 * i as f64, 0.425 + 0.05 * j as f64);
+                map.add_point_with_top(p, 0.45, 0.0);
+            }
+        }
+        map.add_point_with_top(Point2::new(2.275, 0.375), 0.45, 0.0);
+        let eye = Isometry3::from_parts(
+            nalgebra::Translation3::new(2.34, 1.2, 1.23),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, -101.5f64.to_radians()),
+        );
+        let goal_xy = Point2::new(2.26, -0.36);
+        let to_goal = goal_xy - Point2::from(eye.translation.vector.xy());
+        let goal = GoalInfo {
+            bearing: to_goal.normalize(),
+            distance_m: Some(to_goal.norm()),
+            height_m: Some(0.8),
+        };
+        // The nearest the carried hands come, facing the goal, to the table's cells farther than
+        // 0.35 m from the goal (its corners), anywhere along the route.
+        let corner_gap = |radius_m: f64| {
+            let plan = planner(radius_m).plan(&eye, &goal, &map);
+            assert!(!plan.route.is_empty(), "a route");
+            let mut nearest = f64::INFINITY;
+            for w in plan.route.windows(2) {
+                for k in 0..=10 {
+                    let at = w[0] + (w[1] - w[0]) * (k as f64 / 10.0);
+                    let ahead = (goal_xy - at).normalize();
+                    let left = Vector2::new(-ahead.y, ahead.x);
+                    for h in &hands {
+                        let hand = at + ahead * h.x + left * h.y;
+                        for p in table.iter().filter(|p| (*p - goal_xy).norm() > 0.35) {
+                            nearest = nearest.min((p - hand).norm());
+                        }
+                    }
+                }
+            }
+            nearest
+        };
+        let kept = corner_gap(0.35);
+        assert!(kept >= 0.08 - 1e-6, "{kept}");
+        // The whole support exempt: a hand stands at the corner.
+        let careless = corner_gap(10.0);
+        assert!(careless < 0.06, "{careless}");
     }
 
     #[test]

@@ -42,6 +42,12 @@ pub struct RouteConfig {
     /// furniture it is as often the support's own top (an island's far half, hidden behind the face
     /// the camera saw) as floor.
     pub unseen_approach_cost_m: f64,
+    /// When the camera saw no ground to stand on within the stopping distance, the seen ground
+    /// nearest the goal, up to this much further out (m), is a place to stand too (at the unseen
+    /// places' `unseen_approach_cost_m`, it usually wins): a goal on an island whose near side the
+    /// camera never saw is reached for from the side it did see. Beyond it the walk goes on towards
+    /// the goal, whose surroundings come into view on the way.
+    pub seen_approach_extra_m: f64,
     /// The goal's support may come as close as `support_clearance_m` only within this angle of the
     /// direction to the goal (rad); beside and behind the robot it is kept `robot_radius_m` away like
     /// any obstacle (a shelf's side panel next to the hips, a cabinet's corner at the carried hand).
@@ -52,6 +58,11 @@ pub struct RouteConfig {
     /// from the real edge (up to 0.035 m) plus the wrist's own size; a table's corner passed on
     /// the way touched a wrist.
     pub hand_clearance_m: f64,
+    /// Of the goal's support only what lies within this of the goal is exempt from
+    /// `hand_clearance_m` (m): the edge the hands end the walk at (0.2–0.25 m before a goal on a
+    /// table or counter, the hands ±0.15 m to the sides). Its corners and legs, farther out, are
+    /// kept clear like any obstacle.
+    pub hand_support_radius_m: f64,
 }
 
 impl Default for RouteConfig {
@@ -64,8 +75,10 @@ impl Default for RouteConfig {
             approach_clearance_weight: 12.0,
             unseen_cost_factor: 2.0,
             unseen_approach_cost_m: 3.0,
+            seen_approach_extra_m: 0.4,
             support_front_half_angle_rad: 0.8,
             hand_clearance_m: 0.08,
+            hand_support_radius_m: 0.35,
         }
     }
 }
@@ -302,6 +315,7 @@ pub fn plan_route_on(
         .collect();
 
     let free = |i: i32, j: i32| grid.clearance_at(i, j) >= clear.robot_radius_m;
+
     let discomfort = |i: i32, j: i32| (comfortable_m - grid.clearance_at(i, j)).max(0.0);
     let goal_distance = |i: i32, j: i32| (grid.centre(i, j) - goal).norm();
 
@@ -331,20 +345,43 @@ pub fn plan_route_on(
     // Approach cells: free, reachable and within the stopping distance, else the reachable free
     // cells nearest the goal. Only reachable ones: a hole the camera left in a table's top reads
     // as a free cell next to the goal, and aiming at it would leave no route at all.
-    let reachable = bfs_reach(start_cell, |&(i, j)| {
+    let is_unseen = |i: i32, j: i32| unseen[(j * nx + i) as usize];
+    let reachable_free: Vec<(i32, i32)> = bfs_reach(start_cell, |&(i, j)| {
         neighbours(i, j).map(|(a, b, _, _)| (a, b))
-    });
-    let nearest_free_m = reachable
-        .filter(|&(i, j)| free(i, j))
-        .map(|(i, j)| goal_distance(i, j))
-        .fold(f64::INFINITY, f64::min);
+    })
+    .filter(|&(i, j)| free(i, j))
+    .collect();
+    let nearest_of = |cells: &mut dyn Iterator<Item = &(i32, i32)>| {
+        cells
+            .map(|&(i, j)| goal_distance(i, j))
+            .fold(f64::INFINITY, f64::min)
+    };
+    let nearest_free_m = nearest_of(&mut reachable_free.iter());
     if !nearest_free_m.is_finite() {
         return None;
     }
+    let nearest_seen_free_m =
+        nearest_of(&mut reachable_free.iter().filter(|&&(i, j)| !is_unseen(i, j)));
     // (+1 µm: a cell centred exactly on the stopping circle is in.)
     let approach_within_m = stop_distance_m.max(nearest_free_m + 0.5 * cell_m) + 1e-6;
-    let is_unseen = |i: i32, j: i32| unseen[(j * nx + i) as usize];
-    let is_approach = |i: i32, j: i32| free(i, j) && goal_distance(i, j) <= approach_within_m;
+    // Where no seen ground lies within the stopping distance, the seen places nearest the goal
+    // are approach cells too. Otherwise unseen ground beside the goal's support (as often the
+    // support's hidden top or the floor behind an island the camera never saw) can be the only
+    // way to end the walk, and the search pays any walk, round the unseen end of the island, to
+    // stand there (kitchen_l1_island_mid walked into the island).
+    let seen_approach_within_m =
+        if nearest_seen_free_m <= stop_distance_m + config.seen_approach_extra_m {
+            nearest_seen_free_m + 0.5 * cell_m + 1e-6
+        } else {
+            f64::NEG_INFINITY
+        };
+    let is_approach = |i: i32, j: i32| {
+        let d = goal_distance(i, j);
+        free(i, j) && (d <= approach_within_m || (!is_unseen(i, j) && d <= seen_approach_within_m))
+    };
+    // Every route ends within this of the goal.
+    let approach_bound_m = approach_within_m.max(seen_approach_within_m);
+
     // What standing there costs beyond the walk (m): missing comfort, unseen ground.
     let approach_cost_m = |i: i32, j: i32| {
         let mut cost = config.approach_clearance_weight * discomfort(i, j);
@@ -375,7 +412,7 @@ pub fn plan_route_on(
     };
     // Admissible: every route walks at least to the stopping circle.
     let heuristic = |node: &Node| match *node {
-        Node::Cell(i, j) => to_cost((goal_distance(i, j) - approach_within_m).max(0.0)),
+        Node::Cell(i, j) => to_cost((goal_distance(i, j) - approach_bound_m).max(0.0)),
         Node::Arrived => 0,
     };
     let (nodes, _) = astar(
@@ -812,6 +849,48 @@ mod tests {
             south.points
         );
         assert!(south.length_m > north.length_m);
+    }
+
+    #[test]
+    fn a_goal_whose_near_ground_nobody_saw_is_reached_for_from_the_seen_side() {
+        // kitchen_l1_island_mid: the goal lies on an island 0.2 m from its south edge. The robot
+        // came from the north-east and looked at the goal: it saw the floor north and east of the
+        // island and the island's eastern part, not its western end nor the floor south of it.
+        // The only places within the stopping distance are on that unseen ground; walking there
+        // means passing the unseen western end, which really is the island. The seen place east
+        // of the island (0.55 m from the goal) is taken instead.
+        let goal = Point2::new(0.6, -0.1);
+        let (obstacles, support) = split(solid_box(0.0, -0.3, 1.0, 0.5), &goal, 0.45);
+        let seen = |p: &Point2<f64>| (p.x > 1.0 && p.y > -0.6) || (p.y > 0.5 && p.x > 0.0);
+        let plan = |config: &RouteConfig| {
+            plan_route(
+                config,
+                &clearances(),
+                Point2::new(1.68, 1.19),
+                goal,
+                0.45,
+                &obstacles,
+                &support,
+                &seen,
+            )
+            .unwrap()
+        };
+        let route = plan(&RouteConfig::default());
+        assert!(seen(&route.approach), "{route:?}");
+        assert!(route.approach.x > 1.0, "{route:?}");
+        assert!((route.approach - goal).norm() <= 0.45 + 0.4, "{route:?}");
+        assert!(
+            route.points.iter().all(|p| p.x > -0.1),
+            "never past the mapped end of the island: {route:?}"
+        );
+        // Standing on seen ground only within the stopping distance: round the unseen end to the
+        // unseen south side.
+        let unseen_only = plan(&RouteConfig {
+            seen_approach_extra_m: 0.0,
+            ..RouteConfig::default()
+        });
+        assert!(!seen(&unseen_only.approach), "{unseen_only:?}");
+        assert!(unseen_only.approach.y < -0.3, "{unseen_only:?}");
     }
 
     #[test]
