@@ -50,6 +50,10 @@ navigation:
     max_speed_m_s: 0.3
     stop_distance_m: 0.45   # inside the arbiter's reach_distance_m, so the hand-over to reaching can happen
     use_depth: true         # the reach camera's depth: obstacles and the goal's distance
+    # A track lost for good (the lk point slid off the ball, lab_l1_table_mid) leaves the walk round a
+    # table to the goal's far side on the goal's last 3D point: 15 s and more. As long as the arbiter's
+    # placed_goal_memory_s.
+    goal_memory_s: 20.0
 
 arbiter:
   ros__parameters:
@@ -60,4 +64,5 @@ arbiter:
     # keeps the few centimetres between the two measures from turning a touch into a miss.
     success_radius_m: 0.09
     lost_timeout_s: 5.0     # the lk tracker drops a small target for up to ~2.5 s while walking at it (then re-detects)
+    placed_goal_memory_s: 20.0  # a goal placed in 3D survives a lost track this long: navigation's goal_memory_s
     success_check: measured # the hand by FK of joint_states + head pose, not the commanded target

@@ -20,6 +20,16 @@ pub struct GoalEstimatorConfig {
     /// newest until a ray from far enough comes (m): a robot standing still would otherwise fill
     /// the window with one viewpoint and lose the baseline it walked.
     pub min_ray_spacing_m: f64,
+    /// Once the rays kept span `settled_baseline_m` and meet (an estimate), a new ray passing
+    /// farther than this from their meeting point is not kept (m; 0: every ray is kept). The goal
+    /// does not move: such a ray is the tracker's point sliding off a small goal onto what lies
+    /// behind or below it (lab_l1_table_mid: the estimate went 0.3 m from the ball in 4 s of
+    /// walking and the robot stopped at the wrong side of the table).
+    pub max_ray_miss_m: f64,
+    /// Baseline (m) and number of rays kept from which the rays' meeting point is believed over
+    /// a ray that misses it.
+    pub settled_baseline_m: f64,
+    pub settled_min_rays: usize,
 }
 
 impl Default for GoalEstimatorConfig {
@@ -30,6 +40,9 @@ impl Default for GoalEstimatorConfig {
             min_parallax_rad: 0.02,
             max_residual_m: 0.15,
             min_ray_spacing_m: 0.05,
+            max_ray_miss_m: 0.1,
+            settled_baseline_m: 1.0,
+            settled_min_rays: 10,
         }
     }
 }
@@ -59,17 +72,43 @@ impl GoalEstimator {
         }
     }
 
+    /// Whether `ray` passes farther than `max_ray_miss_m` from the settled estimate.
+    fn misses_settled_estimate(&self, ray: &Ray) -> bool {
+        let c = &self.config;
+        if c.max_ray_miss_m <= 0.0 {
+            return false;
+        }
+        let (Some(first), Some(last)) = (self.rays.front(), self.latest()) else {
+            return false;
+        };
+        if self.rays.len() < c.settled_min_rays
+            || (last.origin - first.origin).norm() < c.settled_baseline_m
+        {
+            return false;
+        }
+        let Some(estimate) = self.estimate() else {
+            return false;
+        };
+        let v = estimate.position - ray.origin;
+        let along = v.dot(&ray.direction);
+        along <= 0.0 || (v - ray.direction.into_inner() * along).norm() > c.max_ray_miss_m
+    }
+
     pub fn clear(&mut self) {
         self.rays.clear();
         self.tail = None;
     }
 
-    pub fn add(&mut self, ray: Ray) {
+    /// Adds a ray; `false` when it is refused for missing the settled estimate.
+    pub fn add(&mut self, ray: Ray) -> bool {
+        if self.misses_settled_estimate(&ray) {
+            return false;
+        }
         if let Some(kept) = self.rays.back() {
             if (kept.origin - ray.origin).norm() < self.config.min_ray_spacing_m {
                 // Not far enough from the last kept ray: it stands in as the newest until one is.
                 self.tail = Some(ray);
-                return;
+                return true;
             }
         }
         self.tail = None;
@@ -77,6 +116,7 @@ impl GoalEstimator {
         while self.rays.len() > self.config.max_rays {
             self.rays.pop_front();
         }
+        true
     }
 
     /// The newest ray (its direction is the goal's bearing).
@@ -182,6 +222,45 @@ mod tests {
         }
         let est = e.estimate().expect("1.2 m walked");
         assert!((est.position - goal).norm() < 1e-6, "{est:?}");
+    }
+
+    #[test]
+    fn a_ray_that_misses_the_settled_estimate_is_not_kept() {
+        // 1.5 m walked towards a ball at (4, 1, 0.8) with the track on it, then the track slides
+        // 0.3 m sideways along the table: those rays are refused, the estimate stays on the ball.
+        let goal = Point3::new(4.0, 1.0, 0.8);
+        let slid = Point3::new(4.1, 1.3, 0.77);
+        let walk = |k: usize| Point3::new(0.1 * k as f64, -0.03 * k as f64, 1.3);
+        let mut e = GoalEstimator::new(GoalEstimatorConfig::default());
+        for k in 0..15 {
+            assert!(e.add(ray_to(walk(k), goal)));
+        }
+        for k in 15..25 {
+            assert!(!e.add(ray_to(walk(k), slid)), "ray {k} kept");
+        }
+        let est = e.estimate().unwrap();
+        assert!((est.position - goal).norm() < 1e-6, "{est:?}");
+        // Before the baseline settles a ray is kept whatever it says: the first rays, from afar,
+        // are the least sure.
+        let mut early = GoalEstimator::new(GoalEstimatorConfig::default());
+        for k in 0..5 {
+            assert!(early.add(ray_to(walk(k), goal)));
+        }
+        assert!(early.add(ray_to(walk(5), slid)));
+        // Off, every ray is kept (and the estimate moves).
+        let mut off = GoalEstimator::new(GoalEstimatorConfig {
+            max_ray_miss_m: 0.0,
+            ..GoalEstimatorConfig::default()
+        });
+        for k in 0..15 {
+            off.add(ray_to(walk(k), goal));
+        }
+        for k in 15..25 {
+            assert!(off.add(ray_to(walk(k), slid)));
+        }
+        assert!(off
+            .estimate()
+            .map_or(true, |est| (est.position - goal).norm() > 0.01));
     }
 
     #[test]

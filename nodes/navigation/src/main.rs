@@ -381,6 +381,7 @@ fn status(node: &RosNode, navigator: &Navigator, ticks: &TickStats) -> Diagnosti
         kv("plan_failures", c.plan_failures.to_string()),
         kv("lead_pauses", c.lead_pauses.to_string()),
         kv("goal_jumps_refused", c.goal_jumps_refused.to_string()),
+        kv("goal_rays_refused", c.goal_rays_refused.to_string()),
         kv(
             "plan_compute_ms_last",
             format!("{:.3}", c.last_plan_compute_s * 1e3),

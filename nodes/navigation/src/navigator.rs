@@ -219,6 +219,8 @@ pub struct Counters {
     pub lead_pauses: u64,
     /// 3D goal measurements not believed (a jump away from the goal believed so far).
     pub goal_jumps_refused: u64,
+    /// Track rays that missed the settled triangulation of their goal (`goal.max_ray_miss_m`).
+    pub goal_rays_refused: u64,
     /// Time of the last plan's computation (s): the geometric planner, or ONNX preprocessing + inference.
     pub last_plan_compute_s: f64,
     pub max_plan_compute_s: f64,
@@ -249,6 +251,9 @@ pub struct Navigator {
     goal: GoalEstimator,
     /// The goal's last 3D position in world while the track was usable: (query_id, point, when).
     remembered_goal: Option<(u32, nalgebra::Point3<f64>, f64)>,
+    /// The newest track's ray missed the settled triangulation of its goal (`goal.max_ray_miss_m`):
+    /// the tracker's point has slid off the goal.
+    track_ray_refused: bool,
     /// Refuses measured goals that jump away from the believed one (`goal_max_jump_m`).
     goal_gate: JumpGate,
     follower: Option<PlanFollower>,
@@ -287,6 +292,7 @@ impl Navigator {
             goal: GoalEstimator::new(config.goal.clone()),
             remembered_goal: None,
             goal_gate: JumpGate::new(config.goal_max_jump_m, config.goal_jump_confirm_s),
+            track_ray_refused: false,
             config,
             frames,
             nav_camera: None,
@@ -486,6 +492,7 @@ impl Navigator {
             self.goal.clear();
             self.remembered_goal = None;
             self.goal_gate.reset();
+            self.track_ray_refused = false;
         }
         let track = Track {
             x: msg.x,
@@ -500,8 +507,12 @@ impl Navigator {
         if self.track_usable(&track) {
             if let (Some(cam), Some(head)) = (self.nav_camera, self.head_pose_at(stamp_s)) {
                 let optical = head * self.frames.nav_optical_in_head;
-                self.goal
+                self.track_ray_refused = !self
+                    .goal
                     .add(Ray::through_pixel(&cam, &optical, msg.x, msg.y));
+                if self.track_ray_refused {
+                    self.counters.goal_rays_refused += 1;
+                }
             }
         }
         Ok(())
@@ -677,9 +688,13 @@ impl Navigator {
         } else {
             eye_forward(eye)?
         };
+        // The track's pixel has slid off the goal its earlier rays agree on: neither its ray's
+        // depth nor its bearing is the goal's; the rays' meeting point is.
+        let slid_off = self.track_ray_refused;
         // Distances are horizontal, from the current eye.
         let from_depth = self.depth.as_ref().and_then(|(depth, received)| {
-            if !self.config.use_depth || now_s - received > self.config.depth_timeout_s {
+            if slid_off || !self.config.use_depth || now_s - received > self.config.depth_timeout_s
+            {
                 return None;
             }
             let info = self.reach_camera?;
@@ -711,6 +726,12 @@ impl Navigator {
             self.remembered_goal = Some((track.query_id, p, now_s));
         }
         let distance_m = point.map(|p| (Vector2::new(p.x, p.y) - eye_xy).norm());
+        let bearing = match point {
+            Some(p) if slid_off => (Vector2::new(p.x, p.y) - eye_xy)
+                .try_normalize(MIN_HORIZONTAL_RAY)
+                .unwrap_or(bearing),
+            _ => bearing,
+        };
         Some((
             GoalInfo {
                 bearing,

@@ -221,7 +221,9 @@ impl Params {
             );
         d.double("obstacles.memory_s", o.memory_s)
             .range(0.0, 3600.0)
-            .description("how long an obstacle out of view is remembered");
+            .description(
+                "a remembered cell is forgotten this long after the camera first looked past it",
+            );
         d.int("goal.max_rays", g.max_rays as i64)
             .range(2.0, 100000.0);
         d.double("goal.min_baseline_m", g.min_baseline_m)
@@ -233,6 +235,17 @@ impl Params {
             .description("a ray from closer to the newest one replaces it (keeps the baseline)");
         d.double("goal.max_residual_m", g.max_residual_m)
             .range(0.0, 100.0);
+        d.double("goal.max_ray_miss_m", g.max_ray_miss_m)
+            .range(0.0, 100.0)
+            .description("once settled, a track ray passing farther than this from the rays' meeting point is the tracker sliding off the goal: refused (m; 0: off)");
+        d.double("goal.settled_baseline_m", g.settled_baseline_m)
+            .range(0.0, 100.0)
+            .description("the rays' meeting point is settled once they span this baseline (m)");
+        d.int("goal.settled_min_rays", g.settled_min_rays as i64)
+            .range(2.0, 100000.0)
+            .description(
+                "the rays' meeting point is settled only with at least this many rays kept",
+            );
         d.double("goal.max_jump_m", n.goal_max_jump_m)
             .range(0.0, 100.0)
             .description("a measured goal this far from the believed one is refused (0: off)");
@@ -329,6 +342,9 @@ impl Params {
                     min_parallax_rad: f("goal.min_parallax_rad")?,
                     max_residual_m: f("goal.max_residual_m")?,
                     min_ray_spacing_m: f("goal.min_ray_spacing_m")?,
+                    max_ray_miss_m: f("goal.max_ray_miss_m")?,
+                    settled_baseline_m: f("goal.settled_baseline_m")?,
+                    settled_min_rays: i("goal.settled_min_rays")? as usize,
                 },
                 ray_march: RayMarch {
                     max_m: f("obstacles.max_range_m")?,
