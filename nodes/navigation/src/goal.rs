@@ -260,7 +260,7 @@ mod tests {
         }
         assert!(off
             .estimate()
-            .map_or(true, |est| (est.position - goal).norm() > 0.01));
+            .is_none_or(|est| (est.position - goal).norm() > 0.01));
     }
 
     #[test]

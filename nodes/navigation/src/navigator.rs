@@ -727,9 +727,7 @@ impl Navigator {
         }
         let distance_m = point.map(|p| (Vector2::new(p.x, p.y) - eye_xy).norm());
         let bearing = match point {
-            Some(p) if slid_off => (Vector2::new(p.x, p.y) - eye_xy)
-                .try_normalize(MIN_HORIZONTAL_RAY)
-                .unwrap_or(bearing),
+            Some(p) if slid_off => horizontal_bearing(eye_xy, &p).unwrap_or(bearing),
             _ => bearing,
         };
         Some((
@@ -967,20 +965,24 @@ fn remembered_goal_info(
     point: &nalgebra::Point3<f64>,
     fallback: impl FnOnce() -> Option<Vector2<f64>>,
 ) -> Option<(GoalInfo, DistanceSource, Option<nalgebra::Point3<f64>>)> {
-    let to_goal = Vector2::new(point.x, point.y) - eye_xy;
-    let bearing = match to_goal.try_normalize(MIN_HORIZONTAL_RAY) {
+    let bearing = match horizontal_bearing(eye_xy, point) {
         Some(b) => b,
         None => fallback()?,
     };
     Some((
         GoalInfo {
             bearing,
-            distance_m: Some(to_goal.norm()),
+            distance_m: Some((Vector2::new(point.x, point.y) - eye_xy).norm()),
             height_m: Some(point.z),
         },
         DistanceSource::Remembered,
         None,
     ))
+}
+
+/// Horizontal unit direction from the eye to `point`; `None` when it lies straight above or below.
+fn horizontal_bearing(eye_xy: Vector2<f64>, point: &nalgebra::Point3<f64>) -> Option<Vector2<f64>> {
+    (Vector2::new(point.x, point.y) - eye_xy).try_normalize(MIN_HORIZONTAL_RAY)
 }
 
 fn eye_forward(eye: &Isometry3<f64>) -> Option<Vector2<f64>> {

@@ -234,28 +234,24 @@ impl GeometricPlanner {
         let start = Point2::new(eye.translation.x, eye.translation.y);
         let goal_xy = start + goal.bearing * distance_m;
         let stop_distance_m = self.stop_distance_for(goal);
-        // The goal's support (obstacles near the goal), the others, and of those what meets the
-        // carried hands: obstacles whose top comes within hand_clearance_m of the lowest hand's
-        // height; the rest pass under them.
+        // The goal's support (obstacles near the goal), the others, and what meets the carried
+        // hands: obstacles whose top comes within hand_clearance_m of the lowest hand's height
+        // (the rest pass under them), except the support's edge next to the goal, where the hands
+        // end the walk, under or over it. Farther out are the support's corners and legs
+        // (kitchen_l2_table_mid: a wrist against the corner leg of the goal's table).
         let hand_min_top_z_m =
             eye.translation.z - self.carried_hands_below_eye_m - c.route.hand_clearance_m;
         let (mut others, mut support, mut hand_obstacles) = (Vec::new(), Vec::new(), Vec::new());
         for (o, top_z_m) in obstacles.points_with_tops() {
             let from_goal_m = (o - goal_xy).norm();
-            if from_goal_m <= c.goal_support_radius_m {
-                // Only the support's edge next to the goal may come to the carried hands: they
-                // end the walk there, under or over it. Farther out are its corners and legs
-                // (kitchen_l2_table_mid: a wrist against the corner leg of the goal's table).
-                if from_goal_m > c.route.hand_support_radius_m && top_z_m >= hand_min_top_z_m {
-                    hand_obstacles.push(o);
-                }
-                support.push(o);
-                continue;
-            }
-            if top_z_m >= hand_min_top_z_m {
+            if top_z_m >= hand_min_top_z_m && from_goal_m > c.route.hand_support_radius_m {
                 hand_obstacles.push(o);
             }
-            others.push(o);
+            if from_goal_m <= c.goal_support_radius_m {
+                support.push(o);
+            } else {
+                others.push(o);
+            }
         }
         let route = plan_route_on(
             &c.route,

@@ -315,7 +315,6 @@ pub fn plan_route_on(
         .collect();
 
     let free = |i: i32, j: i32| grid.clearance_at(i, j) >= clear.robot_radius_m;
-
     let discomfort = |i: i32, j: i32| (comfortable_m - grid.clearance_at(i, j)).max(0.0);
     let goal_distance = |i: i32, j: i32| (grid.centre(i, j) - goal).norm();
 
@@ -351,17 +350,19 @@ pub fn plan_route_on(
     })
     .filter(|&(i, j)| free(i, j))
     .collect();
-    let nearest_of = |cells: &mut dyn Iterator<Item = &(i32, i32)>| {
-        cells
+    // Distance from the goal to the nearest reachable free cell that `keep` accepts.
+    let nearest_free_where = |keep: &dyn Fn(i32, i32) -> bool| {
+        reachable_free
+            .iter()
+            .filter(|&&(i, j)| keep(i, j))
             .map(|&(i, j)| goal_distance(i, j))
             .fold(f64::INFINITY, f64::min)
     };
-    let nearest_free_m = nearest_of(&mut reachable_free.iter());
+    let nearest_free_m = nearest_free_where(&|_, _| true);
     if !nearest_free_m.is_finite() {
         return None;
     }
-    let nearest_seen_free_m =
-        nearest_of(&mut reachable_free.iter().filter(|&&(i, j)| !is_unseen(i, j)));
+    let nearest_seen_free_m = nearest_free_where(&|i, j| !is_unseen(i, j));
     // (+1 µm: a cell centred exactly on the stopping circle is in.)
     let approach_within_m = stop_distance_m.max(nearest_free_m + 0.5 * cell_m) + 1e-6;
     // Where no seen ground lies within the stopping distance, the seen places nearest the goal
