@@ -34,6 +34,10 @@ reaching:
   ros__parameters:
     hand: auto
     approach_s: 2.0
+    # Over a counter top 0.3 m ahead of the eye (kitchen_l1_island_mid: the goal 0.4 m beyond the
+    # face) the controller's arm, hand 0.15 m above the goal, hung its elbow 0.02 m over the top's
+    # edge and touched it; 0.25 m lifts the upper arm clear.
+    approach_clearance_m: 0.25
     # Touching, not grasping: a pose whose palm ends within 5 cm of the goal point is taken (the
     # benchmark counts 10 cm from the target's surface); the default 1 cm turns away goals at the
     # edge of the arm's reach (a high shelf).

@@ -133,8 +133,9 @@ pub struct Params {
     pub high_goal_reach_distance_m: f64,
     /// When the robot has stood still for `stalled_s` while navigating (navigation stopped at
     /// the nearest place it could stand, short of its stopping distance: a chair before the
-    /// table), a goal below `high_goal_min_z_m` is reached from as far as this (m); reaching
-    /// still refuses one its IK cannot reach. At most `reach_distance_m`: off.
+    /// table, or the face of an island 0.4 m short of the goal: 0.79 m away), a goal below
+    /// `high_goal_min_z_m` is reached from as far as this (m); reaching still refuses one its
+    /// IK cannot reach. At most `reach_distance_m`: off.
     pub stalled_reach_distance_m: f64,
     /// Long enough for the reach camera's placement of the goal to settle: the first placements
     /// of a small low goal can be 0.2 m off (the depth ray past a stool's ball onto the floor).
@@ -189,7 +190,7 @@ impl Default for Params {
             reach_distance_m: 0.6,
             high_goal_min_z_m: 1.2,
             high_goal_reach_distance_m: 0.4,
-            stalled_reach_distance_m: 0.7,
+            stalled_reach_distance_m: 0.85,
             stalled_s: 6.0,
             stalled_tolerance_m: 0.03,
             placement_max_jump_m: 0.4,

@@ -89,6 +89,9 @@ pub struct Params {
     pub depth_min_m: f64,
     pub depth_max_m: f64,
     pub approach_s: f64,
+    /// The approach lasts at least the reaching hand's path length over this (m/s, an average;
+    /// the minimum-jerk profile peaks at ~1.9× it); 0: always `approach_s`.
+    pub approach_max_speed_m_s: f64,
     /// The reaching hand rises to the goal's height plus this before it moves forward over
     /// the goal's supporting surface, then comes down onto the goal (m).
     pub approach_clearance_m: f64,
@@ -137,6 +140,7 @@ impl Default for Params {
             depth_min_m: 0.1,
             depth_max_m: 4.0,
             approach_s: 2.5,
+            approach_max_speed_m_s: 0.35,
             approach_clearance_m: 0.15,
             approach_pullback_m: 0.08,
             touch_offset_z_m: 0.05,
@@ -183,6 +187,11 @@ impl Params {
         d.double("approach_s", p.approach_s)
             .range(0.0, 60.0)
             .description("duration of the approach from the measured poses to the solution");
+        d.double("approach_max_speed_m_s", p.approach_max_speed_m_s)
+            .range(0.0, 10.0)
+            .description(
+                "a longer hand path stretches the approach to this average speed (0: off)",
+            );
         d.double("approach_clearance_m", p.approach_clearance_m)
             .range(0.0, 1.0)
             .description("the reaching hand rises to the goal's height plus this, moves over the goal, then comes down");
@@ -316,6 +325,7 @@ impl Params {
             depth_min_m: f("depth_min_m")?,
             depth_max_m: f("depth_max_m")?,
             approach_s: f("approach_s")?,
+            approach_max_speed_m_s: f("approach_max_speed_m_s")?,
             approach_clearance_m: f("approach_clearance_m")?,
             approach_pullback_m: f("approach_pullback_m")?,
             touch_offset_z_m: f("touch_offset_z_m")?,

@@ -739,9 +739,11 @@ impl Reacher {
         ]
     }
 
-    /// The approach of the three targets from `from` to `to`: the head over `approach_s`,
-    /// the reaching hand along [`Self::hand_waypoints`] (or [`Self::front_waypoints`] for an aim
-    /// from the front) over `approach_s`, the other hand to its end (its tuck) over `tuck_s`.
+    /// The approach of the three targets from `from` to `to`: the head over the approach's
+    /// duration, the reaching hand along [`Self::hand_waypoints`] (or [`Self::front_waypoints`]
+    /// for an aim from the front) over it, the other hand to its end (its tuck) over `tuck_s`.
+    /// The duration is `approach_s`, longer where the hand's path is longer than
+    /// `approach_max_speed_m_s` covers in it.
     fn approach(
         &self,
         from: TargetPoses,
@@ -751,7 +753,6 @@ impl Reacher {
         start: &Configuration,
         now_s: f64,
     ) -> Approach {
-        let duration_s = self.params.approach_s;
         let i = hand.target_index();
         // Drawing back stops a margin ahead of the other hand's tuck (it stays behind).
         let head_yaw = self.head_yaw_frame(start);
@@ -765,6 +766,16 @@ impl Reacher {
             self.front_waypoints(&hand_start, &hand_end)
         } else {
             self.hand_waypoints(&hand_start, &hand_end, &aim.point, max_pullback_m)
+        };
+        // A long reach (across a counter) at approach_s's pace outruns the controller: its hand
+        // lags on the chord below the path.
+        let path_m: f64 = points.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+        let duration_s = if self.params.approach_max_speed_m_s > 0.0 {
+            self.params
+                .approach_s
+                .max(path_m / self.params.approach_max_speed_m_s)
+        } else {
+            self.params.approach_s
         };
         let mut target_duration_s = [duration_s; 3];
         target_duration_s[hand.other().target_index()] = self.params.tuck_s.min(duration_s);
@@ -813,6 +824,11 @@ impl Reacher {
     }
 
     /// Whether the approach has reached its end poses.
+    /// How long the active approach lasts (s): `approach_s`, or longer for a long hand path.
+    pub fn approach_duration_s(&self) -> Option<f64> {
+        self.plan.as_ref().map(|plan| plan.approach.duration_s)
+    }
+
     pub fn approach_finished(&self, now_s: f64) -> bool {
         self.plan
             .as_ref()

@@ -202,7 +202,7 @@ fn a_pixel_with_depth_gives_hand_targets_on_the_goal_approached_smoothly() {
         assert!(a.rotation.angle_to(&b.rotation) < 1e-9);
     }
     // ... moves towards the solution without jumps ...
-    let approach_s = s.reacher.params().approach_s;
+    let approach_s = s.reacher.approach_duration_s().unwrap();
     let end = s.reacher.targets(t0 + approach_s).unwrap();
     let steps = 60;
     let largest_step_m = (1..=steps)
@@ -734,7 +734,7 @@ fn a_goal_on_a_counter_is_reached_over_its_top_with_the_other_hand_tucked_behind
     )
     .inverse();
     let clearance_m = s.reacher.params().approach_clearance_m;
-    let approach_s = s.reacher.params().approach_s;
+    let approach_s = s.reacher.approach_duration_s().unwrap();
     let steps = 400;
     let mut lowest_over_counter = f64::INFINITY;
     for i in 0..=steps {
@@ -861,4 +861,56 @@ fn a_goal_above_the_shoulders_is_reached_from_the_front_never_from_above() {
     assert!(highest <= goal_world.z + 0.01, "the hand rose to {highest}");
     let end = s.reacher.targets(10.0).unwrap();
     assert!(distance(&end[1], &goal_world) <= 0.05);
+}
+
+#[test]
+fn a_long_hand_path_stretches_the_approach_to_approach_max_speed_m_s() {
+    let mut s = scene();
+    let to_pelvis = pelvis_pose().inverse();
+    let head = to_pelvis * Point3::from(s.frame("head_link").translation.vector);
+    let params = s.reacher.params().clone();
+    // Next to the carried hand: a short path (up by the clearance, over, down), approach_s.
+    let carried = s.frame("left_hand_track").translation.vector;
+    let beside = Point3::from(carried + pelvis_pose().rotation * Vector3::new(0.05, 0.0, 0.0));
+    let outcome = s
+        .reacher
+        .on_goal(&point_goal("world", &beside), 0.0)
+        .unwrap();
+    assert!(
+        matches!(outcome, GoalOutcome::Planned { .. }),
+        "{outcome:?}"
+    );
+    assert_eq!(s.reacher.approach_duration_s(), Some(params.approach_s));
+    // Across a counter, 0.6 m ahead of head_link at shoulder height: up, over, down is more
+    // than approach_s covers at approach_max_speed_m_s.
+    let far = in_world(head.x + 0.6, 0.12, 0.21);
+    let outcome = s.reacher.on_goal(&point_goal("world", &far), 1.0).unwrap();
+    assert!(
+        matches!(outcome, GoalOutcome::Planned { .. }),
+        "{outcome:?}"
+    );
+    let duration_s = s.reacher.approach_duration_s().unwrap();
+    assert!(
+        duration_s > params.approach_s + 0.2,
+        "{duration_s} s for the long path"
+    );
+    // The hand arrives at the end of the stretched approach, not at approach_s.
+    let [_, at_approach_s, _] = s.reacher.targets(1.0 + params.approach_s).unwrap();
+    let [_, at_end, _] = s.reacher.targets(1.0 + duration_s).unwrap();
+    assert!(distance(&at_approach_s, &far) > 0.05);
+    assert!(distance(&at_end, &far) <= GOAL_TOLERANCE_M);
+    assert!(!s.reacher.approach_finished(1.0 + params.approach_s));
+    assert!(s.reacher.approach_finished(1.0 + duration_s));
+
+    // Off (0): always approach_s.
+    let mut fixed = scene_with(Params {
+        state_timeout_s: 100.0,
+        approach_max_speed_m_s: 0.0,
+        ..aimed_at_the_point()
+    });
+    fixed
+        .reacher
+        .on_goal(&point_goal("world", &far), 0.0)
+        .unwrap();
+    assert_eq!(fixed.reacher.approach_duration_s(), Some(params.approach_s));
 }
