@@ -46,7 +46,8 @@ pub struct RouteConfig {
     /// nearest the goal, up to this much further out (m), is a place to stand too (at the unseen
     /// places' `unseen_approach_cost_m`, it usually wins): a goal on an island whose near side the
     /// camera never saw is reached for from the side it did see. Beyond it the walk goes on towards
-    /// the goal, whose surroundings come into view on the way.
+    /// the goal, whose surroundings come into view on the way. With the stopping distance it stays
+    /// within what the arbiter hands over to reaching from (`stalled_reach_distance_m`).
     pub seen_approach_extra_m: f64,
     /// The goal's support may come as close as `support_clearance_m` only within this angle of the
     /// direction to the goal (rad); beside and behind the robot it is kept `robot_radius_m` away like
@@ -75,7 +76,7 @@ impl Default for RouteConfig {
             approach_clearance_weight: 12.0,
             unseen_cost_factor: 2.0,
             unseen_approach_cost_m: 3.0,
-            seen_approach_extra_m: 0.4,
+            seen_approach_extra_m: 0.3,
             support_front_half_angle_rad: 0.8,
             hand_clearance_m: 0.08,
             hand_support_radius_m: 0.35,
@@ -879,7 +880,10 @@ mod tests {
         let route = plan(&RouteConfig::default());
         assert!(seen(&route.approach), "{route:?}");
         assert!(route.approach.x > 1.0, "{route:?}");
-        assert!((route.approach - goal).norm() <= 0.45 + 0.4, "{route:?}");
+        assert!(
+            (route.approach - goal).norm() <= 0.45 + 0.3 + 0.025,
+            "{route:?}"
+        );
         assert!(
             route.points.iter().all(|p| p.x > -0.1),
             "never past the mapped end of the island: {route:?}"
@@ -892,6 +896,52 @@ mod tests {
         });
         assert!(!seen(&unseen_only.approach), "{unseen_only:?}");
         assert!(unseen_only.approach.y < -0.3, "{unseen_only:?}");
+    }
+
+    #[test]
+    fn a_seen_place_too_far_to_reach_from_is_not_taken_the_walk_goes_round() {
+        // kitchen_l3_island_mid: the camera saw the eastern part of the island's top (a band
+        // 0.25 m deep) and the floor east of it; the goal lies beyond the band, its near face
+        // (west) and the floor there unseen. The seen floor east is the nearest seen place.
+        let band = solid_box(-0.5, -1.5, -0.25, 1.5);
+        let seen = |p: &Point2<f64>| p.x > -0.25;
+        let plan_with = |goal: Point2<f64>, extra: f64| {
+            let (obstacles, support) = split(band.clone(), &goal, 0.45);
+            plan_route(
+                &RouteConfig {
+                    seen_approach_extra_m: extra,
+                    ..RouteConfig::default()
+                },
+                &clearances(),
+                Point2::new(0.8, 0.98),
+                goal,
+                0.45,
+                &obstacles,
+                &support,
+                &seen,
+            )
+            .unwrap()
+        };
+        let plan =
+            |goal: Point2<f64>| plan_with(goal, RouteConfig::default().seen_approach_extra_m);
+        let limit_m = 0.45 + RouteConfig::default().seen_approach_extra_m + 0.025;
+        // 0.6 m from the nearest seen place (the eye 0.15 m from the band's face, the face within
+        // the goal's support radius): reached for from there.
+        let near = Point2::new(-0.65, 0.2);
+        let route = plan(near);
+        assert!(seen(&route.approach), "{route:?}");
+        assert!((route.approach - near).norm() <= limit_m, "{route:?}");
+        // 0.1 m farther the face is an obstacle like any other and the nearest seen place is
+        // 0.83 m away, beyond what the arbiter hands over from: round the band's end to the
+        // unseen side, within the stopping distance.
+        let far = Point2::new(-0.75, 0.2);
+        let route = plan(far);
+        assert!(!seen(&route.approach), "{route:?}");
+        assert!((route.approach - far).norm() <= 0.45 + 1e-6, "{route:?}");
+        // The 0.4 m of an earlier version stood there, out of reach.
+        let route = plan_with(far, 0.4);
+        assert!(seen(&route.approach), "{route:?}");
+        assert!((route.approach - far).norm() > 0.8, "{route:?}");
     }
 
     #[test]
