@@ -241,10 +241,12 @@ impl GeometricPlanner {
         // (kitchen_l2_table_mid: a wrist against the corner leg of the goal's table).
         let hand_min_top_z_m =
             eye.translation.z - self.carried_hands_below_eye_m - c.route.hand_clearance_m;
+        // Only the support is ever exempt, however large hand_support_radius_m is set.
+        let hand_exempt_radius_m = c.route.hand_support_radius_m.min(c.goal_support_radius_m);
         let (mut others, mut support, mut hand_obstacles) = (Vec::new(), Vec::new(), Vec::new());
         for (o, top_z_m) in obstacles.points_with_tops() {
             let from_goal_m = (o - goal_xy).norm();
-            if top_z_m >= hand_min_top_z_m && from_goal_m > c.route.hand_support_radius_m {
+            if top_z_m >= hand_min_top_z_m && from_goal_m > hand_exempt_radius_m {
                 hand_obstacles.push(o);
             }
             if from_goal_m <= c.goal_support_radius_m {

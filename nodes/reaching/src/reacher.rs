@@ -823,12 +823,12 @@ impl Reacher {
         }
     }
 
-    /// Whether the approach has reached its end poses.
     /// How long the active approach lasts (s): `approach_s`, or longer for a long hand path.
     pub fn approach_duration_s(&self) -> Option<f64> {
         self.plan.as_ref().map(|plan| plan.approach.duration_s)
     }
 
+    /// Whether the approach has reached its end poses.
     pub fn approach_finished(&self, now_s: f64) -> bool {
         self.plan
             .as_ref()
