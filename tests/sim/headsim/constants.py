@@ -30,15 +30,72 @@ REAL_KD: tuple[float, ...] = (2, 2, 2, 4, 2, 2, 2, 2, 2, 4, 2, 2, 8, 8, 8,
 TORQUE_LIMIT_NM: tuple[float, ...] = (88, 139, 88, 139, 50, 50, 88, 139, 88, 139, 50, 50, 88, 50, 50,
                                       25, 25, 25, 25, 25, 5, 5, 25, 25, 25, 25, 25, 5, 5)
 
-# Joint dynamics of the deployment MJCF (fact sheet §1.2: damping 0.001, armature 0.01, frictionloss 0.1).
-JOINT_DAMPING = 0.001
-JOINT_ARMATURE = 0.01
-JOINT_FRICTIONLOSS = 0.1
+# Joint dynamics of physics mode: those of the model the locomotion policy (holosoma-inference 0.1.3's
+# ppo/fastsac_g1_29dof.onnx, tests/sim/fetch_policy.py) was trained on, i.e. mjlab's G1 articulation.
+# Source: mjlab 1.6.0 wheel, mjlab/asset_zoo/robots/unitree_g1/g1_constants.py (G1_ARTICULATION): each joint's
+# armature is the reflected rotor inertia of its motor class (reflected_inertia_from_two_stage_planetary in
+# mjlab/utils/actuator.py: J1 (g2 g3)^2 + J2 g3^2 + J3); the ankles and waist roll/pitch are 4-bar linkages
+# driven by two 5020 motors and get twice the 5020 value. mjlab sets neither frictionloss nor viscous joint
+# damping (BuiltinPositionActuatorCfg leaves both None = the XML value, and g1.xml has none), so both are 0.
+# The policy's kp/kd metadata are exactly mjlab's stiffness/damping of these classes (armature × (2π·10 Hz)^2,
+# 2 × 2.0 × armature × 2π·10 Hz). Without this armature the explicit PD law diverges within 0.1 s.
+# (The deployment MJCF of fact sheet §1.2 has armature 0.01, frictionloss 0.1, damping 0.001 on every joint;
+# that model is not what the policy saw.)
+def _two_stage_planetary(rotor_inertia: tuple[float, float, float], gears: tuple[float, float, float]) -> float:
+    return rotor_inertia[0] * (gears[1] * gears[2]) ** 2 + rotor_inertia[1] * gears[2] ** 2 + rotor_inertia[2]
+
+
+MOTOR_ARMATURE: dict[str, float] = {
+    "5020": _two_stage_planetary((0.139e-4, 0.017e-4, 0.169e-4), (1, 1 + 46 / 18, 1 + 56 / 16)),  # 0.0036097
+    "7520_14": _two_stage_planetary((0.489e-4, 0.098e-4, 0.533e-4), (1, 4.5, 1 + 48 / 22)),  # 0.0101775
+    "7520_22": _two_stage_planetary((0.489e-4, 0.109e-4, 0.738e-4), (1, 4.5, 5)),  # 0.0251019
+    "4010": _two_stage_planetary((0.068e-4, 0.0, 0.0), (1, 5, 5)),  # 0.00425
+}
+MOTOR_ARMATURE["2x5020"] = 2 * MOTOR_ARMATURE["5020"]  # 0.0072194: ankles, waist roll/pitch (4-bar linkage)
+
+
+def _motor_class(joint: str) -> str:
+    """mjlab's actuator group of a G1 joint (g1_constants.py G1_ACTUATOR_*)."""
+    if any(k in joint for k in ("hip_pitch", "hip_yaw", "waist_yaw")):
+        return "7520_14"
+    if any(k in joint for k in ("hip_roll", "knee")):
+        return "7520_22"
+    if any(k in joint for k in ("ankle", "waist_roll", "waist_pitch")):
+        return "2x5020"
+    if any(k in joint for k in ("wrist_pitch", "wrist_yaw")):
+        return "4010"
+    return "5020"  # shoulders, elbows, wrist roll
+
+
+JOINT_MOTOR_CLASS: tuple[str, ...] = tuple(_motor_class(n) for n in JOINT_NAMES)
+JOINT_ARMATURE: tuple[float, ...] = tuple(MOTOR_ARMATURE[c] for c in JOINT_MOTOR_CLASS)  # kg·m², motor order
+JOINT_DAMPING = 0.0  # N·m·s/rad, passive viscous damping (mjlab: none)
+JOINT_FRICTIONLOSS = 0.0  # N·m (mjlab: none)
+
+# Contacts as mjlab's G1 FULL_COLLISION (same file): the 14 foot capsules (left/right_foot1..7_collision) have
+# condim 3, friction 0.6 and priority 1, so a foot–floor contact uses the foot's friction (0.6; training
+# randomised it in 0.3–1.2 per robot) rather than the floor's; every other robot collision geom has condim 1
+# (frictionless). g1.xml itself leaves all of them at MuJoCo's defaults (condim 3, friction 1).
+FOOT_GEOM_PATTERN = r"^(left|right)_foot[1-7]_collision$"
+FOOT_CONDIM, FOOT_FRICTION, FOOT_PRIORITY = 3, 0.6, 1
+ROBOT_OTHER_CONDIM = 1
 
 # Startup ("default standing") pose, fact sheet §1.3: zeros except shoulder yaw and elbows; root at qpos0.
 STANDING_Q: tuple[float, ...] = tuple(
     {17: math.pi / 6, 18: math.pi / 6, 24: -math.pi / 6, 25: math.pi / 6}.get(i, 0.0) for i in range(29))
 STANDING_PELVIS_HEIGHT_M = 0.793
+
+# Default pose of the locomotion policy (holosoma-inference 0.1.3, config/config_values/robot.py g1_29dof
+# default_dof_angles = mjlab's KNEES_BENT_KEYFRAME joints): its actions are offsets from this pose and its dof_pos
+# observation is q minus this pose. Motor order. Pelvis height with both soles on the floor in this pose.
+LOCO_DEFAULT_Q: tuple[float, ...] = (
+    -0.312, 0.0, 0.0, 0.669, -0.363, 0.0,  # left leg
+    -0.312, 0.0, 0.0, 0.669, -0.363, 0.0,  # right leg
+    0.0, 0.0, 0.0,  # waist
+    0.2, 0.2, 0.0, 0.6, 0.0, 0.0, 0.0,  # left arm
+    0.2, -0.2, 0.0, 0.6, 0.0, 0.0, 0.0,  # right arm
+)
+LOCO_PELVIS_HEIGHT_M = 0.76  # mjlab KNEES_BENT_KEYFRAME pos z; the soles are 3.5 mm above the floor there
 
 MODE_MACHINE_G1_29DOF = 5  # resources/robots/g1/README.md: g1_29dof_rev_1_0 = mode_machine 5
 

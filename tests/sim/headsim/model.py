@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -312,8 +313,24 @@ def simplify_visual_meshes(spec: mujoco.MjSpec, cell_m: float = VISUAL_MESH_CELL
     spec.assets = assets
 
 
+def set_robot_contacts(spec: mujoco.MjSpec) -> None:
+    """Contact parameters of the robot's collision geoms as in mjlab's G1 training model (constants.py): foot
+    capsules condim 3, friction 0.6, priority 1 (their friction wins against the floor's); the rest condim 1."""
+    foot = re.compile(C.FOOT_GEOM_PATTERN)
+    for body in spec.bodies:
+        for geom in body.geoms:
+            if not geom.name.endswith("_collision"):
+                continue
+            if foot.match(geom.name):
+                geom.condim, geom.priority = C.FOOT_CONDIM, C.FOOT_PRIORITY
+                geom.friction = [C.FOOT_FRICTION, geom.friction[1], geom.friction[2]]
+            else:
+                geom.condim = C.ROBOT_OTHER_CONDIM
+
+
 def add_robot_extras(spec: mujoco.MjSpec) -> None:
-    """Tracking sites, head_link frame, cameras, one torque motor per joint, and the deployment joint dynamics."""
+    """Tracking sites, head_link frame, cameras, one torque motor per joint, and the joint dynamics and contacts of
+    the locomotion policy's training model (mjlab's G1, constants.py)."""
     torso = spec.body("torso_link")
     for body in spec.bodies:
         if not any(k in body.name for k in CAMERA_VISIBLE_LINKS):
@@ -330,10 +347,10 @@ def add_robot_extras(spec: mujoco.MjSpec) -> None:
                      quat=_camera_quat(C.NAV_CAMERA_PITCH_DOWN_RAD), fovy=fovy_deg(C.NAV_FY, C.NAV_HEIGHT))
     torso.add_camera(name="reach_camera", pos=list(C.REACH_CAMERA_IN_TORSO),
                      quat=_camera_quat(C.REACH_CAMERA_PITCH_DOWN_RAD), fovy=fovy_deg(C.REACH_FY, C.REACH_HEIGHT))
-    for name, limit in zip(C.JOINT_NAMES, C.TORQUE_LIMIT_NM):
+    for name, limit, armature in zip(C.JOINT_NAMES, C.TORQUE_LIMIT_NM, C.JOINT_ARMATURE):
         j = spec.joint(name)
         j.damping = [C.JOINT_DAMPING, 0.0, 0.0]  # MuJoCo 4: linear term first
-        j.armature, j.frictionloss = C.JOINT_ARMATURE, C.JOINT_FRICTIONLOSS
+        j.armature, j.frictionloss = armature, C.JOINT_FRICTIONLOSS
         j.actfrcrange = [-limit, limit]
         j.actfrclimited = mujoco.mjtLimited.mjLIMITED_TRUE
         # The motor PD law as an affine actuator: force = ctrl + b1·q + b2·q̇ with ctrl = kp q* + kd q̇* + τff,
@@ -345,6 +362,7 @@ def add_robot_extras(spec: mujoco.MjSpec) -> None:
                           biastype=mujoco.mjtBias.mjBIAS_AFFINE, biasprm=[0.0] * 10,
                           ctrllimited=mujoco.mjtLimited.mjLIMITED_FALSE,
                           forcerange=[-limit, limit], forcelimited=mujoco.mjtLimited.mjLIMITED_TRUE)
+    set_robot_contacts(spec)
     simplify_visual_meshes(spec)
     # The wheel's model carries a light bound to the pelvis (and a follow camera, kept); the rooms bring their own.
     for light in spec.lights:

@@ -81,16 +81,21 @@ class Simulator:
         self.target_mocap = {t.name: m.body_mocapid[m.body(M.TARGET_PREFIX + t.name).id] for t in self.scene.targets}
         self.reset()
 
-    def reset(self) -> None:
-        """Back to the trial's start: standing pose at the start pose, zero velocity, zero command."""
+    def reset(self, joint_q=None, pelvis_height_m: float | None = None) -> None:
+        """Back to the trial's start: standing pose at the start pose, zero velocity, zero command.
+
+        `joint_q` (motor order) and `pelvis_height_m` replace the startup pose (C.STANDING_Q at 0.793 m), e.g.
+        C.LOCO_DEFAULT_Q at C.LOCO_PELVIS_HEIGHT_M for the locomotion policy; the command's q is that pose."""
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
+        q = np.asarray(C.STANDING_Q if joint_q is None else joint_q, dtype=float)
+        height = C.STANDING_PELVIS_HEIGHT_M if pelvis_height_m is None else float(pelvis_height_m)
         start = self.scenario.start_pose
-        d.qpos[0:3] = [start.x, start.y, C.STANDING_PELVIS_HEIGHT_M]
+        d.qpos[0:3] = [start.x, start.y, height]
         d.qpos[3:7] = yaw_to_quat_wxyz(start.yaw_rad)
-        d.qpos[self.joint_qpos] = C.STANDING_Q
+        d.qpos[self.joint_qpos] = q
         cmd = MotorCommand.zero()
-        cmd.q[:] = C.STANDING_Q
+        cmd.q[:] = q
         self.set_motor_command(cmd)
         self.base_pose_cmd = (d.qpos[0:3].copy(), d.qpos[3:7].copy())
         self.band_anchor = (d.qpos[0:3].copy(), d.qpos[3:7].copy())

@@ -29,6 +29,27 @@ def test_motors_in_unitree_order_with_torque_limits(sim):
     assert list(sim.joint_qpos) == list(range(7, 36))
 
 
+# mjlab 1.6.0 g1_constants.py: reflected inertia of each joint's motor class (the policy's training model).
+EXPECTED_ARMATURE = {"hip_pitch": 0.0101775, "hip_yaw": 0.0101775, "waist_yaw": 0.0101775, "hip_roll": 0.0251019,
+                     "knee": 0.0251019, "ankle": 0.0072194, "waist_roll": 0.0072194, "waist_pitch": 0.0072194,
+                     "shoulder": 0.0036097, "elbow": 0.0036097, "wrist_roll": 0.0036097, "wrist_pitch": 0.00425,
+                     "wrist_yaw": 0.00425}
+
+
+def test_joint_dynamics_and_contacts_are_those_of_the_policys_training_model(sim):
+    m = sim.model
+    for name, dof in zip(C.JOINT_NAMES, sim.joint_dof):
+        expected = next(v for k, v in EXPECTED_ARMATURE.items() if k in name)
+        assert m.dof_armature[dof] == pytest.approx(expected, rel=1e-4), name
+        assert m.dof_frictionloss[dof] == 0 and m.dof_damping[dof] == 0, name
+    robot = set(sim.robot_bodies)
+    colliding = [g for g in range(m.ngeom) if m.geom_bodyid[g] in robot and m.geom_contype[g]]
+    feet = [g for g in colliding if "_foot" in m.geom(g).name]
+    assert len(feet) == 14
+    assert all(m.geom_condim[g] == 3 and m.geom_priority[g] == 1 and m.geom_friction[g][0] == 0.6 for g in feet)
+    assert all(m.geom_condim[g] == 1 and m.geom_priority[g] == 0 for g in colliding if g not in feet)
+
+
 def test_sites_and_cameras_at_the_fact_sheet_positions(sim):
     d = sim.data
     d.qpos[:] = 0
