@@ -77,6 +77,8 @@ class FakeG1:
         self.q = [0.0] * 35
         self.following = True
         self.bad_crc = False
+        #: When set, motor 3's q is published as this value (NaN, inf) with a valid CRC.
+        self.bad_q = None
         self.silent = False
         self.period = 1.0 / rate_hz
         self._stop = threading.Event()
@@ -104,6 +106,8 @@ class FakeG1:
                 s.imu_state.quaternion = [1.0, 0.0, 0.0, 0.0]
                 for k in range(35):
                     s.motor_state[k].q = self.q[k]
+                if self.bad_q is not None:
+                    s.motor_state[3].q = self.bad_q
                 s.crc = reference_crc(pack_lowstate(s))
                 if self.bad_crc:
                     s.crc ^= 0x1
@@ -142,14 +146,14 @@ class Controller:
             time.sleep(0.02)
 
 
-def start_bridge(procs, *params: str):
+def start_bridge(procs, *params: str, env=None):
     exe = require_executable("g1_bridge")
     # Python peers (robot and controller) on a loaded 2-core machine can pause for more than the 0.1 s
     # defaults; the watchdog tests below set their own timeouts.
     ros_args = ["-p", f"ramp_s:={RAMP_S}", "-p", "lowstate_timeout_s:=0.5", "-p", "command_timeout_s:=0.5"]
     for p in params:
         ros_args += ["-p", p]
-    proc = procs.node(exe.name, ros_args=ros_args)
+    proc = procs.node(exe.name, ros_args=ros_args, env=env)
     proc.wait_for_output("PASSIVE", timeout=20)
     return proc
 
@@ -290,6 +294,75 @@ def test_bad_crc_lowstate_is_ignored_and_silence_damps(dds, procs):
         msg = states.wait_for(lambda m: m.data.startswith("DAMPING"), timeout=3)
         assert "lowstate" in msg.data
         robot.cmds.wait_for(is_damping, timeout=2)
+
+
+def finite_lowcmd(cmd) -> bool:
+    return all(math.isfinite(v) for m in cmd.motor_cmd for v in (m.q, m.dq, m.tau, m.kp, m.kd))
+
+
+def diag_value(arrays, key: str) -> int:
+    for a in reversed(arrays):
+        for s in a.status:
+            for kv in s.values:
+                if kv.key == key:
+                    return int(kv.value)
+    return 0
+
+
+@pytest.mark.parametrize("bad_q", [math.nan, math.inf])
+def test_a_non_finite_lowstate_with_a_valid_crc_refuses_arming_and_damps(dds, procs, bad_q):
+    states = dds.subscribe("g1_bridge/state", "std_msgs/msg/String", "latched")
+    diag = dds.subscribe("g1_bridge/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "reliable")
+    with FakeG1(dds) as robot, Controller(dds) as ctl:
+        robot.bad_q = bad_q
+        start_bridge(procs)
+        robot.cmds.wait_for_count(5, timeout=20)
+        time.sleep(0.3)
+        r = arm(dds)
+        assert not r.success and "non-finite" in r.message and "left_knee_joint" in r.message, r.message
+        robot.bad_q = None
+        active_bridge(dds, procs, robot, ctl, states)
+        start = robot.cmds.count
+        robot.bad_q = bad_q
+        # Rejected like a bad CRC: never used, so the lowstate watchdog damps (0.5 s here).
+        msg = states.wait_for(lambda m: m.data.startswith("DAMPING"), timeout=3)
+        assert "lowstate" in msg.data, msg.data
+        robot.cmds.wait_for(is_damping, timeout=2, start=start)
+        time.sleep(0.2)
+        sent = robot.cmds.messages[-(robot.cmds.count - start):]
+        assert sent and all(finite_lowcmd(c) for c in sent)
+        assert all(reference_crc(pack_lowcmd(c)) == c.crc for c in sent)
+        diag.wait_for(lambda a: diag_value([a], "lowstate_non_finite") >= 1, timeout=5)
+        assert not arm(dds).success
+
+
+def test_a_second_joint_command_writer_damps(dds, procs):
+    states = dds.subscribe("g1_bridge/state", "std_msgs/msg/String", "latched")
+    with FakeG1(dds) as robot, Controller(dds, q=0.1) as ctl:
+        start_bridge(procs)
+        active_bridge(dds, procs, robot, ctl, states)
+        with Controller(dds, q=-0.1):
+            msg = states.wait_for(lambda m: m.data.startswith("DAMPING"), timeout=5)
+            assert "a second joint_command writer (" in msg.data, msg.data
+            robot.cmds.wait_for(is_damping, timeout=2)
+            time.sleep(0.3)
+            assert all(is_damping(c) for c in robot.cmds.messages[-10:])
+            r = arm(dds)
+            assert not r.success and "two joint_command writers" in r.message, r.message
+
+
+def test_a_panic_in_the_bridge_still_leaves_the_robot_damped(dds, procs):
+    states = dds.subscribe("g1_bridge/state", "std_msgs/msg/String", "latched")
+    with FakeG1(dds) as robot, Controller(dds) as ctl:
+        proc = start_bridge(procs, env={"G1_BRIDGE_TEST_PANIC_WHEN_ACTIVE_S": "0.5"})
+        active_bridge(dds, procs, robot, ctl, states)
+        code = proc.wait(timeout=10)
+        assert code != 0, proc.output
+        assert "panicked" in proc.output
+        msg = states.wait_for(lambda m: m.data.startswith("DAMPING: panic"), timeout=3)
+        assert "test of the panic path" in msg.data
+        time.sleep(0.2)
+        assert is_damping(robot.cmds.messages[-1])
 
 
 def test_a_robot_that_ignores_commands_is_reported(dds, procs):

@@ -4,7 +4,7 @@
 use anyhow::Context as _;
 use futures::{FutureExt, StreamExt};
 use g1_bridge::safety::{
-    BridgeState, MotorLimits, SafetyChain, SafetyConfig, SafetyEvent, Transition,
+    BridgeState, MotorLimits, SafetyChain, SafetyConfig, SafetyEvent, Transition, WriterId,
 };
 use kinematics::{Data, JointKind, Model, G1_MOTOR_JOINT_NAMES};
 use msgs::diagnostic_msgs::msg::{DiagnosticArray, DiagnosticStatus, KeyValue};
@@ -22,6 +22,8 @@ use node_runtime::ros2_client::{Name, Publisher, Subscription};
 use node_runtime::{
     drops, qos, topic_type, Declarations, DropReason, Invalid, RosNode, Throttle, Wire,
 };
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 const NODE_NAME: &str = "g1_bridge";
@@ -32,6 +34,48 @@ const LOWSTATE_QUEUE: usize = 10;
 /// LowCmds sent when the bridge stops, so damping lands even if one is lost.
 const SHUTDOWN_DAMPING_REPEATS: usize = 5;
 const SHUTDOWN_DAMPING_SPACING: Duration = Duration::from_millis(5);
+/// Test only: panic in the main loop once ACTIVE for this many seconds (the panic path of
+/// tests/bridge). Unset in any deployment.
+const TEST_PANIC_ENV: &str = "G1_BRIDGE_TEST_PANIC_WHEN_ACTIVE_S";
+
+/// Set by the panic hook when any thread of the process panics: the loop then damps and stops.
+static PANICKED: AtomicBool = AtomicBool::new(false);
+static PANIC_MESSAGE: Mutex<Option<String>> = Mutex::new(None);
+
+/// Chains a hook before the default one that records the panic (thread and message), so that a panic
+/// anywhere in the process, not only in the loop (which `catch_unwind` covers), leaves the robot damped.
+fn install_panic_hook() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let payload = info
+            .payload()
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| info.payload().downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "(no message)".into());
+        let thread = std::thread::current()
+            .name()
+            .unwrap_or("unnamed")
+            .to_string();
+        let at = info
+            .location()
+            .map(|l| format!(" at {}:{}", l.file(), l.line()))
+            .unwrap_or_default();
+        if let Ok(mut m) = PANIC_MESSAGE.try_lock() {
+            m.get_or_insert(format!("thread '{thread}' panicked{at}: {payload}"));
+        }
+        PANICKED.store(true, Ordering::SeqCst);
+        default(info);
+    }));
+}
+
+fn panic_message() -> String {
+    PANIC_MESSAGE
+        .try_lock()
+        .ok()
+        .and_then(|m| m.clone())
+        .unwrap_or_else(|| "a thread panicked".into())
+}
 
 fn declare(p: &mut Declarations) {
     p.string("urdf_path", "")
@@ -124,7 +168,7 @@ fn safety_config(node: &RosNode, model: &Model) -> anyhow::Result<SafetyConfig> 
             kd_max,
         });
     }
-    Ok(SafetyConfig {
+    let config = SafetyConfig {
         joint_names: G1_MOTOR_JOINT_NAMES.iter().map(|s| s.to_string()).collect(),
         limits,
         ramp_s: node.param("ramp_s")?,
@@ -139,7 +183,10 @@ fn safety_config(node: &RosNode, model: &Model) -> anyhow::Result<SafetyConfig> 
         } else {
             0
         },
-    })
+    };
+    // Limits from the URDF or parameters that the clamps cannot use stop the node here, in one line.
+    config.validate()?;
+    Ok(config)
 }
 
 fn transform(
@@ -223,6 +270,7 @@ impl Outputs {
 }
 
 fn main() {
+    install_panic_hook();
     let mut node = RosNode::init(NODE_NAME, declare);
     if let Err(e) = run(&mut node) {
         log::error!("{e:#}");
@@ -262,7 +310,10 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
         .with_context(|| {
             format!("parameter 'urdf_path': {urdf_path} is not a G1 29-DoF description")
         })?;
-    let mut chain = SafetyChain::new(safety_config(node, &model)?);
+    let mut chain = SafetyChain::try_new(
+        safety_config(node, &model)
+            .with_context(|| format!("safety configuration from {urdf_path}"))?,
+    )?;
     let mut fk = Data::new(&model);
     let head_link = model
         .link("head_link")
@@ -371,14 +422,26 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
         .map(|(c, _)| c.domain_participant())
         .unwrap_or_else(|| node.context().domain_participant());
     let lowcmd_dds_topic = format!("rt{}", p.lowcmd_topic);
+    let test_panic_after_s: Option<f64> = std::env::var(TEST_PANIC_ENV)
+        .ok()
+        .and_then(|v| v.parse().ok());
+    let mut active_since_s: Option<f64> = None;
 
-    let result = node.run(async {
+    // A panic in the loop unwinds to here (and one in another thread sets PANICKED, which the loop
+    // checks): either way the shutdown damping below still goes out.
+    let main_loop = async {
         let lowstate_stream = lowstate.async_stream();
         let command_stream = commands.async_stream();
         let estop_stream = estop.async_stream();
         let head_stream = head_poses.async_stream();
         let arm_stream = arm.receive_request_stream();
-        futures::pin_mut!(lowstate_stream, command_stream, estop_stream, head_stream, arm_stream);
+        futures::pin_mut!(
+            lowstate_stream,
+            command_stream,
+            estop_stream,
+            head_stream,
+            arm_stream
+        );
         loop {
             let mut send_now = false;
             futures::select! {
@@ -398,11 +461,15 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                     }
                 },
                 r = command_stream.select_next_some() => {
-                    let Ok((cmd, _)) = r else { continue };
-                    match chain.on_command(now_s(), &cmd) {
+                    let Ok((cmd, info)) = r else { continue };
+                    let writer = WriterId(info.publisher_gid().to_bytes16());
+                    match chain.on_command_from(now_s(), &cmd, Some(writer)) {
                         Ok(transition) => {
                             if let Some(tr) = transition {
-                                let why = Invalid { reason: DropReason::NonFinite, detail: "joint_command: non-finite value".into() };
+                                let why = match chain.damping_reason() {
+                                    Some(SafetyEvent::SecondWriter(w)) => Invalid { reason: DropReason::Other, detail: format!("joint_command from a second writer ({w})") },
+                                    _ => Invalid { reason: DropReason::NonFinite, detail: "joint_command: non-finite value".into() },
+                                };
                                 command_drops.drop_message(&why);
                                 outputs.report(&tr, chain.damping_reason().map(|r| r.to_string()).as_deref());
                             } else {
@@ -444,6 +511,16 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                     send_now = true;
                 },
             }
+            if PANICKED.load(Ordering::SeqCst) {
+                anyhow::bail!("stopping after a panic: {}", panic_message());
+            }
+            if let Some(after) = test_panic_after_s {
+                if chain.state() != BridgeState::Active {
+                    active_since_s = None;
+                } else if now_s() - *active_since_s.get_or_insert(now_s()) >= after {
+                    panic!("{TEST_PANIC_ENV} reached (test of the panic path)");
+                }
+            }
             if !send_now {
                 continue;
             }
@@ -451,7 +528,10 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
             let (cmd, transition) = chain.tick(t);
             outputs.send(cmd, &throttle);
             if let Some(tr) = transition {
-                outputs.report(&tr, chain.damping_reason().map(|r| r.to_string()).as_deref());
+                outputs.report(
+                    &tr,
+                    chain.damping_reason().map(|r| r.to_string()).as_deref(),
+                );
             }
             if chain.not_following() && !reported_not_following {
                 reported_not_following = true;
@@ -460,16 +540,24 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                             is publishing on rt/lowcmd";
                 log::error!("{text}");
                 let _ = outputs.state.publish(StringMsg { data: text.into() });
-            } else if !chain.not_following() && reported_not_following && chain.state() == BridgeState::Active {
+            } else if !chain.not_following()
+                && reported_not_following
+                && chain.state() == BridgeState::Active
+            {
                 reported_not_following = false;
-                let _ = outputs.state.publish(StringMsg { data: "ACTIVE".into() });
+                let _ = outputs.state.publish(StringMsg {
+                    data: "ACTIVE".into(),
+                });
             }
             if t - last_writer_check_s >= 1.0 {
                 last_writer_check_s = t;
                 let others = participant
                     .discovered_writers()
                     .iter()
-                    .filter(|w| w.publication_topic_data.topic_name == lowcmd_dds_topic && w.writer_proxy.remote_writer_guid.prefix != own_prefix)
+                    .filter(|w| {
+                        w.publication_topic_data.topic_name == lowcmd_dds_topic
+                            && w.writer_proxy.remote_writer_guid.prefix != own_prefix
+                    })
                     .count();
                 if others > warned_other_writers {
                     log::warn!(
@@ -484,20 +572,38 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                 let c = &chain.counters;
                 let level = match chain.state() {
                     BridgeState::Damping => DiagnosticStatus::WARN,
-                    _ if chain.not_following() || warned_other_writers > 0 => DiagnosticStatus::ERROR,
+                    _ if chain.not_following() || warned_other_writers > 0 => {
+                        DiagnosticStatus::ERROR
+                    }
                     _ => DiagnosticStatus::OK,
                 };
-                let kv = |k: &str, v: String| KeyValue { key: k.into(), value: v };
+                let kv = |k: &str, v: String| KeyValue {
+                    key: k.into(),
+                    value: v,
+                };
                 let status = DiagnosticStatus {
                     level,
                     name: format!("{}: safety chain", node.fully_qualified_name()),
                     message: chain.state().as_str().into(),
                     hardware_id: "unitree_g1".into(),
                     values: vec![
-                        kv("damping_reason", chain.damping_reason().map(|r| r.to_string()).unwrap_or_default()),
+                        kv(
+                            "damping_reason",
+                            chain
+                                .damping_reason()
+                                .map(|r| r.to_string())
+                                .unwrap_or_default(),
+                        ),
                         kv("lowstate_received", lowstates.to_string()),
                         kv("lowstate_bad_crc", c.lowstate_bad_crc.to_string()),
+                        kv("lowstate_non_finite", c.lowstate_non_finite.to_string()),
+                        kv("lowstate_out_of_range", c.lowstate_out_of_range.to_string()),
                         kv("commands_rejected", c.commands_rejected.to_string()),
+                        kv(
+                            "commands_second_writer",
+                            c.commands_second_writer.to_string(),
+                        ),
+                        kv("lowcmd_sanitised", c.lowcmd_sanitised.to_string()),
                         kv("commands_clamped", c.commands_clamped.to_string()),
                         kv("damping_entries", c.damping_entries.to_string()),
                         kv("not_following", chain.not_following().to_string()),
@@ -505,24 +611,60 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                     ],
                 };
                 let _ = outputs.diagnostics.publish(DiagnosticArray {
-                    header: Header { stamp: node.now(), frame_id: String::new() },
+                    header: Header {
+                        stamp: node.now(),
+                        frame_id: String::new(),
+                    },
                     status: vec![status, node.drop_status()],
                 });
             }
         }
         Ok(())
-    });
-    // Whatever ended the loop, leave the motors damped.
-    if let Some(tr) = chain.force_damping(SafetyEvent::Shutdown) {
-        outputs.report(&tr, Some("shutdown"));
+    };
+    let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| node.run(main_loop)));
+    // Whatever ended the loop (a signal, an error, a panic), leave the motors damped.
+    let (why, result) = match run {
+        Ok(r) if PANICKED.load(Ordering::SeqCst) => (SafetyEvent::Panic(panic_message()), r),
+        Ok(r) => (SafetyEvent::Shutdown, r),
+        Err(_) => {
+            let m = panic_message();
+            (
+                SafetyEvent::Panic(m.clone()),
+                Err(anyhow::anyhow!("panic: {m}")),
+            )
+        }
+    };
+    shutdown_damping(&mut chain, &outputs, &throttle, why, now_s);
+    drop(robot_link);
+    result
+}
+
+/// DAMPING from any state, reported, and [`SHUTDOWN_DAMPING_REPEATS`] damping LowCmds sent.
+fn shutdown_damping(
+    chain: &mut SafetyChain,
+    outputs: &Outputs,
+    throttle: &Throttle,
+    why: SafetyEvent,
+    now_s: impl Fn() -> f64,
+) {
+    let detail = why.to_string();
+    let panicked = matches!(why, SafetyEvent::Panic(_));
+    match chain.force_damping(why) {
+        Some(tr) => outputs.report(&tr, Some(&detail)),
+        // Already DAMPING: a panic is still worth its own report.
+        None if panicked => {
+            log::error!("DAMPING: {detail}");
+            let _ = outputs.state.publish(StringMsg {
+                data: format!("DAMPING: {detail}"),
+            });
+        }
+        None => {}
     }
     for _ in 0..SHUTDOWN_DAMPING_REPEATS {
         let (cmd, _) = chain.tick(now_s());
-        outputs.send(cmd, &throttle);
+        outputs.send(cmd, throttle);
         std::thread::sleep(SHUTDOWN_DAMPING_SPACING);
     }
-    drop(robot_link);
-    result
 }
 
 #[allow(clippy::too_many_arguments)]
