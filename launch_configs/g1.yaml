@@ -21,7 +21,9 @@
 #   5. `sudo sysctl -w net.core.rmem_max=4194304` once per boot: raw images need large socket buffers.
 #
 # What runs: g1_bridge (starts PASSIVE: zero gains; nothing moves until g1_bridge/arm is called with true),
-# the two cameras, whole_body_controller (onnx), point_tracker, reaching, navigation, arbiter. Then arm:
+# the two cameras, whole_body_controller (backend locomotion: the fetched walking policy for the legs and
+# balance, QP IK for the arms; controller_backend:=onnx with model_path and normalizer_path runs a three-point
+# policy of your own), point_tracker, reaching, navigation, arbiter. Then arm:
 #   1. check that joint_command flows (`headctl topic hz /joint_command`),
 #   2. call the std_srvs/SetBool service g1_bridge/arm with data: true (e.g. `ros2 service call
 #      /g1_bridge/arm std_srvs/srv/SetBool "{data: true}"`): the bridge ramps to the policy's pose over ramp_s;
@@ -30,8 +32,9 @@
 # A node that fails ends the whole launch and the bridge damps the robot as it stops.
 launch:
 - arg: {name: network_interface, description: "the Ethernet interface the G1 is on, e.g. enp8s0 (required)"}
-- arg: {name: model_path, description: "the whole-body policy, ONNX (contract: nodes/wbc/README.md) (required)"}
-- arg: {name: normalizer_path, description: "the policy's state normaliser {mean, var}, YAML or JSON (required)"}
+- arg: {name: controller_backend, default: locomotion, description: "whole_body_controller backend: locomotion (walking policy + arm IK) or onnx (a three-point policy)"}
+- arg: {name: model_path, default: "$(dirname)/../.cache/g1_policy/ppo_g1_29dof.onnx", description: "the policy, ONNX (contracts: nodes/wbc/README.md); default the walking policy scripts/setup fetches"}
+- arg: {name: normalizer_path, default: "", description: "onnx backend: the policy's state normaliser {mean, var}, YAML or JSON"}
 - arg: {name: nav_camera_info_url, description: "calibration of the navigation webcam, file:///... ROS camera_calibration YAML (required)"}
 - arg: {name: head_pose_topic, default: localization/head_pose, description: "PoseStamped of head_link in world from the mocap; every consumer is remapped to it"}
 - arg: {name: nav_camera_device, default: /dev/video0, description: "the 90-degree USB webcam on the head (a /dev/v4l/by-id/... path survives replugging)"}
@@ -92,7 +95,7 @@ launch:
     name: whole_body_controller
     param:
     - {from: $(var params_file)}
-    - {name: backend, value: onnx}
+    - {name: backend, value: $(var controller_backend)}
     - {name: model_path, value: $(var model_path)}
     - {name: normalizer_path, value: $(var normalizer_path)}
     remap:

@@ -2,6 +2,8 @@
 #
 #   headctl launch launch_configs/sim.yaml                                  # kitchen trial, kinematic mode
 #   headctl launch launch_configs/sim.yaml scenario:=lab_l2_chair_seat navigation_backend:=geometric
+#   headctl launch launch_configs/sim.yaml mode:=physics controller_backend:=locomotion   # MuJoCo physics: the G1
+#                                                                           # walks on the fetched walking policy
 #   headctl launch launch_configs/sim.yaml --print                          # each node's command line
 #
 # What runs (DESIGN.md's node table):
@@ -12,7 +14,8 @@
 #                          until something calls the service g1_bridge/arm (std_srvs/SetBool true), e.g.
 #                          the delivery runner, or by hand once the controller runs
 #   whole_body_controller  wbc/targets -> joint_command (backend ik: kinematic tracker that also drives the
-#                          simulated pelvis; backend onnx: the learned policy, needs mode:=physics)
+#                          simulated pelvis; backend locomotion: the walking policy for the legs and QP IK for
+#                          the arms, needs mode:=physics; backend onnx: a three-point policy of your own)
 #   point_tracker          follows the operator's pixel over nav_camera/image_raw
 #   reaching               the reach camera's RGB-D goal -> whole-body reach targets
 #   navigation             the tracked goal -> navigation/plan and navigation/targets
@@ -24,8 +27,9 @@
 launch:
 - arg: {name: scenario, default: kitchen_l2_table_mid, description: "trial (tests/sim/scenarios/<name>.yaml) or a path"}
 - arg: {name: mode, default: kinematic, description: "simulator mode: kinematic (joints and pelvis set directly) or physics"}
-- arg: {name: controller_backend, default: ik, description: "whole_body_controller backend: ik (kinematic mode) or onnx (physics mode)"}
-- arg: {name: model_path, default: "", description: "onnx backend: the policy file"}
+- arg: {name: controller_backend, default: ik, description: "whole_body_controller backend: ik (kinematic mode), locomotion or onnx (physics mode)"}
+- arg: {name: model_path, default: "$(dirname)/../.cache/g1_policy/ppo_g1_29dof.onnx", description: "locomotion backend: the walking policy (fetched by scripts/setup); onnx backend: the three-point policy"}
+- arg: {name: gantry_release_s, default: "3.0", description: "simulator, physics: each trial starts in the gantry, released after the legs have been stiff this long"}
 - arg: {name: normalizer_path, default: "", description: "onnx backend: the policy's state normaliser"}
 - arg: {name: navigation_backend, default: geometric, description: "navigation planner: geometric, onnx (needs navigation_model_path) or auto"}
 - arg: {name: navigation_model_path, default: "", description: "onnx navigation: the model (contract in nodes/navigation/README.md)"}
@@ -46,6 +50,7 @@ launch:
     - {name: mode, value: $(var mode)}
     - {name: scenario, value: $(var scenario)}
     - {name: max_real_time_factor, value: $(var max_real_time_factor)}
+    - {name: gantry_release_s, value: $(var gantry_release_s)}
     - {name: nav_camera_rate_hz, value: $(var nav_camera_rate_hz)}
     - {name: reach_camera_rate_hz, value: $(var reach_camera_rate_hz)}
     output: screen

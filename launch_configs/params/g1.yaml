@@ -22,7 +22,7 @@ g1_bridge:
 
 whole_body_controller:
   ros__parameters:
-    rate_hz: 30.0            # the policy's control rate (fact sheet §2)
+    # rate_hz: 0 (the default) is the backend's own: 50 Hz for locomotion (its training rate), 30 Hz for onnx (fact sheet §2)
     target_history: 5
     target_stride: 4
     use_angular_velocity: false

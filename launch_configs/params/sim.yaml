@@ -18,7 +18,8 @@ g1_bridge:
 
 whole_body_controller:
   ros__parameters:
-    rate_hz: 30.0
+    # rate_hz is left at 0, the backend's own rate: 30 Hz for ik and onnx, 50 Hz for locomotion (the walking
+    # policy's training rate; it refuses any other).
     # The ik backend refuses to start unless the kinematic simulator subscribes sim/base_pose_command
     # within this time (wall clock); loading the MuJoCo scene takes 5-20 s on a loaded 2-core machine.
     sim_check_timeout_s: 60.0

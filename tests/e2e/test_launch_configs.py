@@ -5,7 +5,8 @@
   or (a path) a file that exists; the simulator and the Python navigation accept the arguments they get.
 - Every parameter in launch_configs/params/*.yaml is declared by the node its section names.
 - sim_plugin_navigation.yaml is sim.yaml with only `navigation` replaced.
-- g1.yaml runs no simulator, the onnx controller, and every head-pose consumer on the mocap topic.
+- g1.yaml runs no simulator, the locomotion controller (onnx on request), and every head-pose consumer on the
+  mocap topic.
 
 Run: .venv/bin/python -m pytest tests/e2e/test_launch_configs.py (no DDS; skips what needs headctl or cargo).
 """
@@ -222,7 +223,14 @@ def test_real_robot_graph(headctl_exe):
                             "reaching", "navigation", "arbiter"}
     wbc = params_of(by_name["whole_body_controller"])
     assert (wbc["backend"], wbc["model_path"], wbc["normalizer_path"]) == (
-        "onnx", "/robot/policy.onnx", "/robot/normalizer.yaml")
+        "locomotion", "/robot/policy.onnx", "/robot/normalizer.yaml")
+    _, nodes = print_nodes(headctl_exe, "g1.yaml", ["network_interface:=enp8s0", "controller_backend:=onnx",
+                                                    *G1_ARGS[1:]])
+    wbc = params_of({node_name(argv): argv for _, argv in nodes}["whole_body_controller"])
+    assert wbc["backend"] == "onnx"
+    _, nodes = print_nodes(headctl_exe, "g1.yaml", [a for a in G1_ARGS if not a.startswith("model_path")])
+    wbc = params_of({node_name(argv): argv for _, argv in nodes}["whole_body_controller"])
+    assert wbc["model_path"].endswith(".cache/g1_policy/ppo_g1_29dof.onnx"), "the fetched walking policy by default"
     assert params_of(by_name["g1_bridge"])["network_interface"] == "enp8s0"
     for who in ("g1_bridge", "whole_body_controller", "reaching", "navigation", "arbiter"):
         assert remaps_of(by_name[who]).get("localization/head_pose") == "/vrpn_mocap/g1_head/pose", who

@@ -231,6 +231,7 @@ pub struct Arbiter {
     goal: Option<ActiveGoal>,
     mux: Mux,
     estop: bool,
+    fallen: bool,
     head: Option<(Isometry3<f64>, f64)>,
     /// Recent head poses by their stamps (oldest first): the transfer needs both cameras' poses
     /// at their own images' times, which differ by the tracker's latency while walking.
@@ -313,6 +314,7 @@ impl Arbiter {
             goal: None,
             mux,
             estop: false,
+            fallen: false,
             head: None,
             head_history: VecDeque::new(),
             still_since: None,
@@ -431,6 +433,9 @@ impl Arbiter {
         if self.estop {
             return refuse(self, "estop is active".into());
         }
+        if self.fallen {
+            return refuse(self, "the robot has fallen (wbc/fallen): re-enable the controller first".into());
+        }
         if !x.is_finite() || !y.is_finite() {
             return refuse(self, format!("goal pixel ({x}, {y}) is not finite"));
         }
@@ -533,6 +538,24 @@ impl Arbiter {
                 hand_error,
             );
         }
+    }
+
+    /// The whole-body controller's fall detector fired (`wbc/fallen` true): an active delivery ends FAILED
+    /// "fell" (the controller already damps the motors). A robot that has fallen refuses new goals until
+    /// the controller reports it standing again.
+    pub fn on_fallen(&mut self, fallen: bool) {
+        if fallen && !self.fallen {
+            log::error!("the robot fell");
+        }
+        self.fallen = fallen;
+        if fallen && self.phase.is_active() {
+            let hand_error = self.hand_error();
+            self.finish(Phase::Failed, EndStatus::Aborted, "fell".into(), hand_error);
+        }
+    }
+
+    pub fn fallen(&self) -> bool {
+        self.fallen
     }
 
     pub fn on_targets(

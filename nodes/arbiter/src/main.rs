@@ -127,6 +127,8 @@ fn run(
         node.create_checked_subscription::<HandEyeTargets>("teleop/targets", qos::reliable())?;
     let (estops, _estop_drops) =
         node.create_checked_subscription::<Bool>("estop", qos::latched())?;
+    let (falls, _fall_drops) =
+        node.create_checked_subscription::<Bool>("wbc/fallen", qos::latched())?;
     let (heads, head_drops) = node.create_checked_subscription::<PoseStamped>(
         "localization/head_pose",
         qos::sensor(qos::SENSOR_DEFAULT_DEPTH),
@@ -171,10 +173,11 @@ fn run(
         let reach_targets = reach_targets.async_stream();
         let teleop_targets = teleop_targets.async_stream();
         let estops = estops.async_stream();
+        let falls = falls.async_stream();
         let heads = heads.async_stream();
         let joints = joints.async_stream();
         let nav_goals = nav_goals.async_stream();
-        futures::pin_mut!(nav_images, colors, depths, infos, nav_infos, tracks, nav_targets, reach_targets, teleop_targets, estops, heads, joints, nav_goals);
+        futures::pin_mut!(nav_images, colors, depths, infos, nav_infos, tracks, nav_targets, reach_targets, teleop_targets, estops, falls, heads, joints, nav_goals);
         let mut active: Option<Handle> = None;
         // The stamp of this iteration's wbc/targets: a phase change made by the tick is stamped
         // the same on arbiter/status, so a listener can tell which phase every target is from.
@@ -214,6 +217,9 @@ fn run(
                 },
                 r = teleop_targets.select_next_some() => if let Ok((m, _)) = r {
                     match arbiter.on_targets(Source::Teleop, &m, now_s) { Ok(()) => teleop_drops.accept(), Err(why) => teleop_drops.drop_message(&why) }
+                },
+                r = falls.select_next_some() => if let Ok((m, _)) = r {
+                    arbiter.on_fallen(m.data);
                 },
                 r = estops.select_next_some() => if let Ok((m, _)) = r {
                     arbiter.on_estop(m.data);

@@ -371,6 +371,33 @@ fn the_time_budget_fails_the_goal_and_estop_stops_at_once() {
 }
 
 #[test]
+fn a_fall_fails_the_delivery_and_no_goal_is_taken_until_the_robot_stands_again() {
+    let mut a = ready(params());
+    a.on_goal(&goal(1.0), 1.0).unwrap();
+    a.drain_effects();
+    track(&mut a, true, 1.2);
+    a.tick(1.2, stamp(1.2));
+    assert_eq!(a.phase(), Phase::Navigating);
+    a.on_fallen(true);
+    assert_eq!(a.phase(), Phase::Failed);
+    assert_eq!(a.detail(), "fell");
+    let effects = a.drain_effects();
+    assert!(
+        matches!(&effects[..], [Effect::Finished(o)] if !o.success && o.reason == "fell"),
+        "{effects:?}"
+    );
+    let refused = a.on_goal(&goal(1.0), 2.0).unwrap_err();
+    assert!(refused.contains("fallen"), "{refused}");
+    a.on_fallen(false);
+    assert!(a.on_goal(&goal(1.0), 2.1).is_ok());
+    // A fall report while idle ends nothing but still refuses the next goal.
+    let mut idle = ready(params());
+    idle.on_fallen(true);
+    assert_eq!(idle.phase(), Phase::Idle);
+    assert!(idle.on_goal(&goal(1.0), 1.0).is_err());
+}
+
+#[test]
 fn cancel_holds_the_pose_and_teleop_overrides_but_not_under_estop() {
     let mut a = ready(params());
     a.on_goal(&goal(1.0), 1.0).unwrap();

@@ -1,6 +1,7 @@
 //! `whole_body_controller`: tracks `wbc/targets` (head and hands) and publishes `joint_command`.
-//! Backends: `onnx` (the learned policy, exact deployment I/O) and `ik` (kinematic QP tracker for the
-//! kinematic simulator). Topics, parameters and behaviour: README.md.
+//! Backends: `locomotion` (a trained walking policy for the legs, QP IK for the arms), `onnx` (the learned
+//! three-point policy, exact deployment I/O) and `ik` (kinematic QP tracker for the kinematic simulator).
+//! Topics, parameters and behaviour: README.md.
 
 use anyhow::{bail, Context as _};
 use futures::{Stream, StreamExt};
@@ -9,7 +10,7 @@ use msgs::diagnostic_msgs::msg::{DiagnosticArray, DiagnosticStatus, KeyValue};
 use msgs::geometry_msgs::msg::{Pose, PoseStamped};
 use msgs::head_msgs::msg::{HandEyeTargets, JointCommand};
 use msgs::sensor_msgs::msg::{Imu, JointState};
-use msgs::std_msgs::msg::{Bool, Header};
+use msgs::std_msgs::msg::{Bool, Header, String as StringMsg};
 use msgs::std_srvs::srv::{SetBoolRequest, SetBoolResponse};
 use nalgebra::Isometry3;
 use node_runtime::time::Rate;
@@ -20,6 +21,8 @@ use std::time::{Duration, Instant};
 use wbc::fk::UrdfBodyKinematics;
 use wbc::g1::{DEPLOYED_KD, DEPLOYED_KP, JOINT_NAMES, NUM_JOINTS};
 use wbc::kinematic_tracker::{KinematicTracker, TrackerCosts};
+use wbc::locomotion::{FallLimits, FollowerGains, ProprioState, HOLOSOMA_G1_29DOF};
+use wbc::locomotion_controller::{LocomotionConfig, LocomotionController, LocomotionInput, Mode};
 use wbc::observation::{
     Normalizer, ObservationBuilder, ObservationConfig, RobotState, SiteTargets,
 };
@@ -33,15 +36,15 @@ const LATENESS_WINDOW: usize = 600;
 
 fn declare(p: &mut Declarations) {
     p.string("backend", "onnx")
-        .choices(&["onnx", "ik"])
-        .description("onnx: learned policy; ik: kinematic tracker (simulation only)");
-    p.double("rate_hz", 30.0)
-        .range(1.0, 500.0)
-        .description("control rate");
+        .choices(&["onnx", "ik", "locomotion"])
+        .description("locomotion: walking policy + arm IK; onnx: three-point policy; ik: kinematic tracker (simulation only)");
+    p.double("rate_hz", 0.0)
+        .range(0.0, 500.0)
+        .description("control rate (0: the backend's own: 50 Hz locomotion, the policy's training rate; 30 Hz onnx and ik)");
     p.string("urdf_path", "")
         .description("robot description (empty: urdf/g1_29dof.urdf of this repository)");
     p.string("model_path", "")
-        .description("onnx: the policy (ONNX contract in README.md)");
+        .description("onnx: the three-point policy; locomotion: the walking policy (ONNX contracts in nodes/wbc/README.md)");
     p.string("normalizer_path", "")
         .description("onnx: state normaliser {mean, var} (YAML/JSON)");
     p.int("target_history", 5)
@@ -73,6 +76,69 @@ fn declare(p: &mut Declarations) {
     p.double("sim_check_timeout_s", 5.0)
         .range(0.1, 60.0)
         .description("ik: wait this long for the kinematic simulator");
+    declare_locomotion(p);
+}
+
+fn declare_locomotion(p: &mut Declarations) {
+    let f = FollowerGains::default();
+    let fall = FallLimits::default();
+    let c = LocomotionConfig::default();
+    p.string("hardware_state_topic", "g1_bridge/state")
+        .description("locomotion: std_msgs/String; the policy engages only while it says ACTIVE");
+    p.double("engage_tolerance_rad", c.engage_tolerance_rad)
+        .range(0.01, 1.0)
+        .description("locomotion: legs and waist this close to the policy's default pose engage it");
+    p.bool("arms_follow_hands", c.arms_follow_hands)
+        .description("locomotion: the arms follow the hand targets by IK (false: the policy's own arm actions)");
+    p.bool("arm_gravity_compensation", c.arm_gravity_compensation)
+        .description("locomotion: the arms' gravity torque as feed-forward (effort)");
+    p.double("walk.position_gain", f.position_gain).range(0.01, 10.0).description("locomotion: speed per metre of head error (1/s)");
+    p.double("walk.yaw_gain", f.yaw_gain).range(0.01, 10.0).description("locomotion: yaw rate per radian of heading error (1/s)");
+    p.double("walk.yaw_integral_gain", f.yaw_integral_gain).range(0.0, 10.0).description("locomotion: integral of the heading error (1/s^2)");
+    p.double("walk.yaw_integral_limit_rad_s", f.yaw_integral_limit_rad_s).range(0.0, 1.0).description("locomotion: bound of the integral term");
+    p.double("walk.max_forward_m_s", f.max_forward_m_s).range(0.01, 1.0).description("locomotion: forward speed command limit");
+    p.double("walk.max_backward_m_s", f.max_backward_m_s).range(0.0, 1.0).description("locomotion: backward speed command limit");
+    p.double("walk.max_lateral_m_s", f.max_lateral_m_s).range(0.01, 1.0).description("locomotion: sideways speed command limit");
+    p.double("walk.max_yaw_rate_rad_s", f.max_yaw_rate_rad_s).range(0.01, 1.0).description("locomotion: yaw rate command limit");
+    p.double("walk.stop_distance_m", f.stop_distance_m).range(0.001, 1.0).description("locomotion: head this close to its target (and stop_yaw_rad): stand, command exactly zero");
+    p.double("walk.stop_yaw_rad", f.stop_yaw_rad).range(0.001, 1.0).description("locomotion: heading error of the stop band");
+    p.double("walk.start_distance_m", f.start_distance_m).range(0.001, 2.0).description("locomotion: walk again beyond this (>= stop_distance_m)");
+    p.double("walk.start_yaw_rad", f.start_yaw_rad).range(0.001, 2.0).description("locomotion: turn again beyond this (>= stop_yaw_rad)");
+    p.double("walk.min_walk_speed_m_s", f.min_walk_speed_m_s).range(0.0, 1.0).description("locomotion: slower walk commands are raised to this");
+    p.double("fall.max_tilt_rad", fall.max_tilt_rad).range(0.1, 1.5).description("locomotion: pelvis tilt beyond this is a fall");
+    p.double("fall.min_pelvis_height_m", fall.min_pelvis_height_m).range(0.0, 1.0).description("locomotion: pelvis lower than this is a fall");
+    p.double("fall.damping_kd", c.fall_damping_kd).range(0.1, 20.0).description("locomotion: damping of every motor once fallen");
+}
+
+fn locomotion_config(node: &RosNode) -> anyhow::Result<LocomotionConfig> {
+    let d = |name: &str| node.param::<f64>(name);
+    Ok(LocomotionConfig {
+        follower: FollowerGains {
+            position_gain: d("walk.position_gain")?,
+            yaw_gain: d("walk.yaw_gain")?,
+            yaw_integral_gain: d("walk.yaw_integral_gain")?,
+            yaw_integral_limit_rad_s: d("walk.yaw_integral_limit_rad_s")?,
+            max_forward_m_s: d("walk.max_forward_m_s")?,
+            max_backward_m_s: d("walk.max_backward_m_s")?,
+            max_lateral_m_s: d("walk.max_lateral_m_s")?,
+            max_yaw_rate_rad_s: d("walk.max_yaw_rate_rad_s")?,
+            stop_distance_m: d("walk.stop_distance_m")?,
+            stop_yaw_rad: d("walk.stop_yaw_rad")?,
+            start_distance_m: d("walk.start_distance_m")?,
+            start_yaw_rad: d("walk.start_yaw_rad")?,
+            min_walk_speed_m_s: d("walk.min_walk_speed_m_s")?,
+        },
+        fall: FallLimits {
+            max_tilt_rad: d("fall.max_tilt_rad")?,
+            min_pelvis_height_m: d("fall.min_pelvis_height_m")?,
+        },
+        arms_follow_hands: node.param("arms_follow_hands")?,
+        arm_gravity_compensation: node.param("arm_gravity_compensation")?,
+        engage_tolerance_rad: d("engage_tolerance_rad")?,
+        fall_damping_kd: d("fall.damping_kd")?,
+        inference_threads: node.param::<i64>("inference_threads")? as usize,
+        ..Default::default()
+    })
 }
 
 /// Latest robot state pieces and when they arrived (node clock, s).
@@ -94,6 +160,9 @@ enum Backend {
     Ik {
         tracker: Option<KinematicTracker>,
         model: Arc<Model>,
+    },
+    Locomotion {
+        controller: Box<LocomotionController>,
     },
 }
 
@@ -224,7 +293,11 @@ fn main() {
 
 fn run(node: &mut RosNode) -> anyhow::Result<()> {
     let backend_name: String = node.param("backend")?;
-    let rate_hz: f64 = node.param("rate_hz")?;
+    let rate_hz: f64 = match node.param::<f64>("rate_hz")? {
+        r if r > 0.0 => r,
+        _ if backend_name == "locomotion" => HOLOSOMA_G1_29DOF.policy_rate_hz,
+        _ => 30.0,
+    };
     let kp: Vec<f64> = node.param("kp")?;
     let kd: Vec<f64> = node.param("kd")?;
     for (name, v) in [("kp", &kp), ("kd", &kd)] {
@@ -297,6 +370,40 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                 kin,
             }
         }
+        "locomotion" => {
+            let model_path: String = node.param("model_path")?;
+            if model_path.is_empty() {
+                bail!("parameter 'model_path' is required with backend locomotion (scripts/setup fetches the walking policy to .cache/g1_policy/ppo_g1_29dof.onnx)");
+            }
+            let spec = HOLOSOMA_G1_29DOF;
+            if (rate_hz - spec.policy_rate_hz).abs() > 1e-9 {
+                bail!(
+                    "parameter 'rate_hz' is {rate_hz} but the walking policy was trained at {} Hz (leave it 0)",
+                    spec.policy_rate_hz
+                );
+            }
+            let config = locomotion_config(node)?;
+            let controller = LocomotionController::load(
+                std::path::Path::new(&model_path),
+                spec,
+                model.clone(),
+                config,
+            )
+            .map_err(|e| match e {
+                wbc::locomotion_controller::LocomotionError::Config(m) => {
+                    anyhow::anyhow!("parameter 'walk.*': {m}")
+                }
+                e => anyhow::anyhow!("parameter 'model_path': {e}"),
+            })?;
+            log::info!(
+                "walking policy {model_path} loaded (its own gains: kp {:.1}..{:.1}; the kp/kd parameters are not used)",
+                controller.metadata().kp.iter().copied().fold(f64::INFINITY, f64::min),
+                controller.metadata().kp.iter().copied().fold(0.0, f64::max)
+            );
+            Backend::Locomotion {
+                controller: Box::new(controller),
+            }
+        }
         _ => Backend::Ik {
             tracker: None,
             model: model.clone(),
@@ -310,8 +417,22 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
         Backend::Ik { .. } => {
             Some(node.create_publisher::<PoseStamped>("sim/base_pose_command", qos::reliable())?)
         }
-        Backend::Onnx { .. } => None,
+        Backend::Onnx { .. } | Backend::Locomotion { .. } => None,
     };
+    let (fallen_pub, hardware_sub) = match backend {
+        Backend::Locomotion { .. } => {
+            let topic: String = node.param("hardware_state_topic")?;
+            (
+                Some(node.create_publisher::<Bool>("wbc/fallen", qos::latched())?),
+                Some(node.create_subscription::<StringMsg>(&topic, qos::latched())?),
+            )
+        }
+        _ => (None, None),
+    };
+    if let Some(p) = &fallen_pub {
+        let _ = p.publish(Bool { data: false });
+    }
+    let mut hardware_active = false;
     let (targets_sub, target_drops) =
         node.create_checked_subscription::<HandEyeTargets>("wbc/targets", qos::reliable())?;
     let (joint_sub, joint_drops) = node.create_checked_subscription::<JointState>(
@@ -355,6 +476,7 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
     let mut published = 0u64;
     let mut last_diag = Instant::now();
     let mut hold_reason = String::from("waiting for robot state");
+    let mut walk_status = None;
     let period = Duration::from_secs_f64(1.0 / rate_hz);
     let rate = node.rate(rate_hz);
     let mut inputs = InputWatch::default();
@@ -377,7 +499,11 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
         let estop_s = estop_sub.async_stream();
         let enable_s = enable_srv.receive_request_stream();
         let tick_s = control_ticks(rate).fuse();
-        futures::pin_mut!(targets_s, joints_s, imu_s, head_s, estop_s, enable_s, tick_s);
+        let hardware_s = match &hardware_sub {
+            Some(s) => s.async_stream().left_stream(),
+            None => futures::stream::pending().right_stream(),
+        };
+        futures::pin_mut!(targets_s, joints_s, imu_s, head_s, estop_s, enable_s, tick_s, hardware_s);
         // Read the clock where each event is handled: a time taken before the `select!` is as old as the
         // wait for the event (up to a period), which made ticks sample the targets in the past.
         let clock_s = || node.now().as_secs_f64();
@@ -409,6 +535,11 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                         Err(why) => head_drops.drop_message(&why),
                     }
                 },
+                r = hardware_s.select_next_some() => if let Ok((m, _)) = r {
+                    let active = m.data == "ACTIVE";
+                    if active != hardware_active { log::info!("hardware {}: walking policy {}", m.data, if active { "may engage" } else { "held" }); }
+                    hardware_active = active;
+                },
                 r = estop_s.select_next_some() => if let Ok((m, _)) = r {
                     if m.data && !estop { log::warn!("estop: no more joint commands"); }
                     estop = m.data;
@@ -419,6 +550,10 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                         interpolator = None;
                         if let Backend::Onnx { builder, .. } = &mut backend { builder.reset(); }
                         if let Backend::Ik { tracker, .. } = &mut backend { *tracker = None; }
+                        if let Backend::Locomotion { controller } = &mut backend {
+                            controller.reset();
+                            if let Some(p) = &fallen_pub { let _ = p.publish(Bool { data: false }); }
+                        }
                     }
                     enabled = req.data;
                     log::info!("{}", if enabled { "enabled" } else { "disabled" });
@@ -440,7 +575,7 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                     let joints = cache.joints.filter(|j| fresh(j.2));
                     let head = cache.head.filter(|h| fresh(h.1));
                     let imu = cache.imu.filter(|i| fresh(i.2));
-                    let needs_imu = matches!(backend, Backend::Onnx { .. });
+                    let needs_imu = matches!(backend, Backend::Onnx { .. } | Backend::Locomotion { .. });
                     let mut watched = vec![("joint_states", cache.joints.map(|j| j.2)), ("localization/head_pose", cache.head.map(|h| h.1))];
                     if needs_imu { watched.push(("imu", cache.imu.map(|i| i.2))); }
                     inputs.update(&watched, now_s, state_timeout_s);
@@ -475,7 +610,29 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                     hold_reason = if interp.is_stale(now_s) { format!("targets stale for {:.2} s: holding", interp.age_s(now_s)) } else { String::new() };
                     let target = interp.sample(now_s);
                     let header = Header { stamp: node.now(), frame_id: String::new() };
+                    let mut gains = (kp.clone(), kd.clone());
+                    let mut efforts: Vec<f64> = vec![];
                     let positions: Vec<f64> = match &mut backend {
+                        Backend::Locomotion { controller } => {
+                            let (imu_q, gyro, _) = imu.expect("checked above");
+                            let state = ProprioState { imu_quaternion_wxyz: imu_q, gyroscope_rad_s: gyro, joint_position_rad: q, joint_velocity_rad_s: dq };
+                            let input = LocomotionInput { state: &state, pelvis, measured: &measured, target: &target, hardware_active };
+                            let out = match controller.tick(&input, period.as_secs_f64()) {
+                                Ok(o) => o,
+                                Err(e) => { throttle.log(log::Level::Error, "locomotion", format_args!("{e}: not publishing")); continue; }
+                            };
+                            if let Some(fall) = &out.fell {
+                                log::error!("fell ({fall}): damping every motor until wbc/enable");
+                                if let Some(p) = &fallen_pub { let _ = p.publish(Bool { data: true }); }
+                            }
+                            if out.mode != Mode::Walking && hold_reason.is_empty() {
+                                hold_reason = out.mode.as_str().into();
+                            }
+                            walk_status = Some((out.mode, out.command, out.follower));
+                            gains = (out.motors.kp.to_vec(), out.motors.kd.to_vec());
+                            efforts = out.motors.tau.to_vec();
+                            out.motors.q.to_vec()
+                        }
                         Backend::Onnx { policy, builder, kin } => {
                             let (imu_q, gyro, _) = imu.expect("checked above");
                             let state = RobotState { imu_quaternion_wxyz: imu_q, gyroscope: gyro, joint_position: q, joint_velocity: dq, head_link_in_world: head_pose };
@@ -503,7 +660,7 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                             t.joints().to_vec()
                         }
                     };
-                    let cmd = JointCommand { header, name: names.clone(), position: positions, velocity: vec![], effort: vec![], kp: kp.clone(), kd: kd.clone() };
+                    let cmd = JointCommand { header, name: names.clone(), position: positions, velocity: vec![], effort: efforts, kp: gains.0, kd: gains.1 };
                     if let Err(e) = commands.publish(cmd) {
                         throttle.log(log::Level::Warn, "publish", format_args!("joint_command not sent: {e:?}"));
                     } else {
@@ -531,6 +688,9 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                         kv("compute_p50_ms", format!("{:.3}", 1e3 * percentile(&compute_s, 0.5))),
                         kv("compute_p99_ms", format!("{:.3}", 1e3 * percentile(&compute_s, 0.99))),
                         kv("enabled", enabled.to_string()),
+                        kv("walk_mode", walk_status.map(|w| w.0.as_str().to_string()).unwrap_or_default()),
+                        kv("walk_command", walk_status.map(|w| format!("vx {:.3} vy {:.3} yaw {:.3}", w.1.vx_m_s, w.1.vy_m_s, w.1.yaw_rate_rad_s)).unwrap_or_default()),
+                        kv("walk_head_error", walk_status.and_then(|w| w.2).map(|f| format!("{:.3} m {:.3} rad", f.distance_m, f.yaw_error_rad)).unwrap_or_default()),
                         kv("estop", estop.to_string()),
                     ],
                 };

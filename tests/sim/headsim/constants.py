@@ -20,6 +20,7 @@ JOINT_NAMES: tuple[str, ...] = (
     "right_wrist_roll_joint", "right_wrist_pitch_joint", "right_wrist_yaw_joint",
 )
 NUM_BODY_MOTORS = len(JOINT_NAMES)  # 29
+NUM_LEG_MOTORS = 12  # motors 0..11: both legs (hip pitch .. ankle roll)
 MOTOR_SLOTS = 35  # hg messages carry 35 motor slots; 29..34 are unused on the G1 29-DoF
 
 # Gains sent to the real robot (LOW_KP / LOW_KD) and torque limits (actuatorfrcrange), fact sheet §1.2.

@@ -51,6 +51,7 @@ class Params:
     mode: str = "physics"
     scenario: str = "lab_l1_stool_low"
     support_band: bool = False
+    gantry_release_s: float = 0.0  # physics: start in the gantry, released after this long of stiff legs
     lowstate_rate_hz: float = 500.0
     clock_rate_hz: float = 500.0
     head_pose_rate_hz: float = 100.0
@@ -74,6 +75,8 @@ class Params:
             raise ValueError(f"timestep_s: must be in [0.0001, 0.01], got {self.timestep_s}")
         if not (self.max_real_time_factor >= 0 and math.isfinite(self.max_real_time_factor)):
             raise ValueError(f"max_real_time_factor: must be ≥ 0, got {self.max_real_time_factor}")
+        if not (math.isfinite(self.gantry_release_s) and self.gantry_release_s >= 0):
+            raise ValueError(f"gantry_release_s: must be ≥ 0, got {self.gantry_release_s}")
         if not self.duration_s >= 0:
             raise ValueError(f"duration_s: must be ≥ 0, got {self.duration_s}")
         try:
@@ -184,7 +187,8 @@ class RateLimitedLog:
 class SimNode:
     def __init__(self, p: Params):
         self.p = p
-        self.sim = Simulator(S.load(p.scenario), mode=p.mode, support_band=p.support_band, timestep_s=p.timestep_s)
+        self.sim = Simulator(S.load(p.scenario), mode=p.mode, support_band=p.support_band, timestep_s=p.timestep_s,
+                             gantry_release_s=p.gantry_release_s)
         # No GL context at all when both cameras are off (headless machines without EGL can still run physics).
         self.cameras_on = p.nav_camera_rate_hz > 0 or p.reach_camera_rate_hz > 0
         self.renderer = R.Renderer(self.sim.model) if self.cameras_on else None
@@ -322,7 +326,7 @@ class SimNode:
         same_scene = (trial.room, trial.layout) == (self.sim.scenario.room, self.sim.scenario.layout)
         if same_scene:
             self.sim.scenario = trial
-            self.sim.reset()
+            self.sim.reset_for_trial()
         else:
             if self.renderer:
                 self.renderer.close()

@@ -51,11 +51,20 @@ def yaw_to_quat_wxyz(yaw: float) -> np.ndarray:
 
 class Simulator:
     def __init__(self, scenario: Scenario, mode: str = "physics", support_band: bool = False,
-                 timestep_s: float = C.PHYSICS_TIMESTEP_S):
+                 timestep_s: float = C.PHYSICS_TIMESTEP_S, gantry_release_s: float = 0.0):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
+        if not (math.isfinite(gantry_release_s) and gantry_release_s >= 0.0):
+            raise ValueError(f"gantry_release_s must be >= 0, not {gantry_release_s}")
         self.mode = mode
         self.support_band = support_band
+        # The gantry (physics, gantry_release_s > 0): each reset starts in the locomotion policy's default pose
+        # with the support band holding the pelvis, as a real G1 hangs in its gantry while it is switched on and
+        # armed; once the leg motors have been stiff (kp > 0) for gantry_release_s of sim time the band lets go,
+        # as an operator lowers the robot onto its feet. Zero-gain commands before that leave it hanging.
+        self.gantry_release_s = gantry_release_s
+        self.gantry_holding = False
+        self._stiff_legs_s = 0.0
         self.timestep_s = timestep_s
         self.sim_time_s = 0.0  # monotonic across resets (what /clock publishes)
         self.load(scenario)
@@ -79,7 +88,7 @@ class Simulator:
         self.furniture_mask = np.array([g in self.furniture_geoms for g in range(m.ngeom)])
         self.sensor_adr = {n: m.sensor_adr[m.sensor(n).id] for n in ("imu_ang_vel", "imu_lin_acc")}
         self.target_mocap = {t.name: m.body_mocapid[m.body(M.TARGET_PREFIX + t.name).id] for t in self.scene.targets}
-        self.reset()
+        self.reset_for_trial()
 
     def reset(self, joint_q=None, pelvis_height_m: float | None = None) -> None:
         """Back to the trial's start: standing pose at the start pose, zero velocity, zero command.
@@ -101,7 +110,16 @@ class Simulator:
         self.band_anchor = (d.qpos[0:3].copy(), d.qpos[3:7].copy())
         self.tau_applied = np.zeros(C.NUM_BODY_MOTORS)
         self._prev_qpos = d.qpos.copy()
+        self.gantry_holding = self.mode == "physics" and self.gantry_release_s > 0.0
+        self._stiff_legs_s = 0.0
         mujoco.mj_forward(m, d)
+
+    def reset_for_trial(self) -> None:
+        """A trial's start: in the gantry (the policy's default pose) when the gantry is on, else standing."""
+        if self.mode == "physics" and self.gantry_release_s > 0.0:
+            self.reset(joint_q=C.LOCO_DEFAULT_Q, pelvis_height_m=C.LOCO_PELVIS_HEIGHT_M)
+        else:
+            self.reset()
 
     # ---------------------------------------------------------------- inputs
     def set_motor_command(self, cmd: MotorCommand) -> None:
@@ -133,7 +151,13 @@ class Simulator:
         m, d = self.model, self.data
         c = self.command
         d.ctrl[:] = c.kp * c.q + c.kd * c.dq + c.tau  # actuators are in motor order (model.add_robot_extras)
-        d.xfrc_applied[self.pelvis_id] = self._band_wrench() if self.support_band else 0.0
+        if self.gantry_holding:
+            legs_stiff = bool(np.all(c.kp[:C.NUM_LEG_MOTORS] > 0.0))
+            self._stiff_legs_s = self._stiff_legs_s + self.timestep_s if legs_stiff else 0.0
+            if self._stiff_legs_s >= self.gantry_release_s:
+                self.gantry_holding = False
+        held = self.support_band or self.gantry_holding
+        d.xfrc_applied[self.pelvis_id] = self._band_wrench() if held else 0.0
         mujoco.mj_step(m, d)
         self.tau_applied = d.actuator_force.copy()
 

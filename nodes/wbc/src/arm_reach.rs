@@ -1,0 +1,252 @@
+//! The arms of the `locomotion` backend: QP IK (the `ik` crate) of both hand tracking frames towards
+//! their targets, with the pelvis, legs and waist where they are measured (the walking policy owns them),
+//! plus the gravity torque of the arms at the commanded pose as feed-forward.
+//!
+//! Each tick is one velocity-limited QP step from the arm pose commanded last tick (not the measured one:
+//! the soft arm gains the policy was trained with lag under gravity, and stepping from the lagging pose
+//! would wind the command up). The non-arm joints carry a posture cost `frozen_cost` that keeps the QP
+//! from moving them; what it would have moved them by is discarded.
+
+use ik::kinematics::{Base, Model};
+use ik::{
+    solve_ik, Configuration, ConfigurationLimit, FrameTask, IkError, Limit, PostureTask, Task,
+    VelocityLimit,
+};
+use nalgebra::{DVector, Isometry3};
+use std::ops::Range;
+use std::sync::Arc;
+
+use crate::g1::NUM_JOINTS;
+
+/// Motor indices of the left and right arm (shoulder pitch .. wrist yaw).
+pub const LEFT_ARM: Range<usize> = 15..22;
+pub const RIGHT_ARM: Range<usize> = 22..29;
+pub const GRAVITY_M_S2: f64 = 9.81;
+
+fn is_arm(i: usize) -> bool {
+    LEFT_ARM.contains(&i) || RIGHT_ARM.contains(&i)
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArmCosts {
+    pub hand_position: f64,
+    pub hand_orientation: f64,
+    /// Pull of the arm joints towards the rest pose (null space).
+    pub rest_posture: f64,
+    /// Posture cost that holds the joints the arms do not own.
+    pub frozen_cost: f64,
+    pub lm_damping: f64,
+    pub damping: f64,
+}
+
+impl Default for ArmCosts {
+    fn default() -> Self {
+        ArmCosts {
+            hand_position: 1.0,
+            hand_orientation: 0.05,
+            rest_posture: 0.02,
+            frozen_cost: 100.0,
+            lm_damping: 0.5,
+            damping: 1e-3,
+        }
+    }
+}
+
+/// The arm joints and their feed-forward for one tick (motor order; non-arm entries are zero).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArmCommand {
+    pub q: [f64; NUM_JOINTS],
+    /// Joint torque that holds the arms against gravity at `q` (N·m).
+    pub gravity_torque: [f64; NUM_JOINTS],
+}
+
+pub struct ArmReach {
+    configuration: Configuration,
+    left_hand: usize,
+    right_hand: usize,
+    rest: [f64; NUM_JOINTS],
+    costs: ArmCosts,
+    velocity_limit: VelocityLimit,
+    commanded: Option<[f64; NUM_JOINTS]>,
+    total_mass_kg: f64,
+}
+
+impl ArmReach {
+    /// `model` in motor joint order; `rest` the arm pose the null space pulls towards (the policy's default).
+    pub fn new(model: Arc<Model>, rest: [f64; NUM_JOINTS], costs: ArmCosts) -> Result<Self, IkError> {
+        if model.dof_count() != NUM_JOINTS {
+            return Err(IkError::Input(format!(
+                "the arm model needs {NUM_JOINTS} joints in motor order, has {}",
+                model.dof_count()
+            )));
+        }
+        let configuration = Configuration::new_clamped(
+            model.clone(),
+            Base::Fixed,
+            Isometry3::identity(),
+            DVector::from_column_slice(&rest),
+        )?;
+        Ok(ArmReach {
+            left_hand: configuration.frame("left_hand_track")?,
+            right_hand: configuration.frame("right_hand_track")?,
+            velocity_limit: VelocityLimit::from_model(&model),
+            total_mass_kg: model.total_mass_kg(),
+            configuration,
+            rest,
+            costs,
+            commanded: None,
+        })
+    }
+
+    /// The next command starts from the measured arms (after an enable, or a fall).
+    pub fn reset(&mut self) {
+        self.commanded = None;
+    }
+
+    /// One QP step of `dt_s` towards the hand targets (world), the pelvis (world) and the non-arm joints
+    /// as measured.
+    pub fn step(
+        &mut self,
+        pelvis: &Isometry3<f64>,
+        measured_q: &[f64; NUM_JOINTS],
+        left_target: &Isometry3<f64>,
+        right_target: &Isometry3<f64>,
+        dt_s: f64,
+    ) -> Result<ArmCommand, IkError> {
+        let start: [f64; NUM_JOINTS] = std::array::from_fn(|i| match &self.commanded {
+            Some(c) if is_arm(i) => c[i],
+            _ => measured_q[i],
+        });
+        let (lower, upper) = self.configuration.joint_limits();
+        let start = DVector::from_iterator(
+            NUM_JOINTS,
+            (0..NUM_JOINTS).map(|i| start[i].clamp(lower[i], upper[i])),
+        );
+        self.configuration.set(*pelvis, &start)?;
+        let c = &self.costs;
+        let left = FrameTask::new(self.left_hand, *left_target, c.hand_position, c.hand_orientation)
+            .with_lm_damping(c.lm_damping);
+        let right = FrameTask::new(
+            self.right_hand,
+            *right_target,
+            c.hand_position,
+            c.hand_orientation,
+        )
+        .with_lm_damping(c.lm_damping);
+        let posture = PostureTask {
+            target: DVector::from_iterator(
+                NUM_JOINTS,
+                (0..NUM_JOINTS).map(|i| if is_arm(i) { self.rest[i] } else { start[i] }),
+            ),
+            cost: DVector::from_iterator(
+                NUM_JOINTS,
+                (0..NUM_JOINTS).map(|i| if is_arm(i) { c.rest_posture } else { c.frozen_cost }),
+            ),
+            gain: 1.0,
+        };
+        let tasks: [&dyn Task; 3] = [&left, &right, &posture];
+        let joint_limit = ConfigurationLimit::default();
+        let limits: [&dyn Limit; 2] = [&joint_limit, &self.velocity_limit];
+        let velocity = solve_ik(&self.configuration, &tasks, &limits, dt_s, c.damping)?;
+        // Only the arms move: the rest stays as measured.
+        let mut arms_only = velocity;
+        for i in (0..NUM_JOINTS).filter(|i| !is_arm(*i)) {
+            arms_only[i] = 0.0;
+        }
+        self.configuration.integrate_inplace(&arms_only, dt_s)?;
+        let q_next = self.configuration.q();
+        let q: [f64; NUM_JOINTS] = std::array::from_fn(|i| q_next[i]);
+        // Gravity: the potential M·g·z_com; the torque that holds joint j is M·g·∂z_com/∂q_j.
+        let com_jacobian = self.configuration.com_jacobian()?;
+        let gravity_torque: [f64; NUM_JOINTS] = std::array::from_fn(|j| {
+            if is_arm(j) {
+                self.total_mass_kg * GRAVITY_M_S2 * com_jacobian[(2, j)]
+            } else {
+                0.0
+            }
+        });
+        self.commanded = Some(q);
+        Ok(ArmCommand { q, gravity_torque })
+    }
+
+    /// World pose of a hand tracking frame at the last commanded configuration.
+    pub fn hand_poses(&self) -> (Isometry3<f64>, Isometry3<f64>) {
+        (
+            *self.configuration.frame_pose(self.left_hand),
+            *self.configuration.frame_pose(self.right_hand),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::g1::JOINT_NAMES;
+    use crate::locomotion::HOLOSOMA_G1_29DOF;
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+
+    fn model() -> Arc<Model> {
+        let urdf = concat!(env!("CARGO_MANIFEST_DIR"), "/../../urdf/g1_29dof.urdf");
+        Arc::new(
+            Model::from_urdf_file(urdf)
+                .unwrap()
+                .with_joint_order(&JOINT_NAMES)
+                .unwrap(),
+        )
+    }
+
+    fn pelvis() -> Isometry3<f64> {
+        Isometry3::from_parts(
+            Translation3::new(1.0, -0.5, 0.78),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.4),
+        )
+    }
+
+    #[test]
+    fn the_hands_reach_their_targets_and_nothing_but_the_arms_moves() {
+        let rest = HOLOSOMA_G1_29DOF.default_q;
+        let mut arms = ArmReach::new(model(), rest, ArmCosts::default()).unwrap();
+        let pelvis = pelvis();
+        let mut measured = rest;
+        measured[3] = 0.9; // a bent left knee, as the policy might have it
+        // Targets: both hands 0.35 m ahead of the pelvis at chest height, in the pelvis' heading frame.
+        let left = pelvis * Isometry3::translation(0.35, 0.2, 0.25);
+        let right = pelvis * Isometry3::translation(0.35, -0.2, 0.25);
+        let mut command = None;
+        for _ in 0..150 {
+            command = Some(arms.step(&pelvis, &measured, &left, &right, 0.02).unwrap());
+        }
+        let command = command.unwrap();
+        let (l, r) = arms.hand_poses();
+        let el = (l.translation.vector - left.translation.vector).norm();
+        let er = (r.translation.vector - right.translation.vector).norm();
+        assert!(el < 0.02 && er < 0.02, "hand errors {el:.3} {er:.3} m");
+        for i in (0..NUM_JOINTS).filter(|i| !is_arm(*i)) {
+            assert_eq!(command.q[i], measured[i], "joint {} moved", JOINT_NAMES[i]);
+            assert_eq!(command.gravity_torque[i], 0.0);
+        }
+    }
+
+    #[test]
+    fn the_gravity_torque_of_an_arm_held_out_lifts_it() {
+        let rest = HOLOSOMA_G1_29DOF.default_q;
+        let mut arms = ArmReach::new(model(), rest, ArmCosts::default()).unwrap();
+        let upright = Isometry3::translation(0.0, 0.0, 0.78);
+        // Hold the left arm straight forward: shoulder pitch −π/2 raises it (URDF: pitch about +y).
+        let mut measured = rest;
+        measured[15] = -std::f64::consts::FRAC_PI_2;
+        measured[18] = 0.0;
+        // Targets where the hands are: the step keeps the pose and reports its gravity torque.
+        arms.configuration
+            .set(upright, &DVector::from_column_slice(&measured))
+            .unwrap();
+        let (l, r) = arms.hand_poses();
+        let c = arms.step(&upright, &measured, &l, &r, 0.02).unwrap();
+        // Roughly the arm's weight (≈ 2.5 kg incl. hand) at half its length (≈ 0.25 m): 4–9 N·m,
+        // and a negative shoulder-pitch torque lifts a forward arm (rotation about +y lowers it).
+        let t = c.gravity_torque[15];
+        assert!((-9.0..-3.0).contains(&t), "shoulder pitch torque {t:.2} N·m");
+        // The right arm hangs near its rest pose: a small torque.
+        assert!(c.gravity_torque[22].abs() < t.abs());
+    }
+}

@@ -1,0 +1,270 @@
+//! The `locomotion` backend as one tick: walking policy (legs, waist, balance), head follower (head target
+//! → velocity command), arm IK (hand targets), fall detector, and the rules that decide which of them
+//! commands the motors. No DDS: the node feeds it the measured state and publishes what it returns.
+//!
+//! Modes, checked in [`LocomotionController::tick`]:
+//! - `Holding`: the hardware is not ACTIVE yet (or the body is not near the policy's default pose):
+//!   command the default pose with the policy's gains, so the bridge's ramp brings the robot there.
+//! - `Walking`: the hardware is ACTIVE and the legs have been within `engage_tolerance_rad` of the
+//!   default pose: the policy runs (from a fresh gait clock). It stays engaged while the hardware is.
+//! - `Fallen`: tilt or pelvis height past [`FallLimits`]: damping only (kp 0, `fall_damping_kd`), latched
+//!   until [`LocomotionController::reset`] (the node calls it on `wbc/enable`).
+
+use crate::arm_reach::{ArmCosts, ArmReach, LEFT_ARM, RIGHT_ARM};
+use crate::g1::NUM_JOINTS;
+use crate::locomotion::{
+    Fall, FallLimits, FollowerGains, FollowerOutput, HeadFollower, LocomotionSpec, ProprioState,
+    VelocityCommand,
+};
+use crate::locomotion_policy::{LocomotionPolicy, PolicyMetadata};
+use crate::observation::SiteTargets;
+use crate::policy::PolicyError;
+use ik::kinematics::Model;
+use nalgebra::Isometry3;
+use std::path::Path;
+use std::sync::Arc;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct LocomotionConfig {
+    pub follower: FollowerGains,
+    pub fall: FallLimits,
+    pub arms: ArmCosts,
+    /// The arms follow the hand targets (false: they keep the policy's own arm actions).
+    pub arms_follow_hands: bool,
+    /// Add the arms' gravity torque as feed-forward.
+    pub arm_gravity_compensation: bool,
+    /// Legs and waist within this of the default pose (rad, every joint) engage the policy.
+    pub engage_tolerance_rad: f64,
+    /// Damping gain of every motor once fallen (N·m·s/rad).
+    pub fall_damping_kd: f64,
+    pub inference_threads: usize,
+}
+
+impl Default for LocomotionConfig {
+    fn default() -> Self {
+        LocomotionConfig {
+            follower: FollowerGains::default(),
+            fall: FallLimits::default(),
+            arms: ArmCosts::default(),
+            arms_follow_hands: true,
+            arm_gravity_compensation: true,
+            engage_tolerance_rad: 0.25,
+            fall_damping_kd: 4.0,
+            inference_threads: 1,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    Holding,
+    Walking,
+    Fallen,
+}
+
+impl Mode {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Mode::Holding => "holding the default pose",
+            Mode::Walking => "walking policy engaged",
+            Mode::Fallen => "fallen: damping",
+        }
+    }
+}
+
+/// What the tick reads.
+#[derive(Debug, Clone)]
+pub struct LocomotionInput<'a> {
+    pub state: &'a ProprioState,
+    /// Pelvis in world (head pose through FK) and the measured tracking frames.
+    pub pelvis: Isometry3<f64>,
+    pub measured: &'a SiteTargets,
+    pub target: &'a SiteTargets,
+    /// The motors follow commands (the bridge is ACTIVE).
+    pub hardware_active: bool,
+}
+
+/// One command for the motors (motor order).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MotorTargets {
+    pub q: [f64; NUM_JOINTS],
+    pub kp: [f64; NUM_JOINTS],
+    pub kd: [f64; NUM_JOINTS],
+    pub tau: [f64; NUM_JOINTS],
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct LocomotionOutput {
+    pub motors: MotorTargets,
+    pub mode: Mode,
+    /// Set in the tick the fall was detected (once per fall).
+    pub fell: Option<Fall>,
+    pub follower: Option<FollowerOutput>,
+    pub command: VelocityCommand,
+}
+
+pub struct LocomotionController {
+    policy: LocomotionPolicy,
+    follower: HeadFollower,
+    arms: ArmReach,
+    config: LocomotionConfig,
+    mode: Mode,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum LocomotionError {
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
+    #[error("arm IK: {0}")]
+    Ik(#[from] ik::IkError),
+    #[error("{0}")]
+    Config(String),
+}
+
+impl LocomotionController {
+    pub fn load(
+        policy_path: &Path,
+        spec: LocomotionSpec,
+        model: Arc<Model>,
+        config: LocomotionConfig,
+    ) -> Result<Self, LocomotionError> {
+        config.follower.validate().map_err(LocomotionError::Config)?;
+        for (name, v) in [
+            ("engage_tolerance_rad", config.engage_tolerance_rad),
+            ("fall_damping_kd", config.fall_damping_kd),
+            ("fall.max_tilt_rad", config.fall.max_tilt_rad),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(LocomotionError::Config(format!("{name} must be > 0 (got {v})")));
+            }
+        }
+        let policy = LocomotionPolicy::load(policy_path, spec.clone(), config.inference_threads)?;
+        let arms = ArmReach::new(model, spec.default_q, config.arms.clone())?;
+        Ok(LocomotionController {
+            policy,
+            follower: HeadFollower::new(config.follower.clone()),
+            arms,
+            config,
+            mode: Mode::Holding,
+        })
+    }
+
+    pub fn metadata(&self) -> &PolicyMetadata {
+        self.policy.metadata()
+    }
+
+    pub fn spec(&self) -> &LocomotionSpec {
+        self.policy.spec()
+    }
+
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// Back to `Holding` with everything fresh (clears a fall).
+    pub fn reset(&mut self) {
+        self.mode = Mode::Holding;
+        self.policy.reset();
+        self.follower.reset();
+        self.arms.reset();
+    }
+
+    fn hold_default(&self) -> MotorTargets {
+        let meta = self.policy.metadata();
+        MotorTargets {
+            q: self.policy.spec().default_q,
+            kp: meta.kp,
+            kd: meta.kd,
+            tau: [0.0; NUM_JOINTS],
+        }
+    }
+
+    fn damping(&self, measured_q: &[f64; NUM_JOINTS]) -> MotorTargets {
+        MotorTargets {
+            q: *measured_q,
+            kp: [0.0; NUM_JOINTS],
+            kd: [self.config.fall_damping_kd; NUM_JOINTS],
+            tau: [0.0; NUM_JOINTS],
+        }
+    }
+
+    fn near_default(&self, q: &[f64; NUM_JOINTS]) -> bool {
+        let default = &self.policy.spec().default_q;
+        (0..LEFT_ARM.start).all(|i| (q[i] - default[i]).abs() <= self.config.engage_tolerance_rad)
+    }
+
+    pub fn tick(
+        &mut self,
+        input: &LocomotionInput,
+        dt_s: f64,
+    ) -> Result<LocomotionOutput, LocomotionError> {
+        let q = &input.state.joint_position_rad;
+        let output = |mode, motors, fell, follower, command| LocomotionOutput {
+            motors,
+            mode,
+            fell,
+            follower,
+            command,
+        };
+        if self.mode == Mode::Fallen {
+            return Ok(output(Mode::Fallen, self.damping(q), None, None, VelocityCommand::STAND));
+        }
+        // Only a robot that stands on the policy can fall; a hanging or held one is `Holding`.
+        if self.mode == Mode::Walking {
+            if let Some(fall) = self
+                .config
+                .fall
+                .check(&input.state.imu_quaternion_wxyz, input.pelvis.translation.z)
+            {
+                self.mode = Mode::Fallen;
+                return Ok(output(
+                    Mode::Fallen,
+                    self.damping(q),
+                    Some(fall),
+                    None,
+                    VelocityCommand::STAND,
+                ));
+            }
+        }
+        if !input.hardware_active {
+            if self.mode == Mode::Walking {
+                self.reset();
+            }
+            return Ok(output(Mode::Holding, self.hold_default(), None, None, VelocityCommand::STAND));
+        }
+        if self.mode == Mode::Holding {
+            if !self.near_default(q) {
+                return Ok(output(Mode::Holding, self.hold_default(), None, None, VelocityCommand::STAND));
+            }
+            self.policy.reset();
+            self.follower.reset();
+            self.arms.reset();
+            self.mode = Mode::Walking;
+        }
+        let follow = self.follower.update(&input.target.head, &input.measured.head, dt_s);
+        let step = self.policy.step(input.state, &follow.command)?;
+        let meta = self.policy.metadata();
+        let mut motors = MotorTargets {
+            q: step.joint_targets,
+            kp: meta.kp,
+            kd: meta.kd,
+            tau: [0.0; NUM_JOINTS],
+        };
+        if self.config.arms_follow_hands {
+            let arms = self.arms.step(
+                &input.pelvis,
+                q,
+                &input.target.left_hand,
+                &input.target.right_hand,
+                dt_s,
+            )?;
+            for i in LEFT_ARM.chain(RIGHT_ARM) {
+                motors.q[i] = arms.q[i];
+                if self.config.arm_gravity_compensation {
+                    motors.tau[i] = arms.gravity_torque[i];
+                }
+            }
+        }
+        Ok(output(Mode::Walking, motors, None, Some(follow), step.command))
+    }
+}
