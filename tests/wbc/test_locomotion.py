@@ -125,14 +125,14 @@ class TargetPublisher:
         self._t.join(2)
 
 
-def wait_until(pred, timeout_s, what, every_s=0.05):
+def wait_until(pred, timeout_s, what, every_s=0.05, status=lambda: ""):
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         v = pred()
         if v:
             return v
         time.sleep(every_s)
-    raise AssertionError(f"timed out after {timeout_s:.0f} s: {what}")
+    raise AssertionError(f"timed out after {timeout_s:.0f} s: {what} ({status()})")
 
 
 @pytest.fixture
@@ -150,6 +150,8 @@ def walking_robot(dds, procs, tmp_path):
     states = dds.subscribe("g1_bridge/state", "std_msgs/msg/String", "latched", keep=100)
     fallen = dds.subscribe("wbc/fallen", "std_msgs/msg/Bool", "latched", keep=100)
     commands = dds.subscribe("joint_command", "head_msgs/msg/JointCommand", "reliable", keep=5)
+    diagnostics = dds.subscribe("wbc/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "reliable", keep=2)
+    truth.controller_status = lambda: controller_status(diagnostics)
     procs.start([sys.executable, str(SIM_MAIN), "--ros-args", "-p", "mode:=physics", "-p", f"scenario:={scenario}",
                  "-p", "nav_camera_rate_hz:=0", "-p", "reach_camera_rate_hz:=0", "-p", "max_real_time_factor:=1.0",
                  "-p", "gantry_release_s:=3.0"],
@@ -167,9 +169,19 @@ def walking_robot(dds, procs, tmp_path):
         wait_until(lambda: commands.messages, 60, "joint_command from the controller")
         reply = dds.service_call("g1_bridge/arm", "std_srvs/srv/SetBool", {"data": True}, timeout=10)
         assert reply.success, reply.message
-        wait_until(lambda: states.messages and states.messages[-1].data == "ACTIVE", 30, "bridge ACTIVE")
+        wait_until(lambda: states.messages and states.messages[-1].data.startswith("ACTIVE"), 30, "bridge ACTIVE")
         yield truth, targets, states, fallen
     truth.close()
+
+
+def controller_status(diagnostics) -> str:
+    """The controller's own account (wbc/diagnostics): mode, command, head error, hold reason."""
+    if not diagnostics.messages:
+        return "no wbc/diagnostics"
+    st = diagnostics.messages[-1].status[0]
+    values = {kv.key: kv.value for kv in st.values}
+    return (f"{st.message}; {values.get('walk_mode')}; command {values.get('walk_command')}; "
+            f"head error {values.get('walk_head_error')}")
 
 
 def horizontal(p):
@@ -190,7 +202,9 @@ def test_the_g1_stands_walks_two_metres_stops_and_turns_on_the_walking_policy(wa
     def arrived():
         p, _ = truth.get("head_track")
         return np.linalg.norm(horizontal(p) - horizontal(goal)) < STOP_WITHIN_M
-    wait_until(arrived, 40, f"head within {STOP_WITHIN_M} m of a target {WALK_M} m ahead")
+    wait_until(arrived, 40, f"head within {STOP_WITHIN_M} m of a target {WALK_M} m ahead",
+               status=lambda: f"head at {truth.get('head_track')[0].round(2)}, goal {goal.round(2)}; "
+                              f"{truth.controller_status()}")
     walk_s = time.monotonic() - t0
     # It stops there: 3 s later the head is still within the radius.
     time.sleep(3.0)
@@ -204,7 +218,7 @@ def test_the_g1_stands_walks_two_metres_stops_and_turns_on_the_walking_policy(wa
     def turned():
         _, q = truth.get("head_track")
         return abs(math.remainder(yaw_of(q) - (yaw0 + math.pi / 2), 2 * math.pi)) < math.radians(10)
-    wait_until(turned, 30, "heading within 10 degrees of a 90-degree turn")
+    wait_until(turned, 30, "heading within 10 degrees of a 90-degree turn", status=truth.controller_status)
     time.sleep(2.0)
     _, q = truth.get("head_track")
     turn_error = math.degrees(abs(math.remainder(yaw_of(q) - (yaw0 + math.pi / 2), 2 * math.pi)))
@@ -217,11 +231,14 @@ def test_the_g1_stands_walks_two_metres_stops_and_turns_on_the_walking_policy(wa
     assert truth.min_pelvis_z > FALLEN_PELVIS_M, f"pelvis went down to {truth.min_pelvis_z:.2f} m"
     assert math.degrees(truth.max_tilt) < 30.0
     assert not any(m.data for m in fallen.messages), "the controller reported a fall"
-    assert states.messages[-1].data == "ACTIVE"
+    assert states.messages[-1].data.startswith("ACTIVE")
 
 
 def test_estop_mid_walk_damps_the_bridge_at_once(walking_robot, dds):
     truth, targets, states, fallen = walking_robot
+    # The publisher first, so that discovery is over before the estop matters.
+    estop = dds.publisher("estop", "std_msgs/msg/Bool", "latched")
+    estop.wait_for_subscribers(2, timeout=10.0)  # the bridge and the controller
     time.sleep(2.0)
     p, q = truth.get("head_track")
     yaw0 = yaw_of(q)
@@ -229,8 +246,7 @@ def test_estop_mid_walk_damps_the_bridge_at_once(walking_robot, dds):
     time.sleep(1.5)
     moved = float(np.linalg.norm(horizontal(truth.get("head_track")[0]) - horizontal(p)))
     assert moved > 0.1, f"not walking 1.5 s after the target moved ({moved:.2f} m)"
-    estop = dds.publisher("estop", "std_msgs/msg/Bool", "latched")
     t0 = time.monotonic()
     estop.publish({"data": True})
-    wait_until(lambda: states.messages[-1].data == "DAMPING", 1.0, "bridge DAMPING within 1 s of estop")
+    wait_until(lambda: states.messages[-1].data.startswith("DAMPING"), 0.5, "bridge DAMPING within 0.5 s of estop")
     print(f"DAMPING {time.monotonic() - t0:.3f} s after estop")

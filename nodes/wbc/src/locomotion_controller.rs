@@ -9,6 +9,13 @@
 //!   default pose: the policy runs (from a fresh gait clock). It stays engaged while the hardware is.
 //! - `Fallen`: tilt or pelvis height past [`FallLimits`]: damping only (kp 0, `fall_damping_kd`), latched
 //!   until [`LocomotionController::reset`] (the node calls it on `wbc/enable`).
+//!
+//! Who moves the arms: standing (exactly zero command), the QP IK towards the hand targets in the world
+//! (a reach is made standing); walking, the policy's own arm actions, as it was trained. Arms held at a
+//! world target while the body walked and swayed under them swung against every step, and the policy fell
+//! (measured: the G1 walked backwards and went down within 15 s); arms held fixed on the torso let it walk
+//! at half the speed and stall 0.2 m short of the target, stepping in place without its arm swing.
+//! The hand-over blends the two joint targets over `hand_blend_s`.
 
 use crate::arm_reach::{ArmCosts, ArmReach, LEFT_ARM, RIGHT_ARM};
 use crate::g1::NUM_JOINTS;
@@ -35,6 +42,8 @@ pub struct LocomotionConfig {
     pub arm_gravity_compensation: bool,
     /// Legs and waist within this of the default pose (rad, every joint) engage the policy.
     pub engage_tolerance_rad: f64,
+    /// Time to blend the arms between the IK (standing) and the policy's own actions (walking).
+    pub hand_blend_s: f64,
     /// Damping gain of every motor once fallen (N·m·s/rad).
     pub fall_damping_kd: f64,
     pub inference_threads: usize,
@@ -49,6 +58,7 @@ impl Default for LocomotionConfig {
             arms_follow_hands: true,
             arm_gravity_compensation: true,
             engage_tolerance_rad: 0.25,
+            hand_blend_s: 0.5,
             fall_damping_kd: 4.0,
             inference_threads: 1,
         }
@@ -109,6 +119,8 @@ pub struct LocomotionController {
     arms: ArmReach,
     config: LocomotionConfig,
     mode: Mode,
+    /// Weight of the policy's own arm actions against the IK's: 0 standing, 1 walking (module doc).
+    policy_arms: f64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -133,6 +145,7 @@ impl LocomotionController {
             ("engage_tolerance_rad", config.engage_tolerance_rad),
             ("fall_damping_kd", config.fall_damping_kd),
             ("fall.max_tilt_rad", config.fall.max_tilt_rad),
+            ("hand_blend_s", config.hand_blend_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(LocomotionError::Config(format!("{name} must be > 0 (got {v})")));
@@ -146,6 +159,7 @@ impl LocomotionController {
             arms,
             config,
             mode: Mode::Holding,
+            policy_arms: 0.0,
         })
     }
 
@@ -164,6 +178,7 @@ impl LocomotionController {
     /// Back to `Holding` with everything fresh (clears a fall).
     pub fn reset(&mut self) {
         self.mode = Mode::Holding;
+        self.policy_arms = 0.0;
         self.policy.reset();
         self.follower.reset();
         self.arms.reset();
@@ -239,6 +254,7 @@ impl LocomotionController {
             self.policy.reset();
             self.follower.reset();
             self.arms.reset();
+            self.policy_arms = 0.0;
             self.mode = Mode::Walking;
         }
         let follow = self.follower.update(&input.target.head, &input.measured.head, dt_s);
@@ -251,20 +267,30 @@ impl LocomotionController {
             tau: [0.0; NUM_JOINTS],
         };
         if self.config.arms_follow_hands {
-            let arms = self.arms.step(
-                &input.pelvis,
-                q,
-                &input.target.left_hand,
-                &input.target.right_hand,
-                dt_s,
-            )?;
-            for i in LEFT_ARM.chain(RIGHT_ARM) {
-                motors.q[i] = arms.q[i];
-                if self.config.arm_gravity_compensation {
-                    motors.tau[i] = arms.gravity_torque[i];
+            let toward = if step.standing { -1.0 } else { 1.0 };
+            self.policy_arms =
+                (self.policy_arms + toward * dt_s / self.config.hand_blend_s).clamp(0.0, 1.0);
+            if self.policy_arms >= 1.0 {
+                // Walking: the policy's arms; the IK starts again from the measured arms when it stands.
+                self.arms.reset();
+            } else {
+                let w = self.policy_arms;
+                let arms = self.arms.step(
+                    &input.pelvis,
+                    q,
+                    &input.target.left_hand,
+                    &input.target.right_hand,
+                    dt_s,
+                )?;
+                for i in LEFT_ARM.chain(RIGHT_ARM) {
+                    motors.q[i] = (1.0 - w) * arms.q[i] + w * step.joint_targets[i];
+                    if self.config.arm_gravity_compensation {
+                        motors.tau[i] = (1.0 - w) * arms.gravity_torque[i];
+                    }
                 }
             }
         }
         Ok(output(Mode::Walking, motors, None, Some(follow), step.command))
     }
 }
+

@@ -88,6 +88,9 @@ fn declare_locomotion(p: &mut Declarations) {
     p.double("engage_tolerance_rad", c.engage_tolerance_rad)
         .range(0.01, 1.0)
         .description("locomotion: legs and waist this close to the policy's default pose engage it");
+    p.double("hand_blend_s", c.hand_blend_s)
+        .range(0.01, 5.0)
+        .description("locomotion: the arms blend this long between the IK (standing) and the policy's own arm actions (walking)");
     p.bool("arms_follow_hands", c.arms_follow_hands)
         .description("locomotion: the arms follow the hand targets by IK (false: the policy's own arm actions)");
     p.bool("arm_gravity_compensation", c.arm_gravity_compensation)
@@ -135,6 +138,7 @@ fn locomotion_config(node: &RosNode) -> anyhow::Result<LocomotionConfig> {
         arms_follow_hands: node.param("arms_follow_hands")?,
         arm_gravity_compensation: node.param("arm_gravity_compensation")?,
         engage_tolerance_rad: d("engage_tolerance_rad")?,
+        hand_blend_s: d("hand_blend_s")?,
         fall_damping_kd: d("fall.damping_kd")?,
         inference_threads: node.param::<i64>("inference_threads")? as usize,
         ..Default::default()
@@ -536,7 +540,8 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                     }
                 },
                 r = hardware_s.select_next_some() => if let Ok((m, _)) = r {
-                    let active = m.data == "ACTIVE";
+                    // "ACTIVE", or a state with its reason ("DAMPING: estop").
+                    let active = m.data.split(':').next() == Some("ACTIVE");
                     if active != hardware_active { log::info!("hardware {}: walking policy {}", m.data, if active { "may engage" } else { "held" }); }
                     hardware_active = active;
                 },
