@@ -56,6 +56,11 @@ PHASES = ["IDLE", "NAVIGATING", "TRANSITION", "REACHING", "SUCCEEDED", "FAILED",
 NAV_OPTICAL = "nav_camera_optical_frame"
 HAND_FRAMES = ("left_hand_track", "right_hand_track")
 HEAD_FRAME = "head_track"
+PELVIS_FRAME = "pelvis"
+#: A pelvis lower than this (ground truth, metres) is a fall: standing it is at 0.72-0.79 m.
+FALLEN_PELVIS_HEIGHT_M = 0.5
+#: Launch arguments of a delivery in MuJoCo physics on the walking policy (`--physics`).
+PHYSICS_LAUNCH_ARGS = ["mode:=physics", "controller_backend:=locomotion"]
 #: Wall-clock allowance on top of the trial's sim-time budget: the simulator may run slower than real time.
 DEFAULT_WALL_FACTOR = 4.0
 #: Seconds to wait for the graph to come up (discovery, first images, the bridge reaching ACTIVE).
@@ -71,13 +76,15 @@ class TrialResult:
     layout: str
     target: str
     success: bool = False
-    outcome: str = "not run"  # success | miss | collision | error
+    outcome: str = "not run"  # success | miss | collision | fall | error
     reason: str = ""
     time_to_reach_s: Optional[float] = None  # sim time from the goal to the first ground-truth touch
     duration_s: float = 0.0  # sim time from the goal to the action's end
     final_hand_error_m: Optional[float] = None  # closest hand to the target's surface at the end, metres
     min_hand_error_m: Optional[float] = None
     collisions: List[str] = field(default_factory=list)  # "link/furniture geom" pairs that touched
+    min_pelvis_height_m: Optional[float] = None  # lowest pelvis (ground truth) from the goal to the end
+    fell: bool = False  # the pelvis went below FALLEN_PELVIS_HEIGHT_M
     action_success: Optional[bool] = None
     action_reason: str = ""
     action_hand_error_m: Optional[float] = None
@@ -288,6 +295,7 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
         wall_deadline = time.monotonic() + trial.time_budget_s * wall_factor + 30
         last_path_t = -1.0
         min_err = math.inf
+        min_pelvis = math.inf
         while waiter.is_alive() and time.monotonic() < wall_deadline:
             seen_status = record_phases(seen_status)
             now = gt.latest()
@@ -298,6 +306,8 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
                     min_err = err
                 if result.time_to_reach_s is None and err <= trial.success_radius_m:
                     result.time_to_reach_s = round(t - t_goal, 2)
+                if PELVIS_FRAME in frames:
+                    min_pelvis = min(min_pelvis, float(frames[PELVIS_FRAME][0][2]))
                 if HEAD_FRAME in frames and t - last_path_t >= 0.2:
                     result.path_xy.append([round(float(v), 4) for v in frames[HEAD_FRAME][0][:2]])
                     last_path_t = t
@@ -324,11 +334,17 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
             result.time_to_reach_s = result.duration_s
         time.sleep(0.2)  # the last contact report
         result.collisions = gt.collisions_since(contacts_start)
+        if math.isfinite(min_pelvis):
+            result.min_pelvis_height_m = round(min_pelvis, 3)
+            result.fell = min_pelvis < FALLEN_PELVIS_HEIGHT_M
         result.action_success = bool(response.result.success)
         result.action_reason = response.result.reason
         result.action_hand_error_m = round(float(response.result.hand_error_m), 4)
         reached = result.time_to_reach_s is not None and result.time_to_reach_s <= trial.time_budget_s
-        if result.collisions:
+        if result.fell:
+            result.outcome = "fall"
+            result.reason = f"pelvis down to {min_pelvis:.2f} m ({result.action_reason or 'no action reason'})"
+        elif result.collisions:
             result.outcome, result.reason = "collision", "touched " + ", ".join(result.collisions)
         elif reached:
             result.outcome, result.reason = "success", ""
@@ -368,11 +384,14 @@ def main(argv=None) -> int:
     parser.add_argument("--launch", type=Path, default=REPO_ROOT / "launch_configs" / "sim.yaml")
     parser.add_argument("--no-bag", action="store_true", help="no bag, hence no video and no plot")
     parser.add_argument("--no-video", action="store_true")
+    parser.add_argument("--physics", action="store_true",
+                        help="MuJoCo physics with the walking policy (" + " ".join(PHYSICS_LAUNCH_ARGS) + ")")
     parser.add_argument("launch_args", nargs="*", help="extra name:=value arguments for the launch file")
     args = parser.parse_args(argv)
     if args.scenario not in scenarios.names():
         parser.error(f"unknown scenario {args.scenario!r}; one of: {', '.join(scenarios.names())}")
-    result = run_trial(args.scenario, args.out, args.launch, args.launch_args, record_bag=not args.no_bag,
+    launch_args = (PHYSICS_LAUNCH_ARGS if args.physics else []) + list(args.launch_args)
+    result = run_trial(args.scenario, args.out, args.launch, launch_args, record_bag=not args.no_bag,
                        video=not args.no_video)
     return 0 if result.success else 1
 

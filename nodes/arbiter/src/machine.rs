@@ -434,7 +434,10 @@ impl Arbiter {
             return refuse(self, "estop is active".into());
         }
         if self.fallen {
-            return refuse(self, "the robot has fallen (wbc/fallen): re-enable the controller first".into());
+            return refuse(
+                self,
+                "the robot has fallen (wbc/fallen): re-enable the controller first".into(),
+            );
         }
         if !x.is_finite() || !y.is_finite() {
             return refuse(self, format!("goal pixel ({x}, {y}) is not finite"));

@@ -1,6 +1,8 @@
-//! The arms of the `locomotion` backend: QP IK (the `ik` crate) of both hand tracking frames towards
-//! their targets, with the pelvis, legs and waist where they are measured (the walking policy owns them),
-//! plus the gravity torque of the arms at the commanded pose as feed-forward.
+//! The upper body of the `locomotion` backend while it stands: QP IK (the `ik` crate) of both hand
+//! tracking frames towards their targets and, when asked, of the head's orientation with the waist, the
+//! pelvis and legs where they are measured (the walking policy owns them), plus the gravity torque of the
+//! joints it moves at the commanded pose as feed-forward (the policy's soft gains alone let a leaned torso
+//! sag by half a radian).
 //!
 //! Each tick is one velocity-limited QP step from the arm pose commanded last tick (not the measured one:
 //! the soft arm gains the policy was trained with lag under gravity, and stepping from the lagging pose
@@ -21,6 +23,8 @@ use crate::g1::NUM_JOINTS;
 /// Motor indices of the left and right arm (shoulder pitch .. wrist yaw).
 pub const LEFT_ARM: Range<usize> = 15..22;
 pub const RIGHT_ARM: Range<usize> = 22..29;
+/// Motor indices of the waist (yaw, roll, pitch).
+pub const WAIST: Range<usize> = 12..15;
 pub const GRAVITY_M_S2: f64 = 9.81;
 
 fn is_arm(i: usize) -> bool {
@@ -31,6 +35,8 @@ fn is_arm(i: usize) -> bool {
 pub struct ArmCosts {
     pub hand_position: f64,
     pub hand_orientation: f64,
+    /// Head tracking frame orientation (with the waist), when the waist is moved.
+    pub head_orientation: f64,
     /// Pull of the arm joints towards the rest pose (null space).
     pub rest_posture: f64,
     /// Posture cost that holds the joints the arms do not own.
@@ -44,6 +50,7 @@ impl Default for ArmCosts {
         ArmCosts {
             hand_position: 1.0,
             hand_orientation: 0.05,
+            head_orientation: 0.5,
             rest_posture: 0.02,
             frozen_cost: 100.0,
             lm_damping: 0.5,
@@ -64,6 +71,7 @@ pub struct ArmReach {
     configuration: Configuration,
     left_hand: usize,
     right_hand: usize,
+    head: usize,
     rest: [f64; NUM_JOINTS],
     costs: ArmCosts,
     velocity_limit: VelocityLimit,
@@ -73,7 +81,11 @@ pub struct ArmReach {
 
 impl ArmReach {
     /// `model` in motor joint order; `rest` the arm pose the null space pulls towards (the policy's default).
-    pub fn new(model: Arc<Model>, rest: [f64; NUM_JOINTS], costs: ArmCosts) -> Result<Self, IkError> {
+    pub fn new(
+        model: Arc<Model>,
+        rest: [f64; NUM_JOINTS],
+        costs: ArmCosts,
+    ) -> Result<Self, IkError> {
         if model.dof_count() != NUM_JOINTS {
             return Err(IkError::Input(format!(
                 "the arm model needs {NUM_JOINTS} joints in motor order, has {}",
@@ -88,6 +100,7 @@ impl ArmReach {
         )?;
         Ok(ArmReach {
             left_hand: configuration.frame("left_hand_track")?,
+            head: configuration.frame("head_track")?,
             right_hand: configuration.frame("right_hand_track")?,
             velocity_limit: VelocityLimit::from_model(&model),
             total_mass_kg: model.total_mass_kg(),
@@ -98,23 +111,36 @@ impl ArmReach {
         })
     }
 
+    /// The pose of frame `to` in frame `from` at the rest configuration (for frames fixed to one link, the
+    /// same at any configuration).
+    pub fn rest_offset(&self, from: &str, to: &str) -> Result<Isometry3<f64>, IkError> {
+        let mut c = self.configuration.clone();
+        c.set(
+            Isometry3::identity(),
+            &DVector::from_column_slice(&self.rest),
+        )?;
+        Ok(c.frame_pose(c.frame(from)?).inverse() * c.frame_pose(c.frame(to)?))
+    }
+
     /// The next command starts from the measured arms (after an enable, or a fall).
     pub fn reset(&mut self) {
         self.commanded = None;
     }
 
-    /// One QP step of `dt_s` towards the hand targets (world), the pelvis (world) and the non-arm joints
-    /// as measured.
+    /// One QP step of `dt_s` towards the hand targets (world) and, with `head_target`, the head's
+    /// orientation through the waist; the pelvis (world) and the other joints as measured.
     pub fn step(
         &mut self,
         pelvis: &Isometry3<f64>,
         measured_q: &[f64; NUM_JOINTS],
         left_target: &Isometry3<f64>,
         right_target: &Isometry3<f64>,
+        head_target: Option<&nalgebra::UnitQuaternion<f64>>,
         dt_s: f64,
     ) -> Result<ArmCommand, IkError> {
+        let owned = |i: usize| is_arm(i) || (head_target.is_some() && WAIST.contains(&i));
         let start: [f64; NUM_JOINTS] = std::array::from_fn(|i| match &self.commanded {
-            Some(c) if is_arm(i) => c[i],
+            Some(c) if owned(i) => c[i],
             _ => measured_q[i],
         });
         let (lower, upper) = self.configuration.joint_limits();
@@ -124,8 +150,13 @@ impl ArmReach {
         );
         self.configuration.set(*pelvis, &start)?;
         let c = &self.costs;
-        let left = FrameTask::new(self.left_hand, *left_target, c.hand_position, c.hand_orientation)
-            .with_lm_damping(c.lm_damping);
+        let left = FrameTask::new(
+            self.left_hand,
+            *left_target,
+            c.hand_position,
+            c.hand_orientation,
+        )
+        .with_lm_damping(c.lm_damping);
         let right = FrameTask::new(
             self.right_hand,
             *right_target,
@@ -136,21 +167,35 @@ impl ArmReach {
         let posture = PostureTask {
             target: DVector::from_iterator(
                 NUM_JOINTS,
-                (0..NUM_JOINTS).map(|i| if is_arm(i) { self.rest[i] } else { start[i] }),
+                (0..NUM_JOINTS).map(|i| if owned(i) { self.rest[i] } else { start[i] }),
             ),
             cost: DVector::from_iterator(
                 NUM_JOINTS,
-                (0..NUM_JOINTS).map(|i| if is_arm(i) { c.rest_posture } else { c.frozen_cost }),
+                (0..NUM_JOINTS).map(|i| {
+                    if owned(i) {
+                        c.rest_posture
+                    } else {
+                        c.frozen_cost
+                    }
+                }),
             ),
             gain: 1.0,
         };
-        let tasks: [&dyn Task; 3] = [&left, &right, &posture];
+        let head = head_target.map(|r| {
+            let mut t = ik::OrientationTask::new(self.head, *r, c.head_orientation);
+            t.lm_damping = c.lm_damping;
+            t
+        });
+        let mut tasks: Vec<&dyn Task> = vec![&left, &right, &posture];
+        if let Some(h) = &head {
+            tasks.push(h);
+        }
         let joint_limit = ConfigurationLimit::default();
         let limits: [&dyn Limit; 2] = [&joint_limit, &self.velocity_limit];
         let velocity = solve_ik(&self.configuration, &tasks, &limits, dt_s, c.damping)?;
-        // Only the arms move: the rest stays as measured.
+        // Only the owned joints move: the rest stays as measured.
         let mut arms_only = velocity;
-        for i in (0..NUM_JOINTS).filter(|i| !is_arm(*i)) {
+        for i in (0..NUM_JOINTS).filter(|i| !owned(*i)) {
             arms_only[i] = 0.0;
         }
         self.configuration.integrate_inplace(&arms_only, dt_s)?;
@@ -159,7 +204,7 @@ impl ArmReach {
         // Gravity: the potential M·g·z_com; the torque that holds joint j is M·g·∂z_com/∂q_j.
         let com_jacobian = self.configuration.com_jacobian()?;
         let gravity_torque: [f64; NUM_JOINTS] = std::array::from_fn(|j| {
-            if is_arm(j) {
+            if owned(j) {
                 self.total_mass_kg * GRAVITY_M_S2 * com_jacobian[(2, j)]
             } else {
                 0.0
@@ -209,12 +254,15 @@ mod tests {
         let pelvis = pelvis();
         let mut measured = rest;
         measured[3] = 0.9; // a bent left knee, as the policy might have it
-        // Targets: both hands 0.35 m ahead of the pelvis at chest height, in the pelvis' heading frame.
+                           // Targets: both hands 0.35 m ahead of the pelvis at chest height, in the pelvis' heading frame.
         let left = pelvis * Isometry3::translation(0.35, 0.2, 0.25);
         let right = pelvis * Isometry3::translation(0.35, -0.2, 0.25);
         let mut command = None;
         for _ in 0..150 {
-            command = Some(arms.step(&pelvis, &measured, &left, &right, 0.02).unwrap());
+            command = Some(
+                arms.step(&pelvis, &measured, &left, &right, None, 0.02)
+                    .unwrap(),
+            );
         }
         let command = command.unwrap();
         let (l, r) = arms.hand_poses();
@@ -241,12 +289,46 @@ mod tests {
             .set(upright, &DVector::from_column_slice(&measured))
             .unwrap();
         let (l, r) = arms.hand_poses();
-        let c = arms.step(&upright, &measured, &l, &r, 0.02).unwrap();
+        let c = arms.step(&upright, &measured, &l, &r, None, 0.02).unwrap();
         // Roughly the arm's weight (≈ 2.5 kg incl. hand) at half its length (≈ 0.25 m): 4–9 N·m,
         // and a negative shoulder-pitch torque lifts a forward arm (rotation about +y lowers it).
         let t = c.gravity_torque[15];
-        assert!((-9.0..-3.0).contains(&t), "shoulder pitch torque {t:.2} N·m");
+        assert!(
+            (-9.0..-3.0).contains(&t),
+            "shoulder pitch torque {t:.2} N·m"
+        );
         // The right arm hangs near its rest pose: a small torque.
         assert!(c.gravity_torque[22].abs() < t.abs());
+    }
+
+    #[test]
+    fn with_a_head_target_the_waist_pitches_the_torso_and_holds_it_against_gravity() {
+        let rest = HOLOSOMA_G1_29DOF.default_q;
+        let mut arms = ArmReach::new(model(), rest, ArmCosts::default()).unwrap();
+        let pelvis = Isometry3::translation(0.0, 0.0, 0.76);
+        let lean = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.3);
+        let left = pelvis * Isometry3::translation(0.45, 0.2, 0.2);
+        let right = pelvis * Isometry3::translation(0.45, -0.2, 0.2);
+        let mut c = None;
+        for _ in 0..150 {
+            c = Some(
+                arms.step(&pelvis, &rest, &left, &right, Some(&lean), 0.02)
+                    .unwrap(),
+            );
+        }
+        let c = c.unwrap();
+        assert!(
+            (0.15..0.35).contains(&c.q[14]),
+            "waist pitch {:.3}",
+            c.q[14]
+        );
+        // Leaning forward, the upper body's weight pulls the torso down: the hold torque is negative
+        // about +y (positive pitch leans forward) and far above the arms' few N·m.
+        assert!(
+            c.gravity_torque[14] < -5.0,
+            "waist pitch torque {:.1}",
+            c.gravity_torque[14]
+        );
+        assert_eq!(c.q[..12], rest[..12], "a leg joint moved");
     }
 }

@@ -213,6 +213,13 @@ pub struct FollowerGains {
     pub start_yaw_rad: f64,
     /// A walk slower than this is raised to it (the policy steps in place below about this speed).
     pub min_walk_speed_m_s: f64,
+    /// A target moving faster than this (low-passed over `target_speed_tau_s`) keeps the robot walking
+    /// inside the stop band and starts it walking: a walk that followed a moving target in stops and
+    /// starts shook the camera, and the tracker lost the goal.
+    pub moving_target_m_s: f64,
+    pub target_speed_tau_s: f64,
+    /// Share of the target's own velocity added to the command (feed-forward; the rest is the position loop).
+    pub velocity_feedforward: f64,
 }
 
 impl Default for FollowerGains {
@@ -226,11 +233,14 @@ impl Default for FollowerGains {
             max_backward_m_s: 0.3,
             max_lateral_m_s: 0.3,
             max_yaw_rate_rad_s: 0.8,
-            stop_distance_m: 0.06,
-            stop_yaw_rad: 0.06,
-            start_distance_m: 0.12,
-            start_yaw_rad: 0.15,
+            stop_distance_m: 0.08,
+            stop_yaw_rad: 0.08,
+            start_distance_m: 0.25,
+            start_yaw_rad: 0.3,
             min_walk_speed_m_s: 0.1,
+            moving_target_m_s: 0.05,
+            target_speed_tau_s: 0.3,
+            velocity_feedforward: 1.0,
         }
     }
 }
@@ -257,11 +267,19 @@ impl FollowerGains {
             ("yaw_integral_limit_rad_s", self.yaw_integral_limit_rad_s),
             ("max_backward_m_s", self.max_backward_m_s),
             ("min_walk_speed_m_s", self.min_walk_speed_m_s),
+            ("moving_target_m_s", self.moving_target_m_s),
+            ("velocity_feedforward", self.velocity_feedforward),
         ];
         for (name, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{name} must be >= 0 (got {v})"));
             }
+        }
+        if !(self.target_speed_tau_s.is_finite() && self.target_speed_tau_s > 0.0) {
+            return Err(format!(
+                "target_speed_tau_s must be > 0 (got {})",
+                self.target_speed_tau_s
+            ));
         }
         if self.start_distance_m < self.stop_distance_m {
             return Err(format!(
@@ -303,6 +321,9 @@ pub struct HeadFollower {
     gains: FollowerGains,
     walking: bool,
     yaw_integral_rad_s: f64,
+    /// The target's last horizontal position and its low-passed velocity (world, m/s).
+    last_target_xy: Option<Vector2<f64>>,
+    target_velocity: Vector2<f64>,
 }
 
 /// What the follower decided in one tick (for diagnostics).
@@ -313,6 +334,8 @@ pub struct FollowerOutput {
     /// Horizontal distance from the measured to the target head (m) and heading error (rad).
     pub distance_m: f64,
     pub yaw_error_rad: f64,
+    /// The target's own speed (low-passed, m/s).
+    pub target_speed_m_s: f64,
 }
 
 impl HeadFollower {
@@ -321,6 +344,8 @@ impl HeadFollower {
             gains,
             walking: false,
             yaw_integral_rad_s: 0.0,
+            last_target_xy: None,
+            target_velocity: Vector2::zeros(),
         }
     }
 
@@ -332,6 +357,8 @@ impl HeadFollower {
     pub fn reset(&mut self) {
         self.walking = false;
         self.yaw_integral_rad_s = 0.0;
+        self.last_target_xy = None;
+        self.target_velocity = Vector2::zeros();
     }
 
     pub fn update(
@@ -353,11 +380,20 @@ impl HeadFollower {
         );
         let distance_m = error_body.norm();
         let yaw_error_rad = wrap_angle(yaw_of(&target.rotation) - heading);
+        let target_xy = Vector2::new(target.translation.x, target.translation.y);
+        if let (Some(last), true) = (self.last_target_xy, dt_s > 0.0) {
+            let alpha = dt_s / (g.target_speed_tau_s + dt_s);
+            self.target_velocity += alpha * ((target_xy - last) / dt_s - self.target_velocity);
+        }
+        self.last_target_xy = Some(target_xy);
+        let target_speed_m_s = self.target_velocity.norm();
+        let moving = target_speed_m_s > g.moving_target_m_s;
         if self.walking {
-            if distance_m < g.stop_distance_m && yaw_error_rad.abs() < g.stop_yaw_rad {
+            if !moving && distance_m < g.stop_distance_m && yaw_error_rad.abs() < g.stop_yaw_rad {
                 self.walking = false;
             }
-        } else if distance_m > g.start_distance_m || yaw_error_rad.abs() > g.start_yaw_rad {
+        } else if moving || distance_m > g.start_distance_m || yaw_error_rad.abs() > g.start_yaw_rad
+        {
             self.walking = true;
         }
         if !self.walking {
@@ -367,12 +403,17 @@ impl HeadFollower {
                 walking: false,
                 distance_m,
                 yaw_error_rad,
+                target_speed_m_s,
             };
         }
         self.yaw_integral_rad_s = (self.yaw_integral_rad_s
             + g.yaw_integral_gain * yaw_error_rad * dt_s)
             .clamp(-g.yaw_integral_limit_rad_s, g.yaw_integral_limit_rad_s);
-        let mut v = error_body * g.position_gain;
+        let feedforward = Vector2::new(
+            c * self.target_velocity.x + s * self.target_velocity.y,
+            -s * self.target_velocity.x + c * self.target_velocity.y,
+        ) * g.velocity_feedforward;
+        let mut v = error_body * g.position_gain + feedforward;
         v.x = v.x.clamp(-g.max_backward_m_s, g.max_forward_m_s);
         v.y = v.y.clamp(-g.max_lateral_m_s, g.max_lateral_m_s);
         let speed = v.norm();
@@ -390,6 +431,7 @@ impl HeadFollower {
             walking: true,
             distance_m,
             yaw_error_rad,
+            target_speed_m_s,
         }
     }
 }
@@ -423,7 +465,9 @@ impl std::fmt::Display for Fall {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Fall::Tilt { tilt_rad } => write!(f, "pelvis tilted {:.0} deg", tilt_rad.to_degrees()),
-            Fall::Low { pelvis_height_m } => write!(f, "pelvis {pelvis_height_m:.2} m above the floor"),
+            Fall::Low { pelvis_height_m } => {
+                write!(f, "pelvis {pelvis_height_m:.2} m above the floor")
+            }
         }
     }
 }
@@ -487,13 +531,26 @@ mod tests {
         assert_eq!(o[32], 0.3, "command_ang_vel");
         assert_eq!(&o[33..35], &[0.5, -0.2], "command_lin_vel");
         let step = 2.0 * PI * 0.02;
-        assert!((o[35] as f64 - step.cos()).abs() < 1e-6, "cos of the left phase");
+        assert!(
+            (o[35] as f64 - step.cos()).abs() < 1e-6,
+            "cos of the left phase"
+        );
         assert!((o[36] as f64 - wrap_pi(PI + step).cos()).abs() < 1e-6);
-        assert!((o[37 + 3] - 0.1).abs() < 1e-6, "dof_pos relative to the default");
+        assert!(
+            (o[37 + 3] - 0.1).abs() < 1e-6,
+            "dof_pos relative to the default"
+        );
         assert_eq!(o[37], 0.0);
         assert!((o[66] - 0.1).abs() < 1e-7, "dof_vel x 0.05");
-        assert_eq!(&o[95..98], &[0.0, 0.0, -1.0], "projected gravity of a level pelvis");
-        assert!((o[98] as f64 - step.sin()).abs() < 1e-6, "sin of the left phase last");
+        assert_eq!(
+            &o[95..98],
+            &[0.0, 0.0, -1.0],
+            "projected gravity of a level pelvis"
+        );
+        assert!(
+            (o[98] as f64 - step.sin()).abs() < 1e-6,
+            "sin of the left phase last"
+        );
     }
 
     #[test]
@@ -554,7 +611,16 @@ mod tests {
 
     #[test]
     fn the_follower_walks_towards_a_target_ahead_and_stands_exactly_inside_the_stop_band() {
-        let mut f = HeadFollower::new(FollowerGains::default());
+        let mut f = HeadFollower::new(FollowerGains {
+            stop_distance_m: 0.06,
+            stop_yaw_rad: 0.06,
+            start_distance_m: 0.12,
+            start_yaw_rad: 0.15,
+            // The band alone: these targets jump, they do not move.
+            velocity_feedforward: 0.0,
+            moving_target_m_s: f64::INFINITY,
+            ..Default::default()
+        });
         let measured = pose(0.0, 0.0, 0.0);
         let out = f.update(&pose(2.0, 0.0, 0.0), &measured, 0.02);
         assert!(out.walking);
@@ -563,10 +629,17 @@ mod tests {
         // Inside the start band but outside the stop band while walking: keeps walking, at least min speed.
         let out = f.update(&pose(0.08, 0.0, 0.0), &measured, 0.02);
         assert!(out.walking);
-        assert!((out.command.vx_m_s - 0.12).abs() < 1e-12, "{:?}", out.command);
+        assert!(
+            (out.command.vx_m_s - 0.12).abs() < 1e-12,
+            "{:?}",
+            out.command
+        );
         let out = f.update(&pose(0.065, 0.0, 0.0), &measured, 0.02);
         assert!(out.walking);
-        assert!((out.command.vx_m_s - 0.1).abs() < 1e-12, "raised to min_walk_speed_m_s");
+        assert!(
+            (out.command.vx_m_s - 0.1).abs() < 1e-12,
+            "raised to min_walk_speed_m_s"
+        );
         let out = f.update(&pose(0.03, 0.01, 0.02), &measured, 0.02);
         assert!(!out.walking);
         assert_eq!(out.command, VelocityCommand::STAND, "exactly zero");
@@ -578,13 +651,49 @@ mod tests {
     }
 
     #[test]
-    fn the_follower_takes_the_error_in_the_robots_heading_frame_and_turns_the_short_way() {
+    fn a_moving_target_keeps_the_robot_walking_with_its_velocity_fed_forward() {
         let mut f = HeadFollower::new(FollowerGains::default());
+        let measured = pose(0.0, 0.0, 0.0);
+        // The target creeps ahead at 0.3 m/s, never leaving the stop band's distance of the robot.
+        let mut out = f.update(&pose(0.0, 0.0, 0.0), &measured, 0.02);
+        assert!(!out.walking);
+        for k in 1..=100 {
+            let x = 0.3 * 0.02 * f64::from(k);
+            out = f.update(&pose(x, 0.0, 0.0), &pose(x - 0.03, 0.0, 0.0), 0.02);
+        }
+        assert!(out.walking, "walking while the target moves: {out:?}");
+        assert!((out.target_speed_m_s - 0.3).abs() < 0.01, "{out:?}");
+        // 0.3 m/s fed forward plus 1.5/s × 0.03 m.
+        assert!(
+            (out.command.vx_m_s - 0.345).abs() < 0.01,
+            "{:?}",
+            out.command
+        );
+        // The target stops: once its speed has decayed the robot stands.
+        for _ in 0..100 {
+            out = f.update(&pose(0.6, 0.0, 0.0), &pose(0.58, 0.0, 0.0), 0.02);
+        }
+        assert!(!out.walking, "{out:?}");
+        assert_eq!(out.command, VelocityCommand::STAND);
+    }
+
+    #[test]
+    fn the_follower_takes_the_error_in_the_robots_heading_frame_and_turns_the_short_way() {
+        let mut f = HeadFollower::new(FollowerGains {
+            start_distance_m: 0.12,
+            velocity_feedforward: 0.0,
+            moving_target_m_s: f64::INFINITY,
+            ..Default::default()
+        });
         // Robot faces +y; a target 0.15 m to world +x is to its right (−y in its frame).
         let measured = pose(0.0, 0.0, PI / 2.0);
         let out = f.update(&pose(0.15, 0.0, PI / 2.0), &measured, 0.02);
         assert!(out.command.vx_m_s.abs() < 1e-12);
-        assert!((out.command.vy_m_s + 0.225).abs() < 1e-12, "{:?}", out.command);
+        assert!(
+            (out.command.vy_m_s + 0.225).abs() < 1e-12,
+            "{:?}",
+            out.command
+        );
         // Heading 170° → −170°: 20° to the left, not 340° to the right.
         let measured = pose(0.0, 0.0, 170f64.to_radians());
         let out = f.update(&pose(0.0, 0.0, -170f64.to_radians()), &measured, 0.02);
@@ -594,7 +703,11 @@ mod tests {
 
     #[test]
     fn the_yaw_integral_is_bounded_and_cleared_when_standing() {
-        let gains = FollowerGains::default();
+        let gains = FollowerGains {
+            velocity_feedforward: 0.0,
+            moving_target_m_s: f64::INFINITY,
+            ..Default::default()
+        };
         let mut f = HeadFollower::new(gains.clone());
         let measured = pose(0.0, 0.0, 0.0);
         let target = pose(1.0, 0.0, 0.1);
@@ -625,7 +738,11 @@ mod tests {
         assert_eq!(limits.check(&level(), 0.78), None);
         let r = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.5);
         let q = r.quaternion();
-        assert_eq!(limits.check(&[q.w, q.i, q.j, q.k], 0.78), None, "0.5 rad is a lean");
+        assert_eq!(
+            limits.check(&[q.w, q.i, q.j, q.k], 0.78),
+            None,
+            "0.5 rad is a lean"
+        );
         let r = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 1.2);
         let q = r.quaternion();
         match limits.check(&[q.w, q.i, q.j, q.k], 0.78) {

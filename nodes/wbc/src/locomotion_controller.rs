@@ -10,14 +10,20 @@
 //! - `Fallen`: tilt or pelvis height past [`FallLimits`]: damping only (kp 0, `fall_damping_kd`), latched
 //!   until [`LocomotionController::reset`] (the node calls it on `wbc/enable`).
 //!
+//! Where the legs walk to: the waist (`head_link`) the head target implies, not the head itself. A reach
+//! leans the torso about the waist, which carries the head forward (0.15–0.2 m over a counter); the walking
+//! policy cannot lean, and following the head there walked the hips and wrists into the counter. So the
+//! follower compares the target's waist with the measured waist, as the kinematic tracker places its feet.
+//!
 //! Who moves the arms: standing (exactly zero command), the QP IK towards the hand targets in the world
-//! (a reach is made standing); walking, the policy's own arm actions, as it was trained. Arms held at a
+//! (a reach is made standing), with the waist turning the torso to the head target's orientation (the
+//! lean of a reach; `waist_follows_head`); walking, the policy's own arm actions, as it was trained. Arms held at a
 //! world target while the body walked and swayed under them swung against every step, and the policy fell
 //! (measured: the G1 walked backwards and went down within 15 s); arms held fixed on the torso let it walk
 //! at half the speed and stall 0.2 m short of the target, stepping in place without its arm swing.
 //! The hand-over blends the two joint targets over `hand_blend_s`.
 
-use crate::arm_reach::{ArmCosts, ArmReach, LEFT_ARM, RIGHT_ARM};
+use crate::arm_reach::{ArmCosts, ArmReach, LEFT_ARM, RIGHT_ARM, WAIST};
 use crate::g1::NUM_JOINTS;
 use crate::locomotion::{
     Fall, FallLimits, FollowerGains, FollowerOutput, HeadFollower, LocomotionSpec, ProprioState,
@@ -38,6 +44,8 @@ pub struct LocomotionConfig {
     pub arms: ArmCosts,
     /// The arms follow the hand targets (false: they keep the policy's own arm actions).
     pub arms_follow_hands: bool,
+    /// Standing, the waist turns the torso to the head target's orientation (a reach's lean).
+    pub waist_follows_head: bool,
     /// Add the arms' gravity torque as feed-forward.
     pub arm_gravity_compensation: bool,
     /// Legs and waist within this of the default pose (rad, every joint) engage the policy.
@@ -56,6 +64,7 @@ impl Default for LocomotionConfig {
             fall: FallLimits::default(),
             arms: ArmCosts::default(),
             arms_follow_hands: true,
+            waist_follows_head: true,
             arm_gravity_compensation: true,
             engage_tolerance_rad: 0.25,
             hand_blend_s: 0.5,
@@ -119,6 +128,8 @@ pub struct LocomotionController {
     arms: ArmReach,
     config: LocomotionConfig,
     mode: Mode,
+    /// `head_link` (the waist) in the head tracking frame: both are fixed on the torso.
+    waist_in_head: Isometry3<f64>,
     /// Weight of the policy's own arm actions against the IK's: 0 standing, 1 walking (module doc).
     policy_arms: f64,
 }
@@ -140,7 +151,10 @@ impl LocomotionController {
         model: Arc<Model>,
         config: LocomotionConfig,
     ) -> Result<Self, LocomotionError> {
-        config.follower.validate().map_err(LocomotionError::Config)?;
+        config
+            .follower
+            .validate()
+            .map_err(LocomotionError::Config)?;
         for (name, v) in [
             ("engage_tolerance_rad", config.engage_tolerance_rad),
             ("fall_damping_kd", config.fall_damping_kd),
@@ -148,17 +162,21 @@ impl LocomotionController {
             ("hand_blend_s", config.hand_blend_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(LocomotionError::Config(format!("{name} must be > 0 (got {v})")));
+                return Err(LocomotionError::Config(format!(
+                    "{name} must be > 0 (got {v})"
+                )));
             }
         }
         let policy = LocomotionPolicy::load(policy_path, spec.clone(), config.inference_threads)?;
         let arms = ArmReach::new(model, spec.default_q, config.arms.clone())?;
+        let waist_in_head = arms.rest_offset("head_track", "head_link")?;
         Ok(LocomotionController {
             policy,
             follower: HeadFollower::new(config.follower.clone()),
             arms,
             config,
             mode: Mode::Holding,
+            waist_in_head,
             policy_arms: 0.0,
         })
     }
@@ -222,7 +240,13 @@ impl LocomotionController {
             command,
         };
         if self.mode == Mode::Fallen {
-            return Ok(output(Mode::Fallen, self.damping(q), None, None, VelocityCommand::STAND));
+            return Ok(output(
+                Mode::Fallen,
+                self.damping(q),
+                None,
+                None,
+                VelocityCommand::STAND,
+            ));
         }
         // Only a robot that stands on the policy can fall; a hanging or held one is `Holding`.
         if self.mode == Mode::Walking {
@@ -245,11 +269,23 @@ impl LocomotionController {
             if self.mode == Mode::Walking {
                 self.reset();
             }
-            return Ok(output(Mode::Holding, self.hold_default(), None, None, VelocityCommand::STAND));
+            return Ok(output(
+                Mode::Holding,
+                self.hold_default(),
+                None,
+                None,
+                VelocityCommand::STAND,
+            ));
         }
         if self.mode == Mode::Holding {
             if !self.near_default(q) {
-                return Ok(output(Mode::Holding, self.hold_default(), None, None, VelocityCommand::STAND));
+                return Ok(output(
+                    Mode::Holding,
+                    self.hold_default(),
+                    None,
+                    None,
+                    VelocityCommand::STAND,
+                ));
             }
             self.policy.reset();
             self.follower.reset();
@@ -257,7 +293,11 @@ impl LocomotionController {
             self.policy_arms = 0.0;
             self.mode = Mode::Walking;
         }
-        let follow = self.follower.update(&input.target.head, &input.measured.head, dt_s);
+        let follow = self.follower.update(
+            &(input.target.head * self.waist_in_head),
+            &(input.measured.head * self.waist_in_head),
+            dt_s,
+        );
         let step = self.policy.step(input.state, &follow.command)?;
         let meta = self.policy.metadata();
         let mut motors = MotorTargets {
@@ -275,14 +315,20 @@ impl LocomotionController {
                 self.arms.reset();
             } else {
                 let w = self.policy_arms;
+                let head = self
+                    .config
+                    .waist_follows_head
+                    .then_some(&input.target.head.rotation);
                 let arms = self.arms.step(
                     &input.pelvis,
                     q,
                     &input.target.left_hand,
                     &input.target.right_hand,
+                    head,
                     dt_s,
                 )?;
-                for i in LEFT_ARM.chain(RIGHT_ARM) {
+                let waist = if head.is_some() { WAIST } else { 0..0 };
+                for i in LEFT_ARM.chain(RIGHT_ARM).chain(waist) {
                     motors.q[i] = (1.0 - w) * arms.q[i] + w * step.joint_targets[i];
                     if self.config.arm_gravity_compensation {
                         motors.tau[i] = (1.0 - w) * arms.gravity_torque[i];
@@ -290,7 +336,12 @@ impl LocomotionController {
                 }
             }
         }
-        Ok(output(Mode::Walking, motors, None, Some(follow), step.command))
+        Ok(output(
+            Mode::Walking,
+            motors,
+            None,
+            Some(follow),
+            step.command,
+        ))
     }
 }
-

@@ -117,7 +117,11 @@ pub struct LocomotionStep {
 }
 
 impl LocomotionPolicy {
-    pub fn load(model: &Path, spec: LocomotionSpec, intra_threads: usize) -> Result<Self, PolicyError> {
+    pub fn load(
+        model: &Path,
+        spec: LocomotionSpec,
+        intra_threads: usize,
+    ) -> Result<Self, PolicyError> {
         let environment = runtime()?;
         let path = model.display().to_string();
         let load = |e: ort::Error| PolicyError::Load {
@@ -137,7 +141,11 @@ impl LocomotionPolicy {
             path: path.clone(),
             message,
         };
-        if !session.inputs().iter().any(|i| i.name() == INPUT_OBSERVATION) {
+        if !session
+            .inputs()
+            .iter()
+            .any(|i| i.name() == INPUT_OBSERVATION)
+        {
             return Err(contract(format!("missing input `{INPUT_OBSERVATION}`")));
         }
         if !session.outputs().iter().any(|o| o.name() == OUTPUT_ACTION) {
@@ -176,9 +184,13 @@ impl LocomotionPolicy {
     }
 
     /// The raw action for one observation.
-    pub fn infer(&mut self, obs: &[f32; OBSERVATION_DIM]) -> Result<[f32; NUM_JOINTS], PolicyError> {
+    pub fn infer(
+        &mut self,
+        obs: &[f32; OBSERVATION_DIM],
+    ) -> Result<[f32; NUM_JOINTS], PolicyError> {
         let err = |e: ort::Error| PolicyError::Inference(e.to_string());
-        let input = TensorRef::from_array_view(([1usize, OBSERVATION_DIM], &obs[..])).map_err(err)?;
+        let input =
+            TensorRef::from_array_view(([1usize, OBSERVATION_DIM], &obs[..])).map_err(err)?;
         let outputs = self
             .session
             .run(ort::inputs![INPUT_OBSERVATION => input])

@@ -54,9 +54,8 @@ fn compare(name: &str) {
     let mut ticks = Vec::new();
     let mut expected = Vec::new();
     for tick in 0..80 {
-        let q: [f64; NUM_JOINTS] = std::array::from_fn(|i| {
-            HOLOSOMA_G1_29DOF.default_q[i] + rng.gen_range(-0.2..0.2)
-        });
+        let q: [f64; NUM_JOINTS] =
+            std::array::from_fn(|i| HOLOSOMA_G1_29DOF.default_q[i] + rng.gen_range(-0.2..0.2));
         let dq: [f64; NUM_JOINTS] = std::array::from_fn(|_| rng.gen_range(-2.0..2.0));
         let axis = nalgebra::Vector3::new(
             rng.gen_range(-0.1..0.1),
@@ -126,10 +125,18 @@ fn compare(name: &str) {
         for i in 0..NUM_JOINTS {
             let d = (p[i] - r[i]).abs();
             worst = worst.max(d);
-            assert!(d < 1e-4, "{name} tick {tick} joint {i}: python {} rust {}", p[i], r[i]);
+            assert!(
+                d < 1e-4,
+                "{name} tick {tick} joint {i}: python {} rust {}",
+                p[i],
+                r[i]
+            );
         }
     }
-    eprintln!("{name}: worst joint-target difference {worst:.2e} rad over {} ticks", expected.len());
+    eprintln!(
+        "{name}: worst joint-target difference {worst:.2e} rad over {} ticks",
+        expected.len()
+    );
     let _ = std::fs::remove_dir_all(dir);
 }
 

@@ -87,30 +87,73 @@ fn declare_locomotion(p: &mut Declarations) {
         .description("locomotion: std_msgs/String; the policy engages only while it says ACTIVE");
     p.double("engage_tolerance_rad", c.engage_tolerance_rad)
         .range(0.01, 1.0)
-        .description("locomotion: legs and waist this close to the policy's default pose engage it");
+        .description(
+            "locomotion: legs and waist this close to the policy's default pose engage it",
+        );
     p.double("hand_blend_s", c.hand_blend_s)
         .range(0.01, 5.0)
         .description("locomotion: the arms blend this long between the IK (standing) and the policy's own arm actions (walking)");
     p.bool("arms_follow_hands", c.arms_follow_hands)
-        .description("locomotion: the arms follow the hand targets by IK (false: the policy's own arm actions)");
+        .description(
+        "locomotion: the arms follow the hand targets by IK (false: the policy's own arm actions)",
+    );
+    p.bool("waist_follows_head", c.waist_follows_head)
+        .description("locomotion: standing, the waist turns the torso to the head target's orientation (a reach's lean)");
     p.bool("arm_gravity_compensation", c.arm_gravity_compensation)
         .description("locomotion: the arms' gravity torque as feed-forward (effort)");
-    p.double("walk.position_gain", f.position_gain).range(0.01, 10.0).description("locomotion: speed per metre of head error (1/s)");
-    p.double("walk.yaw_gain", f.yaw_gain).range(0.01, 10.0).description("locomotion: yaw rate per radian of heading error (1/s)");
-    p.double("walk.yaw_integral_gain", f.yaw_integral_gain).range(0.0, 10.0).description("locomotion: integral of the heading error (1/s^2)");
-    p.double("walk.yaw_integral_limit_rad_s", f.yaw_integral_limit_rad_s).range(0.0, 1.0).description("locomotion: bound of the integral term");
-    p.double("walk.max_forward_m_s", f.max_forward_m_s).range(0.01, 1.0).description("locomotion: forward speed command limit");
-    p.double("walk.max_backward_m_s", f.max_backward_m_s).range(0.0, 1.0).description("locomotion: backward speed command limit");
-    p.double("walk.max_lateral_m_s", f.max_lateral_m_s).range(0.01, 1.0).description("locomotion: sideways speed command limit");
-    p.double("walk.max_yaw_rate_rad_s", f.max_yaw_rate_rad_s).range(0.01, 1.0).description("locomotion: yaw rate command limit");
+    p.double("walk.position_gain", f.position_gain)
+        .range(0.01, 10.0)
+        .description("locomotion: speed per metre of head error (1/s)");
+    p.double("walk.yaw_gain", f.yaw_gain)
+        .range(0.01, 10.0)
+        .description("locomotion: yaw rate per radian of heading error (1/s)");
+    p.double("walk.yaw_integral_gain", f.yaw_integral_gain)
+        .range(0.0, 10.0)
+        .description("locomotion: integral of the heading error (1/s^2)");
+    p.double("walk.yaw_integral_limit_rad_s", f.yaw_integral_limit_rad_s)
+        .range(0.0, 1.0)
+        .description("locomotion: bound of the integral term");
+    p.double("walk.max_forward_m_s", f.max_forward_m_s)
+        .range(0.01, 1.0)
+        .description("locomotion: forward speed command limit");
+    p.double("walk.max_backward_m_s", f.max_backward_m_s)
+        .range(0.0, 1.0)
+        .description("locomotion: backward speed command limit");
+    p.double("walk.max_lateral_m_s", f.max_lateral_m_s)
+        .range(0.01, 1.0)
+        .description("locomotion: sideways speed command limit");
+    p.double("walk.max_yaw_rate_rad_s", f.max_yaw_rate_rad_s)
+        .range(0.01, 1.0)
+        .description("locomotion: yaw rate command limit");
     p.double("walk.stop_distance_m", f.stop_distance_m).range(0.001, 1.0).description("locomotion: head this close to its target (and stop_yaw_rad): stand, command exactly zero");
-    p.double("walk.stop_yaw_rad", f.stop_yaw_rad).range(0.001, 1.0).description("locomotion: heading error of the stop band");
-    p.double("walk.start_distance_m", f.start_distance_m).range(0.001, 2.0).description("locomotion: walk again beyond this (>= stop_distance_m)");
-    p.double("walk.start_yaw_rad", f.start_yaw_rad).range(0.001, 2.0).description("locomotion: turn again beyond this (>= stop_yaw_rad)");
-    p.double("walk.min_walk_speed_m_s", f.min_walk_speed_m_s).range(0.0, 1.0).description("locomotion: slower walk commands are raised to this");
-    p.double("fall.max_tilt_rad", fall.max_tilt_rad).range(0.1, 1.5).description("locomotion: pelvis tilt beyond this is a fall");
-    p.double("fall.min_pelvis_height_m", fall.min_pelvis_height_m).range(0.0, 1.0).description("locomotion: pelvis lower than this is a fall");
-    p.double("fall.damping_kd", c.fall_damping_kd).range(0.1, 20.0).description("locomotion: damping of every motor once fallen");
+    p.double("walk.stop_yaw_rad", f.stop_yaw_rad)
+        .range(0.001, 1.0)
+        .description("locomotion: heading error of the stop band");
+    p.double("walk.start_distance_m", f.start_distance_m)
+        .range(0.001, 2.0)
+        .description("locomotion: walk again beyond this (>= stop_distance_m)");
+    p.double("walk.start_yaw_rad", f.start_yaw_rad)
+        .range(0.001, 2.0)
+        .description("locomotion: turn again beyond this (>= stop_yaw_rad)");
+    p.double("walk.min_walk_speed_m_s", f.min_walk_speed_m_s)
+        .range(0.0, 1.0)
+        .description("locomotion: slower walk commands are raised to this");
+    p.double("walk.moving_target_m_s", f.moving_target_m_s).range(0.0, 1.0).description("locomotion: a target faster than this keeps the robot walking (no stop-and-go behind a moving target)");
+    p.double("walk.target_speed_tau_s", f.target_speed_tau_s)
+        .range(0.01, 5.0)
+        .description("locomotion: low-pass time constant of the target's speed");
+    p.double("walk.velocity_feedforward", f.velocity_feedforward)
+        .range(0.0, 2.0)
+        .description("locomotion: share of the target's velocity added to the command");
+    p.double("fall.max_tilt_rad", fall.max_tilt_rad)
+        .range(0.1, 1.5)
+        .description("locomotion: pelvis tilt beyond this is a fall");
+    p.double("fall.min_pelvis_height_m", fall.min_pelvis_height_m)
+        .range(0.0, 1.0)
+        .description("locomotion: pelvis lower than this is a fall");
+    p.double("fall.damping_kd", c.fall_damping_kd)
+        .range(0.1, 20.0)
+        .description("locomotion: damping of every motor once fallen");
 }
 
 fn locomotion_config(node: &RosNode) -> anyhow::Result<LocomotionConfig> {
@@ -130,12 +173,16 @@ fn locomotion_config(node: &RosNode) -> anyhow::Result<LocomotionConfig> {
             start_distance_m: d("walk.start_distance_m")?,
             start_yaw_rad: d("walk.start_yaw_rad")?,
             min_walk_speed_m_s: d("walk.min_walk_speed_m_s")?,
+            moving_target_m_s: d("walk.moving_target_m_s")?,
+            target_speed_tau_s: d("walk.target_speed_tau_s")?,
+            velocity_feedforward: d("walk.velocity_feedforward")?,
         },
         fall: FallLimits {
             max_tilt_rad: d("fall.max_tilt_rad")?,
             min_pelvis_height_m: d("fall.min_pelvis_height_m")?,
         },
         arms_follow_hands: node.param("arms_follow_hands")?,
+        waist_follows_head: node.param("waist_follows_head")?,
         arm_gravity_compensation: node.param("arm_gravity_compensation")?,
         engage_tolerance_rad: d("engage_tolerance_rad")?,
         hand_blend_s: d("hand_blend_s")?,
@@ -481,6 +528,7 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
     let mut last_diag = Instant::now();
     let mut hold_reason = String::from("waiting for robot state");
     let mut walk_status = None;
+    let mut walking_logged: Option<bool> = None;
     let period = Duration::from_secs_f64(1.0 / rate_hz);
     let rate = node.rate(rate_hz);
     let mut inputs = InputWatch::default();
@@ -632,6 +680,12 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                             }
                             if out.mode != Mode::Walking && hold_reason.is_empty() {
                                 hold_reason = out.mode.as_str().into();
+                            }
+                            if let Some(f) = out.follower {
+                                if walking_logged != Some(f.walking) {
+                                    log::info!("{} (waist {:.2} m, {:.2} rad from its target)", if f.walking { "walking" } else { "standing" }, f.distance_m, f.yaw_error_rad);
+                                    walking_logged = Some(f.walking);
+                                }
                             }
                             walk_status = Some((out.mode, out.command, out.follower));
                             gains = (out.motors.kp.to_vec(), out.motors.kd.to_vec());
