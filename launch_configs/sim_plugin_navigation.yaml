@@ -11,8 +11,9 @@
 launch:
 - arg: {name: scenario, default: kitchen_l2_table_mid, description: "trial (tests/sim/scenarios/<name>.yaml) or a path"}
 - arg: {name: mode, default: kinematic, description: "simulator mode: kinematic (joints and pelvis set directly) or physics"}
-- arg: {name: controller_backend, default: ik, description: "whole_body_controller backend: ik (kinematic mode) or onnx (physics mode)"}
-- arg: {name: model_path, default: "", description: "onnx backend: the policy file"}
+- arg: {name: controller_backend, default: ik, description: "whole_body_controller backend: ik (kinematic mode), locomotion or onnx (physics mode)"}
+- arg: {name: model_path, default: "$(dirname)/../.cache/g1_policy/ppo_g1_29dof.onnx", description: "locomotion backend: the walking policy (fetched by scripts/setup); onnx backend: the three-point policy"}
+- arg: {name: gantry_release_s, default: "3.0", description: "simulator, physics: each trial starts in the gantry, released after the legs have been stiff this long"}
 - arg: {name: normalizer_path, default: "", description: "onnx backend: the policy's state normaliser"}
 - arg: {name: tracker_backend, default: lk, description: "point_tracker backend: lk or onnx"}
 - arg: {name: use_sim_time, default: "true", description: "every node follows the simulator's /clock"}
@@ -31,6 +32,7 @@ launch:
     - {name: mode, value: $(var mode)}
     - {name: scenario, value: $(var scenario)}
     - {name: max_real_time_factor, value: $(var max_real_time_factor)}
+    - {name: gantry_release_s, value: $(var gantry_release_s)}
     - {name: nav_camera_rate_hz, value: $(var nav_camera_rate_hz)}
     - {name: reach_camera_rate_hz, value: $(var reach_camera_rate_hz)}
     output: screen

@@ -26,25 +26,26 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from delivery import REPO_ROOT, run_trial, scenarios  # noqa: E402
+from delivery import PHYSICS_LAUNCH_ARGS, REPO_ROOT, run_trial, scenarios  # noqa: E402
 
 PAPER_REAL_ROBOT = "17/24 (71%)"
 
 
 def table(results) -> str:
-    rows = ["| room | scene | trials | successes | misses | collisions | errors |", "|---|---|---|---|---|---|---|"]
+    rows = ["| room | scene | trials | successes | misses | collisions | falls | errors |",
+            "|---|---|---|---|---|---|---|---|"]
     groups = {}
     for r in results:
         groups.setdefault((r.room, r.layout), []).append(r)
     for (room, layout), rs in sorted(groups.items()):
         rows.append(f"| {room} | {layout} | {len(rs)} | {sum(r.outcome == 'success' for r in rs)} | "
                     f"{sum(r.outcome == 'miss' for r in rs)} | {sum(r.outcome == 'collision' for r in rs)} | "
-                    f"{sum(r.outcome == 'error' for r in rs)} |")
+                    f"{sum(r.outcome == 'fall' for r in rs)} | {sum(r.outcome == 'error' for r in rs)} |")
     n = len(results)
     ok = sum(r.success for r in results)
     rows.append(f"| **all** | | {n} | **{ok}** ({100 * ok / max(n, 1):.0f}%) | "
                 f"{sum(r.outcome == 'miss' for r in results)} | {sum(r.outcome == 'collision' for r in results)} | "
-                f"{sum(r.outcome == 'error' for r in results)} |")
+                f"{sum(r.outcome == 'fall' for r in results)} | {sum(r.outcome == 'error' for r in results)} |")
     return "\n".join(rows)
 
 
@@ -53,6 +54,12 @@ def details(results) -> str:
     for r in results:
         rows.append(f"| {r.scenario} | {r.outcome} | {r.time_to_reach_s if r.time_to_reach_s is not None else '—'} | "
                     f"{r.final_hand_error_m if r.final_hand_error_m is not None else '—'} | {r.reason} |")
+    tracked = [r for r in results if r.tracking_error_m is not None]
+    if tracked:
+        rows.append(f"\nthree-point tracking error (head and hands, wbc/targets against the ground truth, mean over each "
+                    f"trial, then over {len(tracked)} trials): {statistics.mean(r.tracking_error_m for r in tracked):.3f} m, "
+                    f"{statistics.mean(r.tracking_error_rad for r in tracked):.3f} rad (the paper's WBC in MuJoCo sim2sim: "
+                    f"0.153 m, 0.326 rad)")
     reached = [r.time_to_reach_s for r in results if r.time_to_reach_s is not None]
     errors = [r.final_hand_error_m for r in results if r.success and r.final_hand_error_m is not None]
     if reached:
@@ -114,8 +121,12 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=REPO_ROOT / "out" / "bench")
     parser.add_argument("--launch", type=Path, default=REPO_ROOT / "launch_configs" / "sim.yaml")
     parser.add_argument("--media", action="store_true", help="also record a bag, video and plot per trial")
+    parser.add_argument("--physics", action="store_true",
+                        help="MuJoCo physics with the walking policy (" + " ".join(PHYSICS_LAUNCH_ARGS) + ")")
     parser.add_argument("launch_args", nargs="*", help="extra name:=value arguments for the launch file")
     args = parser.parse_args(argv)
+    if args.physics:
+        args.launch_args = PHYSICS_LAUNCH_ARGS + list(args.launch_args)
     names = args.trials or [n for n in scenarios.names() if scenarios.load(n).room in args.rooms]
     unknown = [n for n in names if n not in scenarios.names()]
     if unknown:

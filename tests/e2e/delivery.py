@@ -84,6 +84,10 @@ class TrialResult:
     min_hand_error_m: Optional[float] = None
     collisions: List[str] = field(default_factory=list)  # "link/furniture geom" pairs that touched
     min_pelvis_height_m: Optional[float] = None  # lowest pelvis (ground truth) from the goal to the end
+    # How well the low level tracks its three points (head, both hands): mean over the trial's samples of the mean
+    # position (m) and orientation (rad) distance between wbc/targets and the ground truth of those frames.
+    tracking_error_m: Optional[float] = None
+    tracking_error_rad: Optional[float] = None
     fell: bool = False  # the pelvis went below FALLEN_PELVIS_HEIGHT_M
     action_success: Optional[bool] = None
     action_reason: str = ""
@@ -122,6 +126,24 @@ def frames_of(tf_message) -> Dict[str, tuple]:
         tr, q = t.transform.translation, t.transform.rotation
         out[t.child_frame_id] = (np.array([tr.x, tr.y, tr.z]), quat_to_matrix(q.x, q.y, q.z, q.w))
     return out
+
+
+TRACKED_FRAMES = (("head", HEAD_FRAME), ("left_hand", "left_hand_track"), ("right_hand", "right_hand_track"))
+
+
+def tracking_errors(targets_msg, frames: Dict[str, tuple]) -> Optional[tuple]:
+    """(mean position error m, mean orientation error rad) of the three tracked points, or None."""
+    pos, rot = [], []
+    for field_name, frame in TRACKED_FRAMES:
+        if frame not in frames:
+            return None
+        pose = getattr(targets_msg, field_name)
+        p, o = pose.position, pose.orientation
+        actual_p, actual_r = frames[frame]
+        pos.append(float(np.linalg.norm(np.array([p.x, p.y, p.z]) - actual_p)))
+        relative = quat_to_matrix(o.x, o.y, o.z, o.w).T @ actual_r
+        rot.append(float(np.arccos(np.clip((np.trace(relative) - 1) / 2, -1.0, 1.0))))
+    return float(np.mean(pos)), float(np.mean(rot))
 
 
 def stamp_s(header) -> float:
@@ -244,6 +266,8 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
         launcher = group.launch(launch_file, f"scenario:={trial.name}", *launch_args)
         gt = GroundTruth(client, trial.target, target_spec.radius_m)
         status = client.subscribe("arbiter/status", "head_msgs/msg/DeliveryStatus", "reliable", keep=1000)
+        wbc_targets = client.subscribe("wbc/targets", "head_msgs/msg/HandEyeTargets", "reliable", keep=2)
+        tracking = []
         arm_bridge(client, STARTUP_TIMEOUT_S)
         say("g1_bridge ACTIVE")
         if record_bag:
@@ -308,6 +332,10 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
                     result.time_to_reach_s = round(t - t_goal, 2)
                 if PELVIS_FRAME in frames:
                     min_pelvis = min(min_pelvis, float(frames[PELVIS_FRAME][0][2]))
+                sent = wbc_targets.messages
+                errors = tracking_errors(sent[-1], frames) if sent else None
+                if errors is not None:
+                    tracking.append(errors)
                 if HEAD_FRAME in frames and t - last_path_t >= 0.2:
                     result.path_xy.append([round(float(v), 4) for v in frames[HEAD_FRAME][0][:2]])
                     last_path_t = t
@@ -334,6 +362,9 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
             result.time_to_reach_s = result.duration_s
         time.sleep(0.2)  # the last contact report
         result.collisions = gt.collisions_since(contacts_start)
+        if tracking:
+            result.tracking_error_m = round(float(np.mean([e[0] for e in tracking])), 4)
+            result.tracking_error_rad = round(float(np.mean([e[1] for e in tracking])), 4)
         if math.isfinite(min_pelvis):
             result.min_pelvis_height_m = round(min_pelvis, 3)
             result.fell = min_pelvis < FALLEN_PELVIS_HEIGHT_M

@@ -99,7 +99,8 @@ def lowstate_vectors() -> list[dict]:
         "imu_state": {"quaternion": [1.0, 0.0, 0.0, 0.0], "gyroscope": [f32(0.01), f32(-0.02), f32(0.5)],
                       "accelerometer": [0.0, 0.0, f32(9.81)], "rpy": [f32(0.1), 0.0, f32(-3.1)],
                       "temperature": -12},
-        "motor_state": [{"mode": 1, "q": f32(rng.uniform(-3, 3)), "dq": f32(rng.uniform(-20, 20)),
+        # q within 0.5 rad of every joint's range (all contain 0): the bridge ignores an implausible joint position.
+        "motor_state": [{"mode": 1, "q": f32(rng.uniform(-0.5, 0.5)), "dq": f32(rng.uniform(-20, 20)),
                          "ddq": 0.0, "tau_est": f32(rng.uniform(-80, 80)),
                          "temperature": [rng.randint(-32768, 32767), rng.randint(20, 90)],
                          "vol": f32(rng.uniform(0, 60)), "sensor": [rng.getrandbits(32), 7],

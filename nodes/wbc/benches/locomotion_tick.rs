@@ -151,8 +151,8 @@ fn main() {
         arms.step(
             &pelvis,
             &HOLOSOMA_G1_29DOF.default_q,
-            &left,
-            &right,
+            Some(&left),
+            Some(&right),
             Some(&lean),
             DT_S,
         )

@@ -27,6 +27,7 @@ pub const RIGHT_ARM: Range<usize> = 22..29;
 pub const WAIST: Range<usize> = 12..15;
 pub const GRAVITY_M_S2: f64 = 9.81;
 
+#[cfg(test)]
 fn is_arm(i: usize) -> bool {
     LEFT_ARM.contains(&i) || RIGHT_ARM.contains(&i)
 }
@@ -129,16 +130,23 @@ impl ArmReach {
 
     /// One QP step of `dt_s` towards the hand targets (world) and, with `head_target`, the head's
     /// orientation through the waist; the pelvis (world) and the other joints as measured.
+    ///
+    /// `left_target`/`right_target` `None` leaves that arm as measured (not moved, no feed-forward).
     pub fn step(
         &mut self,
         pelvis: &Isometry3<f64>,
         measured_q: &[f64; NUM_JOINTS],
-        left_target: &Isometry3<f64>,
-        right_target: &Isometry3<f64>,
+        left_target: Option<&Isometry3<f64>>,
+        right_target: Option<&Isometry3<f64>>,
         head_target: Option<&nalgebra::UnitQuaternion<f64>>,
         dt_s: f64,
     ) -> Result<ArmCommand, IkError> {
-        let owned = |i: usize| is_arm(i) || (head_target.is_some() && WAIST.contains(&i));
+        let (left_owned, right_owned) = (left_target.is_some(), right_target.is_some());
+        let owned = |i: usize| {
+            (left_owned && LEFT_ARM.contains(&i))
+                || (right_owned && RIGHT_ARM.contains(&i))
+                || (head_target.is_some() && WAIST.contains(&i))
+        };
         let start: [f64; NUM_JOINTS] = std::array::from_fn(|i| match &self.commanded {
             Some(c) if owned(i) => c[i],
             _ => measured_q[i],
@@ -150,20 +158,14 @@ impl ArmReach {
         );
         self.configuration.set(*pelvis, &start)?;
         let c = &self.costs;
-        let left = FrameTask::new(
-            self.left_hand,
-            *left_target,
-            c.hand_position,
-            c.hand_orientation,
-        )
-        .with_lm_damping(c.lm_damping);
-        let right = FrameTask::new(
-            self.right_hand,
-            *right_target,
-            c.hand_position,
-            c.hand_orientation,
-        )
-        .with_lm_damping(c.lm_damping);
+        let hand_task = |frame: usize, target: Option<&Isometry3<f64>>| {
+            target.map(|t| {
+                FrameTask::new(frame, *t, c.hand_position, c.hand_orientation)
+                    .with_lm_damping(c.lm_damping)
+            })
+        };
+        let left = hand_task(self.left_hand, left_target);
+        let right = hand_task(self.right_hand, right_target);
         let posture = PostureTask {
             target: DVector::from_iterator(
                 NUM_JOINTS,
@@ -186,7 +188,10 @@ impl ArmReach {
             t.lm_damping = c.lm_damping;
             t
         });
-        let mut tasks: Vec<&dyn Task> = vec![&left, &right, &posture];
+        let mut tasks: Vec<&dyn Task> = vec![&posture];
+        for t in [&left, &right].into_iter().flatten() {
+            tasks.push(t);
+        }
         if let Some(h) = &head {
             tasks.push(h);
         }
@@ -212,6 +217,25 @@ impl ArmReach {
         });
         self.commanded = Some(q);
         Ok(ArmCommand { q, gravity_torque })
+    }
+
+    /// World poses of both hand tracking frames for `pelvis` (world) and joints `q` (motor order).
+    pub fn hand_poses_at(
+        &self,
+        pelvis: &Isometry3<f64>,
+        q: &[f64; NUM_JOINTS],
+    ) -> Result<(Isometry3<f64>, Isometry3<f64>), IkError> {
+        let mut c = self.configuration.clone();
+        let (lower, upper) = c.joint_limits();
+        let q = DVector::from_iterator(
+            NUM_JOINTS,
+            (0..NUM_JOINTS).map(|i| q[i].clamp(lower[i], upper[i])),
+        );
+        c.set(*pelvis, &q)?;
+        Ok((
+            *c.frame_pose(self.left_hand),
+            *c.frame_pose(self.right_hand),
+        ))
     }
 
     /// World pose of a hand tracking frame at the last commanded configuration.
@@ -260,7 +284,7 @@ mod tests {
         let mut command = None;
         for _ in 0..150 {
             command = Some(
-                arms.step(&pelvis, &measured, &left, &right, None, 0.02)
+                arms.step(&pelvis, &measured, Some(&left), Some(&right), None, 0.02)
                     .unwrap(),
             );
         }
@@ -289,7 +313,9 @@ mod tests {
             .set(upright, &DVector::from_column_slice(&measured))
             .unwrap();
         let (l, r) = arms.hand_poses();
-        let c = arms.step(&upright, &measured, &l, &r, None, 0.02).unwrap();
+        let c = arms
+            .step(&upright, &measured, Some(&l), Some(&r), None, 0.02)
+            .unwrap();
         // Roughly the arm's weight (≈ 2.5 kg incl. hand) at half its length (≈ 0.25 m): 4–9 N·m,
         // and a negative shoulder-pitch torque lifts a forward arm (rotation about +y lowers it).
         let t = c.gravity_torque[15];
@@ -312,7 +338,7 @@ mod tests {
         let mut c = None;
         for _ in 0..150 {
             c = Some(
-                arms.step(&pelvis, &rest, &left, &right, Some(&lean), 0.02)
+                arms.step(&pelvis, &rest, Some(&left), Some(&right), Some(&lean), 0.02)
                     .unwrap(),
             );
         }

@@ -208,9 +208,15 @@ pub struct FollowerGains {
     /// Stop band: inside both the command is exactly zero (the robot stands) ...
     pub stop_distance_m: f64,
     pub stop_yaw_rad: f64,
-    /// ... and it starts walking again only beyond either of these (hysteresis).
+    /// ... and it walks again only when its *target* has moved this far from where it was when the robot
+    /// came to a stand (or, before the first stand, when the target is this far from the robot) ...
     pub start_distance_m: f64,
     pub start_yaw_rad: f64,
+    /// ... or when the robot itself has drifted this far from a still target. A standing robot that walked
+    /// back after every few centimetres of its own drift (the policy drifts while the arms reach) took steps
+    /// in the middle of each reach, with its arms out, into the furniture it reached over.
+    pub max_standing_drift_m: f64,
+    pub max_standing_drift_rad: f64,
     /// A walk slower than this is raised to it (the policy steps in place below about this speed).
     pub min_walk_speed_m_s: f64,
     /// A target moving faster than this (low-passed over `target_speed_tau_s`) keeps the robot walking
@@ -235,8 +241,10 @@ impl Default for FollowerGains {
             max_yaw_rate_rad_s: 0.8,
             stop_distance_m: 0.08,
             stop_yaw_rad: 0.08,
-            start_distance_m: 0.25,
-            start_yaw_rad: 0.3,
+            start_distance_m: 0.15,
+            start_yaw_rad: 0.2,
+            max_standing_drift_m: 0.2,
+            max_standing_drift_rad: 0.2,
             min_walk_speed_m_s: 0.1,
             moving_target_m_s: 0.05,
             target_speed_tau_s: 0.3,
@@ -287,6 +295,14 @@ impl FollowerGains {
                 self.start_distance_m, self.stop_distance_m
             ));
         }
+        if self.max_standing_drift_m < self.stop_distance_m
+            || self.max_standing_drift_rad < self.stop_yaw_rad
+        {
+            return Err(format!(
+                "max_standing_drift_m/_rad ({}, {}) must be >= stop_distance_m/stop_yaw_rad",
+                self.max_standing_drift_m, self.max_standing_drift_rad
+            ));
+        }
         if self.start_yaw_rad < self.stop_yaw_rad {
             return Err(format!(
                 "start_yaw_rad ({}) must be >= stop_yaw_rad ({})",
@@ -324,6 +340,10 @@ pub struct HeadFollower {
     /// The target's last horizontal position and its low-passed velocity (world, m/s).
     last_target_xy: Option<Vector2<f64>>,
     target_velocity: Vector2<f64>,
+    /// Where the target was (xy, heading) when the robot last came to a stand.
+    stood_at_target: Option<(Vector2<f64>, f64)>,
+    /// The walk under way goes somewhere new (the target moved), not back to a still target.
+    travelling: bool,
 }
 
 /// What the follower decided in one tick (for diagnostics).
@@ -336,6 +356,8 @@ pub struct FollowerOutput {
     pub yaw_error_rad: f64,
     /// The target's own speed (low-passed, m/s).
     pub target_speed_m_s: f64,
+    /// Walking because the target moved (true) or to correct the robot's own drift from a still target.
+    pub travelling: bool,
 }
 
 impl HeadFollower {
@@ -346,6 +368,8 @@ impl HeadFollower {
             yaw_integral_rad_s: 0.0,
             last_target_xy: None,
             target_velocity: Vector2::zeros(),
+            stood_at_target: None,
+            travelling: false,
         }
     }
 
@@ -359,6 +383,8 @@ impl HeadFollower {
         self.yaw_integral_rad_s = 0.0;
         self.last_target_xy = None;
         self.target_velocity = Vector2::zeros();
+        self.stood_at_target = None;
+        self.travelling = false;
     }
 
     pub fn update(
@@ -388,22 +414,40 @@ impl HeadFollower {
         self.last_target_xy = Some(target_xy);
         let target_speed_m_s = self.target_velocity.norm();
         let moving = target_speed_m_s > g.moving_target_m_s;
+        let target_yaw = yaw_of(&target.rotation);
         if self.walking {
             if !moving && distance_m < g.stop_distance_m && yaw_error_rad.abs() < g.stop_yaw_rad {
                 self.walking = false;
+                self.stood_at_target = Some((target_xy, target_yaw));
             }
-        } else if moving || distance_m > g.start_distance_m || yaw_error_rad.abs() > g.start_yaw_rad
-        {
-            self.walking = true;
+        } else {
+            let target_moved = match self.stood_at_target {
+                Some((xy, yaw)) => {
+                    (target_xy - xy).norm() > g.start_distance_m
+                        || wrap_angle(target_yaw - yaw).abs() > g.start_yaw_rad
+                }
+                None => distance_m > g.start_distance_m || yaw_error_rad.abs() > g.start_yaw_rad,
+            };
+            let drifted = distance_m > g.max_standing_drift_m
+                || yaw_error_rad.abs() > g.max_standing_drift_rad;
+            if moving || target_moved || drifted {
+                self.walking = true;
+                self.travelling = moving || target_moved;
+            }
+        }
+        if self.walking && moving {
+            self.travelling = true;
         }
         if !self.walking {
             self.yaw_integral_rad_s = 0.0;
+            self.travelling = false;
             return FollowerOutput {
                 command: VelocityCommand::STAND,
                 walking: false,
                 distance_m,
                 yaw_error_rad,
                 target_speed_m_s,
+                travelling: false,
             };
         }
         self.yaw_integral_rad_s = (self.yaw_integral_rad_s
@@ -432,6 +476,7 @@ impl HeadFollower {
             distance_m,
             yaw_error_rad,
             target_speed_m_s,
+            travelling: self.travelling,
         }
     }
 }
@@ -648,6 +693,32 @@ mod tests {
         assert_eq!(out.command, VelocityCommand::STAND);
         let out = f.update(&pose(0.2, 0.0, 0.0), &measured, 0.02);
         assert!(out.walking);
+    }
+
+    #[test]
+    fn a_standing_robot_walks_again_when_its_target_moves_not_when_it_drifts_a_little() {
+        let mut f = HeadFollower::new(FollowerGains::default());
+        let target = pose(1.0, 0.0, 0.0);
+        assert!(f.update(&target, &pose(0.0, 0.0, 0.0), 0.02).walking);
+        assert!(
+            !f.update(&target, &pose(0.97, 0.0, 0.0), 0.02).walking,
+            "stands in the stop band"
+        );
+        for _ in 0..50 {
+            // The robot drifts 0.17 m back while standing (a reach): beyond start_distance_m, within the drift limit.
+            assert!(!f.update(&target, &pose(0.83, 0.03, 0.1), 0.02).walking);
+        }
+        // Drift past max_standing_drift_m walks it back, as a correction (not travelling).
+        let back = f.update(&target, &pose(0.75, 0.0, 0.0), 0.02);
+        assert!(back.walking && !back.travelling, "{back:?}");
+        assert!(!f.update(&target, &pose(1.0, 0.0, 0.0), 0.02).walking);
+        // A target that jumps 0.2 m (beyond start_distance_m) starts a walk although the robot is near it.
+        let mut jumped = None;
+        for _ in 0..50 {
+            jumped = Some(f.update(&pose(1.2, 0.0, 0.0), &pose(1.05, 0.0, 0.0), 0.02));
+        }
+        let jumped = jumped.unwrap();
+        assert!(jumped.walking && jumped.travelling, "{jumped:?}");
     }
 
     #[test]

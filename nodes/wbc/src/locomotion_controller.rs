@@ -15,9 +15,10 @@
 //! policy cannot lean, and following the head there walked the hips and wrists into the counter. So the
 //! follower compares the target's waist with the measured waist, as the kinematic tracker places its feet.
 //!
-//! Who moves the arms: standing (exactly zero command), the QP IK towards the hand targets in the world
-//! (a reach is made standing), with the waist turning the torso to the head target's orientation (the
-//! lean of a reach; `waist_follows_head`); walking, the policy's own arm actions, as it was trained. Arms held at a
+//! Who moves the arms: standing (exactly zero command), the QP IK moves an arm towards its hand target in
+//! the world (a reach is made standing) once that target lies `arm_takeover_m` from where the policy's own
+//! arm puts the hand (the other arm stays the policy's), optionally with the waist turning the torso to the
+//! head target's orientation (`waist_follows_head`, off by default); walking, the policy's own arm actions, as it was trained. Arms held at a
 //! world target while the body walked and swayed under them swung against every step, and the policy fell
 //! (measured: the G1 walked backwards and went down within 15 s); arms held fixed on the torso let it walk
 //! at half the speed and stall 0.2 m short of the target, stepping in place without its arm swing.
@@ -52,6 +53,11 @@ pub struct LocomotionConfig {
     pub engage_tolerance_rad: f64,
     /// Time to blend the arms between the IK (standing) and the policy's own actions (walking).
     pub hand_blend_s: f64,
+    /// Standing, the IK takes an arm only when its hand target is this far from where the policy's own arm
+    /// puts the hand: the other arm keeps the policy's (both arms moved by the IK made the policy drift).
+    pub arm_takeover_m: f64,
+    /// The policy reads an arm the IK holds where it commanded that arm itself.
+    pub policy_sees_own_arms: bool,
     /// Damping gain of every motor once fallen (N·m·s/rad).
     pub fall_damping_kd: f64,
     pub inference_threads: usize,
@@ -64,10 +70,12 @@ impl Default for LocomotionConfig {
             fall: FallLimits::default(),
             arms: ArmCosts::default(),
             arms_follow_hands: true,
-            waist_follows_head: true,
+            waist_follows_head: false,
             arm_gravity_compensation: true,
             engage_tolerance_rad: 0.25,
             hand_blend_s: 0.5,
+            arm_takeover_m: 0.12,
+            policy_sees_own_arms: true,
             fall_damping_kd: 4.0,
             inference_threads: 1,
         }
@@ -132,6 +140,10 @@ pub struct LocomotionController {
     waist_in_head: Isometry3<f64>,
     /// Weight of the policy's own arm actions against the IK's: 0 standing, 1 walking (module doc).
     policy_arms: f64,
+    /// Which arms (left, right) the IK has taken while standing.
+    ik_arms: [bool; 2],
+    /// The policy's own joint targets of the last tick.
+    last_policy_targets: Option<[f64; NUM_JOINTS]>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -178,6 +190,8 @@ impl LocomotionController {
             mode: Mode::Holding,
             waist_in_head,
             policy_arms: 0.0,
+            ik_arms: [false, false],
+            last_policy_targets: None,
         })
     }
 
@@ -197,6 +211,8 @@ impl LocomotionController {
     pub fn reset(&mut self) {
         self.mode = Mode::Holding;
         self.policy_arms = 0.0;
+        self.ik_arms = [false, false];
+        self.last_policy_targets = None;
         self.policy.reset();
         self.follower.reset();
         self.arms.reset();
@@ -224,6 +240,33 @@ impl LocomotionController {
     fn near_default(&self, q: &[f64; NUM_JOINTS]) -> bool {
         let default = &self.policy.spec().default_q;
         (0..LEFT_ARM.start).all(|i| (q[i] - default[i]).abs() <= self.config.engage_tolerance_rad)
+    }
+
+    /// What the policy reads: the measured state, except that a joint the IK holds reads where the policy
+    /// itself commanded it (at rest). Reading a reaching arm it never moved, the policy walked backwards
+    /// (measured: 0.4 m/s against a +0.6 m/s command) and fell into what stood behind.
+    fn policy_view(&self, state: &ProprioState) -> ProprioState {
+        let mut seen = state.clone();
+        let Some(own) = &self.last_policy_targets else {
+            return seen;
+        };
+        if !self.config.policy_sees_own_arms {
+            return seen;
+        }
+        let ik_share = 1.0 - self.policy_arms;
+        let waist_held = self.config.waist_follows_head && self.ik_arms.iter().any(|a| *a);
+        let held = [
+            (self.ik_arms[0], LEFT_ARM),
+            (self.ik_arms[1], RIGHT_ARM),
+            (waist_held, WAIST),
+        ];
+        for (_, range) in held.into_iter().filter(|(h, _)| *h) {
+            for i in range {
+                seen.joint_position_rad[i] += ik_share * (own[i] - seen.joint_position_rad[i]);
+                seen.joint_velocity_rad_s[i] *= 1.0 - ik_share;
+            }
+        }
+        seen
     }
 
     pub fn tick(
@@ -298,7 +341,9 @@ impl LocomotionController {
             &(input.measured.head * self.waist_in_head),
             dt_s,
         );
-        let step = self.policy.step(input.state, &follow.command)?;
+        let seen = self.policy_view(input.state);
+        let step = self.policy.step(&seen, &follow.command)?;
+        self.last_policy_targets = Some(step.joint_targets);
         let meta = self.policy.metadata();
         let mut motors = MotorTargets {
             q: step.joint_targets,
@@ -307,28 +352,51 @@ impl LocomotionController {
             tau: [0.0; NUM_JOINTS],
         };
         if self.config.arms_follow_hands {
-            let toward = if step.standing { -1.0 } else { 1.0 };
+            // The policy's arm swing only for a walk somewhere new; an arm the IK holds stays held while the
+            // robot steps back to a still target (its drift, or its heading: one arm out while stepping holds,
+            // and handing the arm back on every correction put the reach on and off).
+            let travelling =
+                !step.standing && (follow.travelling || !self.ik_arms.iter().any(|a| *a));
+            let toward = if travelling { 1.0 } else { -1.0 };
             self.policy_arms =
                 (self.policy_arms + toward * dt_s / self.config.hand_blend_s).clamp(0.0, 1.0);
             if self.policy_arms >= 1.0 {
                 // Walking: the policy's arms; the IK starts again from the measured arms when it stands.
                 self.arms.reset();
+                self.ik_arms = [false, false];
             } else {
                 let w = self.policy_arms;
-                let head = self
-                    .config
-                    .waist_follows_head
+                // The IK takes an arm whose hand target lies farther than arm_takeover_m from where the
+                // policy's own arm puts that hand, and keeps it while standing; the other arm stays the policy's.
+                let mut policy_pose = *q;
+                for i in LEFT_ARM.chain(RIGHT_ARM) {
+                    policy_pose[i] = step.joint_targets[i];
+                }
+                let (policy_left, policy_right) =
+                    self.arms.hand_poses_at(&input.pelvis, &policy_pose)?;
+                let targets = [&input.target.left_hand, &input.target.right_hand];
+                for (k, policy_hand) in [policy_left, policy_right].iter().enumerate() {
+                    let away =
+                        (targets[k].translation.vector - policy_hand.translation.vector).norm();
+                    if away > self.config.arm_takeover_m {
+                        self.ik_arms[k] = true;
+                    }
+                }
+                let any_arm = self.ik_arms.iter().any(|a| *a);
+                let head = (self.config.waist_follows_head && any_arm)
                     .then_some(&input.target.head.rotation);
                 let arms = self.arms.step(
                     &input.pelvis,
                     q,
-                    &input.target.left_hand,
-                    &input.target.right_hand,
+                    self.ik_arms[0].then_some(targets[0]),
+                    self.ik_arms[1].then_some(targets[1]),
                     head,
                     dt_s,
                 )?;
+                let left = if self.ik_arms[0] { LEFT_ARM } else { 0..0 };
+                let right = if self.ik_arms[1] { RIGHT_ARM } else { 0..0 };
                 let waist = if head.is_some() { WAIST } else { 0..0 };
-                for i in LEFT_ARM.chain(RIGHT_ARM).chain(waist) {
+                for i in left.chain(right).chain(waist) {
                     motors.q[i] = (1.0 - w) * arms.q[i] + w * step.joint_targets[i];
                     if self.config.arm_gravity_compensation {
                         motors.tau[i] = (1.0 - w) * arms.gravity_torque[i];

@@ -93,6 +93,13 @@ fn declare_locomotion(p: &mut Declarations) {
     p.double("hand_blend_s", c.hand_blend_s)
         .range(0.01, 5.0)
         .description("locomotion: the arms blend this long between the IK (standing) and the policy's own arm actions (walking)");
+    p.double("arm_takeover_m", c.arm_takeover_m)
+        .range(0.0, 1.0)
+        .description("locomotion: standing, the IK takes an arm whose hand target is this far from where the policy's arm puts the hand");
+    p.bool("policy_sees_own_arms", c.policy_sees_own_arms)
+        .description(
+            "locomotion: the policy reads an arm the IK holds where it commanded that arm itself",
+        );
     p.bool("arms_follow_hands", c.arms_follow_hands)
         .description(
         "locomotion: the arms follow the hand targets by IK (false: the policy's own arm actions)",
@@ -131,10 +138,14 @@ fn declare_locomotion(p: &mut Declarations) {
         .description("locomotion: heading error of the stop band");
     p.double("walk.start_distance_m", f.start_distance_m)
         .range(0.001, 2.0)
-        .description("locomotion: walk again beyond this (>= stop_distance_m)");
+        .description("locomotion: standing, walk again once the target has moved this far from where it was at the stand (>= stop_distance_m)");
     p.double("walk.start_yaw_rad", f.start_yaw_rad)
         .range(0.001, 2.0)
-        .description("locomotion: turn again beyond this (>= stop_yaw_rad)");
+        .description("locomotion: the same for the target's heading (>= stop_yaw_rad)");
+    p.double("walk.max_standing_drift_m", f.max_standing_drift_m).range(0.001, 2.0).description("locomotion: standing, the robot's own drift beyond this from a still target walks it back");
+    p.double("walk.max_standing_drift_rad", f.max_standing_drift_rad)
+        .range(0.001, 3.0)
+        .description("locomotion: the same for the heading");
     p.double("walk.min_walk_speed_m_s", f.min_walk_speed_m_s)
         .range(0.0, 1.0)
         .description("locomotion: slower walk commands are raised to this");
@@ -172,6 +183,8 @@ fn locomotion_config(node: &RosNode) -> anyhow::Result<LocomotionConfig> {
             stop_yaw_rad: d("walk.stop_yaw_rad")?,
             start_distance_m: d("walk.start_distance_m")?,
             start_yaw_rad: d("walk.start_yaw_rad")?,
+            max_standing_drift_m: d("walk.max_standing_drift_m")?,
+            max_standing_drift_rad: d("walk.max_standing_drift_rad")?,
             min_walk_speed_m_s: d("walk.min_walk_speed_m_s")?,
             moving_target_m_s: d("walk.moving_target_m_s")?,
             target_speed_tau_s: d("walk.target_speed_tau_s")?,
@@ -186,6 +199,8 @@ fn locomotion_config(node: &RosNode) -> anyhow::Result<LocomotionConfig> {
         arm_gravity_compensation: node.param("arm_gravity_compensation")?,
         engage_tolerance_rad: d("engage_tolerance_rad")?,
         hand_blend_s: d("hand_blend_s")?,
+        arm_takeover_m: d("arm_takeover_m")?,
+        policy_sees_own_arms: node.param("policy_sees_own_arms")?,
         fall_damping_kd: d("fall.damping_kd")?,
         inference_threads: node.param::<i64>("inference_threads")? as usize,
         ..Default::default()
