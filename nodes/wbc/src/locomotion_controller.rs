@@ -228,6 +228,16 @@ impl LocomotionController {
         }
     }
 
+    fn holding(&self) -> LocomotionOutput {
+        LocomotionOutput {
+            motors: self.hold_default(),
+            mode: Mode::Holding,
+            fell: None,
+            follower: None,
+            command: VelocityCommand::STAND,
+        }
+    }
+
     fn damping(&self, measured_q: &[f64; NUM_JOINTS]) -> MotorTargets {
         MotorTargets {
             q: *measured_q,
@@ -312,23 +322,11 @@ impl LocomotionController {
             if self.mode == Mode::Walking {
                 self.reset();
             }
-            return Ok(output(
-                Mode::Holding,
-                self.hold_default(),
-                None,
-                None,
-                VelocityCommand::STAND,
-            ));
+            return Ok(self.holding());
         }
         if self.mode == Mode::Holding {
             if !self.near_default(q) {
-                return Ok(output(
-                    Mode::Holding,
-                    self.hold_default(),
-                    None,
-                    None,
-                    VelocityCommand::STAND,
-                ));
+                return Ok(self.holding());
             }
             self.policy.reset();
             self.follower.reset();

@@ -13,7 +13,7 @@ use crate::g1::{JOINT_NAMES, NUM_JOINTS};
 use crate::locomotion::{
     observation, GaitPhase, LocomotionSpec, ProprioState, VelocityCommand, OBSERVATION_DIM,
 };
-use crate::policy::{runtime, PolicyError};
+use crate::policy::{joint_action, open_session, PolicyError};
 use ort::session::Session;
 use ort::value::TensorRef;
 use std::path::Path;
@@ -122,21 +122,8 @@ impl LocomotionPolicy {
         spec: LocomotionSpec,
         intra_threads: usize,
     ) -> Result<Self, PolicyError> {
-        let environment = runtime()?;
         let path = model.display().to_string();
-        let load = |e: ort::Error| PolicyError::Load {
-            path: path.clone(),
-            message: e.to_string(),
-        };
-        let session = Session::builder(environment)
-            .map_err(load)?
-            .with_intra_threads(intra_threads)
-            .map_err(|e| PolicyError::Load {
-                path: path.clone(),
-                message: e.to_string(),
-            })?
-            .commit_from_file(model)
-            .map_err(load)?;
+        let session = open_session(model, intra_threads)?;
         let contract = |message: String| PolicyError::Contract {
             path: path.clone(),
             message,
@@ -198,18 +185,7 @@ impl LocomotionPolicy {
         let (_, data) = outputs[OUTPUT_ACTION]
             .try_extract_tensor::<f32>()
             .map_err(err)?;
-        if data.len() != NUM_JOINTS {
-            return Err(PolicyError::Inference(format!(
-                "action has {} values, expected {NUM_JOINTS}",
-                data.len()
-            )));
-        }
-        let mut action = [0f32; NUM_JOINTS];
-        action.copy_from_slice(data);
-        if action.iter().any(|v| !v.is_finite()) {
-            return Err(PolicyError::NonFinite);
-        }
-        Ok(action)
+        joint_action(data)
     }
 
     /// One policy tick: command clamped to the trained ranges, gait clock advanced, observation built,

@@ -61,6 +61,37 @@ pub fn runtime() -> Result<&'static Environment, PolicyError> {
         })
 }
 
+/// An ONNX Runtime session for `model` on `intra_threads` threads (every policy of this crate loads this way).
+pub fn open_session(model: &Path, intra_threads: usize) -> Result<Session, PolicyError> {
+    let environment = runtime()?;
+    let load = |message: String| PolicyError::Load {
+        path: model.display().to_string(),
+        message,
+    };
+    Session::builder(environment)
+        .map_err(|e| load(e.to_string()))?
+        .with_intra_threads(intra_threads)
+        .map_err(|e| load(e.to_string()))?
+        .commit_from_file(model)
+        .map_err(|e| load(e.to_string()))
+}
+
+/// A model's output as one action per joint: the right length and finite, or the error saying which not.
+pub fn joint_action(data: &[f32]) -> Result<[f32; NUM_JOINTS], PolicyError> {
+    if data.len() != NUM_JOINTS {
+        return Err(PolicyError::Inference(format!(
+            "action has {} values, expected {NUM_JOINTS}",
+            data.len()
+        )));
+    }
+    let mut action = [0f32; NUM_JOINTS];
+    action.copy_from_slice(data);
+    if action.iter().any(|v| !v.is_finite()) {
+        return Err(PolicyError::NonFinite);
+    }
+    Ok(action)
+}
+
 impl OnnxPolicy {
     /// Loads `model` and checks its inputs and outputs against the contract for a goal of `goal_dim`.
     /// `intra_threads` is the number of threads inference may use (1 keeps a control loop predictable).
@@ -70,25 +101,12 @@ impl OnnxPolicy {
         goal_dim: usize,
         intra_threads: usize,
     ) -> Result<Self, PolicyError> {
-        let environment = runtime()?;
         let path = model.display().to_string();
         normalizer.validate().map_err(|e| PolicyError::Contract {
             path: path.clone(),
             message: e.to_string(),
         })?;
-        let load = |e: ort::Error| PolicyError::Load {
-            path: path.clone(),
-            message: e.to_string(),
-        };
-        let session = Session::builder(environment)
-            .map_err(load)?
-            .with_intra_threads(intra_threads)
-            .map_err(|e| PolicyError::Load {
-                path: path.clone(),
-                message: e.to_string(),
-            })?
-            .commit_from_file(model)
-            .map_err(load)?;
+        let session = open_session(model, intra_threads)?;
         let inputs: Vec<String> = session
             .inputs()
             .iter()
@@ -160,18 +178,7 @@ impl OnnxPolicy {
         let (_, data) = outputs[OUTPUT_ACTION]
             .try_extract_tensor::<f32>()
             .map_err(err)?;
-        if data.len() != NUM_JOINTS {
-            return Err(PolicyError::Inference(format!(
-                "action has {} values, expected {NUM_JOINTS}",
-                data.len()
-            )));
-        }
-        let mut mu = [0f32; NUM_JOINTS];
-        mu.copy_from_slice(data);
-        if mu.iter().any(|v| !v.is_finite()) {
-            return Err(PolicyError::NonFinite);
-        }
-        Ok(mu)
+        joint_action(data)
     }
 
     /// Joint position targets (rad, motor order) for one observation.
