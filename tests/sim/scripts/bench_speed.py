@@ -3,7 +3,8 @@
 
 Runs the DDS node in this process (inside a private network namespace; it re-executes itself in one when needed)
 for --sim-s simulated seconds: kinematic mode with both cameras at 10 Hz, lowstate at 500 Hz, ground truth at
-30 Hz (the pipeline's configuration, goal ≥ 1.0 s/s), then physics mode without cameras for reference.
+30 Hz (the pipeline's configuration, goal ≥ 1.0 s/s), then physics mode without cameras for reference, and physics
+with both cameras at 10 Hz (the `--physics` delivery).
 Nothing subscribes, so the figures are the simulator's own cost. Usage:
   python tests/sim/scripts/bench_speed.py [--sim-s 5] [--scenario NAME]
 """
@@ -77,6 +78,7 @@ def main() -> int:
     load = os.getloadavg()[0]
     kin = run("kinematic", args.sim_s, args.scenario, 10.0)
     phys = run("physics", args.sim_s, args.scenario, 0.0)
+    phys_cameras = run("physics", args.sim_s, args.scenario, 10.0)
     print(f"headsim speed ({args.scenario}, {os.cpu_count()} CPUs, load average {load:.1f} at start, "
           f"MUJOCO_GL={os.environ['MUJOCO_GL']})")
     print(f"  kinematic, both cameras at 10 Hz, lowstate 500 Hz: {kin['ratio']:.2f} simulated s per wall s "
@@ -90,6 +92,9 @@ def main() -> int:
         print(f"  {name} camera render + CDR + publish: {ms:.1f} ms per frame")
     print(f"  physics, no cameras, lowstate 500 Hz: {phys['ratio']:.2f} simulated s per wall s "
           f"(CPU {phys['cpu_per_sim_s']:.2f} s per simulated s)")
+    print(f"  physics, both cameras at 10 Hz, lowstate 500 Hz (the --physics delivery): {phys_cameras['ratio']:.2f} "
+          f"simulated s per wall s (CPU {phys_cameras['cpu_per_sim_s']:.2f} s per simulated s; goal >= 1.0: "
+          f"{'met' if phys_cameras['ratio'] >= 1.0 else 'NOT met: the nodes follow /clock'})")
     return 0
 
 
