@@ -5,10 +5,12 @@
 //!
 //! `cargo bench -p wbc --bench locomotion_tick` (needs scripts/setup: .venv's onnxruntime, .cache/g1_policy).
 
+mod common;
+
+use common::{percentile, workspace};
 use ik::kinematics::Model;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
-use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 use wbc::g1::{JOINT_NAMES, NUM_JOINTS};
@@ -19,17 +21,6 @@ use wbc::observation::SiteTargets;
 const TICKS: usize = 3000;
 const DT_S: f64 = 0.02;
 const GOAL_P99_MS: f64 = 2.0;
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .canonicalize()
-        .unwrap()
-}
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
-}
 
 fn report(what: &str, mut ms: Vec<f64>) -> f64 {
     ms.sort_by(f64::total_cmp);
@@ -46,20 +37,7 @@ fn report(what: &str, mut ms: Vec<f64>) -> f64 {
 
 fn main() {
     let ws = workspace();
-    if std::env::var_os("ORT_DYLIB_PATH").is_none() {
-        let capi = ws.join(".venv/lib/python3.11/site-packages/onnxruntime/capi");
-        let lib = std::fs::read_dir(&capi)
-            .expect("the project's .venv (scripts/setup)")
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .find(|p| {
-                p.file_name()
-                    .unwrap()
-                    .to_string_lossy()
-                    .starts_with("libonnxruntime.so.1")
-            })
-            .unwrap();
-        std::env::set_var("ORT_DYLIB_PATH", lib);
-    }
+    common::ensure_ort_dylib_path(&ws);
     let model = Arc::new(
         Model::from_urdf_file(ws.join("urdf/g1_29dof.urdf"))
             .unwrap()

@@ -4,7 +4,9 @@
 //!
 //! `cargo bench -p wbc --bench tick` (needs the project's .venv for the model builder and onnxruntime).
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::{percentile, workspace};
 use std::process::Command;
 use std::time::Instant;
 use wbc::fk::UrdfBodyKinematics;
@@ -14,33 +16,9 @@ use wbc::observation::{
 };
 use wbc::policy::OnnxPolicy;
 
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .canonicalize()
-        .unwrap()
-}
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
-}
-
 fn main() {
     let ws = workspace();
-    if std::env::var_os("ORT_DYLIB_PATH").is_none() {
-        let capi = ws.join(".venv/lib/python3.11/site-packages/onnxruntime/capi");
-        let lib = std::fs::read_dir(&capi)
-            .expect("the project's .venv (scripts/setup)")
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .find(|p| {
-                p.file_name()
-                    .unwrap()
-                    .to_string_lossy()
-                    .starts_with("libonnxruntime.so.1")
-            })
-            .unwrap();
-        std::env::set_var("ORT_DYLIB_PATH", lib);
-    }
+    common::ensure_ort_dylib_path(&ws);
     let dir = std::env::temp_dir().join("wbc-bench");
     std::fs::create_dir_all(&dir).unwrap();
     let model = dir.join("policy_full.onnx");

@@ -252,6 +252,11 @@ impl LocomotionController {
         (0..LEFT_ARM.start).all(|i| (q[i] - default[i]).abs() <= self.config.engage_tolerance_rad)
     }
 
+    /// The IK leans the waist only while it holds an arm, and only when asked to.
+    fn ik_holds_waist(&self) -> bool {
+        self.config.waist_follows_head && self.ik_arms.iter().any(|a| *a)
+    }
+
     /// What the policy reads: the measured state, except that a joint the IK holds reads where the policy
     /// itself commanded it (at rest). Reading a reaching arm it never moved, the policy walked backwards
     /// (measured: 0.4 m/s against a +0.6 m/s command) and fell into what stood behind.
@@ -264,11 +269,10 @@ impl LocomotionController {
             return seen;
         }
         let ik_share = 1.0 - self.policy_arms;
-        let waist_held = self.config.waist_follows_head && self.ik_arms.iter().any(|a| *a);
         let held = [
             (self.ik_arms[0], LEFT_ARM),
             (self.ik_arms[1], RIGHT_ARM),
-            (waist_held, WAIST),
+            (self.ik_holds_waist(), WAIST),
         ];
         for (_, range) in held.into_iter().filter(|(h, _)| *h) {
             for i in range {
@@ -328,10 +332,7 @@ impl LocomotionController {
             if !self.near_default(q) {
                 return Ok(self.holding());
             }
-            self.policy.reset();
-            self.follower.reset();
-            self.arms.reset();
-            self.policy_arms = 0.0;
+            self.reset();
             self.mode = Mode::Walking;
         }
         let follow = self.follower.update(
@@ -380,9 +381,7 @@ impl LocomotionController {
                         self.ik_arms[k] = true;
                     }
                 }
-                let any_arm = self.ik_arms.iter().any(|a| *a);
-                let head = (self.config.waist_follows_head && any_arm)
-                    .then_some(&input.target.head.rotation);
+                let head = self.ik_holds_waist().then_some(&input.target.head.rotation);
                 let arms = self.arms.step(
                     &input.pelvis,
                     q,
