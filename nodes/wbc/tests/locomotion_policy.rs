@@ -3,25 +3,15 @@
 //! (tests/sim/scripts/walk_policy.py, onnxruntime in Python) on both fetched policies, over a seeded sequence
 //! of robot states and commands that stops and starts the gait clock.
 
+mod common;
+
+use common::{ensure_ort_path, python, workspace};
 use rand::{Rng, SeedableRng};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
 use wbc::g1::NUM_JOINTS;
 use wbc::locomotion::{ProprioState, VelocityCommand, HOLOSOMA_G1_29DOF};
 use wbc::locomotion_policy::LocomotionPolicy;
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .canonicalize()
-        .unwrap()
-}
-
-fn python() -> PathBuf {
-    std::env::var_os("HEAD_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace().join(".venv/bin/python"))
-}
 
 fn policy(name: &str) -> PathBuf {
     let p = workspace().join(".cache/g1_policy").join(name);
@@ -47,6 +37,7 @@ print(json.dumps(out))
 "#;
 
 fn compare(name: &str) {
+    ensure_ort_path();
     let path = policy(name);
     let mut rust = LocomotionPolicy::load(&path, HOLOSOMA_G1_29DOF, 1).expect("policy loads");
     assert_eq!(rust.metadata().kp.len(), NUM_JOINTS);

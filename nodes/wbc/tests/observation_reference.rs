@@ -2,26 +2,16 @@
 //! own kinematics of the original deployment's G1 model (tests/wbc/reference_observation.py), to 1e-5,
 //! over a seeded sequence of robot states and targets (long enough to fill both histories).
 
+mod common;
+
+use common::{python, workspace};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
 use wbc::fk::UrdfBodyKinematics;
 use wbc::g1::{JOINT_LOWER, JOINT_UPPER, NUM_JOINTS};
 use wbc::observation::{ObservationBuilder, ObservationConfig, RobotState, SiteTargets};
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .canonicalize()
-        .unwrap()
-}
-
-fn python() -> PathBuf {
-    std::env::var_os("HEAD_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace().join(".venv/bin/python"))
-}
 
 /// The reference MJCF ships in shared/ beside the repository (a clean clone has it at ../shared).
 fn reference_mjcf() -> PathBuf {

@@ -1,42 +1,12 @@
 //! The Rust ONNX backend gives the same action as onnxruntime in Python on the same input, for a policy
 //! of the paper's architecture with seeded random weights (built by tests/wbc/export_policy.py).
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::{ensure_ort_path, python, workspace};
 use std::process::Command;
 use wbc::observation::{Normalizer, Observation, STATE_DIM, STATE_FRAMES};
 use wbc::policy::OnnxPolicy;
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .canonicalize()
-        .unwrap()
-}
-
-/// The project's Python (the setup script creates `.venv`); `HEAD_PYTHON` overrides it.
-fn python() -> PathBuf {
-    std::env::var_os("HEAD_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace().join(".venv/bin/python"))
-}
-
-fn ensure_ort_path() {
-    if std::env::var_os("ORT_DYLIB_PATH").is_some() {
-        return;
-    }
-    let capi = workspace().join(".venv/lib/python3.11/site-packages/onnxruntime/capi");
-    let lib = std::fs::read_dir(&capi)
-        .unwrap_or_else(|e| panic!("{}: {e} (run scripts/setup)", capi.display()))
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .find(|p| {
-            p.file_name()
-                .unwrap()
-                .to_string_lossy()
-                .starts_with("libonnxruntime.so.1")
-        })
-        .expect("libonnxruntime.so.1.* in the venv");
-    std::env::set_var("ORT_DYLIB_PATH", lib);
-}
 
 fn run_python(args: &[&str]) -> String {
     let out = Command::new(python())
