@@ -16,14 +16,13 @@ use msgs::head_msgs::action::{DeliverFeedback, DeliverGoal, DeliverResult};
 use msgs::head_msgs::msg::{DeliveryStatus, HandEyeTargets, TrackedPoint};
 use msgs::sensor_msgs::msg::{CameraInfo, Image, JointState};
 use msgs::std_msgs::msg::{Bool, Header};
-use node_runtime::ros2_client::action::{AsyncActionServer, ExecutingGoalHandle, GoalEndStatus};
-use node_runtime::{qos, RosNode, Wire};
+use node_runtime::action::{ActionRequest, GoalServer};
+use node_runtime::ros2_client::action::GoalId;
+use node_runtime::{qos, GoalEnd, RosNode};
 
 const NODE_NAME: &str = "arbiter";
 /// Period of `arbiter/diagnostics` (s).
 const DIAGNOSTICS_PERIOD_S: f64 = 1.0;
-
-type Handle = ExecutingGoalHandle<Wire<DeliverGoal>>;
 
 fn main() {
     let mut node = RosNode::init(NODE_NAME, Params::declare);
@@ -73,20 +72,20 @@ fn main() {
     );
 }
 
-fn end_status(s: EndStatus) -> GoalEndStatus {
+fn end_status(s: EndStatus) -> GoalEnd {
     match s {
-        EndStatus::Succeeded => GoalEndStatus::Succeeded,
-        EndStatus::Aborted => GoalEndStatus::Aborted,
-        EndStatus::Canceled => GoalEndStatus::Canceled,
+        EndStatus::Succeeded => GoalEnd::Succeeded,
+        EndStatus::Aborted => GoalEnd::Aborted,
+        EndStatus::Canceled => GoalEnd::Canceled,
     }
 }
 
-fn result_of(o: &Outcome) -> Wire<DeliverResult> {
-    Wire(DeliverResult {
+fn result_of(o: &Outcome) -> DeliverResult {
+    DeliverResult {
         success: o.success,
         reason: o.reason.clone(),
         hand_error_m: o.hand_error_m,
-    })
+    }
 }
 
 fn run(
@@ -145,10 +144,9 @@ fn run(
     let query = node.create_publisher::<PointStamped>("point_tracker/query", qos::reliable())?;
     let diagnostics =
         node.create_publisher::<DiagnosticArray>("arbiter/diagnostics", qos::reliable())?;
-    let server = AsyncActionServer::new(
-        node.create_action_server::<DeliverGoal, DeliverResult, DeliverFeedback>("deliver")
-            .context("creating the deliver action server")?,
-    );
+    let server = node
+        .create_goal_server::<DeliverGoal, DeliverResult, DeliverFeedback>("deliver")
+        .context("creating the deliver action server")?;
     let matcher: Arc<Mutex<Option<Box<dyn Matcher>>>> = Arc::new(Mutex::new(matcher));
     let clock = node.clock().clone();
     let mut rate = node.rate(p.rate_hz);
@@ -178,17 +176,15 @@ fn run(
         let joints = joints.async_stream();
         let nav_goals = nav_goals.async_stream();
         futures::pin_mut!(nav_images, colors, depths, infos, nav_infos, tracks, nav_targets, reach_targets, teleop_targets, estops, falls, heads, joints, nav_goals);
-        let mut active: Option<Handle> = None;
+        let mut active: Option<GoalId> = None;
         // The stamp of this iteration's wbc/targets: a phase change made by the tick is stamped
         // the same on arbiter/status, so a listener can tell which phase every target is from.
         let mut tick_stamp = None;
-        let mut results = FuturesUnordered::new();
         let mut transfers = FuturesUnordered::new();
         loop {
             let tick = rate.sleep().fuse();
-            let new_goal = server.receive_new_goal().fuse();
-            let cancel = server.receive_cancel_request().fuse();
-            futures::pin_mut!(tick, new_goal, cancel);
+            let request = server.next().fuse();
+            futures::pin_mut!(tick, request);
             let now_s = clock.now_secs();
             futures::select! {
                 r = nav_images.select_next_some() => if let Ok((m, _)) = r {
@@ -241,46 +237,34 @@ fn run(
                         });
                     }
                 },
-                r = new_goal => match r {
-                    Ok(handle) => {
-                        let goal = server.get_new_goal(handle.clone()).map(|w| w.0).unwrap_or_default();
-                        match arbiter.on_goal(&goal, now_s) {
-                            Err(why) => {
-                                log::warn!("goal rejected: {why}");
-                                if let Err(e) = server.reject_goal(handle).await {
-                                    log::warn!("rejecting a goal failed: {e:?}");
-                                }
-                            }
-                            Ok(preempted) => {
-                                if let (Some(outcome), Some(old)) = (preempted, active.take()) {
-                                    results.push(finish(server, old, outcome));
-                                }
-                                match server.accept_goal(handle).await {
-                                    Ok(accepted) => match server.start_executing_goal(accepted).await {
-                                        Ok(exec) => active = Some(exec),
-                                        Err(e) => log::warn!("starting a goal failed: {e:?}"),
-                                    },
-                                    Err(e) => log::warn!("accepting a goal failed: {e:?}"),
-                                }
+                r = request => match r {
+                    Ok(ActionRequest::Goal(goal)) => match arbiter.on_goal(&goal.goal, now_s) {
+                        Err(why) => {
+                            log::warn!("goal rejected: {why}");
+                            if let Err(e) = server.reject(goal) {
+                                log::warn!("rejecting a goal failed: {e:#}");
                             }
                         }
-                    }
-                    Err(e) => log::warn!("goal request not received: {e:?}"),
-                },
-                r = cancel => match r {
-                    Ok(request) => {
-                        let ours: Vec<_> = request
-                            .goals()
-                            .filter(|id| active.as_ref().is_some_and(|a| a.goal_id() == *id))
-                            .collect();
-                        if let Err(e) = server.respond_to_cancel_requests(&request, ours.iter().copied()).await {
-                            log::warn!("answering a cancel request failed: {e:?}");
+                        Ok(preempted) => {
+                            if let (Some(outcome), Some(old)) = (preempted, active.take()) {
+                                finish(server, old, &outcome);
+                            }
+                            match server.accept(goal) {
+                                Ok(id) => active = Some(id),
+                                Err(e) => log::warn!("accepting a goal failed: {e:#}"),
+                            }
+                        }
+                    },
+                    Ok(ActionRequest::Cancel(request)) => {
+                        let ours: Vec<GoalId> = request.goals.iter().copied().filter(|id| active == Some(*id)).collect();
+                        if let Err(e) = server.answer_cancel(request, &ours) {
+                            log::warn!("answering a cancel request failed: {e:#}");
                         }
                         if !ours.is_empty() {
                             arbiter.on_cancel();
                         }
                     }
-                    Err(e) => log::warn!("cancel request not received: {e:?}"),
+                    Err(e) => log::warn!("action request not received: {e:#}"),
                 },
                 r = transfers.select_next_some() => {
                     let (id, result, took_s) = r;
@@ -288,12 +272,6 @@ fn run(
                         log::debug!("transfer {id}: {e}");
                     }
                     arbiter.on_transfer_result(id, result, took_s, clock.now_secs());
-                },
-                r = results.select_next_some() => {
-                    match r {
-                        Ok(()) => log::debug!("goal result sent"),
-                        Err(e) => log::warn!("sending a goal result failed: {e:?}"),
-                    }
                 },
                 ok = tick => {
                     if !ok {
@@ -355,8 +333,8 @@ fn run(
                     }
                     Effect::Finished(outcome) => {
                         log::info!("goal ended: {} ({})", if outcome.success { "succeeded" } else { "not succeeded" }, outcome.reason);
-                        if let Some(handle) = active.take() {
-                            results.push(finish(server, handle, outcome));
+                        if let Some(id) = active.take() {
+                            finish(server, id, &outcome);
                         }
                     }
                 }
@@ -369,10 +347,10 @@ fn run(
                 if let Err(e) = status_pub.publish(arbiter.status_message(stamp)) {
                     log::warn!("publishing arbiter/status failed: {e:?}");
                 }
-                if let Some(handle) = active.as_ref() {
+                if let Some(id) = active {
                     let feedback = DeliverFeedback { phase: arbiter.phase().wire(), distance_m: arbiter.distance_m() };
-                    if let Err(e) = server.publish_feedback(handle.clone(), Wire(feedback)).await {
-                        log::warn!("publishing feedback failed: {e:?}");
+                    if let Err(e) = server.feedback(id, feedback) {
+                        log::warn!("{e:#}");
                     }
                 }
             }
@@ -380,19 +358,15 @@ fn run(
     })
 }
 
-/// Sends a goal's result (resolves once the client asked for it).
-fn finish<'a>(
-    server: &'a AsyncActionServer<Wire<DeliverGoal>, Wire<DeliverResult>, Wire<DeliverFeedback>>,
-    handle: Handle,
-    outcome: Outcome,
-) -> futures::future::BoxFuture<'a, Result<(), String>> {
-    async move {
-        server
-            .send_result_response(handle, end_status(outcome.status), result_of(&outcome))
-            .await
-            .map_err(|e| format!("{e:?}"))
+/// Ends the action goal: its result goes to every result request, now and later.
+fn finish(
+    server: &GoalServer<DeliverGoal, DeliverResult, DeliverFeedback>,
+    id: GoalId,
+    outcome: &Outcome,
+) {
+    if let Err(e) = server.finish(id, end_status(outcome.status), result_of(outcome)) {
+        log::warn!("sending a goal result failed: {e:#}");
     }
-    .boxed()
 }
 
 /// The arbiter's state for arbiter/diagnostics.

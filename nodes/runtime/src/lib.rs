@@ -21,6 +21,7 @@
 //!
 //! See README.md for the argument forms, the QoS table, the service mapping and more.
 
+pub mod action;
 pub mod args;
 pub mod context;
 pub mod drops;
@@ -33,6 +34,7 @@ pub mod qos;
 pub mod shutdown;
 pub mod time;
 
+pub use action::{ActionRequest, GoalEnd, GoalServer};
 pub use context::{context_from_env, NetworkConfig};
 pub use drops::{DropCounters, DropReason, Invalid, SubscriptionDrops};
 pub use logging::Throttle;

@@ -483,6 +483,21 @@ impl RosNode {
             .with_context(|| format!("cannot create action server {resolved}"))
     }
 
+    /// An action server that answers every result request (see [`crate::action`]); prefer it
+    /// to [`Self::create_action_server`].
+    pub fn create_goal_server<G, R, F>(
+        &mut self,
+        name: &str,
+    ) -> anyhow::Result<crate::action::GoalServer<G, R, F>>
+    where
+        G: msgs::RosMessage,
+        R: msgs::RosMessage + Default,
+        F: msgs::RosMessage,
+    {
+        let inner = self.create_action_server::<G, R, F>(name)?;
+        Ok(crate::action::GoalServer::new(inner, self.clock().clone()))
+    }
+
     /// An action client (goal/result/feedback types as for [`Self::create_action_server`]).
     pub fn create_action_client<G, R, F>(
         &mut self,

@@ -29,8 +29,6 @@ const TIMEOUT: Duration = Duration::from_secs(20);
 /// One test's participants at a time: run in parallel threads, the action round trip lost its
 /// result request or reply in 3 of 15 runs on this 2-core machine.
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-/// How long the action test's server waits before answering (see its comment).
-const RESULT_DISCOVERY_GRACE: Duration = Duration::from_secs(2);
 /// How long the action client waits for a result before it asks again.
 const RESULT_RETRY: Duration = Duration::from_secs(4);
 
@@ -323,43 +321,49 @@ fn sim_time_follows_clock() {
 fn action_round_trip_goal_feedback_result() {
     let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     use msgs::head_msgs::action::{DeliverFeedback, DeliverGoal, DeliverResult};
-    use node_runtime::ros2_client::action::{AsyncActionServer, GoalEndStatus, GoalStatusEnum};
+    use node_runtime::{
+        action::{ActionRequest, GoalEnd},
+        ros2_client::{
+            action::GoalStatusEnum, action_msgs::CancelGoalResponseEnum, builtin_interfaces::Time,
+        },
+    };
     let domain = 4;
     let mut server_node = start("deliver_server", domain, &[], |_| {});
-    let server = AsyncActionServer::new(
-        server_node
-            .create_action_server::<DeliverGoal, DeliverResult, DeliverFeedback>("deliver")
-            .unwrap(),
-    );
+    let server = server_node
+        .create_goal_server::<DeliverGoal, DeliverResult, DeliverFeedback>("deliver")
+        .unwrap();
+    // The server answers its goal at once, before the client can have asked for the result,
+    // and then keeps serving: every result request for the ended goal is answered.
     let serve = smol::spawn(async move {
-        let handle = server.receive_new_goal().await.unwrap();
-        // With `Wire` types the goal handles are Clone, not Copy.
-        let goal = server.get_new_goal(handle.clone()).unwrap().0;
-        let accepted = server.accept_goal(handle).await.unwrap();
-        let executing = server.start_executing_goal(accepted).await.unwrap();
+        let ActionRequest::Goal(goal) = server.next().await.unwrap() else {
+            panic!("expected a goal first");
+        };
+        let reason = format!(
+            "pixel {} {}",
+            goal.goal.pixel.point.x, goal.goal.pixel.point.y
+        );
+        let id = server.accept(goal).unwrap();
         server
-            .publish_feedback(
-                executing.clone(),
-                Wire(DeliverFeedback {
+            .feedback(
+                id,
+                DeliverFeedback {
                     phase: 1,
                     distance_m: 2.5,
-                }),
+                },
             )
-            .await
             .unwrap();
         let result = DeliverResult {
             success: true,
-            reason: format!("pixel {} {}", goal.pixel.point.x, goal.pixel.point.y),
+            reason,
             hand_error_m: 0.04,
         };
-        // Discovery is not symmetric: the client may see our result reply writer before that writer
-        // has matched the client's reply reader, and a volatile reply sent in between is lost. A real
-        // goal runs for seconds; this one answers at once, so it leaves discovery that time.
-        smol::Timer::after(RESULT_DISCOVERY_GRACE).await;
-        server
-            .send_result_response(executing, GoalEndStatus::Succeeded, Wire(result))
-            .await
-            .unwrap();
+        server.finish(id, GoalEnd::Succeeded, result).unwrap();
+        loop {
+            match server.next().await.unwrap() {
+                ActionRequest::Goal(g) => server.reject(g).unwrap(),
+                ActionRequest::Cancel(c) => server.answer_cancel(c, &[]).unwrap(),
+            }
+        }
     });
     let mut client_node = start("deliver_client", domain, &[], |_| {});
     let client = client_node
@@ -368,10 +372,9 @@ fn action_round_trip_goal_feedback_result() {
     let mut goal = DeliverGoal::default();
     goal.pixel.point.x = 320.0;
     goal.pixel.point.y = 200.0;
-    let (status, result) = smol::block_on(async {
-        // An action is three services and two topics, matched independently: a result request sent
-        // before the server's result reader has matched the client's writer is lost (volatile QoS),
-        // so wait for both services the client uses, as `ros2 action send_goal` does.
+    smol::block_on(async {
+        // An action is three services and two topics, matched independently: wait for the two
+        // services the client uses, as `ros2 action send_goal` does.
         futures::select! {
             _ = client.goal_client().wait_for_service(client_node.ros_node()).fuse() => {}
             _ = smol::Timer::after(TIMEOUT).fuse() => panic!("action server not discovered"),
@@ -385,24 +388,35 @@ fn action_round_trip_goal_feedback_result() {
             _ = smol::Timer::after(TIMEOUT).fuse() => panic!("no goal response"),
         };
         assert!(response.accepted);
-        // The server answers the first result request it reads for the goal. One sent while its
-        // result reader has not yet matched our writer is never read (a loaded CI runner lost
-        // one), so the client asks again every RESULT_RETRY and keeps waiting on every request
-        // it sent: a slow answer to the first one still counts.
+        // A request or reply sent before both ends matched is lost (volatile services); the
+        // client asks again after RESULT_RETRY, and the server answers every request. Two
+        // answers in a row show that a result is not consumed by the first request.
+        for attempt in ["first", "second"] {
+            let deadline = Instant::now() + TIMEOUT;
+            let (status, result) = loop {
+                futures::select! {
+                    r = client.async_request_result(goal_id).fuse() => break r.unwrap(),
+                    _ = smol::Timer::after(RESULT_RETRY).fuse() => {
+                        assert!(Instant::now() < deadline, "no answer to the {attempt} result request");
+                    }
+                }
+            };
+            assert_eq!(status, GoalStatusEnum::Succeeded, "{attempt}");
+            assert!(result.0.success);
+            assert_eq!(result.0.reason, "pixel 320 200");
+        }
+        // The ended goal cannot be canceled; the server says so itself.
         let deadline = Instant::now() + TIMEOUT;
-        let mut requests = futures::stream::FuturesUnordered::new();
-        loop {
-            requests.push(client.async_request_result(goal_id));
+        let response = loop {
             futures::select! {
-                r = futures::StreamExt::select_next_some(&mut requests) => break r.unwrap(),
+                r = client.async_cancel_goal(goal_id, Time::ZERO).fuse() => break r.unwrap(),
                 _ = smol::Timer::after(RESULT_RETRY).fuse() => {
-                    assert!(Instant::now() < deadline, "no result");
+                    assert!(Instant::now() < deadline, "no answer to the cancel request");
                 }
             }
-        }
+        };
+        assert_eq!(response.return_code, CancelGoalResponseEnum::GoalTerminated);
+        assert!(response.goals_canceling.is_empty());
     });
-    assert_eq!(status, GoalStatusEnum::Succeeded);
-    assert!(result.0.success);
-    assert_eq!(result.0.reason, "pixel 320 200");
-    smol::block_on(serve);
+    drop(serve);
 }
