@@ -2,7 +2,7 @@
 #
 #   headctl launch launch_configs/sim.yaml                                  # kitchen trial, kinematic mode
 #   headctl launch launch_configs/sim.yaml scenario:=lab_l2_chair_seat navigation_backend:=geometric
-#   headctl launch launch_configs/sim.yaml mode:=physics controller_backend:=locomotion   # MuJoCo physics: the G1
+#   headctl launch launch_configs/sim.yaml mode:=physics controller_backend:=locomotion reach_body:=standing   # MuJoCo physics: the G1
 #                                                                           # walks on the fetched walking policy
 #   headctl launch launch_configs/sim.yaml --print                          # each node's command line
 #
@@ -28,6 +28,7 @@ launch:
 - arg: {name: scenario, default: kitchen_l2_table_mid, description: "trial (tests/sim/scenarios/<name>.yaml) or a path"}
 - arg: {name: mode, default: kinematic, description: "simulator mode: kinematic (joints and pelvis set directly) or physics"}
 - arg: {name: controller_backend, default: ik, description: "whole_body_controller backend: ik (kinematic mode), locomotion or onnx (physics mode)"}
+- arg: {name: reach_body, default: whole_body, description: "what reaching may plan for the body: whole_body (ik, onnx backends) or standing (locomotion: the stance kept, the base steps towards the goal)"}
 - arg: {name: model_path, default: "$(dirname)/../.cache/g1_policy/ppo_g1_29dof.onnx", description: "locomotion backend: the walking policy (fetched by scripts/setup); onnx backend: the three-point policy"}
 - arg: {name: gantry_release_s, default: "3.0", description: "simulator, physics: each trial starts in the gantry, released after the legs have been stiff this long"}
 - arg: {name: normalizer_path, default: "", description: "onnx backend: the policy's state normaliser"}
@@ -95,6 +96,7 @@ launch:
     param:
     - {from: $(var params_file)}
     - {name: use_sim_time, value: $(var use_sim_time)}
+    - {name: body, value: $(var reach_body)}
     output: screen
 
 - node:

@@ -38,6 +38,7 @@ point_tracker:
 reaching:
   ros__parameters:
     hand: auto
+    body: standing           # the locomotion controller walks; it does not crouch or lean
     approach_s: 2.0
     rate_hz: 30.0
     state_timeout_s: 0.5

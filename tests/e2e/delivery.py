@@ -60,7 +60,7 @@ PELVIS_FRAME = "pelvis"
 #: A pelvis lower than this (ground truth, metres) is a fall: standing it is at 0.72-0.79 m.
 FALLEN_PELVIS_HEIGHT_M = 0.5
 #: Launch arguments of a delivery in MuJoCo physics on the walking policy (`--physics`).
-PHYSICS_LAUNCH_ARGS = ["mode:=physics", "controller_backend:=locomotion"]
+PHYSICS_LAUNCH_ARGS = ["mode:=physics", "controller_backend:=locomotion", "reach_body:=standing"]
 #: Wall-clock allowance on top of the trial's sim-time budget: the simulator may run slower than real time.
 DEFAULT_WALL_FACTOR = 4.0
 #: Seconds to wait for the graph to come up (discovery, first images, the bridge reaching ACTIVE).

@@ -9,7 +9,7 @@ pub mod reacher;
 
 pub use approach::{min_jerk, Approach, TargetPoses, WaypointPath};
 pub use depth::{float_depth_image, DepthImage};
-pub use params::{HandChoice, IkParams, ParamError, Params};
+pub use params::{Body, HandChoice, IkParams, ParamError, Params, StandParams};
 pub use reacher::{Aim, Counters, GoalOutcome, Hand, Reacher, HEAD_POSE_FRAME};
 
 /// The URDF of this repository, used when `urdf_path` is empty.

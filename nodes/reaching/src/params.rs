@@ -27,6 +27,65 @@ pub enum HandChoice {
     Right,
 }
 
+/// What the low-level controller can do with the body while the hand reaches; the plan moves
+/// only that.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Body {
+    /// Feet kept, legs free to crouch and lean (the `ik` and three-point `onnx` controllers
+    /// track the whole body).
+    WholeBody,
+    /// The legs keep their stance, the pelvis its height and orientation, the waist its joints;
+    /// the base may step on the ground towards the goal (the `locomotion` controller: a walking
+    /// policy moves the legs and only walks; the arms follow IK).
+    Standing,
+}
+
+/// Where a standing body steps to before it reaches (see `Reacher::stand_point`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StandParams {
+    /// `head_link` stands this far (horizontally) from where the hand aims, or as close as
+    /// `body_clearance_m` allows (m).
+    pub reach_m: f64,
+    /// `head_link` stays this far (horizontally, along the approach) from the nearest surface
+    /// the reach depth sees in the body's corridor: knees, hips and the swinging arms stay off
+    /// the furniture the goal stands on (m).
+    pub body_clearance_m: f64,
+    /// Depth points lower than this (world z) are floor, not obstacles (m).
+    pub obstacle_min_z_m: f64,
+    /// Half the width of the corridor along the approach whose depth points count (m).
+    pub corridor_half_width_m: f64,
+    /// The step is at most this long (m); never backwards.
+    pub max_step_m: f64,
+    /// Depth points this close to a forearm or hand link are the robot's own arm (m).
+    pub self_radius_m: f64,
+    /// Every `depth_stride_px`-th depth pixel (in u and v) is looked at.
+    pub depth_stride_px: u32,
+    /// Posture cost of the leg and waist joints: held where they are.
+    pub leg_posture_cost: f64,
+    /// Holds the pelvis at its height.
+    pub pelvis_height_cost: f64,
+    /// Holds `head_link` (horizontally) at the stand point: the step is decided by the
+    /// clearance rule, the IK only places the arms (a cost far above the hand's).
+    pub head_position_cost: f64,
+}
+
+impl Default for StandParams {
+    fn default() -> Self {
+        StandParams {
+            reach_m: 0.3,
+            body_clearance_m: 0.3,
+            obstacle_min_z_m: 0.1,
+            corridor_half_width_m: 0.3,
+            max_step_m: 0.5,
+            depth_stride_px: 4,
+            self_radius_m: 0.12,
+            leg_posture_cost: 100.0,
+            pelvis_height_cost: 100.0,
+            head_position_cost: 100.0,
+        }
+    }
+}
+
 /// Costs and stopping rule of the whole-body IK (mink's names; deployment values where the
 /// original had them, see README.md).
 #[derive(Debug, Clone, PartialEq)]
@@ -126,6 +185,8 @@ pub struct Params {
     pub state_timeout_s: f64,
     pub depth_timeout_s: f64,
     pub image_queue_depth: usize,
+    pub body: Body,
+    pub stand: StandParams,
     pub ik: IkParams,
 }
 
@@ -157,6 +218,8 @@ impl Default for Params {
             state_timeout_s: 0.5,
             depth_timeout_s: 1.0,
             image_queue_depth: 2,
+            body: Body::WholeBody,
+            stand: StandParams::default(),
             ik: IkParams::default(),
         }
     }
@@ -250,6 +313,44 @@ impl Params {
         d.int("image_queue_depth", p.image_queue_depth as i64)
             .range(1.0, 100.0)
             .description("best-effort keep-last depth of the image subscriptions");
+        let st = &p.stand;
+        d.string("body", "whole_body")
+            .choices(&["whole_body", "standing"])
+            .description("what the controller can do with the body: whole_body (feet kept, legs crouch and lean) or standing (a walking policy: the stance is kept, the base steps towards the goal)");
+        d.double("stand.reach_m", st.reach_m)
+            .range(0.0, 2.0)
+            .description(
+                "standing body: head_link steps to this far (horizontally) from the hand's aim",
+            );
+        d.double("stand.body_clearance_m", st.body_clearance_m)
+            .range(0.0, 2.0)
+            .description("standing body: head_link stays this far from the nearest surface the reach depth sees along the approach");
+        d.double("stand.obstacle_min_z_m", st.obstacle_min_z_m)
+            .range(-1.0, 3.0)
+            .description("standing body: depth points below this height are floor");
+        d.double("stand.corridor_half_width_m", st.corridor_half_width_m)
+            .range(0.0, 2.0)
+            .description("standing body: half width of the approach corridor whose depth points are obstacles");
+        d.double("stand.max_step_m", st.max_step_m)
+            .range(0.0, 3.0)
+            .description("standing body: the longest step towards the goal (never backwards)");
+        d.double("stand.self_radius_m", st.self_radius_m)
+            .range(0.0, 1.0)
+            .description("standing body: depth points this close to a forearm or hand link are the robot's own arm");
+        d.int("stand.depth_stride_px", i64::from(st.depth_stride_px))
+            .range(1.0, 64.0)
+            .description("standing body: every n-th depth pixel is looked at for obstacles");
+        d.double("stand.leg_posture_cost", st.leg_posture_cost)
+            .range(0.0, 1e6)
+            .description("standing body: holds the leg and waist joints");
+        d.double("stand.pelvis_height_cost", st.pelvis_height_cost)
+            .range(0.0, 1e6)
+            .description("standing body: holds the pelvis height");
+        d.double("stand.head_position_cost", st.head_position_cost)
+            .range(0.0, 1e6)
+            .description(
+                "standing body: holds head_link at the stand point (the IK places only the arms)",
+            );
         d.double("ik.hand_position_cost", ik.hand_position_cost)
             .range(1e-6, 1e6);
         d.double("ik.hand_orientation_cost", ik.hand_orientation_cost)
@@ -316,8 +417,31 @@ impl Params {
                 ))
             }
         };
+        let body = match s("body")?.as_str() {
+            "whole_body" => Body::WholeBody,
+            "standing" => Body::Standing,
+            other => {
+                return Err(param_err(
+                    "body",
+                    format!("'{other}' is not whole_body or standing"),
+                ))
+            }
+        };
         let params = Params {
             hand,
+            body,
+            stand: StandParams {
+                reach_m: f("stand.reach_m")?,
+                body_clearance_m: f("stand.body_clearance_m")?,
+                obstacle_min_z_m: f("stand.obstacle_min_z_m")?,
+                corridor_half_width_m: f("stand.corridor_half_width_m")?,
+                max_step_m: f("stand.max_step_m")?,
+                depth_stride_px: i("stand.depth_stride_px")? as u32,
+                self_radius_m: f("stand.self_radius_m")?,
+                leg_posture_cost: f("stand.leg_posture_cost")?,
+                pelvis_height_cost: f("stand.pelvis_height_cost")?,
+                head_position_cost: f("stand.head_position_cost")?,
+            },
             urdf_path: s("urdf_path")?,
             world_frame: s("world_frame")?,
             camera_frame: s("camera_frame")?,

@@ -22,7 +22,7 @@ use node_runtime::{DropReason, Invalid};
 
 use crate::approach::{Approach, TargetPoses, WaypointPath};
 use crate::depth::DepthImage;
-use crate::params::{HandChoice, Params};
+use crate::params::{Body, HandChoice, Params};
 
 /// The URDF frame whose world pose `localization/head_pose` gives.
 pub const HEAD_POSE_FRAME: &str = "head_link";
@@ -156,6 +156,25 @@ pub struct Reacher {
     head_pose: Option<(Isometry3<f64>, f64)>,
     plan: Option<Plan>,
     counters: Counters,
+    /// The leg and waist joints (held by a standing body).
+    stance_joints: Vec<bool>,
+    /// The arm links the reach camera may see (not obstacles).
+    arm_links: Vec<usize>,
+}
+
+/// The links of the G1's forearms and hands: the reach camera sees them, and they move with
+/// the robot.
+fn is_arm_link(name: &str) -> bool {
+    ["elbow", "wrist", "hand"]
+        .iter()
+        .any(|part| name.contains(part))
+}
+
+/// Joints a standing body keeps: the legs and the waist (URDF names of the G1).
+fn is_stance_joint(name: &str) -> bool {
+    ["hip", "knee", "ankle", "waist"]
+        .iter()
+        .any(|part| name.contains(part))
 }
 
 impl Reacher {
@@ -183,7 +202,13 @@ impl Reacher {
             None
         };
         let n = model.dof_count();
+        let stance_joints = model.dof_names().map(is_stance_joint).collect();
+        let arm_links = (0..model.links().len())
+            .filter(|&i| is_arm_link(&model.links()[i].name))
+            .collect();
         Ok(Reacher {
+            stance_joints,
+            arm_links,
             params,
             frames,
             collision,
@@ -511,8 +536,10 @@ impl Reacher {
                     .norm()
             })
             .fold(0.0, f64::max);
-        if residual_m > self.params.reach_tolerance_m || foot_drift_m > self.params.max_foot_drift_m
-        {
+        // A standing body's feet step with its base.
+        let feet_slid =
+            self.params.body == Body::WholeBody && foot_drift_m > self.params.max_foot_drift_m;
+        if residual_m > self.params.reach_tolerance_m || feet_slid {
             self.counters.unreachable += 1;
             self.plan = None;
             return Ok(GoalOutcome::Unreachable {
@@ -583,6 +610,10 @@ impl Reacher {
         hand: Hand,
         goal_world: &Point3<f64>,
     ) -> Result<ik::IkSolution, ik::IkError> {
+        if self.params.body == Body::Standing {
+            let stand = self.stand_point(start, goal_world);
+            return self.solve_standing(start, hand, goal_world, &stand);
+        }
         let c = &self.params.ik;
         let hand_frame = self.hand_frame(hand);
         let hand_target = Isometry3::from_parts(
@@ -661,6 +692,163 @@ impl Reacher {
             ..SolveOptions::default()
         };
         solve_to_tolerance(start, &goals, &tasks, &limits, &options)
+    }
+
+    /// The plan of a standing body: the hand to the goal; the legs and waist held in their
+    /// stance (`stand.leg_posture_cost`), the pelvis at its height and orientation, `head_link`
+    /// (horizontally) to `stand` (from [`Self::stand_point`]); the other hand tucked.
+    pub fn solve_standing(
+        &self,
+        start: &Configuration,
+        hand: Hand,
+        goal_world: &Point3<f64>,
+        stand: &Point3<f64>,
+    ) -> Result<ik::IkSolution, ik::IkError> {
+        let c = &self.params.ik;
+        let st = &self.params.stand;
+        let hand_frame = self.hand_frame(hand);
+        let hand_target = Isometry3::from_parts(
+            goal_world.coords.into(),
+            start.frame_pose(hand_frame).rotation,
+        );
+        let goals = [FrameTask::new(
+            hand_frame,
+            hand_target,
+            c.hand_position_cost,
+            c.hand_orientation_cost,
+        )
+        .with_lm_damping(c.lm_damping)];
+        let other = hand.other();
+        let tuck = FrameTask::new(
+            self.hand_frame(other),
+            self.tuck_pose(start, other),
+            c.other_hand_position_cost,
+            0.0,
+        )
+        .with_lm_damping(c.lm_damping);
+        let head_now = start.frame_pose(self.frames.head_link);
+        let head = FrameTask::new(
+            self.frames.head_link,
+            Isometry3::from_parts(stand.coords.into(), head_now.rotation),
+            st.head_position_cost,
+            0.0,
+        )
+        .with_position_axes(Vector3::new(1.0, 1.0, 0.0))
+        .with_lm_damping(c.lm_damping);
+        let pelvis_height = FrameTask::new(
+            self.frames.pelvis,
+            *start.frame_pose(self.frames.pelvis),
+            st.pelvis_height_cost,
+            0.0,
+        )
+        .with_position_axes(Vector3::new(0.0, 0.0, 1.0))
+        .with_lm_damping(c.lm_damping);
+        let pelvis = OrientationTask::new(
+            self.frames.pelvis,
+            start.frame_pose(self.frames.pelvis).rotation,
+            st.pelvis_height_cost,
+        );
+        let torso = OrientationTask::new(
+            self.frames.torso,
+            start.frame_pose(self.frames.torso).rotation,
+            c.torso_orientation_cost,
+        );
+        let mut posture = PostureTask::new(start.q().clone(), c.posture_cost);
+        for (i, stance) in self.stance_joints.iter().enumerate() {
+            if *stance {
+                posture.cost[i] = st.leg_posture_cost;
+            }
+        }
+        let tasks: Vec<&dyn Task> = vec![&pelvis_height, &pelvis, &torso, &posture, &tuck, &head];
+        let configuration_limit = ConfigurationLimit::default();
+        let mut limits: Vec<&dyn Limit> = vec![&configuration_limit];
+        if let Some(collision) = &self.collision {
+            limits.push(collision);
+        }
+        let options = SolveOptions {
+            damping: c.damping,
+            max_iterations: c.max_iterations,
+            position_tolerance_m: c.position_tolerance_m,
+            ..SolveOptions::default()
+        };
+        solve_to_tolerance(start, &goals, &tasks, &limits, &options)
+    }
+
+    /// Where a standing body's `head_link` steps to (world, its height kept) before the hand
+    /// reaches `aim`: along the horizontal line from the head to the aim, to `stand.reach_m`
+    /// short of it, but no closer than `stand.body_clearance_m` to the nearest obstacle along
+    /// that line ([`Self::obstacle_distance_m`]), at most `stand.max_step_m`, never backwards.
+    pub fn stand_point(&self, start: &Configuration, aim: &Point3<f64>) -> Point3<f64> {
+        let st = &self.params.stand;
+        let head = Point3::from(start.frame_pose(self.frames.head_link).translation.vector);
+        let to_aim = Vector3::new(aim.x - head.x, aim.y - head.y, 0.0);
+        let Some(direction) = to_aim.try_normalize(1e-9) else {
+            return head;
+        };
+        let obstacle_m = self
+            .obstacle_distance_m(start, &direction)
+            .unwrap_or(f64::INFINITY);
+        let step_m = (to_aim.norm() - st.reach_m)
+            .min(obstacle_m - st.body_clearance_m)
+            .min(st.max_step_m)
+            .max(0.0);
+        head + direction * step_m
+    }
+
+    /// The distance (horizontal, along `direction` from `head_link`) to the nearest point the
+    /// latest depth image sees above `stand.obstacle_min_z_m` within `stand.corridor_half_width_m`
+    /// of the line, leaving out the robot's own forearms and hands (`stand.self_radius_m` around
+    /// their links); `None` without a depth image or camera, or with nothing ahead.
+    pub fn obstacle_distance_m(
+        &self,
+        start: &Configuration,
+        direction: &Vector3<f64>,
+    ) -> Option<f64> {
+        let st = &self.params.stand;
+        let camera = self.camera?;
+        let (depth, _) = self.depth.as_ref()?;
+        let camera_world = start.frame_pose(self.frames.camera);
+        let head = start.frame_pose(self.frames.head_link).translation.vector;
+        let lateral = Vector3::new(-direction.y, direction.x, 0.0);
+        let arms: Vec<Vector3<f64>> = self
+            .arm_links
+            .iter()
+            .map(|&l| start.frame_pose(l).translation.vector)
+            .collect();
+        let stride = st.depth_stride_px.max(1) as usize;
+        let mut nearest: Option<f64> = None;
+        for dv in (0..depth.height).step_by(stride) {
+            for du in (0..depth.width).step_by(stride) {
+                let Some(z) = depth.depth_m(du, dv) else {
+                    continue;
+                };
+                if z < self.params.depth_min_m || z > self.params.depth_max_m {
+                    continue;
+                }
+                // Registered depth at another resolution: the same field of view.
+                let u =
+                    (f64::from(du) + 0.5) * f64::from(camera.width) / f64::from(depth.width) - 0.5;
+                let v = (f64::from(dv) + 0.5) * f64::from(camera.height) / f64::from(depth.height)
+                    - 0.5;
+                let world = camera_world * camera.deproject(u, v, z);
+                if world.z < st.obstacle_min_z_m {
+                    continue;
+                }
+                let offset = world.coords - head;
+                let along = offset.dot(direction);
+                if along <= 0.0 || offset.dot(&lateral).abs() > st.corridor_half_width_m {
+                    continue;
+                }
+                if arms
+                    .iter()
+                    .any(|a| (world.coords - a).norm() < st.self_radius_m)
+                {
+                    continue;
+                }
+                nearest = Some(nearest.map_or(along, |n: f64| n.min(along)));
+            }
+        }
+        nearest
     }
 
     /// The head's yaw frame: origin at `head_link`, x its forward direction on the ground

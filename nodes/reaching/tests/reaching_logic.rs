@@ -914,3 +914,145 @@ fn a_long_hand_path_stretches_the_approach_to_approach_max_speed_m_s() {
         .unwrap();
     assert_eq!(fixed.reacher.approach_duration_s(), Some(params.approach_s));
 }
+
+/// A standing body (the locomotion controller's): a goal on a counter top out of the arm's
+/// reach gives a step towards it that stops `body_clearance_m` short of the counter's face the
+/// depth sees; the legs, the waist and the pelvis height stay as they are.
+#[test]
+fn a_standing_body_steps_towards_the_goal_no_closer_to_the_furniture_than_its_clearance() {
+    let params = Params {
+        body: reaching::Body::Standing,
+        reach_tolerance_m: 0.05,
+        ..Params::default()
+    };
+    let st = params.stand.clone();
+    let mut s = scene_with(Params {
+        state_timeout_s: 100.0,
+        depth_timeout_s: 1000.0,
+        ..params
+    });
+    let to_pelvis = pelvis_pose().inverse();
+    let head_start = to_pelvis * Point3::from(s.frame("head_link").translation.vector);
+    let counter = Counter {
+        face_x: head_start.x + 0.5,
+        back_x: head_start.x + 1.2,
+        half_width: 0.8,
+        top_z: 0.1,
+    };
+    let (dw, dh) = (160u32, 120u32);
+    let camera_in_pelvis = to_pelvis * s.frame(CAMERA_FRAME);
+    let depth = float_depth_image(dw, dh, |x, y| {
+        let u = (f64::from(x) + 0.5) * f64::from(WIDTH) / f64::from(dw) - 0.5;
+        let v = (f64::from(y) + 0.5) * f64::from(HEIGHT) / f64::from(dh) - 0.5;
+        let direction = camera_in_pelvis.rotation * s.camera.deproject(u, v, 1.0).coords;
+        let origin = Point3::from(camera_in_pelvis.translation.vector);
+        counter.hit(&origin, &direction).map_or(0.0, |t| t as f32)
+    });
+    s.reacher.on_depth_image(depth, 0.0).unwrap();
+    // On the top, 0.06 m behind the face, in front of the left shoulder.
+    let goal = pelvis_pose() * Point3::new(counter.face_x + 0.06, 0.15, counter.top_z);
+    let forward = pelvis_pose().rotation * Vector3::x();
+    let seen_m = s
+        .reacher
+        .obstacle_distance_m(&s.robot, &forward)
+        .expect("the face is seen");
+    assert!(
+        (seen_m - 0.5).abs() < 0.03,
+        "the counter's face is {seen_m:.3} m ahead of head_link, not 0.5"
+    );
+    let stand = s.reacher.stand_point(&s.robot, &goal);
+    let step = to_pelvis * stand - head_start;
+    eprintln!("step {step}");
+    // The face limits the step (the goal itself would allow more). Approached at an angle
+    // theta, the corridor's edge meets the face first: 0.5 / cos(theta) - w tan(theta) ahead.
+    let to_goal = (to_pelvis * goal - head_start).xy();
+    let theta = to_goal.y.atan2(to_goal.x).abs();
+    let face_m = 0.5 / theta.cos() - st.corridor_half_width_m * theta.tan();
+    assert!(
+        (step.norm() - (face_m - st.body_clearance_m)).abs() < 0.03,
+        "stepped {:.3} m, not {:.3}",
+        step.norm(),
+        face_m - st.body_clearance_m
+    );
+    assert!(
+        step.xy().normalize().dot(&to_goal.normalize()) > 0.999,
+        "towards the goal"
+    );
+    assert!(step.z.abs() < 1e-9, "the head keeps its height");
+
+    let solution = s
+        .reacher
+        .solve_standing(&s.robot, Hand::Left, &goal, &stand)
+        .unwrap();
+    let c = &solution.configuration;
+    let hand = c.frame_pose(c.frame("left_hand_track").unwrap());
+    assert!(
+        distance(hand, &goal) < 0.05,
+        "hand {:.3} m off",
+        distance(hand, &goal)
+    );
+    let head = c
+        .frame_pose(c.frame("head_link").unwrap())
+        .translation
+        .vector;
+    assert!(
+        (head.xy() - stand.coords.xy()).norm() < 0.03,
+        "head_link not at the stand point"
+    );
+    let pelvis_before = s.frame("pelvis");
+    let pelvis_after = c.frame_pose(c.frame("pelvis").unwrap());
+    assert!((pelvis_after.translation.z - pelvis_before.translation.z).abs() < 0.005);
+    assert!(pelvis_after.rotation.angle_to(&pelvis_before.rotation) < 0.02);
+    let model = s.robot.model().clone();
+    for (i, name) in model.dof_names().enumerate() {
+        if ["hip", "knee", "ankle", "waist"]
+            .iter()
+            .any(|p| name.contains(p))
+        {
+            let moved = (c.q()[i] - s.robot.q()[i]).abs();
+            assert!(moved < 0.02, "{name} moved {moved:.3} rad");
+        }
+    }
+
+    // Through on_goal: the plan's head target ends at the step.
+    let (u, v, _) = s.pixel_of(&goal);
+    let outcome = s.reacher.on_goal(&pixel_goal(u, v), 0.0).unwrap();
+    assert!(
+        matches!(outcome, GoalOutcome::Planned { .. }),
+        "{outcome:?}"
+    );
+    let end = s.reacher.approach_duration_s().unwrap();
+    let [head_target, _, _] = s.reacher.targets(end).unwrap();
+    let head_track_start = s.frame("head_track").translation.vector;
+    let moved = to_pelvis.rotation * (head_target.translation.vector - head_track_start);
+    assert!(
+        moved.x > 0.1 && moved.z.abs() < 0.01,
+        "head target moved {moved}"
+    );
+}
+
+/// With nothing in the way the step ends `reach_m` short of the aim, at most `max_step_m`.
+#[test]
+fn a_standing_body_with_a_clear_path_steps_to_reach_m_at_most_max_step_m() {
+    let mut s = scene_with(Params {
+        body: reaching::Body::Standing,
+        ..Params::default()
+    });
+    let st = s.reacher.params().stand.clone();
+    s.reacher
+        .on_depth_image(float_depth_image(160, 120, |_, _| 0.0), 0.0)
+        .unwrap();
+    let to_pelvis = pelvis_pose().inverse();
+    let head_start = to_pelvis * Point3::from(s.frame("head_link").translation.vector);
+    let near = pelvis_pose() * Point3::new(head_start.x + st.reach_m + 0.2, 0.1, 0.0);
+    let step = to_pelvis * s.reacher.stand_point(&s.robot, &near) - head_start;
+    let along = (near - pelvis_pose() * head_start).xy().norm();
+    assert!((step.norm() - (along - st.reach_m)).abs() < 1e-6);
+    let far = pelvis_pose() * Point3::new(head_start.x + 3.0, 0.0, 0.0);
+    let step = to_pelvis * s.reacher.stand_point(&s.robot, &far) - head_start;
+    assert!((step.norm() - st.max_step_m).abs() < 1e-6);
+    // Already closer than reach_m: no step back.
+    let close = pelvis_pose() * Point3::new(head_start.x + 0.1, 0.0, 0.0);
+    let step = to_pelvis * s.reacher.stand_point(&s.robot, &close) - head_start;
+    assert!(step.norm() < 1e-9);
+}

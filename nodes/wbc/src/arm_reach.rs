@@ -23,6 +23,11 @@ use crate::g1::NUM_JOINTS;
 /// Motor indices of the left and right arm (shoulder pitch .. wrist yaw).
 pub const LEFT_ARM: Range<usize> = 15..22;
 pub const RIGHT_ARM: Range<usize> = 22..29;
+/// Joints of one arm.
+pub const ARM_JOINTS: usize = 7;
+/// A left-arm joint angle times this is the mirrored right-arm angle (the G1's sagittal symmetry:
+/// rolls and yaws change sign, pitches and the elbow do not).
+pub const ARM_MIRROR: [f64; ARM_JOINTS] = [1.0, -1.0, -1.0, 1.0, -1.0, 1.0, -1.0];
 /// Motor indices of the waist (yaw, roll, pitch).
 pub const WAIST: Range<usize> = 12..15;
 pub const GRAVITY_M_S2: f64 = 9.81;

@@ -24,7 +24,7 @@
 //! at half the speed and stall 0.2 m short of the target, stepping in place without its arm swing.
 //! The hand-over blends the two joint targets over `hand_blend_s`.
 
-use crate::arm_reach::{ArmCosts, ArmReach, LEFT_ARM, RIGHT_ARM, WAIST};
+use crate::arm_reach::{ArmCosts, ArmReach, ARM_JOINTS, ARM_MIRROR, LEFT_ARM, RIGHT_ARM, WAIST};
 use crate::g1::NUM_JOINTS;
 use crate::locomotion::{
     Fall, FallLimits, FollowerGains, FollowerOutput, HeadFollower, LocomotionSpec, ProprioState,
@@ -58,6 +58,12 @@ pub struct LocomotionConfig {
     pub arm_takeover_m: f64,
     /// The policy reads an arm the IK holds where it commanded that arm itself.
     pub policy_sees_own_arms: bool,
+    /// Wherever the policy's own arm actions would move an arm, it is held in this pose instead (left arm,
+    /// motor order: shoulder pitch, roll, yaw, elbow, wrist roll, pitch, yaw; the right arm mirrored), and
+    /// the policy reads the arms where it commanded them. `None`: the policy's arm swing. A carry pose keeps
+    /// the forearms above table height while the robot walks up to furniture; the swing puts the wrists
+    /// 0.27 m ahead of the waist at 0.65 m.
+    pub carry_arm_q: Option<[f64; ARM_JOINTS]>,
     /// Damping gain of every motor once fallen (N·m·s/rad).
     pub fall_damping_kd: f64,
     pub inference_threads: usize,
@@ -76,6 +82,7 @@ impl Default for LocomotionConfig {
             hand_blend_s: 0.5,
             arm_takeover_m: 0.12,
             policy_sees_own_arms: true,
+            carry_arm_q: None,
             fall_damping_kd: 4.0,
             inference_threads: 1,
         }
@@ -269,15 +276,22 @@ impl LocomotionController {
             return seen;
         }
         let ik_share = 1.0 - self.policy_arms;
+        // A carried arm is never where the policy put it: the policy reads its own command always.
+        let carried = self.config.carry_arm_q.is_some();
         let held = [
-            (self.ik_arms[0], LEFT_ARM),
-            (self.ik_arms[1], RIGHT_ARM),
+            (self.ik_arms[0] || carried, LEFT_ARM),
+            (self.ik_arms[1] || carried, RIGHT_ARM),
             (self.ik_holds_waist(), WAIST),
         ];
-        for (_, range) in held.into_iter().filter(|(h, _)| *h) {
+        for (is_arm, (_, range)) in [true, true, false]
+            .into_iter()
+            .zip(held)
+            .filter(|(_, (h, _))| *h)
+        {
+            let share = if is_arm && carried { 1.0 } else { ik_share };
             for i in range {
-                seen.joint_position_rad[i] += ik_share * (own[i] - seen.joint_position_rad[i]);
-                seen.joint_velocity_rad_s[i] *= 1.0 - ik_share;
+                seen.joint_position_rad[i] += share * (own[i] - seen.joint_position_rad[i]);
+                seen.joint_velocity_rad_s[i] *= 1.0 - share;
             }
         }
         seen
@@ -343,9 +357,17 @@ impl LocomotionController {
         let seen = self.policy_view(input.state);
         let step = self.policy.step(&seen, &follow.command)?;
         self.last_policy_targets = Some(step.joint_targets);
+        // What "the policy's arms" means from here on: its own actions, or the carry pose.
+        let mut own_targets = step.joint_targets;
+        if let Some(carry) = &self.config.carry_arm_q {
+            for (k, (l, r)) in LEFT_ARM.zip(RIGHT_ARM).enumerate() {
+                own_targets[l] = carry[k];
+                own_targets[r] = ARM_MIRROR[k] * carry[k];
+            }
+        }
         let meta = self.policy.metadata();
         let mut motors = MotorTargets {
-            q: step.joint_targets,
+            q: own_targets,
             kp: meta.kp,
             kd: meta.kd,
             tau: [0.0; NUM_JOINTS],
@@ -369,7 +391,7 @@ impl LocomotionController {
                 // policy's own arm puts that hand, and keeps it while standing; the other arm stays the policy's.
                 let mut policy_pose = *q;
                 for i in LEFT_ARM.chain(RIGHT_ARM) {
-                    policy_pose[i] = step.joint_targets[i];
+                    policy_pose[i] = own_targets[i];
                 }
                 let (policy_left, policy_right) =
                     self.arms.hand_poses_at(&input.pelvis, &policy_pose)?;
@@ -394,7 +416,7 @@ impl LocomotionController {
                 let right = if self.ik_arms[1] { RIGHT_ARM } else { 0..0 };
                 let waist = if head.is_some() { WAIST } else { 0..0 };
                 for i in left.chain(right).chain(waist) {
-                    motors.q[i] = (1.0 - w) * arms.q[i] + w * step.joint_targets[i];
+                    motors.q[i] = (1.0 - w) * arms.q[i] + w * own_targets[i];
                     if self.config.arm_gravity_compensation {
                         motors.tau[i] = (1.0 - w) * arms.gravity_torque[i];
                     }

@@ -18,6 +18,7 @@ use node_runtime::{drops, qos, Declarations, DropReason, Invalid, RosNode, Throt
 use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+use wbc::arm_reach::ARM_JOINTS;
 use wbc::fk::UrdfBodyKinematics;
 use wbc::g1::{DEPLOYED_KD, DEPLOYED_KP, JOINT_NAMES, NUM_JOINTS};
 use wbc::kinematic_tracker::{KinematicTracker, TrackerCosts};
@@ -100,6 +101,8 @@ fn declare_locomotion(p: &mut Declarations) {
         .description(
             "locomotion: the policy reads an arm the IK holds where it commanded that arm itself",
         );
+    p.double_array("carry_arm_q", &[])
+        .description("locomotion: where the policy's arm swing would move the arms, hold them here instead (7 left-arm angles, rad, motor order; the right arm mirrored); empty: the policy's swing");
     p.bool("arms_follow_hands", c.arms_follow_hands)
         .description(
         "locomotion: the arms follow the hand targets by IK (false: the policy's own arm actions)",
@@ -169,7 +172,20 @@ fn declare_locomotion(p: &mut Declarations) {
 
 fn locomotion_config(node: &RosNode) -> anyhow::Result<LocomotionConfig> {
     let d = |name: &str| node.param::<f64>(name);
+    let carry: Vec<f64> = node.param("carry_arm_q")?;
+    let carry_arm_q = match carry.len() {
+        0 => None,
+        ARM_JOINTS if carry.iter().all(|v| v.is_finite()) => {
+            let mut q = [0.0; ARM_JOINTS];
+            q.copy_from_slice(&carry);
+            Some(q)
+        }
+        n => anyhow::bail!(
+            "parameter 'carry_arm_q': {n} values, want {ARM_JOINTS} finite left-arm angles or none"
+        ),
+    };
     Ok(LocomotionConfig {
+        carry_arm_q,
         follower: FollowerGains {
             position_gain: d("walk.position_gain")?,
             yaw_gain: d("walk.yaw_gain")?,
