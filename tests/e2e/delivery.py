@@ -83,6 +83,7 @@ class TrialResult:
     final_hand_error_m: Optional[float] = None  # closest hand to the target's surface at the end, metres
     min_hand_error_m: Optional[float] = None
     collisions: List[str] = field(default_factory=list)  # "link/furniture geom" pairs that touched
+    first_contact_s: Dict[str, float] = field(default_factory=dict)  # pair -> sim time since the goal of its first touch
     min_pelvis_height_m: Optional[float] = None  # lowest pelvis (ground truth) from the goal to the end
     # How well the low level tracks its three points (head, both hands): mean over the trial's samples of the mean
     # position (m) and orientation (rad) distance between wbc/targets and the ground truth of those frames.
@@ -188,11 +189,16 @@ class GroundTruth:
         return max(0.0, d - self.target_radius_m)
 
     def collisions_since(self, start: int) -> List[str]:
-        pairs = set()
+        return sorted(self.first_contacts_since(start))
+
+    def first_contacts_since(self, start: int) -> Dict[str, float]:
+        """Each "link/furniture geom" pair that touched since contact report number ``start``, with the sim time
+        of its first report."""
+        first: Dict[str, float] = {}
         for r in self.contacts.received[max(0, start - (self.contacts.count - len(self.contacts.received))):]:
             for s in r.message.status:
-                pairs.add(f"{s.name}/{s.hardware_id}")
-        return sorted(pairs)
+                first.setdefault(f"{s.name}/{s.hardware_id}", stamp_s(r.message.header))
+        return first
 
 
 def pick_goal_pixel(client: Client, gt: GroundTruth, timeout_s: float):
@@ -362,6 +368,7 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
             result.time_to_reach_s = result.duration_s
         time.sleep(0.2)  # the last contact report
         result.collisions = gt.collisions_since(contacts_start)
+        result.first_contact_s = {pair: round(t - t_goal, 2) for pair, t in gt.first_contacts_since(contacts_start).items()}
         if tracking:
             result.tracking_error_m = round(float(np.mean([e[0] for e in tracking])), 4)
             result.tracking_error_rad = round(float(np.mean([e[1] for e in tracking])), 4)

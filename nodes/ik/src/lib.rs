@@ -17,7 +17,8 @@ mod tasks;
 pub use configuration::Configuration;
 pub use limits::{
     closest_points_between_segments, Capsule, CollisionAvoidanceLimit, ConfigurationLimit,
-    Inequalities, Limit, VelocityLimit, DEFAULT_COLLISION_GAIN, DEFAULT_CONFIGURATION_LIMIT_GAIN,
+    Inequalities, JointRangeLimit, Limit, VelocityLimit, DEFAULT_COLLISION_GAIN,
+    DEFAULT_CONFIGURATION_LIMIT_GAIN,
 };
 pub use solve::{
     solve_ik, solve_ik_with_clarabel, solve_to_tolerance, solver_statistics, IkSolution, IkStatus,

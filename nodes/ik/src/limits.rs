@@ -17,6 +17,55 @@ pub trait Limit {
     ) -> Result<Inequalities, IkError>;
 }
 
+/// A narrower range for some joints than the model's (e.g. a waist allowed to lean only a little):
+/// like [`ConfigurationLimit`], each step covers at most `gain` of the remaining distance to the
+/// range's ends. A joint already outside its range may only move back towards it.
+#[derive(Debug, Clone)]
+pub struct JointRangeLimit {
+    /// (joint index in `q`, lower, upper), radians or metres.
+    pub ranges: Vec<(usize, f64, f64)>,
+    pub gain: f64,
+}
+
+impl JointRangeLimit {
+    pub fn new(ranges: Vec<(usize, f64, f64)>) -> Self {
+        JointRangeLimit {
+            ranges,
+            gain: DEFAULT_CONFIGURATION_LIMIT_GAIN,
+        }
+    }
+}
+
+impl Limit for JointRangeLimit {
+    fn inequalities(
+        &self,
+        configuration: &Configuration,
+        _dt_s: f64,
+    ) -> Result<Inequalities, IkError> {
+        if self.ranges.is_empty() {
+            return Ok(None);
+        }
+        let q = configuration.q();
+        let offset = configuration.nv() - q.len();
+        let mut g = DMatrix::zeros(2 * self.ranges.len(), configuration.nv());
+        let mut h = DVector::zeros(2 * self.ranges.len());
+        for (row, &(i, lower, upper)) in self.ranges.iter().enumerate() {
+            if i >= q.len() || lower > upper {
+                return Err(IkError::Input(format!(
+                    "joint range limit on joint {i}: [{lower}, {upper}] with {} joints",
+                    q.len()
+                )));
+            }
+            g[(2 * row, offset + i)] = 1.0;
+            // Outside the range the bound is 0: no further out, back in at any pace.
+            h[2 * row] = (self.gain * (upper - q[i])).max(0.0);
+            g[(2 * row + 1, offset + i)] = -1.0;
+            h[2 * row + 1] = (self.gain * (q[i] - lower)).max(0.0);
+        }
+        Ok(Some((g, h)))
+    }
+}
+
 /// Joint position limits: each step may cover at most `gain` of the remaining distance to a limit,
 /// so joints approach their limits but never cross them.
 #[derive(Debug, Clone)]

@@ -394,3 +394,55 @@ fn cli_answers_every_line_and_reports_bad_ones() {
         .unwrap()
         .contains("no_such_frame"));
 }
+
+#[test]
+fn a_joint_range_limit_keeps_a_joint_inside_a_narrower_range_than_the_model() {
+    // The left hand pulled 1 m down and forward: the waist would pitch far; limited to ±0.2 rad it
+    // stays inside, and a joint started outside the range only moves back towards it.
+    let model = g1();
+    let start = standing(&model, Base::Fixed);
+    let waist_pitch = model.dof_index("waist_pitch_joint").unwrap();
+    let hand = start.frame(g1::LEFT_HAND_TRACK_FRAME).unwrap();
+    let target = Isometry3::from_parts(
+        Translation3::from(
+            start.frame_pose(hand).translation.vector + Vector3::new(0.6, 0.0, -0.5),
+        ),
+        start.frame_pose(hand).rotation,
+    );
+    let goal = FrameTask::new(hand, target, 1.0, 0.0).with_lm_damping(0.1);
+    let solve = |start: &Configuration, limits: &[&dyn Limit]| {
+        solve_to_tolerance(
+            start,
+            std::slice::from_ref(&goal),
+            &[],
+            limits,
+            &SolveOptions::default(),
+        )
+        .unwrap()
+        .configuration
+    };
+    let model_limit = ConfigurationLimit::default();
+    let free = solve(&start, &[&model_limit]);
+    assert!(
+        free.q()[waist_pitch] > 0.25,
+        "unlimited, the waist pitches {:.3}",
+        free.q()[waist_pitch]
+    );
+    let range = JointRangeLimit::new(vec![(waist_pitch, -0.2, 0.2)]);
+    let limited = solve(&start, &[&model_limit, &range]);
+    assert!(
+        limited.q()[waist_pitch].abs() <= 0.2 + 1e-6,
+        "{:.4}",
+        limited.q()[waist_pitch]
+    );
+    let mut outside = start.clone();
+    let mut q = start.q().clone();
+    q[waist_pitch] = 0.35;
+    outside.set(*start.base(), &q).unwrap();
+    let back = solve(&outside, &[&model_limit, &range]);
+    assert!(
+        back.q()[waist_pitch] <= 0.35 + 1e-6,
+        "moved further out: {:.4}",
+        back.q()[waist_pitch]
+    );
+}

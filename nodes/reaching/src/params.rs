@@ -64,6 +64,9 @@ pub struct StandParams {
     pub leg_posture_cost: f64,
     /// Holds the pelvis at its height.
     pub pelvis_height_cost: f64,
+    /// The waist may pitch (lean the torso forward) this far, rad; 0: held like the legs. Only for a
+    /// controller whose waist follows the head target's orientation (`waist_follows_head`).
+    pub max_waist_pitch_rad: f64,
     /// Holds `head_link` (horizontally) at the stand point: the step is decided by the
     /// clearance rule, the IK only places the arms (a cost far above the hand's).
     pub head_position_cost: f64,
@@ -82,6 +85,7 @@ impl Default for StandParams {
             leg_posture_cost: 100.0,
             pelvis_height_cost: 100.0,
             head_position_cost: 100.0,
+            max_waist_pitch_rad: 0.0,
         }
     }
 }
@@ -346,6 +350,9 @@ impl Params {
         d.double("stand.pelvis_height_cost", st.pelvis_height_cost)
             .range(0.0, 1e6)
             .description("standing body: holds the pelvis height");
+        d.double("stand.max_waist_pitch_rad", st.max_waist_pitch_rad)
+            .range(0.0, 0.5)
+            .description("standing body: the waist may lean the torso forward this far (0: held; only with a controller whose waist follows the head target)");
         d.double("stand.head_position_cost", st.head_position_cost)
             .range(0.0, 1e6)
             .description(
@@ -441,6 +448,7 @@ impl Params {
                 leg_posture_cost: f("stand.leg_posture_cost")?,
                 pelvis_height_cost: f("stand.pelvis_height_cost")?,
                 head_position_cost: f("stand.head_position_cost")?,
+                max_waist_pitch_rad: f("stand.max_waist_pitch_rad")?,
             },
             urdf_path: s("urdf_path")?,
             world_frame: s("world_frame")?,

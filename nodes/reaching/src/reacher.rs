@@ -8,7 +8,7 @@ use ik::g1::{
 };
 use ik::{
     solve_to_tolerance, CollisionAvoidanceLimit, ComTask, Configuration, ConfigurationLimit,
-    FrameTask, Limit, OrientationTask, PostureTask, SolveOptions, Task,
+    FrameTask, JointRangeLimit, Limit, OrientationTask, PostureTask, SolveOptions, Task,
 };
 use kinematics::{Base, Model};
 use msgs::geometry_msgs::msg::{PointStamped, Pose, PoseStamped};
@@ -28,6 +28,9 @@ use crate::params::{Body, HandChoice, Params};
 pub const HEAD_POSE_FRAME: &str = "head_link";
 /// In `hand` = auto, a re-plan switches hands only when the other hand is this much closer (m).
 pub const HAND_SWITCH_MARGIN_M: f64 = 0.1;
+
+/// The joint a standing body may lean with (`stand.max_waist_pitch_rad`).
+pub const WAIST_PITCH_JOINT: &str = "waist_pitch_joint";
 
 /// The torso link (head and reach camera ride on it).
 pub const TORSO_FRAME: &str = "torso_link";
@@ -160,6 +163,8 @@ pub struct Reacher {
     stance_joints: Vec<bool>,
     /// The arm links the reach camera may see (not obstacles).
     arm_links: Vec<usize>,
+    /// The waist pitch joint's index in `q`.
+    waist_pitch: usize,
 }
 
 /// The links of the G1's forearms and hands: the reach camera sees them, and they move with
@@ -206,7 +211,11 @@ impl Reacher {
         let arm_links = (0..model.links().len())
             .filter(|&i| is_arm_link(&model.links()[i].name))
             .collect();
+        let waist_pitch = model.dof_index(WAIST_PITCH_JOINT).ok_or_else(|| {
+            anyhow::anyhow!("the robot description has no joint '{WAIST_PITCH_JOINT}'")
+        })?;
         Ok(Reacher {
+            waist_pitch,
             stance_joints,
             arm_links,
             params,
@@ -759,9 +768,21 @@ impl Reacher {
                 posture.cost[i] = st.leg_posture_cost;
             }
         }
+        // A lean within ±max_waist_pitch_rad of upright, if the controller can follow one.
+        let lean = (st.max_waist_pitch_rad > 0.0).then(|| {
+            posture.cost[self.waist_pitch] = c.posture_cost;
+            JointRangeLimit::new(vec![(
+                self.waist_pitch,
+                -st.max_waist_pitch_rad,
+                st.max_waist_pitch_rad,
+            )])
+        });
         let tasks: Vec<&dyn Task> = vec![&pelvis_height, &pelvis, &torso, &posture, &tuck, &head];
         let configuration_limit = ConfigurationLimit::default();
         let mut limits: Vec<&dyn Limit> = vec![&configuration_limit];
+        if let Some(lean) = &lean {
+            limits.push(lean);
+        }
         if let Some(collision) = &self.collision {
             limits.push(collision);
         }

@@ -1056,3 +1056,48 @@ fn a_standing_body_with_a_clear_path_steps_to_reach_m_at_most_max_step_m() {
     let step = to_pelvis * s.reacher.stand_point(&s.robot, &close) - head_start;
     assert!(step.norm() < 1e-9);
 }
+
+/// `stand.max_waist_pitch_rad`: a goal just beyond the upright arm is reached by leaning the waist, never
+/// further than the bound; at 0 the waist is held and the hand stays short.
+#[test]
+fn a_standing_body_leans_its_waist_within_the_bound_and_only_with_one() {
+    let goal_of = |s: &Scene| {
+        let head = pelvis_pose().inverse() * Point3::from(s.frame("head_link").translation.vector);
+        pelvis_pose() * Point3::new(head.x + 0.5, 0.15, 0.05)
+    };
+    let solve = |max_waist_pitch_rad: f64| {
+        let mut params = Params {
+            body: reaching::Body::Standing,
+            ..Params::default()
+        };
+        params.stand.max_waist_pitch_rad = max_waist_pitch_rad;
+        let s = scene_with(params);
+        let goal = goal_of(&s);
+        let head = Point3::from(s.frame("head_link").translation.vector);
+        let solution = s
+            .reacher
+            .solve_standing(&s.robot, Hand::Left, &goal, &head)
+            .unwrap();
+        let c = solution.configuration;
+        let i = s.robot.model().dof_index("waist_pitch_joint").unwrap();
+        let waist = c.q()[i];
+        let moved = waist - s.robot.q()[i];
+        let hand = distance(c.frame_pose(c.frame("left_hand_track").unwrap()), &goal);
+        (waist, moved, hand)
+    };
+    let (_, upright_moved, upright_miss) = solve(0.0);
+    let (lean_waist, _, lean_miss) = solve(0.25);
+    eprintln!("upright: waist moved {upright_moved:.3}, miss {upright_miss:.3}; lean: waist {lean_waist:.3}, miss {lean_miss:.3}");
+    assert!(
+        upright_moved.abs() < 0.01,
+        "held, yet the waist moved {upright_moved:.3}"
+    );
+    assert!(
+        lean_waist > 0.05 && lean_waist <= 0.25 + 1e-6,
+        "waist pitch {lean_waist:.3}"
+    );
+    assert!(
+        lean_miss < upright_miss - 0.02,
+        "leaning brought the hand no closer"
+    );
+}
