@@ -25,6 +25,16 @@ whole_body_controller:
     sim_check_timeout_s: 60.0
     target_timeout_s: 0.5
     state_timeout_s: 0.5
+    # locomotion: walking, the arms are held in a carry pose (forearms up, hands at 1.0 m, 0.19 m ahead of
+    # the waist, elbows at 0.9 m) instead of the policy's swing, which puts the wrists 0.27 m ahead at
+    # 0.65 m: into a table's edge as the robot walks up to it.
+    carry_arm_q: [0.5, 0.25, 0.0, -1.0, 0.0, 0.0, 0.0]
+    # A standing robot walks again when its target moved this far: reaching's step to the furniture (body
+    # standing) is often 0.1-0.15 m, and the default 0.15 m left it unwalked and the hand short.
+    walk.start_distance_m: 0.1
+    # Standing with an arm on IK, the waist leans the torso to the head target (reaching's lean,
+    # stand.max_waist_pitch_rad).
+    waist_follows_head: true
 
 point_tracker:
   ros__parameters:
@@ -46,6 +56,12 @@ reaching:
     rate_hz: 30.0
     state_timeout_s: 0.5
     depth_timeout_s: 1.0
+    # body standing (the locomotion controller): at 0.2 m the hips touched a counter's and a cabinet's body
+    # (kitchen_l1_counter_back, lab_l1_cabinet_top); the stop band lets the robot end 0.08 m past its target.
+    stand.body_clearance_m: 0.3
+    # The controller's waist follows the head target (waist_follows_head): a lean this far reaches table
+    # goals the upright arm misses by 0.06-0.09 m.
+    stand.max_waist_pitch_rad: 0.25
 
 navigation:
   ros__parameters:
