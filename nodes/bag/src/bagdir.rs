@@ -12,8 +12,10 @@ use crate::metadata::{
 };
 use crate::reader::{self, ChannelInfo, Flow, ScanReport};
 
-/// Suffix given to a damaged MCAP file when `reindex` rewrites it (the original is kept, nothing is lost).
+/// Suffix given to a truncated MCAP file when `reindex` rewrites it (the original is kept, nothing is lost).
 pub const TRUNCATED_BACKUP_SUFFIX: &str = "truncated";
+/// Suffix given to a file that was closed properly but has damaged chunks, when `reindex` rewrites it.
+pub const DAMAGED_BACKUP_SUFFIX: &str = "damaged";
 
 /// The MCAP files of a bag, in recording order: those `metadata.yaml` names, then any others in the folder
 /// (a recording killed before it wrote `metadata.yaml` leaves only files).
@@ -91,6 +93,21 @@ pub struct BagSummary {
 impl BagSummary {
     pub fn truncated_files(&self) -> impl Iterator<Item = &ScanReport> {
         self.files.iter().filter(|f| !f.complete)
+    }
+
+    /// Files that lost something: truncated, or with damaged records stepped over.
+    pub fn damaged_files(&self) -> impl Iterator<Item = &ScanReport> {
+        self.files.iter().filter(|f| f.is_damaged())
+    }
+
+    /// Every line saying what a file lost (damaged chunks, a truncated tail), file by file.
+    pub fn loss_lines(&self) -> Vec<String> {
+        let mut lines = Vec::new();
+        for f in self.damaged_files() {
+            lines.extend(f.damage_lines());
+            lines.extend(f.loss_summary());
+        }
+        lines
     }
 }
 
@@ -213,14 +230,27 @@ pub fn info_text(s: &BagSummary) -> String {
     }
     let _ = writeln!(out, "Service:           0");
     let _ = writeln!(out, "Service information: ");
-    for f in s.truncated_files() {
-        if let Some(loss) = f.loss_summary() {
-            let _ = writeln!(
-                out,
-                "WARNING: {loss}. Run `headctl bag reindex {}` to repair the bag.",
-                s.dir.display()
-            );
+    for f in s.damaged_files() {
+        for line in f.damage_lines() {
+            let _ = writeln!(out, "WARNING: {line}");
         }
+        if let Some(loss) = f.loss_summary() {
+            let _ = writeln!(out, "WARNING: {loss}");
+        }
+        let _ = writeln!(
+            out,
+            "WARNING: run `headctl bag reindex {}` to rewrite {} from what is intact (the original is kept).",
+            s.dir.display(),
+            f.path.display()
+        );
+    }
+    for f in s.files.iter().filter(|f| f.skipped_records > 0) {
+        let _ = writeln!(
+            out,
+            "NOTE: {}: skipped {} record(s) of kinds a rosbag2 data section does not hold.",
+            f.path.display(),
+            f.skipped_records
+        );
     }
     if s.metadata.is_none() {
         let _ = writeln!(
@@ -239,19 +269,29 @@ pub struct ReindexReport {
     pub information: BagInformation,
 }
 
-/// Rebuilds a damaged bag: every truncated MCAP file is rewritten from its complete chunks with a fresh
-/// summary section (the original is kept beside it as `<file>.truncated`), and `metadata.yaml` is
-/// regenerated from the files.
+/// Rebuilds a damaged bag: every truncated MCAP file, and every file with damaged chunks, is rewritten
+/// from its intact chunks with a fresh summary section (the original is kept beside it as
+/// `<file>.truncated` or `<file>.damaged`), and `metadata.yaml` is regenerated from the files.
 pub fn reindex(dir: &Path) -> Result<ReindexReport> {
     let old = read_metadata(dir);
     let paths = bag_files(dir, None)?;
     let mut rewritten = Vec::new();
     let mut files_info = Vec::new();
     let mut topics: Vec<TopicInformation> = Vec::new();
-    for path in &paths {
-        let mut report = reader::summarize_file(path)?;
-        if !report.complete {
-            let backup = path.with_extension(format!("mcap.{TRUNCATED_BACKUP_SUFFIX}"));
+    // Every file is read before any is rewritten, so a file the reader refuses stops the repair before
+    // anything was changed.
+    let reports = paths
+        .iter()
+        .map(|p| reader::summarize_file(p))
+        .collect::<Result<Vec<_>>>()?;
+    for (path, mut report) in paths.iter().zip(reports) {
+        if report.is_damaged() {
+            let suffix = if report.complete {
+                DAMAGED_BACKUP_SUFFIX
+            } else {
+                TRUNCATED_BACKUP_SUFFIX
+            };
+            let backup = path.with_extension(format!("mcap.{suffix}"));
             if backup.exists() {
                 bail!(
                     "{} exists already; move it away before reindexing again",
@@ -264,6 +304,9 @@ pub fn reindex(dir: &Path) -> Result<ReindexReport> {
                 .with_context(|| format!("keeping the original as {}", backup.display()))?;
             std::fs::rename(&tmp, path)
                 .with_context(|| format!("installing {}", path.display()))?;
+            if let Some(parent) = path.parent() {
+                crate::metadata::sync_dir(parent);
+            }
             rewritten.push((path.clone(), backup, report.clone()));
         }
         let start = report.first_log_time_ns.unwrap_or(0);
@@ -397,5 +440,9 @@ fn rewrite_complete_part(src: &Path, dst: &Path) -> Result<ScanReport> {
         .with_context(|| format!("finishing {}", dst.display()))?;
     let mut inner = w.into_inner();
     std::io::Write::flush(&mut inner)?;
+    inner
+        .get_ref()
+        .sync_all()
+        .with_context(|| format!("syncing {}", dst.display()))?;
     Ok(report)
 }

@@ -9,6 +9,7 @@ use anyhow::{Context as _, Result};
 use clap::{Args, Subcommand};
 
 use crate::player::{self, PlayOptions};
+use crate::queue::{self, QueueLimits};
 use crate::recorder::{self, RecordOptions};
 use crate::writer::{Compression, WriterOptions};
 use crate::{bagdir, writer};
@@ -58,6 +59,12 @@ pub struct RecordArgs {
     /// How often discovery is checked for new topics, in milliseconds.
     #[arg(short = 'p', long = "polling-interval", value_name = "MS", default_value_t = recorder::DEFAULT_DISCOVERY_PERIOD.as_millis() as u64)]
     pub polling_interval_ms: u64,
+    /// Most messages waiting for the writer; when full, new messages are dropped and counted.
+    #[arg(long = "max-queue-messages", value_name = "N", default_value_t = queue::DEFAULT_QUEUE_MAX_MESSAGES)]
+    pub max_queue_messages: usize,
+    /// Most payload bytes waiting for the writer; when full, new messages are dropped and counted.
+    #[arg(long = "max-queue-bytes", value_name = "BYTES", default_value_t = queue::DEFAULT_QUEUE_MAX_BYTES)]
+    pub max_queue_bytes: usize,
 }
 
 #[derive(Debug, Args)]
@@ -96,7 +103,8 @@ pub struct InfoArgs {
     pub bag: PathBuf,
 }
 
-/// The process exit code of a wrong argument, as every HEAD executable uses.
+/// The process exit code of a wrong argument, as every HEAD executable uses; also that of a bag file
+/// the reader refuses ([`crate::reader::Refused`]: a size beyond a documented limit).
 pub const EXIT_BAD_ARGUMENT: i32 = 2;
 
 /// An argument error: the caller exits with [`EXIT_BAD_ARGUMENT`].
@@ -141,6 +149,17 @@ pub fn run(cmd: BagCommand) -> Result<()> {
                     BadArgument(format!("--output {} already exists", a.output.display())).into(),
                 );
             }
+            if a.chunk_size > writer::MAX_CHUNK_SIZE_BYTES {
+                return Err(BadArgument(format!(
+                    "--chunk-size {} is more than {} (half the largest chunk a reader accepts)",
+                    a.chunk_size,
+                    writer::MAX_CHUNK_SIZE_BYTES
+                ))
+                .into());
+            }
+            if a.max_queue_messages == 0 {
+                return Err(BadArgument("--max-queue-messages must be at least 1".into()).into());
+            }
             let opts = RecordOptions {
                 output: a.output.clone(),
                 topics: a.topics,
@@ -157,21 +176,29 @@ pub fn run(cmd: BagCommand) -> Result<()> {
                         .transpose()?,
                 },
                 discovery_period: Duration::from_millis(a.polling_interval_ms.max(1)),
+                queue: QueueLimits {
+                    max_messages: a.max_queue_messages,
+                    max_bytes: a.max_queue_bytes,
+                },
             };
             let stop = stop_on_signals()?;
             let summary = recorder::record(&opts, stop)?;
             for (topic, t) in &summary.topics {
                 eprintln!(
-                    "  {topic} ({}): {} recorded, {} dropped",
-                    t.type_name, t.recorded, t.dropped
+                    "  {topic} ({}): {} recorded, {} dropped, {} dropped by the recorder (writer queue full)",
+                    t.type_name, t.recorded, t.dropped, t.queue_dropped
                 );
             }
             eprintln!(
-                "recorded {} message(s) on {} topic(s) into {}; dropped {}",
+                "recorded {} message(s) on {} topic(s) into {}; dropped {}; dropped by the recorder {} \
+                 (writer queue: peak {} message(s) / {} bytes)",
                 summary.recorded(),
                 summary.topics.len(),
                 a.output.display(),
-                summary.dropped()
+                summary.dropped(),
+                summary.queue_dropped(),
+                summary.queue.peak_messages,
+                summary.queue.peak_bytes
             );
             Ok(())
         }
@@ -206,11 +233,14 @@ pub fn run(cmd: BagCommand) -> Result<()> {
         BagCommand::Reindex(a) => {
             let r = bagdir::reindex(&a.bag)?;
             for (path, backup, report) in &r.rewritten {
+                for line in report.damage_lines() {
+                    println!("{line}");
+                }
                 if let Some(loss) = report.loss_summary() {
                     println!("{loss}");
                 }
                 println!(
-                    "rewrote {} from its complete part; the original is kept as {}",
+                    "rewrote {} from its intact part; the original is kept as {}",
                     path.display(),
                     backup.display()
                 );
@@ -228,7 +258,9 @@ pub fn run(cmd: BagCommand) -> Result<()> {
 
 /// Exit code for an error returned by [`run`].
 pub fn exit_code(e: &anyhow::Error) -> i32 {
-    if e.downcast_ref::<BadArgument>().is_some() {
+    if e.downcast_ref::<BadArgument>().is_some()
+        || e.downcast_ref::<crate::reader::Refused>().is_some()
+    {
         EXIT_BAD_ARGUMENT
     } else {
         1

@@ -13,6 +13,9 @@ pub const METADATA_FILE: &str = "metadata.yaml";
 pub const STORAGE_IDENTIFIER: &str = "mcap";
 pub const SERIALIZATION_FORMAT: &str = "cdr";
 pub const ROS_DISTRO: &str = "jazzy";
+/// Largest `metadata.yaml` read (16 MiB). The file is untrusted input; a real one is a few hundred bytes
+/// per topic and file, so even thousands of topics and files stay far below this.
+pub const MAX_METADATA_BYTES: u64 = 16 << 20;
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Nanoseconds {
@@ -160,19 +163,45 @@ impl BagInformation {
 
     pub fn read(dir: &Path) -> Result<BagInformation> {
         let path = dir.join(METADATA_FILE);
-        let text = std::fs::read_to_string(&path)
+        let mut text = String::new();
+        std::fs::File::open(&path)
+            .and_then(|f| {
+                std::io::Read::read_to_string(
+                    &mut std::io::Read::take(f, MAX_METADATA_BYTES + 1),
+                    &mut text,
+                )
+            })
             .with_context(|| format!("reading {}", path.display()))?;
+        if text.len() as u64 > MAX_METADATA_BYTES {
+            anyhow::bail!(
+                "{} is larger than {MAX_METADATA_BYTES} bytes (MAX_METADATA_BYTES); not a rosbag2 metadata file",
+                path.display()
+            );
+        }
         Self::from_yaml(&text).with_context(|| format!("parsing {}", path.display()))
     }
 
-    /// Writes `metadata.yaml` through a temporary file, so a reader never sees half of it.
+    /// Writes `metadata.yaml` through a temporary file, so a reader never sees half of it; the file
+    /// and the folder are synced, so the new metadata is on disk when this returns.
     pub fn write(&self, dir: &Path) -> Result<()> {
         let path = dir.join(METADATA_FILE);
         let tmp = dir.join(format!("{METADATA_FILE}.tmp"));
-        std::fs::write(&tmp, self.to_yaml()?)
+        let mut f =
+            std::fs::File::create(&tmp).with_context(|| format!("writing {}", tmp.display()))?;
+        std::io::Write::write_all(&mut f, self.to_yaml()?.as_bytes())
+            .and_then(|()| f.sync_all())
             .with_context(|| format!("writing {}", tmp.display()))?;
+        drop(f);
         std::fs::rename(&tmp, &path).with_context(|| format!("renaming to {}", path.display()))?;
+        sync_dir(dir);
         Ok(())
+    }
+}
+
+/// Makes a rename in `dir` durable. Best effort: not every file system can sync a folder.
+pub(crate) fn sync_dir(dir: &Path) {
+    if let Ok(d) = std::fs::File::open(dir) {
+        let _ = d.sync_all();
     }
 }
 
@@ -206,5 +235,17 @@ mod tests {
         assert_eq!(p.len(), 1);
         assert!(p[0].is_best_effort() && p[0].is_transient_local());
         assert_eq!(parsed.end_time_ns(), 12);
+    }
+
+    #[test]
+    fn an_oversized_metadata_file_is_refused_unread() {
+        let dir = std::env::temp_dir().join(format!("bag-metadata-big-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = std::fs::File::create(dir.join(METADATA_FILE)).unwrap();
+        f.set_len(MAX_METADATA_BYTES + 1).unwrap();
+        let e = format!("{:#}", BagInformation::read(&dir).unwrap_err());
+        assert!(e.contains("MAX_METADATA_BYTES"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -168,10 +168,8 @@ fn sleep_until(deadline: Instant, stop: &AtomicBool) -> bool {
 pub fn play(opts: &PlayOptions, stop: Arc<AtomicBool>) -> Result<PlaySummary> {
     opts.validate()?;
     let summary = bagdir::summarize(&opts.bag)?;
-    for f in summary.truncated_files() {
-        if let Some(loss) = f.loss_summary() {
-            log::warn!("{loss}; playing what is there");
-        }
+    for line in summary.loss_lines() {
+        log::warn!("{line}; playing what is intact");
     }
     let wanted: Vec<String> = opts.topics.iter().map(|t| normalize(t)).collect();
     let remap: BTreeMap<String, String> = opts.remaps.iter().cloned().collect();

@@ -61,6 +61,10 @@ pub struct WriterOptions {
 
 /// rosbag2's MCAP plugin default chunk size.
 pub const DEFAULT_CHUNK_SIZE_BYTES: u64 = 786_432;
+/// Largest `chunk_size_bytes` accepted: half the reader's chunk limit
+/// ([`crate::reader::MAX_CHUNK_UNCOMPRESSED_BYTES`]), the other half left for the message that makes a
+/// chunk outgrow its target, so every chunk this writer makes is one the reader accepts.
+pub const MAX_CHUNK_SIZE_BYTES: u64 = crate::reader::MAX_CHUNK_UNCOMPRESSED_BYTES / 2;
 pub const DEFAULT_MAX_CHUNK_AGE: Duration = Duration::from_millis(500);
 
 impl Default for WriterOptions {
@@ -144,6 +148,12 @@ impl BagWriter {
     pub fn create(dir: &Path, options: WriterOptions) -> Result<BagWriter> {
         if dir.exists() {
             bail!("output folder {} already exists", dir.display());
+        }
+        if options.chunk_size_bytes > MAX_CHUNK_SIZE_BYTES {
+            bail!(
+                "chunk size {} is more than the {MAX_CHUNK_SIZE_BYTES} bytes a chunk may have",
+                options.chunk_size_bytes
+            );
         }
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let bag_name = dir
@@ -343,6 +353,12 @@ impl BagWriter {
             .with_context(|| format!("finishing {}", file.path.display()))?;
         let mut inner = file.writer.into_inner();
         std::io::Write::flush(&mut inner)?;
+        // On disk before the file counts as closed: a power cut after `record` has ended must not lose
+        // a bag it reported as written.
+        inner
+            .get_ref()
+            .sync_all()
+            .with_context(|| format!("syncing {}", file.path.display()))?;
         self.finished_files.push(info);
         // Keep metadata.yaml current at every split, so a killed recording still describes its closed files.
         self.information().write(&self.dir)?;
@@ -478,6 +494,18 @@ mod tests {
         assert_eq!(seen, (0..10).map(|i| start + i * step).collect::<Vec<_>>());
         assert_eq!(BagInformation::read(&dir).unwrap(), info);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn refuses_a_chunk_size_the_reader_would_refuse() {
+        let dir = temp_dir("chunk-size");
+        let opts = WriterOptions {
+            chunk_size_bytes: MAX_CHUNK_SIZE_BYTES + 1,
+            ..WriterOptions::default()
+        };
+        let err = BagWriter::create(&dir, opts).err().unwrap().to_string();
+        assert!(err.contains("chunk size"), "{err}");
+        assert!(!dir.exists());
     }
 
     #[test]
