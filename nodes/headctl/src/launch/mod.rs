@@ -1,6 +1,8 @@
 //! `headctl launch FILE [name:=value ...]`: ROS 2 YAML launch files (see `file` for the subset).
 
 pub mod file;
+mod guardian;
+mod procfs;
 mod supervisor;
 
 use std::collections::BTreeMap;
@@ -19,7 +21,8 @@ pub struct LaunchArgs {
     pub file: PathBuf,
     /// Launch arguments as `name:=value`.
     pub args: Vec<String>,
-    /// Seconds between forwarding SIGINT/SIGTERM to the nodes and sending SIGKILL to those still running.
+    /// The grace period, seconds: between SIGINT/SIGTERM to a node's process group and SIGKILL to what
+    /// is left of it (on shutdown; after the node's own process exited; after the launcher died).
     #[arg(long, default_value_t = DEFAULT_SHUTDOWN_GRACE_S)]
     pub shutdown_grace_s: f64,
     /// Print the resolved arguments and each node's command line, start nothing.

@@ -1,11 +1,15 @@
 //! Runs the nodes of a launch description as child processes and supervises them.
 //!
 //! Policy (documented in the README):
-//! - every node is its own process, in its own process group, so a terminal's Ctrl-C reaches only the
-//!   launcher, which forwards it once to every node (ros2 launch delivers it twice: once from the
-//!   terminal, once forwarded); a child also gets SIGTERM if the launcher itself dies (PR_SET_PDEATHSIG);
-//! - SIGINT or SIGTERM to the launcher is forwarded to every node; nodes still running after the grace
-//!   period get SIGKILL; a second signal sends SIGKILL at once. The launcher then exits 0;
+//! - every run of a node is its own process in its own process group, led by a guardian (see
+//!   `guardian`): a terminal's Ctrl-C reaches only the launcher, which forwards it once to every node
+//!   (ros2 launch delivers it twice: once from the terminal, once forwarded); when the launcher dies, by
+//!   any means, the guardian stops the group (SIGTERM, SIGKILL after the grace period);
+//! - signals go to the node's whole process group, so what a node started (a wrapper script's child)
+//!   stops with it; when a node's own process exits, the guardian stops what it left in its group;
+//! - SIGINT or SIGTERM to the launcher is forwarded to every node's group; groups with processes still
+//!   running after the grace period (`Options::shutdown_grace`, `--shutdown-grace-s`) get SIGKILL, each
+//!   named in a warning; a second signal sends SIGKILL at once. The launcher then exits 0;
 //! - a `respawn: true` node is started again `respawn_delay` seconds after it exits, whatever its status;
 //! - a node without respawn that exits 0 is done, the others keep running;
 //! - a node without respawn that fails (non-zero status or killed by a signal) ends the launch: the
@@ -22,10 +26,12 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
-use nix::sys::signal::{killpg, Signal};
-use nix::unistd::Pid;
+use nix::errno::Errno;
+use nix::sys::signal::Signal;
 
 use super::file::{NodeSpec, Output};
+use super::guardian::{Group, GUARDIAN_EXEC};
+use super::procfs::{pid_list, process_table};
 
 /// How often the supervisor looks at its children and at pending signals: the bound on how late it
 /// reacts to a signal or an exit.
@@ -34,9 +40,13 @@ const POLL_INTERVAL: Duration = Duration::from_millis(20);
 const MIN_RESPAWN_INTERVAL: Duration = Duration::from_millis(100);
 /// How long the launcher waits, after the last node exited, for the rest of their output.
 const OUTPUT_DRAIN_TIMEOUT: Duration = Duration::from_millis(500);
+/// How long the launcher waits, after SIGKILL, for the kernel to remove the processes (one in
+/// uninterruptible sleep takes until its system call ends) before it exits without them.
+const KILL_WAIT: Duration = Duration::from_secs(5);
 
 pub struct Options {
-    /// Between forwarding SIGINT/SIGTERM and SIGKILL.
+    /// The grace period: between SIGINT/SIGTERM to a node's process group and SIGKILL to what is left
+    /// of it (on shutdown, and by the guardian after the node's process or the launcher ended).
     pub shutdown_grace: Duration,
     /// Where `output: log|both` nodes write `<tag>.log`.
     pub log_dir: PathBuf,
@@ -48,6 +58,10 @@ struct Process {
     tag: String,
     program: PathBuf,
     child: Option<Child>,
+    /// The process group of `child`, led by its guardian.
+    group: Option<Group>,
+    /// Groups of ended runs whose guardian is still stopping what the run left behind.
+    ended_groups: Vec<Group>,
     restart_at: Option<Instant>,
     last_start: Instant,
     log_file: Option<Arc<Mutex<File>>>,
@@ -97,6 +111,8 @@ fn say(level: &str, who: &str, msg: &str) {
 }
 
 pub fn run(nodes: Vec<NodeSpec>, options: Options) -> Result<i32> {
+    let guardian = find_executable(GUARDIAN_EXEC)
+        .context("the launcher needs it (cargo build -p headctl builds it next to headctl)")?;
     let mut processes = Vec::with_capacity(nodes.len());
     for (i, spec) in nodes.into_iter().enumerate() {
         let program = find_executable(&spec.exec).with_context(|| format!("node {}", i + 1))?;
@@ -124,6 +140,8 @@ pub fn run(nodes: Vec<NodeSpec>, options: Options) -> Result<i32> {
             tag,
             program,
             child: None,
+            group: None,
+            ended_groups: Vec::new(),
             restart_at: None,
             last_start: Instant::now(),
             log_file,
@@ -149,36 +167,34 @@ pub fn run(nodes: Vec<NodeSpec>, options: Options) -> Result<i32> {
             .context("installing the signal handler")?;
     }
 
+    let grace = options.shutdown_grace;
     for p in processes.iter_mut() {
-        start(p);
+        start(p, &guardian, grace);
     }
 
     let mut failed = false;
-    let mut shutdown_deadline: Option<Instant> = None;
-    let mut killed = false;
+    // The signal that began the shutdown and when its grace period ends.
+    let mut shutdown: Option<(Signal, Instant)> = None;
+    let mut killed_at: Option<Instant> = None;
     loop {
         let sig = signal_received.swap(0, Ordering::SeqCst);
         if sig != 0 {
             let signal = Signal::try_from(sig as i32).unwrap_or(Signal::SIGINT);
-            if shutdown_deadline.is_none() {
+            if shutdown.is_none() {
                 say(
                     "WARNING",
                     "launch",
                     &format!("{signal} received, stopping every node"),
                 );
-                shutdown_deadline = Some(begin_shutdown(
-                    &mut processes,
-                    signal,
-                    options.shutdown_grace,
-                ));
-            } else if !killed {
+                shutdown = Some(begin_shutdown(&mut processes, signal, grace));
+            } else if killed_at.is_none() {
                 say(
                     "WARNING",
                     "launch",
                     &format!("second {signal}: killing every node now"),
                 );
-                kill_all(&mut processes);
-                killed = true;
+                kill_all(&processes);
+                killed_at = Some(Instant::now());
             }
         }
 
@@ -200,8 +216,13 @@ pub fn run(nodes: Vec<NodeSpec>, options: Options) -> Result<i32> {
             };
             let pid = child.id();
             p.child = None;
+            if let Some(mut group) = p.group.take() {
+                // The guardian stops whatever the run left in its group, then exits.
+                group.release();
+                p.ended_groups.push(group);
+            }
             report_exit(p, pid, status);
-            if shutdown_deadline.is_some() {
+            if shutdown.is_some() {
                 continue;
             }
             if p.spec.respawn {
@@ -215,44 +236,55 @@ pub fn run(nodes: Vec<NodeSpec>, options: Options) -> Result<i32> {
                     "launch",
                     &format!("{} failed and does not respawn: stopping the launch", p.tag),
                 );
-                shutdown_deadline = Some(begin_shutdown(
-                    &mut processes,
-                    Signal::SIGINT,
-                    options.shutdown_grace,
-                ));
+                shutdown = Some(begin_shutdown(&mut processes, Signal::SIGINT, grace));
                 break;
             }
         }
 
-        if shutdown_deadline.is_none() {
+        for p in processes.iter_mut() {
+            p.ended_groups.retain_mut(|g| !g.reaped());
+        }
+
+        if shutdown.is_none() {
             let now = Instant::now();
             for p in processes.iter_mut() {
                 if p.restart_at.is_some_and(|t| t <= now) {
                     p.restart_at = None;
                     say("INFO", &p.tag, "respawning");
-                    start(p);
+                    start(p, &guardian, grace);
                 }
             }
         }
 
         let running = processes
             .iter()
-            .any(|p| p.child.is_some() || p.restart_at.is_some());
+            .any(|p| p.child.is_some() || p.restart_at.is_some() || !p.ended_groups.is_empty());
         if !running {
             break;
         }
-        if let Some(deadline) = shutdown_deadline {
-            if !killed && Instant::now() >= deadline {
-                say(
-                    "WARNING",
-                    "launch",
-                    &format!(
-                        "grace period of {:?} over: sending SIGKILL",
-                        options.shutdown_grace
-                    ),
-                );
-                kill_all(&mut processes);
-                killed = true;
+        if let Some((signal, deadline)) = shutdown {
+            match killed_at {
+                None if Instant::now() >= deadline => {
+                    escalate(&processes, signal, grace);
+                    killed_at = Some(Instant::now());
+                }
+                Some(t) if t.elapsed() >= KILL_WAIT => {
+                    let left: Vec<&str> = processes
+                        .iter()
+                        .filter(|p| p.child.is_some() || !p.ended_groups.is_empty())
+                        .map(|p| p.tag.as_str())
+                        .collect();
+                    say(
+                        "ERROR",
+                        "launch",
+                        &format!(
+                            "processes of {} still there {KILL_WAIT:?} after SIGKILL: exiting without them",
+                            left.join(", ")
+                        ),
+                    );
+                    break;
+                }
+                _ => {}
             }
         }
         std::thread::sleep(POLL_INTERVAL);
@@ -271,30 +303,68 @@ pub fn run(nodes: Vec<NodeSpec>, options: Options) -> Result<i32> {
     Ok(i32::from(failed))
 }
 
-fn begin_shutdown(processes: &mut [Process], signal: Signal, grace: Duration) -> Instant {
+/// Sends `signal` to the group of every running node; returns when the grace period ends. Groups of
+/// ended runs are left to their guardians, which are stopping them already.
+fn begin_shutdown(processes: &mut [Process], signal: Signal, grace: Duration) -> (Signal, Instant) {
     for p in processes.iter_mut() {
         p.restart_at = None;
-        if let Some(child) = &p.child {
-            signal_group(child, signal, &p.tag);
+        if let Some(group) = &p.group {
+            signal_group(group, signal, &p.tag);
         }
     }
-    Instant::now() + grace
+    (signal, Instant::now() + grace)
 }
 
-fn kill_all(processes: &mut [Process]) {
-    for p in processes.iter_mut() {
-        if let Some(child) = &p.child {
-            signal_group(child, Signal::SIGKILL, &p.tag);
+/// The end of the grace period: SIGKILL to every group, a warning for each node that still had
+/// processes, naming them, and one listing those nodes.
+fn escalate(processes: &[Process], signal: Signal, grace: Duration) {
+    let table = process_table();
+    let mut killed = Vec::new();
+    for p in processes {
+        let groups = || p.group.iter().chain(&p.ended_groups);
+        let left: Vec<i32> = groups().flat_map(|g| g.members(&table)).collect();
+        if !left.is_empty() {
+            say(
+                "WARNING",
+                &p.tag,
+                &format!(
+                    "still running {grace:?} after {signal}: sending SIGKILL to its process group (pids {})",
+                    pid_list(&left)
+                ),
+            );
+            killed.push(p.tag.as_str());
+        }
+        // Every group, even one that looked empty: a process forked during the scan is in it too.
+        for g in groups() {
+            signal_group(g, Signal::SIGKILL, &p.tag);
+        }
+    }
+    if !killed.is_empty() {
+        say(
+            "WARNING",
+            "launch",
+            &format!(
+                "grace period of {grace:?} over: killed {} with SIGKILL",
+                killed.join(", ")
+            ),
+        );
+    }
+}
+
+fn kill_all(processes: &[Process]) {
+    for p in processes {
+        for g in p.group.iter().chain(&p.ended_groups) {
+            signal_group(g, Signal::SIGKILL, &p.tag);
         }
     }
 }
 
-/// Signals the child's whole process group (a node started through a wrapper script stops too).
-fn signal_group(child: &Child, signal: Signal, tag: &str) {
-    // The child is not reaped yet (try_wait said so), so its pid, and the group it leads, are still its own.
-    let pgid = Pid::from_raw(child.id() as i32);
-    if let Err(e) = killpg(pgid, signal) {
-        say("WARNING", tag, &format!("cannot send {signal}: {e}"));
+/// Signals a node's whole process group (a node started through a wrapper script stops too).
+fn signal_group(group: &Group, signal: Signal, tag: &str) {
+    match group.signal(signal) {
+        // Nothing left to signal.
+        Ok(()) | Err(Errno::ESRCH) => {}
+        Err(e) => say("WARNING", tag, &format!("cannot send {signal}: {e}")),
     }
 }
 
@@ -344,24 +414,24 @@ pub fn shell_word(a: &str) -> String {
     }
 }
 
-fn start(p: &mut Process) {
+/// Starts a run of `p`: its guardian, then the node in the guardian's process group.
+fn start(p: &mut Process, guardian: &Path, grace: Duration) {
     p.last_start = Instant::now();
+    let mut group = match Group::spawn(guardian, &p.tag, grace) {
+        Ok(g) => g,
+        Err(e) => {
+            say("ERROR", &p.tag, &format!("cannot start: {e:#}"));
+            schedule_restart_after_failed_start(p);
+            return;
+        }
+    };
     let mut cmd = Command::new(&p.program);
     cmd.args(p.spec.command_args())
         .envs(p.spec.env.iter().map(|(k, v)| (k.as_str(), v.as_str())))
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
-        .process_group(0);
-    // SAFETY: prctl is async-signal-safe and touches no memory of the parent. The supervisor starts
-    // every child from the main thread, which lives as long as the launcher, so "parent died" means
-    // the launcher died.
-    unsafe {
-        cmd.pre_exec(|| {
-            nix::sys::prctl::set_pdeathsig(Signal::SIGTERM).map_err(std::io::Error::from)?;
-            Ok(())
-        });
-    }
+        .process_group(group.pgid());
     match cmd.spawn() {
         Ok(mut child) => {
             say(
@@ -390,6 +460,7 @@ fn start(p: &mut Process) {
                 ));
             }
             p.child = Some(child);
+            p.group = Some(group);
         }
         Err(e) => {
             say(
@@ -397,13 +468,19 @@ fn start(p: &mut Process) {
                 &p.tag,
                 &format!("cannot start {}: {e}", p.program.display()),
             );
-            if p.spec.respawn {
-                p.restart_at = Some(
-                    Instant::now()
-                        + Duration::from_secs_f64(p.spec.respawn_delay_s).max(MIN_RESPAWN_INTERVAL),
-                );
-            }
+            group.release();
+            p.ended_groups.push(group);
+            schedule_restart_after_failed_start(p);
         }
+    }
+}
+
+fn schedule_restart_after_failed_start(p: &mut Process) {
+    if p.spec.respawn {
+        p.restart_at = Some(
+            Instant::now()
+                + Duration::from_secs_f64(p.spec.respawn_delay_s).max(MIN_RESPAWN_INTERVAL),
+        );
     }
 }
 

@@ -111,6 +111,48 @@ pub fn process_exists(pid: i32) -> bool {
     unsafe { libc_kill(pid, 0) == 0 }
 }
 
+/// `pid` exists and is not a zombie (an orphan's zombie lingers until init reaps it, and
+/// `kill(pid, 0)` still succeeds on it).
+pub fn process_alive(pid: i32) -> bool {
+    process_exists(pid) && proc_stat(pid).is_some_and(|(state, _)| !matches!(state, 'Z' | 'X'))
+}
+
+/// The state letter and the process group of `pid`, from /proc/PID/stat.
+pub fn proc_stat(pid: i32) -> Option<(char, i32)> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let mut fields = text[text.rfind(')')? + 1..].split_whitespace();
+    let state = fields.next()?.chars().next()?;
+    let _ppid = fields.next()?;
+    Some((state, fields.next()?.parse().ok()?))
+}
+
+/// Whether `pid` ignores signal `sig` (the SigIgn mask of /proc/PID/status).
+pub fn ignores_signal(pid: i32, sig: i32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .ok()
+        .and_then(|s| {
+            let mask = s
+                .lines()
+                .find_map(|l| l.strip_prefix("SigIgn:"))?
+                .trim()
+                .to_string();
+            u64::from_str_radix(&mask, 16).ok()
+        })
+        .is_some_and(|mask| mask & (1 << (sig - 1)) != 0)
+}
+
+/// Polls until none of `pids` is alive, at most `timeout`; returns how long it took, None on timeout.
+pub fn wait_all_gone(pids: &[i32], timeout: Duration) -> Option<Duration> {
+    let t0 = Instant::now();
+    while t0.elapsed() < timeout {
+        if !pids.iter().any(|&p| process_alive(p)) {
+            return Some(t0.elapsed());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    None
+}
+
 extern "C" {
     #[link_name = "kill"]
     fn libc_kill(pid: i32, sig: i32) -> i32;
@@ -118,3 +160,4 @@ extern "C" {
 
 pub const SIGINT: i32 = 2;
 pub const SIGKILL: i32 = 9;
+pub const SIGTERM: i32 = 15;
