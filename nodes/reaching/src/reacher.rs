@@ -624,28 +624,7 @@ impl Reacher {
             return self.solve_standing(start, hand, goal_world, &stand);
         }
         let c = &self.params.ik;
-        let hand_frame = self.hand_frame(hand);
-        let hand_target = Isometry3::from_parts(
-            goal_world.coords.into(),
-            start.frame_pose(hand_frame).rotation,
-        );
-        let goals = [FrameTask::new(
-            hand_frame,
-            hand_target,
-            c.hand_position_cost,
-            c.hand_orientation_cost,
-        )
-        .with_lm_damping(c.lm_damping)];
-        // The other hand tucked (position only, a cost, not a goal the solve must meet), so
-        // the solution's body does not lead with it into the furniture the goal stands on.
-        let other = hand.other();
-        let tuck = FrameTask::new(
-            self.hand_frame(other),
-            self.tuck_pose(start, other),
-            c.other_hand_position_cost,
-            0.0,
-        )
-        .with_lm_damping(c.lm_damping);
+        let (goals, tuck) = self.hand_tasks(start, hand, goal_world);
         let foot = |frame: usize| {
             FrameTask::new(
                 frame,
@@ -694,13 +673,59 @@ impl Reacher {
         if let Some(collision) = &self.collision {
             limits.push(collision);
         }
+        self.solve_stack(start, &goals, &tasks, &limits)
+    }
+
+    /// The reaching hand's goal task (position to the goal, orientation kept as a soft
+    /// preference) and the other hand's tuck (position only, a cost, not a goal the solve must
+    /// meet, so the solution's body does not lead with it into the furniture the goal stands on).
+    fn hand_tasks(
+        &self,
+        start: &Configuration,
+        hand: Hand,
+        goal_world: &Point3<f64>,
+    ) -> ([FrameTask; 1], FrameTask) {
+        let c = &self.params.ik;
+        let hand_frame = self.hand_frame(hand);
+        let hand_target = Isometry3::from_parts(
+            goal_world.coords.into(),
+            start.frame_pose(hand_frame).rotation,
+        );
+        let goal = FrameTask::new(
+            hand_frame,
+            hand_target,
+            c.hand_position_cost,
+            c.hand_orientation_cost,
+        )
+        .with_lm_damping(c.lm_damping);
+        let other = hand.other();
+        let tuck = FrameTask::new(
+            self.hand_frame(other),
+            self.tuck_pose(start, other),
+            c.other_hand_position_cost,
+            0.0,
+        )
+        .with_lm_damping(c.lm_damping);
+        ([goal], tuck)
+    }
+
+    /// One solve of a stack with the node's stopping rule (`ik.damping`, `ik.max_iterations`,
+    /// `ik.position_tolerance_m`).
+    fn solve_stack(
+        &self,
+        start: &Configuration,
+        goals: &[FrameTask],
+        tasks: &[&dyn Task],
+        limits: &[&dyn Limit],
+    ) -> Result<ik::IkSolution, ik::IkError> {
+        let c = &self.params.ik;
         let options = SolveOptions {
             damping: c.damping,
             max_iterations: c.max_iterations,
             position_tolerance_m: c.position_tolerance_m,
             ..SolveOptions::default()
         };
-        solve_to_tolerance(start, &goals, &tasks, &limits, &options)
+        solve_to_tolerance(start, goals, tasks, limits, &options)
     }
 
     /// The plan of a standing body: the hand to the goal; the legs and waist held in their
@@ -715,26 +740,7 @@ impl Reacher {
     ) -> Result<ik::IkSolution, ik::IkError> {
         let c = &self.params.ik;
         let st = &self.params.stand;
-        let hand_frame = self.hand_frame(hand);
-        let hand_target = Isometry3::from_parts(
-            goal_world.coords.into(),
-            start.frame_pose(hand_frame).rotation,
-        );
-        let goals = [FrameTask::new(
-            hand_frame,
-            hand_target,
-            c.hand_position_cost,
-            c.hand_orientation_cost,
-        )
-        .with_lm_damping(c.lm_damping)];
-        let other = hand.other();
-        let tuck = FrameTask::new(
-            self.hand_frame(other),
-            self.tuck_pose(start, other),
-            c.other_hand_position_cost,
-            0.0,
-        )
-        .with_lm_damping(c.lm_damping);
+        let (goals, tuck) = self.hand_tasks(start, hand, goal_world);
         let head_now = start.frame_pose(self.frames.head_link);
         let head = FrameTask::new(
             self.frames.head_link,
@@ -786,13 +792,7 @@ impl Reacher {
         if let Some(collision) = &self.collision {
             limits.push(collision);
         }
-        let options = SolveOptions {
-            damping: c.damping,
-            max_iterations: c.max_iterations,
-            position_tolerance_m: c.position_tolerance_m,
-            ..SolveOptions::default()
-        };
-        solve_to_tolerance(start, &goals, &tasks, &limits, &options)
+        self.solve_stack(start, &goals, &tasks, &limits)
     }
 
     /// Where a standing body's `head_link` steps to (world, its height kept) before the hand
