@@ -13,9 +13,9 @@ use wbc::fk::UrdfBodyKinematics;
 use wbc::g1::{JOINT_LOWER, JOINT_UPPER, NUM_JOINTS};
 use wbc::observation::{ObservationBuilder, ObservationConfig, RobotState, SiteTargets};
 
-/// The reference MJCF ships in shared/ beside the repository (a clean clone has it at ../shared).
+/// The original deployment's G1 MJCF, kinematics only (meshes removed; source and licence in its header).
 fn reference_mjcf() -> PathBuf {
-    let p = workspace().join("../shared/reference/g1/g1_29dof_rev_1_0.xml");
+    let p = workspace().join("tests/wbc/g1_29dof_rev_1_0_kinematics.xml");
     assert!(p.exists(), "{} is missing", p.display());
     p
 }
