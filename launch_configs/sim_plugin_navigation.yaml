@@ -19,6 +19,8 @@ launch:
 - arg: {name: tracker_backend, default: lk, description: "point_tracker backend: lk or onnx"}
 - arg: {name: use_sim_time, default: "true", description: "every node follows the simulator's /clock"}
 - arg: {name: max_real_time_factor, default: "1.0", description: "simulator: 1 never runs ahead of the wall clock, 0 as fast as it can"}
+- arg: {name: lockstep, default: "true", description: "simulated time advances only when the project's nodes have answered their last tick (tests/sim/README.md, Lockstep); the plug-in does not take part"}
+- arg: {name: lockstep_nodes, default: "g1_bridge,whole_body_controller,point_tracker,reaching,arbiter", description: "lockstep: the nodes whose first answer the simulation start waits for"}
 - arg: {name: nav_camera_rate_hz, default: "10.0", description: "simulator: navigation camera rate (rendering costs ~15 ms of CPU a frame)"}
 - arg: {name: reach_camera_rate_hz, default: "10.0", description: "simulator: reach RGB-D camera rate"}
 - arg: {name: params_file, default: "$(dirname)/params/sim.yaml", description: "parameters of the project's nodes"}
@@ -33,6 +35,8 @@ launch:
     - {name: mode, value: $(var mode)}
     - {name: scenario, value: $(var scenario)}
     - {name: max_real_time_factor, value: $(var max_real_time_factor)}
+    - {name: lockstep, value: $(var lockstep)}
+    - {name: lockstep_nodes, value: "$(var lockstep_nodes)"}
     - {name: gantry_release_s, value: $(var gantry_release_s)}
     - {name: nav_camera_rate_hz, value: $(var nav_camera_rate_hz)}
     - {name: reach_camera_rate_hz, value: $(var reach_camera_rate_hz)}
@@ -45,6 +49,7 @@ launch:
     param:
     - {from: $(var params_file)}
     - {name: use_sim_time, value: $(var use_sim_time)}
+    - {name: lockstep, value: $(var lockstep)}
     output: screen
 
 - node:
@@ -54,6 +59,7 @@ launch:
     param:
     - {from: $(var params_file)}
     - {name: use_sim_time, value: $(var use_sim_time)}
+    - {name: lockstep, value: $(var lockstep)}
     - {name: backend, value: $(var controller_backend)}
     - {name: model_path, value: $(var model_path)}
     - {name: normalizer_path, value: $(var normalizer_path)}
@@ -66,6 +72,7 @@ launch:
     param:
     - {from: $(var params_file)}
     - {name: use_sim_time, value: $(var use_sim_time)}
+    - {name: lockstep, value: $(var lockstep)}
     - {name: backend, value: $(var tracker_backend)}
     respawn: true
     respawn_delay: 0.5
@@ -78,6 +85,7 @@ launch:
     param:
     - {from: $(var params_file)}
     - {name: use_sim_time, value: $(var use_sim_time)}
+    - {name: lockstep, value: $(var lockstep)}
     - {name: body, value: $(var reach_body)}
     output: screen
 
@@ -98,6 +106,7 @@ launch:
     param:
     - {from: $(var params_file)}
     - {name: use_sim_time, value: $(var use_sim_time)}
+    - {name: lockstep, value: $(var lockstep)}
     output: screen
 
 # Optional: wbc/targets as tf frames and a PoseArray, the navigation image with the tracked goal drawn on it

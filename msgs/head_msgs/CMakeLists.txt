@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/TrackedPoint.msg"
   "msg/JointCommand.msg"
   "msg/DeliveryStatus.msg"
+  "msg/LockstepAck.msg"
   "action/Deliver.action"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs action_msgs
 )

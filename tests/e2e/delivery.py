@@ -52,6 +52,9 @@ from headsim import model as sim_model  # noqa: E402
 
 #: DeliveryStatus.phase / Deliver feedback phase values (msgs/head_msgs/msg/DeliveryStatus.msg).
 PHASES = ["IDLE", "NAVIGATING", "TRANSITION", "REACHING", "SUCCEEDED", "FAILED", "STOPPED"]
+#: The phases that end a delivery, and how long (wall) the runner waits for that status after the action result.
+TERMINAL_PHASES = ("SUCCEEDED", "FAILED", "STOPPED")
+FINAL_STATUS_TIMEOUT_S = 3.0
 #: The frames the simulator's ground truth names (tests/sim/README.md).
 NAV_OPTICAL = "nav_camera_optical_frame"
 HAND_FRAMES = ("left_hand_track", "right_hand_track")
@@ -63,6 +66,11 @@ FALLEN_PELVIS_HEIGHT_M = 0.5
 PHYSICS_LAUNCH_ARGS = ["mode:=physics", "controller_backend:=locomotion", "reach_body:=standing"]
 #: Wall-clock allowance on top of the trial's sim-time budget: the simulator may run slower than real time.
 DEFAULT_WALL_FACTOR = 4.0
+#: Lockstep (tests/sim/README.md): the runner is one loop of the graph, so what it does happens at the same sim time in
+#: every run: it calls g1_bridge/arm at ARM_AT_S and sends the goal at the trial's goal time (simulated seconds).
+ARM_AT_S = 1.0
+GOAL_AT_S = {"kinematic": 4.0, "physics": 8.0}  # physics: after the gantry release (3 s after the ramp) and settling
+OPERATOR_LOOP = "/delivery:operator"
 #: Seconds to wait for the graph to come up (discovery, first images, the bridge reaching ACTIVE).
 STARTUP_TIMEOUT_S = 60.0
 #: How often the runner samples the ground truth while the trial runs, seconds (wall clock).
@@ -97,6 +105,10 @@ class TrialResult:
     goal_pixel: List[float] = field(default_factory=list)
     path_xy: List[List[float]] = field(default_factory=list)  # head_track in world, sampled
     wall_s: float = 0.0
+    # What makes the run repeatable: the trial's seed (its layout; nothing else in the graph draws random numbers)
+    # and, in lockstep, the simulator's report (/sim/lockstep: loops waited for, steps waited, misses).
+    seed: int = 0
+    lockstep: Dict[str, str] = field(default_factory=dict)
 
 
 @dataclass
@@ -159,11 +171,52 @@ def project(k: np.ndarray, cam_pos: np.ndarray, cam_rot: np.ndarray, point: np.n
     return np.array([k[0, 0] * p[0] / p[2] + k[0, 2], k[1, 1] * p[1] / p[2] + k[1, 2]]), p[2]
 
 
+class LockstepOperator:
+    """The runner as a periodic loop of a lockstep simulation (head_msgs/LockstepAck, like the nodes' Rates): the world
+    holds at each time the runner named until it has acted there. In a free-running simulation the acknowledgements
+    are ignored and :meth:`wait_until` only waits for the time to pass."""
+
+    NEVER_S = 1.0e9  # a next wake the world never reaches: the runner no longer holds it
+
+    def __init__(self, client: Client):
+        from harness.qos import QosProfile
+
+        self.acks = client.publisher("/lockstep/ack", "head_msgs/msg/LockstepAck",
+                                     QosProfile("reliable", "transient_local", 100))
+        self.clock = client.subscribe("/clock", "rosgraph_msgs/msg/Clock", "sensor", keep=4)
+
+    def now(self) -> float:
+        m = self.clock.messages
+        return clock_s(m[-1]) if m else 0.0
+
+    def hold_at(self, t_s: float) -> None:
+        """Everything before ``t_s`` is done; the world waits there for the next :meth:`hold_at` or :meth:`release`."""
+        def stamp(t):
+            sec = math.floor(t)
+            return {"sec": sec, "nanosec": min(int(round((t - sec) * 1e9)), 999_999_999)}
+
+        self.acks.publish({"loop_name": OPERATOR_LOOP, "done_at": stamp(self.now()), "next_wake": stamp(t_s),
+                           "trigger_topic": "", "deadline_s": 0.0})
+
+    def release(self) -> None:
+        self.hold_at(self.NEVER_S)
+
+    def wait_until(self, t_s: float, timeout_s: float) -> None:
+        self.clock.wait_for(lambda m: clock_s(m) >= t_s - 1e-6, timeout=timeout_s)
+
+
+def clock_s(m) -> float:
+    """A rosgraph_msgs/Clock sample in seconds."""
+    return m.clock.sec + m.clock.nanosec * 1e-9
+
+
 class GroundTruth:
     """The simulator's ground truth, sampled in a background of the DDS listener threads."""
 
     def __init__(self, client: Client, target_name: str, target_radius_m: float):
-        self.links = client.subscribe("sim/ground_truth/links", "tf2_msgs/msg/TFMessage", "sensor", keep=4)
+        # Every sample is looked at (not only the newest at each poll), so what the trial measures does not depend
+        # on how often this process got the CPU.
+        self.links = client.subscribe("sim/ground_truth/links", "tf2_msgs/msg/TFMessage", "sensor", keep=2000)
         self.targets = client.subscribe("sim/ground_truth/targets", "tf2_msgs/msg/TFMessage", "sensor", keep=4)
         self.contacts = client.subscribe("sim/ground_truth/contacts", "diagnostic_msgs/msg/DiagnosticArray",
                                          "sensor", keep=10000)
@@ -183,6 +236,19 @@ class GroundTruth:
         # tf2_msgs/TFMessage has no header of its own: every transform carries the sim time.
         return stamp_s(links[-1].transforms[0].header), frames_of(links[-1]), tf[self.target_frame][0]
 
+    def since(self, count: int):
+        """(number of link samples so far, [(sim time, frames, target) for each sample after number ``count``])."""
+        targets = self.targets.messages
+        tf = frames_of(targets[-1]) if targets else {}
+        received = self.links.received
+        total = self.links.count
+        first_kept = total - len(received)
+        if self.target_frame not in tf:
+            return count, []
+        out = [(stamp_s(r.message.transforms[0].header), frames_of(r.message), tf[self.target_frame][0])
+               for r in received[max(0, count - first_kept):] if r.message.transforms]
+        return total, out
+
     def hand_error_m(self, frames: Dict[str, tuple], target: np.ndarray) -> float:
         """Distance from the closer hand's tracking site to the target's surface (0 when inside)."""
         d = min(float(np.linalg.norm(frames[h][0] - target)) for h in HAND_FRAMES if h in frames)
@@ -201,9 +267,9 @@ class GroundTruth:
         return first
 
 
-def pick_goal_pixel(client: Client, gt: GroundTruth, timeout_s: float):
-    """What the operator clicks: the target's centre in the newest navigation image, with that image's stamp."""
-    info_sub = client.subscribe("nav_camera/camera_info", "sensor_msgs/msg/CameraInfo", "sensor", keep=2)
+def pick_goal_pixel(info_sub, gt: GroundTruth, timeout_s: float):
+    """What the operator clicks: the target's centre in the newest navigation image, with that image's stamp
+    (``info_sub``: a subscription to nav_camera/camera_info made early, so it holds the newest one already)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         infos = info_sub.messages
@@ -224,7 +290,9 @@ def pick_goal_pixel(client: Client, gt: GroundTruth, timeout_s: float):
                        f"{timeout_s:.0f} s: is the simulator running?")
 
 
-def arm_bridge(client: Client, timeout_s: float) -> None:
+def arm_bridge(client: Client, timeout_s: float, before_ramp: Callable[[], None] = lambda: None) -> None:
+    """Arms g1_bridge and waits for ACTIVE; ``before_ramp`` runs once the arm call succeeded (or the bridge was
+    armed already), before the wait for the ramp to end."""
     state = client.subscribe("g1_bridge/state", "std_msgs/msg/String", "latched", keep=50)
     # The state is the phase name, optionally followed by ": detail" (e.g. "ACTIVE: not following: ...").
     state.wait_for(lambda m: m.data.split(":")[0] in ("PASSIVE", "ACTIVE", "RAMP", "DAMPING"), timeout=timeout_s)
@@ -243,6 +311,7 @@ def arm_bridge(client: Client, timeout_s: float) -> None:
             if time.monotonic() > deadline:
                 raise RuntimeError(f"g1_bridge did not arm within {timeout_s:.0f} s: {refusal}")
             time.sleep(0.5)
+    before_ramp()
     state.wait_for(lambda m: m.data.startswith("ACTIVE"), timeout=timeout_s)
 
 
@@ -254,7 +323,8 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
     trial = scenarios.load(name)
     room = sim_model.load_room(trial.room)
     target_spec = next(t for t in sim_model.layout_targets(room, trial.layout) if t.name == trial.target)
-    result = TrialResult(scenario=trial.name, room=trial.room, layout=trial.layout, target=trial.target)
+    result = TrialResult(scenario=trial.name, room=trial.room, layout=trial.layout, target=trial.target,
+                         seed=trial.seed)
     out_dir.mkdir(parents=True, exist_ok=True)
     domain_id = domain_id if domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "42"))
 
@@ -266,15 +336,22 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
     group = procs.ProcessGroup(domain_id)
     client = Client(domain_id)
     recorder = launcher = None
+    mode = "physics" if "mode:=physics" in launch_args else "kinematic"
+    goal_at_s = GOAL_AT_S[mode]
+    operator = LockstepOperator(client)
+    operator.hold_at(ARM_AT_S)
     try:
         say(f"{trial.name}: {trial.room} {trial.layout}, target {trial.target} "
             f"(centre z {target_spec.pos[2]:.2f} m), budget {trial.time_budget_s:.0f} s sim time")
         launcher = group.launch(launch_file, f"scenario:={trial.name}", *launch_args)
         gt = GroundTruth(client, trial.target, target_spec.radius_m)
+        info_sub = client.subscribe("nav_camera/camera_info", "sensor_msgs/msg/CameraInfo", "sensor", keep=2)
+        lockstep_status = client.subscribe("sim/lockstep", "diagnostic_msgs/msg/DiagnosticArray", "reliable", keep=2)
         status = client.subscribe("arbiter/status", "head_msgs/msg/DeliveryStatus", "reliable", keep=1000)
         wbc_targets = client.subscribe("wbc/targets", "head_msgs/msg/HandEyeTargets", "reliable", keep=2)
         tracking = []
-        arm_bridge(client, STARTUP_TIMEOUT_S)
+        operator.wait_until(ARM_AT_S, STARTUP_TIMEOUT_S)
+        arm_bridge(client, STARTUP_TIMEOUT_S, before_ramp=lambda: operator.hold_at(goal_at_s))
         say("g1_bridge ACTIVE")
         if record_bag:
             bag_dir = out_dir / "bag"
@@ -283,11 +360,13 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
             recorder = group.start([group.executable("headctl"), "bag", "record", "-a", "-o", str(bag_dir),
                                     "--exclude", "reach_camera/depth"], name="bag")
             recorder.wait_for_output(r"(?i)recording|subscribed", timeout=STARTUP_TIMEOUT_S)
-        pixel, image_header = pick_goal_pixel(client, gt, STARTUP_TIMEOUT_S)
-        result.goal_pixel = [float(pixel[0]), float(pixel[1])]
+        # Everything discovery needs is made before the world holds at the goal time: held, it publishes nothing new.
         action = client.action_client("deliver", "head_msgs/action/Deliver")
         action.send_goal_service.wait_for_service(STARTUP_TIMEOUT_S)
         action.get_result_service.wait_for_service(STARTUP_TIMEOUT_S)
+        operator.wait_until(goal_at_s, STARTUP_TIMEOUT_S)
+        pixel, image_header = pick_goal_pixel(info_sub, gt, STARTUP_TIMEOUT_S)
+        result.goal_pixel = [float(pixel[0]), float(pixel[1])]
         contacts_start = gt.contacts.count
         goal = {"pixel": {"header": {"stamp": {"sec": image_header.stamp.sec,
                                                "nanosec": image_header.stamp.nanosec},
@@ -298,6 +377,7 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
         if not accepted:
             raise RuntimeError("the arbiter rejected the deliver goal")
         t_goal = gt.latest()[0]
+        operator.release()
         say(f"goal sent: pixel ({pixel[0]:.1f}, {pixel[1]:.1f}) in the image of t={stamp_s(image_header):.2f} s")
 
         reply: Dict[str, object] = {}
@@ -326,11 +406,12 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
         last_path_t = -1.0
         min_err = math.inf
         min_pelvis = math.inf
+        seen_links = gt.links.count
         while waiter.is_alive() and time.monotonic() < wall_deadline:
             seen_status = record_phases(seen_status)
             now = gt.latest()
-            if now is not None:
-                t, frames, target = now
+            seen_links, samples = gt.since(seen_links)
+            for t, frames, target in samples:
                 err = gt.hand_error_m(frames, target)
                 if err < min_err:
                     min_err = err
@@ -358,6 +439,13 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
         if "response" not in reply:
             raise TimeoutError(f"no action result within {trial.time_budget_s * wall_factor + 30:.0f} s wall clock")
         response = reply["response"]
+        # The arbiter's final status and the action result travel on different topics: the result may come
+        # first. Wait (briefly) for the status that ends the delivery before the phases are recorded.
+        try:
+            status.wait_for(lambda m: PHASES[m.phase] in TERMINAL_PHASES if m.phase < len(PHASES) else False,
+                            timeout=FINAL_STATUS_TIMEOUT_S, start=seen_status)
+        except TimeoutError:
+            pass  # judged without it: the phases list then ends where the status stream did
         record_phases(seen_status)  # the phases published while the result was on its way
         now = gt.latest()
         result.duration_s = round(now[0] - t_goal, 2)
@@ -368,6 +456,9 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
             result.time_to_reach_s = result.duration_s
         time.sleep(0.2)  # the last contact report
         result.collisions = gt.collisions_since(contacts_start)
+        if lockstep_status.messages and lockstep_status.messages[-1].status:
+            report = lockstep_status.messages[-1].status[0]
+            result.lockstep = {"loops": report.message, **{kv.key: kv.value for kv in report.values}}
         result.first_contact_s = {pair: round(t - t_goal, 2) for pair, t in gt.first_contacts_since(contacts_start).items()}
         if tracking:
             result.tracking_error_m = round(float(np.mean([e[0] for e in tracking])), 4)

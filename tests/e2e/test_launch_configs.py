@@ -60,7 +60,8 @@ def workspace_bins() -> Dict[str, Path]:
 @lru_cache(maxsize=None)
 def declared_parameters(exe: str) -> Dict[str, str]:
     """name -> type of the parameters the node's package declares (`p.double("name", ...)` and friends)."""
-    names = {"use_sim_time": "bool"}
+    # What the runtime declares for every node (nodes/runtime/src/node.rs).
+    names = {"use_sim_time": "bool", "lockstep": "bool", "lockstep_deadline_s": "double"}
     for f in workspace_bins()[exe].rglob("*.rs"):
         for kind, name in DECLARE.findall(f.read_text(encoding="utf-8")):
             names[name] = kind
@@ -199,8 +200,11 @@ def test_sim_graph(headctl_exe):
 
 
 def test_plugin_launch_is_sim_with_only_navigation_replaced(headctl_exe):
-    _, sim = print_nodes(headctl_exe, "sim.yaml", ["scenario:=lab_l1_stool_low"])
-    _, plug = print_nodes(headctl_exe, "sim_plugin_navigation.yaml", ["scenario:=lab_l1_stool_low"])
+    # The simulator's lockstep start waits for the nodes that acknowledge; the plug-in does not, so the one
+    # difference besides navigation is that list (given alike here).
+    same = ["scenario:=lab_l1_stool_low", "lockstep_nodes:=g1_bridge,arbiter"]
+    _, sim = print_nodes(headctl_exe, "sim.yaml", same)
+    _, plug = print_nodes(headctl_exe, "sim_plugin_navigation.yaml", same)
     sim_nodes = {node_name(a): (p, a) for p, a in sim}
     plug_nodes = {node_name(a): (p, a) for p, a in plug}
     assert set(sim_nodes) == set(plug_nodes)

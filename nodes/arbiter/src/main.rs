@@ -149,7 +149,7 @@ fn run(
         .context("creating the deliver action server")?;
     let matcher: Arc<Mutex<Option<Box<dyn Matcher>>>> = Arc::new(Mutex::new(matcher));
     let clock = node.clock().clone();
-    let mut rate = node.rate(p.rate_hz);
+    let mut rate = node.named_rate("decide", p.rate_hz);
     let status_period_s = 1.0 / p.status_rate_hz;
     let mut last_status_s = f64::NEG_INFINITY;
     let mut last_diagnostics_s = f64::NEG_INFINITY;

@@ -401,9 +401,15 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
     );
 
     let throttle = Throttle::new(node_runtime::logging::DEFAULT_THROTTLE_PERIOD);
+    // The watchdogs' time: the wall clock; in lockstep the simulator's (it may pause for a slow
+    // node, and a paused world is not a stale one).
     let clock_start = Instant::now();
-    let now_s = || clock_start.elapsed().as_secs_f64();
-    let mut tick = node.rate(p.publish_rate_hz);
+    let watchdog_clock = node.lockstep().map(|_| node.clock().clone());
+    let now_s = || match &watchdog_clock {
+        Some(sim) => sim.now_secs(),
+        None => clock_start.elapsed().as_secs_f64(),
+    };
+    let mut tick = node.named_rate("lowcmd", p.publish_rate_hz);
     let mut last_state_publish_s = f64::NEG_INFINITY;
     let mut last_diagnostics_s = f64::NEG_INFINITY;
     let mut last_writer_check_s = f64::NEG_INFINITY;

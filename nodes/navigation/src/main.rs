@@ -161,7 +161,7 @@ fn run(
         None => (None, None),
     };
     let clock = node.clock().clone();
-    let rate = node.rate(params.rate_hz);
+    let rate = node.named_rate("plan", params.rate_hz);
     let mut last_diagnostics_s = f64::NEG_INFINITY;
     let mut last_obstacle_map_s = f64::NEG_INFINITY;
     let mut last_mode = std::mem::discriminant(navigator.mode());

@@ -59,6 +59,15 @@ fn run(node: &mut RosNode, params: &Params, core: &mut TrackerCore) -> anyhow::R
         core.backend_name(),
         params.history_length
     );
+    // Lockstep: each image is answered (its track published, or it was dropped) before the
+    // simulator runs past its stamp; the topic is named as resolved, like the simulator names it.
+    let lockstep = node.lockstep();
+    let image_topic = node.resolve_name("nav_camera/image_raw")?;
+    let answered = |stamp: &msgs::builtin_interfaces::msg::Time| {
+        if let Some(l) = &lockstep {
+            l.answered("images", &image_topic, stamp.clone());
+        }
+    };
     let publish = |track: TrackedPoint| {
         if let Err(e) = tracks.publish(track) {
             log::warn!("publishing a track failed: {e:?}");
@@ -72,13 +81,16 @@ fn run(node: &mut RosNode, params: &Params, core: &mut TrackerCore) -> anyhow::R
         loop {
             futures::select! {
                 r = image_stream.select_next_some() => match r {
-                    Ok((image, _)) => match core.on_image(&image) {
-                        Ok(track) => {
-                            image_drops.accept();
-                            track.map(publish);
+                    Ok((image, _)) => {
+                        match core.on_image(&image) {
+                            Ok(track) => {
+                                image_drops.accept();
+                                track.map(publish);
+                            }
+                            Err(why) => image_drops.drop_message(&why),
                         }
-                        Err(why) => image_drops.drop_message(&why),
-                    },
+                        answered(&image.header.stamp);
+                    }
                     Err(e) => log::warn!("image not received: {e:?}"),
                 },
                 r = query_stream.select_next_some() => match r {

@@ -77,7 +77,7 @@ fn run(node: &mut RosNode, reacher: &mut Reacher) -> anyhow::Result<()> {
         node.create_publisher::<DiagnosticArray>("reaching/diagnostics", qos::reliable())?;
     let mut last_diagnostics_s = f64::NEG_INFINITY;
     let clock = node.clock().clone();
-    let mut rate = node.rate(reacher.params().rate_hz);
+    let mut rate = node.named_rate("reach", reacher.params().rate_hz);
     let throttle = Throttle::default();
     let mut announced_finish = false;
     log::info!(

@@ -2,12 +2,18 @@
 
 use std::{
     future::Future,
-    sync::{Arc, Mutex},
+    sync::{
+        atomic::{AtomicUsize, Ordering},
+        Arc, Mutex,
+    },
 };
 
 use anyhow::{anyhow, Context as _};
 use futures::{FutureExt, StreamExt};
-use msgs::{diagnostic_msgs::msg::DiagnosticStatus, rosgraph_msgs::msg::Clock as ClockMsg};
+use msgs::{
+    diagnostic_msgs::msg::DiagnosticStatus, head_msgs::msg::LockstepAck,
+    rosgraph_msgs::msg::Clock as ClockMsg,
+};
 use ros2_client::{
     action::{ActionClientQosPolicies, ActionServerQosPolicies},
     ActionTypeName, Context, Name, Node, NodeName, NodeOptions, ParameterValue, Publisher,
@@ -20,6 +26,7 @@ use crate::{
     args::{self, ArgsError, RemapRule},
     context::NetworkConfig,
     drops::{DropCounters, SubscriptionDrops},
+    lockstep::{self, Lockstep, LOCKSTEP, LOCKSTEP_DEADLINE_S},
     logging,
     param_services::{ParamServices, ParamStore},
     params::{self, Declarations, FromParameterValue, ParamDecl, ParamError, ParamsFile},
@@ -127,6 +134,10 @@ pub struct RosNode {
     clock_task: Option<smol::Task<()>>,
     /// Answers `ros2 param` (cancelled in `Drop`).
     param_task: Option<smol::Task<()>>,
+    /// The lockstep acknowledgement writer, when `lockstep` is on.
+    lockstep: Option<Arc<Lockstep>>,
+    /// Rates made so far (a rate's default lockstep loop name is its number).
+    rates_made: AtomicUsize,
     node: Node,
     context: Context,
     code_name: String,
@@ -226,6 +237,23 @@ impl RosNode {
                 )
                 .read_only();
         }
+        if !declarations.list().iter().any(|d| d.name == LOCKSTEP) {
+            declarations
+                .bool(LOCKSTEP, false)
+                .description(
+                    "Report each loop's progress on /lockstep/ack so a lockstep simulator waits \
+                     for this node (needs use_sim_time; tests/sim/README.md)",
+                )
+                .read_only();
+            declarations
+                .double(LOCKSTEP_DEADLINE_S, 0.0)
+                .range(0.0, lockstep::MAX_DEADLINE_S)
+                .description(
+                    "Lockstep: simulated seconds the simulator may run past one of this node's \
+                     deadlines before it waits for the node",
+                )
+                .read_only();
+        }
         let files = ros_args
             .params_files
             .iter()
@@ -282,13 +310,43 @@ impl RosNode {
             drops: DropCounters::new(),
             on_shutdown: Mutex::new(Vec::new()),
             clock_task: None,
+            lockstep: None,
+            rates_made: AtomicUsize::new(0),
         };
         let use_sim_time = matches!(
             resolved.values.get(USE_SIM_TIME),
             Some(ParameterValue::Boolean(true))
         );
+        let in_lockstep = matches!(
+            resolved.values.get(LOCKSTEP),
+            Some(ParameterValue::Boolean(true))
+        );
+        if in_lockstep && !use_sim_time {
+            return Err(InitError::Param(ParamError::Invalid {
+                name: LOCKSTEP.into(),
+                reason: "lockstep follows a simulator's /clock: it needs use_sim_time:=true".into(),
+            }));
+        }
         if use_sim_time {
             this.start_sim_clock().map_err(InitError::Runtime)?;
+        }
+        if in_lockstep {
+            let deadline_s = match resolved.values.get(LOCKSTEP_DEADLINE_S) {
+                Some(ParameterValue::Double(d)) => *d,
+                _ => 0.0,
+            };
+            let publisher = this
+                .create_publisher::<LockstepAck>(lockstep::ACK_TOPIC, lockstep::ack_qos())
+                .map_err(InitError::Runtime)?;
+            this.lockstep = Some(Arc::new(Lockstep::new(
+                publisher,
+                this.fully_qualified_name(),
+                deadline_s,
+            )));
+            log::info!(
+                "lockstep: acknowledging each loop on {}",
+                lockstep::ACK_TOPIC
+            );
         }
         log::debug!("node {} started", this.fully_qualified_name());
         Ok(this)
@@ -557,9 +615,26 @@ impl RosNode {
     pub fn now(&self) -> msgs::builtin_interfaces::msg::Time {
         self.clock.now()
     }
-    /// A loop rate at `hz` on the node's clock that ends at shutdown.
+    /// A loop rate at `hz` on the node's clock that ends at shutdown. In lockstep it reports
+    /// each tick as loop `rate<N>` (the node's N-th rate); [`Self::named_rate`] names it.
     pub fn rate(&self, hz: f64) -> Rate {
-        Rate::new(self.clock.clone(), self.shutdown.clone(), hz)
+        let n = self.rates_made.load(Ordering::Relaxed);
+        self.named_rate(&format!("rate{n}"), hz)
+    }
+
+    /// [`Self::rate`] with the loop's name for lockstep acknowledgements.
+    pub fn named_rate(&self, loop_name: &str, hz: f64) -> Rate {
+        self.rates_made.fetch_add(1, Ordering::Relaxed);
+        let rate = Rate::new(self.clock.clone(), self.shutdown.clone(), hz);
+        match &self.lockstep {
+            Some(l) => rate.with_lockstep(Arc::clone(l), loop_name),
+            None => rate,
+        }
+    }
+
+    /// The lockstep link when `lockstep` is on: event loops report their answers through it.
+    pub fn lockstep(&self) -> Option<Arc<Lockstep>> {
+        self.lockstep.clone()
     }
 
     pub fn shutdown(&self) -> &Shutdown {

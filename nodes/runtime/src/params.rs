@@ -311,6 +311,8 @@ pub enum ParamError {
     ReadOnly { name: String },
     #[error("parameter '{0}' is declared twice")]
     Duplicate(String),
+    #[error("parameter '{name}': {reason}")]
+    Invalid { name: String, reason: String },
     #[error("params file {file}: {reason}")]
     File { file: String, reason: String },
 }

@@ -12,7 +12,7 @@ use std::{
 use event_listener::Event;
 use msgs::builtin_interfaces::msg::Time;
 
-use crate::shutdown::Shutdown;
+use crate::{lockstep::Lockstep, shutdown::Shutdown};
 
 /// The node's clock. Cheap to clone; clones share the state.
 #[derive(Clone, Default)]
@@ -140,6 +140,9 @@ pub struct Rate {
     period_ns: i64,
     next_ns: Option<i64>,
     wall_start: Instant,
+    /// In lockstep: the link and this loop's name; each new deadline is reported before the wait.
+    lockstep: Option<(Arc<Lockstep>, String)>,
+    reported_next_ns: Option<i64>,
 }
 
 impl Rate {
@@ -158,7 +161,20 @@ impl Rate {
             period_ns: period.max(1.0) as i64,
             next_ns: None,
             wall_start: Instant::now(),
+            lockstep: None,
+            reported_next_ns: None,
         }
+    }
+
+    /// Report each tick to a lockstep simulator as loop `loop_name` ([`crate::lockstep`]).
+    pub fn with_lockstep(mut self, lockstep: Arc<Lockstep>, loop_name: &str) -> Self {
+        self.lockstep = Some((lockstep, loop_name.to_owned()));
+        self
+    }
+
+    /// Whether this rate reports to a lockstep simulator.
+    pub fn in_lockstep(&self) -> bool {
+        self.lockstep.is_some()
     }
 
     pub fn period(&self) -> Duration {
@@ -180,6 +196,15 @@ impl Rate {
         // it whenever a message wins the race, and the next call must wait for the same deadline,
         // not one period from then (with messages faster than the period it never ticked at all).
         self.next_ns = Some(next);
+        // Lockstep: everything the loop does for times before `next` is done (this sleep is called
+        // after the tick's work), so the simulator may advance to `next`. Sent once per deadline:
+        // a loop that re-creates this future inside `select!` calls it again for the same one.
+        if let Some((lockstep, name)) = &self.lockstep {
+            if self.reported_next_ns != Some(next) {
+                self.reported_next_ns = Some(next);
+                lockstep.tick_done(name, Time::from_nanos(now), Time::from_nanos(next));
+            }
+        }
         let ok = self
             .clock
             .sleep_until(&Time::from_nanos(next), &self.shutdown)

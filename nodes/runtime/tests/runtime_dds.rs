@@ -161,7 +161,17 @@ fn parameter_services_answer_like_ros2_param() {
     );
     let mut names = r.result.names;
     names.sort();
-    assert_eq!(names, ["fixed", "mode", "rate_hz", "use_sim_time"]);
+    assert_eq!(
+        names,
+        [
+            "fixed",
+            "lockstep",
+            "lockstep_deadline_s",
+            "mode",
+            "rate_hz",
+            "use_sim_time"
+        ]
+    );
 
     let describe = param_client::<DescribeParametersRequest, DescribeParametersResponse>(
         &mut cli,
@@ -315,6 +325,125 @@ fn sim_time_follows_clock() {
         std::thread::sleep(Duration::from_millis(20));
     }
     assert!(waiter.join().unwrap(), "sleep reported shutdown");
+}
+
+/// Lockstep: a node's rate reports each deadline on /lockstep/ack before it waits, once per
+/// deadline, and only after the previous tick's work (what a lockstep simulator waits for).
+#[test]
+fn lockstep_rate_acknowledges_each_tick() {
+    use msgs::head_msgs::msg::LockstepAck;
+    let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let domain = 5;
+    let mut sim = start("sim_side", domain, &[], |_| {});
+    let acks = sim
+        .create_subscription::<LockstepAck>("/lockstep/ack", node_runtime::lockstep::ack_qos())
+        .unwrap();
+    let clock_pub = sim
+        .create_publisher::<ClockMsg>("/clock", qos::reliable())
+        .unwrap();
+    let stepper = start(
+        "stepper",
+        domain,
+        &[
+            "--ros-args",
+            "-p",
+            "use_sim_time:=true",
+            "-p",
+            "lockstep:=true",
+            "-p",
+            "lockstep_deadline_s:=0.005",
+        ],
+        |_| {},
+    );
+    let lockstep = stepper.lockstep().expect("lockstep on");
+    let mut rate = stepper.named_rate("control", 50.0);
+    assert!(rate.in_lockstep());
+    let shutdown = stepper.shutdown().clone();
+    let loop_thread = std::thread::spawn(move || {
+        smol::block_on(async {
+            let mut ticks = 0;
+            while ticks < 3 && rate.sleep().await {
+                ticks += 1;
+            }
+            // The fourth sleep reports the fourth deadline, then waits (cancelled by shutdown).
+            let _ = rate.sleep().await;
+            ticks
+        })
+    });
+    let next_ack = |after: Instant| -> Option<LockstepAck> {
+        while after.elapsed() < TIMEOUT {
+            if let Ok(Some((ack, _))) = acks.take() {
+                return Some(ack);
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        None
+    };
+    let t0 = Instant::now();
+    let first = next_ack(t0).expect("the first deadline is reported before any /clock");
+    assert_eq!(first.loop_name, "/stepper:control");
+    assert!(first.trigger_topic.is_empty());
+    assert_eq!(first.deadline_s, 0.005);
+    assert_eq!(
+        first.next_wake.as_nanos(),
+        20_000_000,
+        "one period after zero"
+    );
+    // Time moves on only as the loop answers: each /clock reaching the deadline yields one
+    // acknowledgement naming the next one.
+    let mut wake = first.next_wake.as_nanos();
+    for _ in 0..3 {
+        let t = Instant::now();
+        let mut ack = None;
+        while ack.is_none() && t.elapsed() < TIMEOUT {
+            clock_pub
+                .publish(ClockMsg {
+                    clock: msgs::builtin_interfaces::msg::Time::from_nanos(wake),
+                })
+                .unwrap();
+            std::thread::sleep(Duration::from_millis(10));
+            ack = acks.take().ok().flatten().map(|(a, _)| a);
+        }
+        let ack = ack.expect("an acknowledgement after the deadline was reached");
+        assert_eq!(ack.done_at.as_nanos(), wake, "done at the tick's time");
+        assert_eq!(ack.next_wake.as_nanos(), wake + 20_000_000);
+        wake = ack.next_wake.as_nanos();
+    }
+    std::thread::sleep(Duration::from_millis(100));
+    assert!(
+        acks.take().ok().flatten().is_none(),
+        "one acknowledgement per deadline, none while /clock stands still"
+    );
+    shutdown.request();
+    assert_eq!(loop_thread.join().unwrap(), 3);
+    assert_eq!(lockstep.counts(), (4, 0));
+}
+
+/// lockstep without use_sim_time is refused at start with the parameter named.
+#[test]
+fn lockstep_needs_sim_time() {
+    let e = RosNode::try_init_with(
+        InitOptions {
+            name: "no_clock".into(),
+            namespace: "/".into(),
+            args: ["--ros-args", "-p", "lockstep:=true"]
+                .iter()
+                .map(|s| s.to_string())
+                .collect(),
+            network: NetworkConfig {
+                domain_id: 6,
+                localhost_only: true,
+            },
+            handle_signals: false,
+            install_logger: false,
+        },
+        |_| {},
+    )
+    .err()
+    .expect("refused");
+    assert!(e.to_string().contains("parameter 'lockstep'"), "{e}");
+    assert!(e.to_string().contains("use_sim_time"), "{e}");
+    assert_eq!(e.exit_code(), 2);
 }
 
 #[test]

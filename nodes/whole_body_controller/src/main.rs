@@ -561,7 +561,7 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
     let mut walk_status = None;
     let mut walking_logged: Option<bool> = None;
     let period = Duration::from_secs_f64(1.0 / rate_hz);
-    let rate = node.rate(rate_hz);
+    let rate = node.named_rate("control", rate_hz);
     let mut inputs = InputWatch::default();
     let mut target_status_logged = false;
     let names: Vec<String> = JOINT_NAMES.iter().map(|s| s.to_string()).collect();

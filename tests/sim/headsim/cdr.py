@@ -8,7 +8,6 @@ uses, see unitree.py). tests/test_cdr.py checks every encoder against the harnes
 """
 from __future__ import annotations
 
-import math
 import struct
 
 ENCAPSULATION_CDR_LE = b"\x00\x01\x00\x00"
@@ -99,8 +98,7 @@ class Writer:
         self._put(data)
 
     def header(self, stamp_s: float, frame_id: str) -> None:
-        sec = math.floor(stamp_s)
-        self.pack("iI", sec, min(int(round((stamp_s - sec) * 1e9)), 999_999_999))
+        self.pack("iI", *split_stamp(stamp_s))
         self.string(frame_id)
 
     def pose(self, pos, quat_xyzw) -> None:
@@ -130,8 +128,7 @@ def pose_stamped(stamp_s: float, frame_id: str, pos, quat_xyzw) -> bytes:
 
 def tf_message(stamp_s: float, parent: str, frames: list[tuple[str, object, object]]) -> bytes:
     """tf2_msgs/TFMessage: one TransformStamped per (child_frame_id, translation, rotation xyzw)."""
-    sec = math.floor(stamp_s)
-    stamp = struct.pack("<iI", sec, min(int(round((stamp_s - sec) * 1e9)), 999_999_999))
+    stamp = struct.pack("<iI", *split_stamp(stamp_s))
     parent_raw = parent.encode() + b"\0"
     parts = [struct.pack("<I", len(frames))]
     size = 4
@@ -147,8 +144,14 @@ def tf_message(stamp_s: float, parent: str, frames: list[tuple[str, object, obje
     return ENCAPSULATION_CDR_LE + b"".join(parts)
 
 
+def split_stamp(stamp_s: float) -> tuple[int, int]:
+    """builtin_interfaces/Time (sec, nanosec) of ``stamp_s``, rounded to the nearest nanosecond (2.9999999996 s is
+    3 s 0 ns, never 2 s 999999999 ns: a node waiting for 3 s must see it)."""
+    total_ns = int(round(stamp_s * 1e9))
+    return total_ns // 1_000_000_000, total_ns % 1_000_000_000
+
+
 def clock(stamp_s: float) -> bytes:
-    sec = math.floor(stamp_s)
     w = Writer()
-    w.pack("iI", sec, min(int(round((stamp_s - sec) * 1e9)), 999_999_999))
+    w.pack("iI", *split_stamp(stamp_s))
     return w.payload()

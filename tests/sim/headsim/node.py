@@ -21,6 +21,7 @@ import numpy as np
 
 from . import cdr
 from . import constants as C
+from . import lockstep as L
 from . import render as R
 from . import scenario as S
 from . import unitree
@@ -33,7 +34,7 @@ try:  # the harness lives in tests/harness (tests/ must be on sys.path: python -
     from harness import qos as Q
     from harness.dds import Client, _dds_qos
     from cyclonedds._clayer import ddspy_take
-    from cyclonedds.core import InstanceState, SampleState, ViewState
+    from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
     from cyclonedds.pub import DataWriter
     from cyclonedds.sub import DataReader
 
@@ -43,6 +44,9 @@ except ImportError as exc:  # pragma: no cover - reported at start
     _IMPORT_ERROR = exc
 
 BAD_INPUT_LOG_PERIOD_S = 1.0
+L_WAIT_SLICE_NS = 2_000_000  # lockstep: longest wait on the acknowledgement reader before rechecking
+L_START_REPUBLISH_S = 0.1  # lockstep start: the outputs again this often (wall) while nodes come up
+LOCKSTEP_STATUS_PERIOD_S = 1.0  # sim seconds between /sim/lockstep reports
 NODE_NAME = "headsim"
 
 
@@ -60,6 +64,10 @@ class Params:
     reach_camera_rate_hz: float = 10.0
     max_real_time_factor: float = 0.0  # 0: as fast as possible
     duration_s: float = 0.0  # sim seconds to run, 0: until SIGINT/SIGTERM
+    lockstep: bool = False  # advance only when every node's loops have answered (README, "Lockstep")
+    lockstep_nodes: str = ""  # comma-separated node names the start waits for
+    lockstep_timeout_s: float = 5.0  # wall seconds a loop may block before it counts as missed
+    lockstep_startup_timeout_s: float = 60.0  # wall seconds the start waits for lockstep_nodes
     timestep_s: float = C.PHYSICS_TIMESTEP_S
     domain_id: int = -1  # −1: ROS_DOMAIN_ID
 
@@ -77,12 +85,28 @@ class Params:
             raise ValueError(f"max_real_time_factor: must be ≥ 0, got {self.max_real_time_factor}")
         if not (math.isfinite(self.gantry_release_s) and self.gantry_release_s >= 0):
             raise ValueError(f"gantry_release_s: must be ≥ 0, got {self.gantry_release_s}")
+        for name in ("lockstep_timeout_s", "lockstep_startup_timeout_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: must be > 0 (wall seconds), got {v}")
+        bad = [n for n in self.lockstep_node_names() if not n.replace("_", "a").isalnum()]
+        if bad:
+            raise ValueError(f"lockstep_nodes: {bad[0]!r} is not a node name (comma-separated names)")
+        if self.lockstep_nodes and not self.lockstep:
+            raise ValueError("lockstep_nodes: given without lockstep:=true")
         if not self.duration_s >= 0:
             raise ValueError(f"duration_s: must be ≥ 0, got {self.duration_s}")
         try:
             S.load(self.scenario)
         except S.ScenarioError as exc:
             raise ValueError(f"scenario: {exc}") from exc
+
+
+def _lockstep_node_names(self) -> list[str]:
+    return [n.strip() for n in self.lockstep_nodes.split(",") if n.strip()]
+
+
+Params.lockstep_node_names = _lockstep_node_names
 
 
 def _bool(text: str) -> bool:
@@ -225,11 +249,25 @@ class SimNode:
         self.pub_contacts = self.client.publisher("/sim/ground_truth/contacts", "diagnostic_msgs/msg/DiagnosticArray",
                                                   Q.SENSOR)
         self.pub_trial = self.client.publisher("/sim/trial", "std_msgs/msg/String", Q.LATCHED)
+        self.bad_ack = RateLimitedLog()
         self.readers = {
             "lowcmd": self._reader("rt/lowcmd", "unitree_hg/msg/LowCmd", Q.SENSOR),
             "base_pose": self._reader("rt/sim/base_pose_command", "geometry_msgs/msg/PoseStamped", Q.SENSOR),
             "scenario": self._reader("rt/sim/scenario", "std_msgs/msg/String", Q.RELIABLE),
         }
+        self.barrier = L.Barrier(timeout_s=p.lockstep_timeout_s, expected_nodes=tuple(p.lockstep_node_names()))
+        self.lockstep_waits = 0
+        self._clock_published_s = self.sim.sim_time_s
+        self.lockstep_wait_wall_s = 0.0
+        if p.lockstep:
+            self.readers["lockstep_ack"] = self._reader("rt/lockstep/ack", "head_msgs/msg/LockstepAck",
+                                                        Q.QosProfile("reliable", "transient_local", 1000))
+            self._ack_cls = msgs.get("head_msgs/msg/LockstepAck")
+            self._ack_waitset = WaitSet(self.client.participant)
+            self._ack_waitset.attach(ReadCondition(self.readers["lockstep_ack"], SampleState.NotRead
+                                                   | ViewState.Any | InstanceState.Any))
+            self.pub_lockstep = self.client.publisher("/sim/lockstep", "diagnostic_msgs/msg/DiagnosticArray",
+                                                      Q.RELIABLE)
         self._pose_cls = msgs.get("geometry_msgs/msg/PoseStamped")
         self._string_cls = msgs.get("std_msgs/msg/String")
         self._init_reset_service()
@@ -259,6 +297,8 @@ class SimNode:
         readers = list(self.readers.values()) + [self.reset_service.reader]
         writers = ([p.writer for p in self._pub.values()] + [p.writer for p in self.pub_info.values()]
                    + [self.pub_contacts.writer, self.pub_trial.writer, self.reset_service.writer])
+        if self.p.lockstep:
+            writers.append(self.pub_lockstep.writer)
         info = {"gid": gid(self.client.participant), "node_entities_info_seq": [{
             "node_namespace": "/", "node_name": NODE_NAME,
             "reader_gid_seq": [gid(r) for r in readers], "writer_gid_seq": [gid(w) for w in writers]}]}
@@ -343,6 +383,73 @@ class SimNode:
 
         self.reset_service.poll(handle)
 
+    # ------------------------------------------------------------------ lockstep
+    def _poll_acks(self) -> None:
+        cls = self._ack_cls
+        for raw in self._take_raw(self.readers["lockstep_ack"], 256):
+            try:
+                m = cls.deserialize(raw)
+            except Exception as exc:  # malformed bytes: drop, count, say so
+                self.bad_ack.warn(f"lockstep/ack: undecodable sample ({exc})")
+                continue
+            self.barrier.on_ack(m.loop_name, m.done_at.sec + m.done_at.nanosec * 1e-9,
+                                m.next_wake.sec + m.next_wake.nanosec * 1e-9, m.trigger_topic, m.deadline_s)
+
+    def _lockstep_wait(self, now: float, kinds: tuple[str, ...]) -> None:
+        """Returns when no loop of ``kinds`` blocks the step past ``now`` (or the blocking ones timed out: missed)."""
+        start = time.monotonic()
+        waited = False
+        while not self.stop_requested:
+            self._poll_acks()
+            blocking = self.barrier.blocking(now, kinds)
+            if not blocking:
+                break
+            waited = True
+            if time.monotonic() - start > self.p.lockstep_timeout_s:
+                log.warning("lockstep: %s did not answer within %.1f s of wall time at sim time %.3f s: "
+                            "counted as missed, no longer waited for", ", ".join(blocking),
+                            self.p.lockstep_timeout_s, now)
+                self.barrier.miss(blocking)
+                break
+            self._ack_waitset.wait(L_WAIT_SLICE_NS)
+        if waited:
+            self.lockstep_waits += 1
+            self.lockstep_wait_wall_s += time.monotonic() - start
+
+    def _lockstep_start(self, outputs: dict) -> None:
+        """Holds sim time at its start, publishing, until every node of ``lockstep_nodes`` has acknowledged."""
+        start = time.monotonic()
+        next_publish = start
+        while not self.stop_requested:
+            self._poll_acks()
+            missing = self.barrier.missing_nodes()
+            if not missing:
+                log.info("lockstep: %d loops answering (%s); starting", len(self.barrier.loops),
+                         ", ".join(sorted(self.barrier.loops)))
+                return
+            if time.monotonic() - start > self.p.lockstep_startup_timeout_s:
+                log.error("lockstep: %s never acknowledged within %.0f s; running without waiting for them",
+                          ", ".join(missing), self.p.lockstep_startup_timeout_s)
+                return
+            self._poll_lowcmd()
+            self._poll_reset()
+            if time.monotonic() >= next_publish:
+                next_publish += L_START_REPUBLISH_S
+                for _, publish in outputs.values():
+                    publish()
+            self._ack_waitset.wait(L_WAIT_SLICE_NS)
+
+    def publish_lockstep_status(self) -> None:
+        b = self.barrier
+        values = {"loops": len(b.loops), "steps_waited": self.lockstep_waits,
+                  "wait_wall_s": f"{self.lockstep_wait_wall_s:.3f}", "misses": sum(b.misses.values()),
+                  "bad_acks": b.bad_acks + self.bad_ack.count}
+        values.update({f"missed {name}": n for name, n in sorted(b.misses.items())})
+        status = [{"level": 1 if b.misses else 0, "name": "headsim: lockstep", "hardware_id": "headsim",
+                   "message": "; ".join(sorted(b.loops)),
+                   "values": [{"key": k, "value": str(v)} for k, v in values.items()]}]
+        self.pub_lockstep.publish({"header": self._header(self.sim.sim_time_s, "world"), "status": status})
+
     # ------------------------------------------------------------------ outputs
     def _publish_trial(self) -> None:
         self.pub_trial.publish({"data": self.sim.scenario.name})
@@ -365,6 +472,10 @@ class SimNode:
         values += [0] * 40 + [0, 0, 0, 0, 0]
         values[-1] = unitree.unitree_crc(cdr.LOWSTATE_C.pack(*values))
         self._pub["lowstate"].write(cdr.ENCAPSULATION_CDR_LE + cdr.LOWSTATE_CDR.pack(*values))
+
+    def publish_clock(self) -> None:
+        self._pub["clock"].write(cdr.clock(self.sim.sim_time_s))
+        self._clock_published_s = self.sim.sim_time_s
 
     def publish_head_pose(self) -> None:
         pos, q = self.sim.site_pose("head_link")
@@ -394,8 +505,8 @@ class SimNode:
 
     @staticmethod
     def _header(t: float, frame: str) -> dict:
-        sec = math.floor(t)
-        return {"stamp": {"sec": sec, "nanosec": min(int(round((t - sec) * 1e9)), 999_999_999)}, "frame_id": frame}
+        sec, nanosec = cdr.split_stamp(t)
+        return {"stamp": {"sec": sec, "nanosec": nanosec}, "frame_id": frame}
 
     def _info(self, cam: R.CameraSpec, t: float) -> dict:
         info = R.camera_info(self.sim.model, cam)
@@ -406,6 +517,7 @@ class SimNode:
         t = self.sim.sim_time_s
         rgb, _ = self.renderer.render(self.sim.data, R.NAV_CAMERA)
         cam = R.NAV_CAMERA
+        self.barrier.on_published("nav_camera/image_raw", t)
         self._pub["nav_image"].write(cdr.image(t, cam.frame_id, cam.height, cam.width, "rgb8", cam.width * 3,
                                                rgb.tobytes()))
         self.pub_info["nav"].publish(self._info(cam, t))
@@ -425,19 +537,28 @@ class SimNode:
     # ------------------------------------------------------------------ main loop
     def run(self) -> None:
         p = self.p
+        # /clock goes last: a node that ticks when it sees time t has the other outputs of t already. In
+        # lockstep it is published every step (a loop due between two /clock samples could never tick).
+        clock_rate_hz = 1.0 / self.sim.timestep_s if p.lockstep else p.clock_rate_hz
         outputs = {
             "lowstate": (p.lowstate_rate_hz, self.publish_lowstate),
-            "clock": (p.clock_rate_hz, lambda: self._pub["clock"].write(cdr.clock(self.sim.sim_time_s))),
             "head_pose": (p.head_pose_rate_hz, self.publish_head_pose),
             "ground_truth": (p.ground_truth_rate_hz, self.publish_ground_truth),
             "nav_camera": (p.nav_camera_rate_hz, self.publish_nav_camera),
             "reach_camera": (p.reach_camera_rate_hz, self.publish_reach_camera),
         }
+        if p.lockstep:
+            outputs["lockstep_status"] = (1.0 / LOCKSTEP_STATUS_PERIOD_S, self.publish_lockstep_status)
+        outputs["clock"] = (clock_rate_hz, self.publish_clock)
         outputs = {k: v for k, v in outputs.items() if v[0] > 0}
         self._next = {k: self.sim.sim_time_s for k in outputs}
         wall0, sim0 = time.monotonic(), self.sim.sim_time_s
         eps = 1e-9
-        log.info("running trial %s in %s mode", self.sim.scenario.name, p.mode)
+        log.info("running trial %s in %s mode%s", self.sim.scenario.name, p.mode,
+                 ", lockstep" if p.lockstep else "")
+        if p.lockstep:
+            self._lockstep_start(outputs)
+            wall0 = time.monotonic()
         while not self.stop_requested:
             self._poll_lowcmd()
             if p.mode == "kinematic":
@@ -450,9 +571,14 @@ class SimNode:
                     self._contacts[(link, furniture)] = point
             now = self.sim.sim_time_s
             for key, (rate, publish) in outputs.items():
+                if key == "clock" and p.lockstep:
+                    # Phase 1 done (what was measured at now is out): its event loops answer before time moves.
+                    self._lockstep_wait(now, ("event",))
                 if now + eps >= self._next[key]:
                     publish()
                     self._next[key] = max(self._next[key] + 1.0 / rate, now)
+            if p.lockstep:
+                self._lockstep_wait(now, ("periodic",))
             if p.max_real_time_factor > 0:
                 ahead = (now - sim0) / p.max_real_time_factor - (time.monotonic() - wall0)
                 if ahead > 0:
@@ -461,6 +587,9 @@ class SimNode:
                 break
         log.info("stopped at sim time %.3f s: %d commands accepted, %d bad CRC, %d bad commands",
                  self.sim.sim_time_s, self.lowcmd_accepted, self.bad_crc.count, self.bad_lowcmd.count)
+        if p.lockstep:
+            log.info("lockstep: waited at %d steps, %.1f s of wall time; misses %s", self.lockstep_waits,
+                     self.lockstep_wait_wall_s, self.barrier.misses or "none")
 
     def close(self) -> None:
         if self.renderer:

@@ -66,6 +66,7 @@ class Simulator:
         self.gantry_holding = False
         self._stiff_legs_s = 0.0
         self.timestep_s = timestep_s
+        self.steps = 0  # steps since start, monotonic across resets: sim_time_s is steps x timestep_s, not a sum
         self.sim_time_s = 0.0  # monotonic across resets (what /clock publishes)
         self.load(scenario)
 
@@ -145,7 +146,8 @@ class Simulator:
                 self._step_physics()
             else:
                 self._step_kinematic()
-            self.sim_time_s += self.timestep_s
+            self.steps += 1
+            self.sim_time_s = self.steps * self.timestep_s
 
     def _step_physics(self) -> None:
         m, d = self.model, self.data

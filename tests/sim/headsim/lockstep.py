@@ -1,0 +1,112 @@
+"""Lockstep: simulated time advances only when every loop of the graph has answered (README, "Lockstep").
+
+Each node started with ``-p lockstep:=true`` acknowledges on ``/lockstep/ack`` (head_msgs/LockstepAck):
+- a periodic loop (a node's Rate), after each tick: it has done its work for every time before ``next_wake``;
+- an event loop (one that answers each sample of a topic), after each answer: ``done_at`` is the answered
+  sample's stamp, ``trigger_topic`` the topic.
+
+Each step has two phases: the simulator publishes what it measured at ``now`` and waits for the event loops that
+answer it, then publishes ``/clock`` = ``now`` and waits for the periodic loops; so a periodic loop that ticks at
+``now`` has the event loops' answers for ``now`` already (the tracker's track of the image of ``now``).
+Before the simulator steps past sim time ``now`` it waits until no loop is *blocking*:
+- a periodic loop blocks when ``next_wake + deadline_s <= now`` (it is due and has not reported the tick);
+- an event loop blocks when the simulator published on its trigger topic at a stamp ``t`` it has not answered
+  yet and ``t + deadline_s <= now``.
+A loop that blocks longer than ``timeout_s`` of wall time is counted as a miss, reported and dropped (a dead
+node must not freeze the world); its next acknowledgement registers it again.
+
+This module is the bookkeeping only (no DDS), so its rules are tested on their own (tests/sim/tests/
+test_lockstep.py); headsim.node feeds it.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+# Stamps are compared after a round trip through integer nanoseconds.
+STAMP_EPS_S = 1e-6
+
+
+@dataclass
+class Loop:
+    name: str
+    deadline_s: float = 0.0
+    trigger_topic: str = ""  # event loops only
+    next_wake_s: float = 0.0  # periodic loops
+    answered_s: float = -math.inf  # event loops: newest stamp answered
+    acks: int = 0
+
+    @property
+    def node(self) -> str:
+        """The node's name without namespace: "/ns/point_tracker:images" → "point_tracker"."""
+        return self.name.split(":", 1)[0].rsplit("/", 1)[-1]
+
+
+@dataclass
+class Barrier:
+    timeout_s: float = 5.0
+    expected_nodes: tuple[str, ...] = ()
+    loops: dict[str, Loop] = field(default_factory=dict)
+    misses: dict[str, int] = field(default_factory=dict)
+    # Per topic: the stamps published and not yet answered by every event loop on it (ascending).
+    published: dict[str, list[float]] = field(default_factory=dict)
+    bad_acks: int = 0
+
+    def on_ack(self, name: str, done_at_s: float, next_wake_s: float, trigger_topic: str, deadline_s: float) -> None:
+        if not name or not all(math.isfinite(v) for v in (done_at_s, next_wake_s, deadline_s)) or deadline_s < 0:
+            self.bad_acks += 1
+            return
+        loop = self.loops.get(name)
+        if loop is None:
+            loop = self.loops[name] = Loop(name=name)
+        loop.deadline_s, loop.trigger_topic = deadline_s, trigger_topic.lstrip("/")
+        loop.acks += 1
+        if loop.trigger_topic:
+            loop.answered_s = max(loop.answered_s, done_at_s)
+        else:
+            loop.next_wake_s = next_wake_s
+
+    def on_published(self, topic: str, stamp_s: float) -> None:
+        """The simulator published a sample stamped ``stamp_s`` on ``topic`` (only topics event loops answer
+        are kept)."""
+        topic = topic.lstrip("/")
+        if any(loop.trigger_topic == topic for loop in self.loops.values()):
+            self.published.setdefault(topic, []).append(stamp_s)
+
+    def _pending(self, loop: Loop) -> list[float]:
+        return [t for t in self.published.get(loop.trigger_topic, ()) if t > loop.answered_s + STAMP_EPS_S]
+
+    def blocking(self, now_s: float, kinds: tuple[str, ...] = ("event", "periodic")) -> list[str]:
+        """The loops (of ``kinds``) the simulator must wait for before it steps past ``now_s``."""
+        out = []
+        for loop in self.loops.values():
+            if ("event" if loop.trigger_topic else "periodic") not in kinds:
+                continue
+            if loop.trigger_topic:
+                pending = self._pending(loop)
+                if pending and pending[0] + loop.deadline_s <= now_s + STAMP_EPS_S:
+                    out.append(loop.name)
+            elif loop.next_wake_s + loop.deadline_s <= now_s + STAMP_EPS_S:
+                out.append(loop.name)
+        self._forget_answered()
+        return out
+
+    def _forget_answered(self) -> None:
+        for topic, stamps in self.published.items():
+            answering = [loop for loop in self.loops.values() if loop.trigger_topic == topic]
+            oldest = min((loop.answered_s for loop in answering), default=math.inf)
+            stamps[:] = [t for t in stamps if t > oldest + STAMP_EPS_S]
+
+    def miss(self, names: list[str]) -> None:
+        """``names`` did not answer within ``timeout_s``: count them and stop waiting for them."""
+        for name in names:
+            self.misses[name] = self.misses.get(name, 0) + 1
+            self.loops.pop(name, None)
+
+    def missing_nodes(self) -> list[str]:
+        """Expected nodes none of whose loops has acknowledged yet (the start waits for them)."""
+        seen = {loop.node for loop in self.loops.values()}
+        return [n for n in self.expected_nodes if n not in seen]
+
+    def summary(self) -> dict:
+        return {"loops": sorted(self.loops), "misses": dict(self.misses), "bad_acks": self.bad_acks}
