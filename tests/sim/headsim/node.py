@@ -65,7 +65,7 @@ class Params:
     max_real_time_factor: float = 0.0  # 0: as fast as possible
     duration_s: float = 0.0  # sim seconds to run, 0: until SIGINT/SIGTERM
     lockstep: bool = False  # advance only when every node's loops have answered (README, "Lockstep")
-    lockstep_nodes: str = ""  # comma-separated node names the start waits for
+    lockstep_nodes: str = ""  # comma-separated node names the start waits for (ignored when lockstep is off)
     lockstep_timeout_s: float = 5.0  # wall seconds a loop may block before it counts as missed
     lockstep_startup_timeout_s: float = 60.0  # wall seconds the start waits for lockstep_nodes
     timestep_s: float = C.PHYSICS_TIMESTEP_S
@@ -92,8 +92,6 @@ class Params:
         bad = [n for n in self.lockstep_node_names() if not n.replace("_", "a").isalnum()]
         if bad:
             raise ValueError(f"lockstep_nodes: {bad[0]!r} is not a node name (comma-separated names)")
-        if self.lockstep_nodes and not self.lockstep:
-            raise ValueError("lockstep_nodes: given without lockstep:=true")
         if not self.duration_s >= 0:
             raise ValueError(f"duration_s: must be ≥ 0, got {self.duration_s}")
         try:

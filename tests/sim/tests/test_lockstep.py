@@ -76,8 +76,7 @@ def test_malformed_acknowledgements_are_counted_and_ignored():
 def test_lockstep_parameters_are_checked():
     with pytest.raises(ValueError, match="lockstep_timeout_s"):
         Params(lockstep=True, lockstep_timeout_s=0.0).validate()
-    with pytest.raises(ValueError, match="lockstep_nodes"):
-        Params(lockstep_nodes="arbiter").validate()
+    Params(lockstep_nodes="arbiter").validate()  # ignored when lockstep is off (a launch file passes it always)
     with pytest.raises(ValueError, match="lockstep_nodes"):
         Params(lockstep=True, lockstep_nodes="arbiter;rm -rf").validate()
     Params(lockstep=True, lockstep_nodes="g1_bridge, arbiter").validate()
