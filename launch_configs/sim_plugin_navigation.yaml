@@ -20,6 +20,9 @@ launch:
 - arg: {name: use_sim_time, default: "true", description: "every node follows the simulator's /clock"}
 - arg: {name: max_real_time_factor, default: "1.0", description: "simulator: 1 never runs ahead of the wall clock, 0 as fast as it can"}
 - arg: {name: lockstep, default: "true", description: "simulated time advances only when the project's nodes have answered their last tick (tests/sim/README.md, Lockstep); the plug-in does not take part"}
+# Lockstep: no loop ticks at the same simulated instant as a loop it takes messages from (it would race the
+# message), so the consumers' ticks are shifted by lockstep_offset_s along the data flow: navigation 0,
+# reaching 2 ms, arbiter 4 ms, whole_body_controller 6 ms (one simulator step each).
 - arg: {name: lockstep_nodes, default: "g1_bridge,whole_body_controller,point_tracker,reaching,arbiter", description: "lockstep: the nodes whose first answer the simulation start waits for"}
 - arg: {name: nav_camera_rate_hz, default: "10.0", description: "simulator: navigation camera rate (rendering costs ~15 ms of CPU a frame)"}
 - arg: {name: reach_camera_rate_hz, default: "10.0", description: "simulator: reach RGB-D camera rate"}
@@ -60,6 +63,7 @@ launch:
     - {from: $(var params_file)}
     - {name: use_sim_time, value: $(var use_sim_time)}
     - {name: lockstep, value: $(var lockstep)}
+    - {name: lockstep_offset_s, value: 0.006}
     - {name: backend, value: $(var controller_backend)}
     - {name: model_path, value: $(var model_path)}
     - {name: normalizer_path, value: $(var normalizer_path)}
@@ -86,6 +90,7 @@ launch:
     - {from: $(var params_file)}
     - {name: use_sim_time, value: $(var use_sim_time)}
     - {name: lockstep, value: $(var lockstep)}
+    - {name: lockstep_offset_s, value: 0.002}
     - {name: body, value: $(var reach_body)}
     output: screen
 
@@ -107,6 +112,7 @@ launch:
     - {from: $(var params_file)}
     - {name: use_sim_time, value: $(var use_sim_time)}
     - {name: lockstep, value: $(var lockstep)}
+    - {name: lockstep_offset_s, value: 0.004}
     output: screen
 
 # Optional: wbc/targets as tf frames and a PoseArray, the navigation image with the tracked goal drawn on it

@@ -61,7 +61,7 @@ def workspace_bins() -> Dict[str, Path]:
 def declared_parameters(exe: str) -> Dict[str, str]:
     """name -> type of the parameters the node's package declares (`p.double("name", ...)` and friends)."""
     # What the runtime declares for every node (nodes/runtime/src/node.rs).
-    names = {"use_sim_time": "bool", "lockstep": "bool", "lockstep_deadline_s": "double"}
+    names = {"use_sim_time": "bool", "lockstep": "bool", "lockstep_deadline_s": "double", "lockstep_offset_s": "double"}
     for f in workspace_bins()[exe].rglob("*.rs"):
         for kind, name in DECLARE.findall(f.read_text(encoding="utf-8")):
             names[name] = kind

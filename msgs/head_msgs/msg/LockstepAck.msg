@@ -15,6 +15,9 @@ builtin_interfaces/Time next_wake
 # Event loops: the topic whose samples they answer, as the simulator names it ("nav_camera/image_raw").
 # Empty for periodic loops.
 string trigger_topic
+# Event loops answering a topic without stamps (unitree_hg/LowState): the answered sample's counter
+# (LowState.tick), which then names it instead of done_at. 0 otherwise.
+uint32 answered_tick
 # How far (simulated seconds) the simulator may run past next_wake (periodic) or past the stamp of an
 # unanswered sample (event) before it waits for this loop.
 float64 deadline_s

@@ -31,6 +31,10 @@ const NODE_NAME: &str = "g1_bridge";
 const DEFAULT_URDF: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../urdf/g1_29dof.urdf");
 /// Depth of the LowState reader queue (the robot publishes at 500 Hz).
 const LOWSTATE_QUEUE: usize = 10;
+/// The trigger topics of the bridge's answers in lockstep (the simulator's names for them): each
+/// LowState (joint_states and imu are out) and each joint_command (the LowCmd with it is out).
+const LOCKSTEP_LOWSTATE_TOPIC: &str = "lowstate";
+const LOCKSTEP_COMMAND_TOPIC: &str = "joint_command";
 /// LowCmds sent when the bridge stops, so damping lands even if one is lost.
 const SHUTDOWN_DAMPING_REPEATS: usize = 5;
 const SHUTDOWN_DAMPING_SPACING: Duration = Duration::from_millis(5);
@@ -410,6 +414,7 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
         None => clock_start.elapsed().as_secs_f64(),
     };
     let mut tick = node.named_rate("lowcmd", p.publish_rate_hz);
+    let lockstep = node.lockstep();
     let mut last_state_publish_s = f64::NEG_INFINITY;
     let mut last_diagnostics_s = f64::NEG_INFINITY;
     let mut last_writer_check_s = f64::NEG_INFINITY;
@@ -450,6 +455,9 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
         );
         loop {
             let mut send_now = false;
+            // Lockstep: the stamp of the joint_command handled in this round, answered once the
+            // LowCmd that carries it is out.
+            let mut command_stamp: Option<msgs::builtin_interfaces::msg::Time> = None;
             futures::select! {
                 r = lowstate_stream.select_next_some() => {
                     let Ok((state, _)) = r else { continue };
@@ -465,9 +473,14 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                         }
                         Err(why) => throttle.log(log::Level::Warn, "lowstate", format_args!("{why}: ignored")),
                     }
+                    // Lockstep: this LowState is answered (joint_states and imu for it are out).
+                    if let Some(l) = &lockstep {
+                        l.answered_tick("lowstate", LOCKSTEP_LOWSTATE_TOPIC, state.tick, node.now());
+                    }
                 },
                 r = command_stream.select_next_some() => {
                     let Ok((cmd, info)) = r else { continue };
+                    command_stamp = Some(cmd.header.stamp.clone());
                     let writer = WriterId(info.publisher_gid().to_bytes16());
                     match chain.on_command_from(now_s(), &cmd, Some(writer)) {
                         Ok(transition) => {
@@ -527,12 +540,19 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                     panic!("{TEST_PANIC_ENV} reached (test of the panic path)");
                 }
             }
+            let answer_command = |stamp: Option<msgs::builtin_interfaces::msg::Time>| {
+                if let (Some(l), Some(stamp)) = (&lockstep, stamp) {
+                    l.answered("joint_command", LOCKSTEP_COMMAND_TOPIC, stamp);
+                }
+            };
             if !send_now {
+                answer_command(command_stamp);
                 continue;
             }
             let t = now_s();
             let (cmd, transition) = chain.tick(t);
             outputs.send(cmd, &throttle);
+            answer_command(command_stamp);
             if let Some(tr) = transition {
                 outputs.report(
                     &tr,

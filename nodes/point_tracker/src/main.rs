@@ -62,10 +62,13 @@ fn run(node: &mut RosNode, params: &Params, core: &mut TrackerCore) -> anyhow::R
     // Lockstep: each image is answered (its track published, or it was dropped) before the
     // simulator runs past its stamp; the topic is named as resolved, like the simulator names it.
     let lockstep = node.lockstep();
+    // Queries too (the simulator watches point_tracker/query): a new goal's first track is out before
+    // the world moves on.
     let image_topic = node.resolve_name("nav_camera/image_raw")?;
-    let answered = |stamp: &msgs::builtin_interfaces::msg::Time| {
+    let query_topic = node.resolve_name("point_tracker/query")?;
+    let answered = |topic: &str, loop_name: &str, stamp: &msgs::builtin_interfaces::msg::Time| {
         if let Some(l) = &lockstep {
-            l.answered("images", &image_topic, stamp.clone());
+            l.answered(loop_name, topic, stamp.clone());
         }
     };
     let publish = |track: TrackedPoint| {
@@ -89,7 +92,7 @@ fn run(node: &mut RosNode, params: &Params, core: &mut TrackerCore) -> anyhow::R
                             }
                             Err(why) => image_drops.drop_message(&why),
                         }
-                        answered(&image.header.stamp);
+                        answered(&image_topic, "images", &image.header.stamp);
                     }
                     Err(e) => log::warn!("image not received: {e:?}"),
                 },
@@ -101,6 +104,7 @@ fn run(node: &mut RosNode, params: &Params, core: &mut TrackerCore) -> anyhow::R
                             None => query_drops.accept(),
                         }
                         track.map(publish);
+                        answered(&query_topic, "queries", &query.header.stamp);
                     }
                     Err(e) => log::warn!("query not received: {e:?}"),
                 },

@@ -24,6 +24,10 @@ pub const LOCKSTEP: &str = "lockstep";
 pub const LOCKSTEP_DEADLINE_S: &str = "lockstep_deadline_s";
 /// Where acknowledgements go (absolute: one topic per graph, whatever the node's namespace).
 pub const ACK_TOPIC: &str = "/lockstep/ack";
+/// The parameter shifting this node's ticks in lockstep (simulated seconds).
+pub const LOCKSTEP_OFFSET_S: &str = "lockstep_offset_s";
+/// The largest `lockstep_offset_s` accepted.
+pub const MAX_OFFSET_S: f64 = 1.0;
 /// The largest `lockstep_deadline_s` accepted.
 pub const MAX_DEADLINE_S: f64 = 10.0;
 /// Acknowledgements kept for a reader that matches late (a simulator drains them every step).
@@ -42,6 +46,7 @@ pub struct Lockstep {
     publisher: Publisher<LockstepAck>,
     node_fqn: String,
     deadline_s: f64,
+    offset_s: f64,
     sent: AtomicU64,
     failed: AtomicU64,
 }
@@ -51,14 +56,21 @@ impl Lockstep {
         publisher: Publisher<LockstepAck>,
         node_fqn: String,
         deadline_s: f64,
+        offset_s: f64,
     ) -> Self {
         Self {
             publisher,
             node_fqn,
             deadline_s,
+            offset_s,
             sent: AtomicU64::new(0),
             failed: AtomicU64::new(0),
         }
+    }
+
+    /// How far this node's ticks are shifted in lockstep (simulated seconds).
+    pub fn offset_s(&self) -> f64 {
+        self.offset_s
     }
 
     /// The name a loop's acknowledgements carry: `/node:loop`.
@@ -73,6 +85,7 @@ impl Lockstep {
             done_at,
             next_wake,
             trigger_topic: String::new(),
+            answered_tick: 0,
             deadline_s: self.deadline_s,
         });
     }
@@ -85,6 +98,20 @@ impl Lockstep {
             done_at: stamp,
             next_wake: Time::default(),
             trigger_topic: trigger_topic.trim_start_matches('/').to_owned(),
+            answered_tick: 0,
+            deadline_s: self.deadline_s,
+        });
+    }
+
+    /// An event loop answered the sample of `trigger_topic` numbered `tick` (a topic whose
+    /// samples carry a counter and no stamp, like unitree_hg/LowState); `now` is the node's time.
+    pub fn answered_tick(&self, loop_name: &str, trigger_topic: &str, tick: u32, now: Time) {
+        self.send(LockstepAck {
+            loop_name: self.loop_name(loop_name),
+            done_at: now,
+            next_wake: Time::default(),
+            trigger_topic: trigger_topic.trim_start_matches('/').to_owned(),
+            answered_tick: tick,
             deadline_s: self.deadline_s,
         });
     }

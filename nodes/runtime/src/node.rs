@@ -26,7 +26,7 @@ use crate::{
     args::{self, ArgsError, RemapRule},
     context::NetworkConfig,
     drops::{DropCounters, SubscriptionDrops},
-    lockstep::{self, Lockstep, LOCKSTEP, LOCKSTEP_DEADLINE_S},
+    lockstep::{self, Lockstep, LOCKSTEP, LOCKSTEP_DEADLINE_S, LOCKSTEP_OFFSET_S},
     logging,
     param_services::{ParamServices, ParamStore},
     params::{self, Declarations, FromParameterValue, ParamDecl, ParamError, ParamsFile},
@@ -253,6 +253,14 @@ impl RosNode {
                      deadlines before it waits for the node",
                 )
                 .read_only();
+            declarations
+                .double(LOCKSTEP_OFFSET_S, 0.0)
+                .range(0.0, lockstep::MAX_OFFSET_S)
+                .description(
+                    "Lockstep: simulated seconds this node's ticks are shifted by, so that a loop \
+                     never ticks at the same instant as a loop it takes messages from",
+                )
+                .read_only();
         }
         let files = ros_args
             .params_files
@@ -331,10 +339,11 @@ impl RosNode {
             this.start_sim_clock().map_err(InitError::Runtime)?;
         }
         if in_lockstep {
-            let deadline_s = match resolved.values.get(LOCKSTEP_DEADLINE_S) {
+            let double = |name: &str| match resolved.values.get(name) {
                 Some(ParameterValue::Double(d)) => *d,
                 _ => 0.0,
             };
+            let (deadline_s, offset_s) = (double(LOCKSTEP_DEADLINE_S), double(LOCKSTEP_OFFSET_S));
             let publisher = this
                 .create_publisher::<LockstepAck>(lockstep::ACK_TOPIC, lockstep::ack_qos())
                 .map_err(InitError::Runtime)?;
@@ -342,6 +351,7 @@ impl RosNode {
                 publisher,
                 this.fully_qualified_name(),
                 deadline_s,
+                offset_s,
             )));
             log::info!(
                 "lockstep: acknowledging each loop on {}",

@@ -143,6 +143,8 @@ pub struct Rate {
     /// In lockstep: the link and this loop's name; each new deadline is reported before the wait.
     lockstep: Option<(Arc<Lockstep>, String)>,
     reported_next_ns: Option<i64>,
+    /// Lockstep: the first deadline is shifted by this much (see [`Rate::with_lockstep`]).
+    offset_ns: i64,
 }
 
 impl Rate {
@@ -163,11 +165,15 @@ impl Rate {
             wall_start: Instant::now(),
             lockstep: None,
             reported_next_ns: None,
+            offset_ns: 0,
         }
     }
 
-    /// Report each tick to a lockstep simulator as loop `loop_name` ([`crate::lockstep`]).
+    /// Report each tick to a lockstep simulator as loop `loop_name` ([`crate::lockstep`]); the
+    /// ticks are shifted by the node's `lockstep_offset_s`, so that a loop that consumes another's
+    /// output never ticks at the same simulated instant as it (it would race the message).
     pub fn with_lockstep(mut self, lockstep: Arc<Lockstep>, loop_name: &str) -> Self {
+        self.offset_ns = (lockstep.offset_s() * 1e9).round() as i64;
         self.lockstep = Some((lockstep, loop_name.to_owned()));
         self
     }
@@ -185,7 +191,7 @@ impl Rate {
     pub async fn sleep(&mut self) -> bool {
         let now = self.clock.now().as_nanos();
         let next = match self.next_ns {
-            None => now + self.period_ns,
+            None => now + self.period_ns + self.offset_ns,
             // Time jumped back (simulator reset) or we overran: re-base on now.
             Some(n) if n < now - self.period_ns || n > now + 2 * self.period_ns => {
                 now + self.period_ns
@@ -209,6 +215,11 @@ impl Rate {
             .clock
             .sleep_until(&Time::from_nanos(next), &self.shutdown)
             .await;
+        if self.lockstep.is_some() {
+            // The inputs of this instant (published before its /clock) may be in the node's readers
+            // already: let a `select!` that races them against this tick take them first.
+            futures_lite_yield().await;
+        }
         self.next_ns = Some(next + self.period_ns);
         ok
     }
@@ -217,6 +228,21 @@ impl Rate {
     pub fn elapsed_wall(&self) -> Duration {
         self.wall_start.elapsed()
     }
+}
+
+/// Return Pending once (waking at once), so other ready futures of a `select!` go first.
+async fn futures_lite_yield() {
+    let mut yielded = false;
+    futures::future::poll_fn(|cx| {
+        if yielded {
+            std::task::Poll::Ready(())
+        } else {
+            yielded = true;
+            cx.waker().wake_by_ref();
+            std::task::Poll::Pending
+        }
+    })
+    .await
 }
 
 #[cfg(test)]

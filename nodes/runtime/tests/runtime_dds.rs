@@ -167,6 +167,7 @@ fn parameter_services_answer_like_ros2_param() {
             "fixed",
             "lockstep",
             "lockstep_deadline_s",
+            "lockstep_offset_s",
             "mode",
             "rate_hz",
             "use_sim_time"

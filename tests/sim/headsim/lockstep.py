@@ -3,11 +3,13 @@
 Each node started with ``-p lockstep:=true`` acknowledges on ``/lockstep/ack`` (head_msgs/LockstepAck):
 - a periodic loop (a node's Rate), after each tick: it has done its work for every time before ``next_wake``;
 - an event loop (one that answers each sample of a topic), after each answer: ``done_at`` is the answered
-  sample's stamp, ``trigger_topic`` the topic.
+  sample's stamp (or ``answered_tick`` its counter, for LowState, which has no stamp), ``trigger_topic`` the topic.
 
-Each step has two phases: the simulator publishes what it measured at ``now`` and waits for the event loops that
-answer it, then publishes ``/clock`` = ``now`` and waits for the periodic loops; so a periodic loop that ticks at
-``now`` has the event loops' answers for ``now`` already (the tracker's track of the image of ``now``).
+Each step has three phases: the simulator publishes what it measured at ``now`` and waits for the event loops that
+answer it, then publishes ``/clock`` = ``now`` and waits for the periodic loops, then waits for the event loops that
+answer what those ticks sent (``joint_command``, ``point_tracker/query``, whose stamps the simulator reads); so a
+periodic loop that ticks at ``now`` has the event loops' answers for ``now`` already (the tracker's track of the
+image of ``now``), and a command of ``now`` is on the motors for the next step.
 Before the simulator steps past sim time ``now`` it waits until no loop is *blocking*:
 - a periodic loop blocks when ``next_wake + deadline_s <= now`` (it is due and has not reported the tick);
 - an event loop blocks when the simulator published on its trigger topic at a stamp ``t`` it has not answered
@@ -33,7 +35,7 @@ class Loop:
     deadline_s: float = 0.0
     trigger_topic: str = ""  # event loops only
     next_wake_s: float = 0.0  # periodic loops
-    answered_s: float = -math.inf  # event loops: newest stamp answered
+    answered_key: float = -math.inf  # event loops: newest sample answered (its stamp, or its tick)
     acks: int = 0
 
     @property
@@ -48,11 +50,13 @@ class Barrier:
     expected_nodes: tuple[str, ...] = ()
     loops: dict[str, Loop] = field(default_factory=dict)
     misses: dict[str, int] = field(default_factory=dict)
-    # Per topic: the stamps published and not yet answered by every event loop on it (ascending).
-    published: dict[str, list[float]] = field(default_factory=dict)
+    # Per topic: (key, stamp) of the samples published and not yet answered by every event loop on it, in order;
+    # the key names a sample (its stamp, or its counter on a topic without stamps such as LowState).
+    published: dict[str, list[tuple[float, float]]] = field(default_factory=dict)
     bad_acks: int = 0
 
-    def on_ack(self, name: str, done_at_s: float, next_wake_s: float, trigger_topic: str, deadline_s: float) -> None:
+    def on_ack(self, name: str, done_at_s: float, next_wake_s: float, trigger_topic: str, deadline_s: float,
+               answered_tick: int = 0) -> None:
         if not name or not all(math.isfinite(v) for v in (done_at_s, next_wake_s, deadline_s)) or deadline_s < 0:
             self.bad_acks += 1
             return
@@ -62,19 +66,20 @@ class Barrier:
         loop.deadline_s, loop.trigger_topic = deadline_s, trigger_topic.lstrip("/")
         loop.acks += 1
         if loop.trigger_topic:
-            loop.answered_s = max(loop.answered_s, done_at_s)
+            loop.answered_key = max(loop.answered_key, float(answered_tick) if answered_tick else done_at_s)
         else:
             loop.next_wake_s = next_wake_s
 
-    def on_published(self, topic: str, stamp_s: float) -> None:
-        """The simulator published a sample stamped ``stamp_s`` on ``topic`` (only topics event loops answer
-        are kept)."""
+    def on_published(self, topic: str, stamp_s: float, tick: int = 0) -> None:
+        """The simulator published a sample stamped ``stamp_s`` on ``topic`` (``tick``: its counter, for a topic
+        whose samples carry one instead of a stamp). Only topics that event loops answer are kept."""
         topic = topic.lstrip("/")
         if any(loop.trigger_topic == topic for loop in self.loops.values()):
-            self.published.setdefault(topic, []).append(stamp_s)
+            self.published.setdefault(topic, []).append((float(tick) if tick else stamp_s, stamp_s))
 
     def _pending(self, loop: Loop) -> list[float]:
-        return [t for t in self.published.get(loop.trigger_topic, ()) if t > loop.answered_s + STAMP_EPS_S]
+        """Stamps of the samples of the loop's topic it has not answered yet."""
+        return [t for key, t in self.published.get(loop.trigger_topic, ()) if key > loop.answered_key + STAMP_EPS_S]
 
     def blocking(self, now_s: float, kinds: tuple[str, ...] = ("event", "periodic")) -> list[str]:
         """The loops (of ``kinds``) the simulator must wait for before it steps past ``now_s``."""
@@ -94,8 +99,8 @@ class Barrier:
     def _forget_answered(self) -> None:
         for topic, stamps in self.published.items():
             answering = [loop for loop in self.loops.values() if loop.trigger_topic == topic]
-            oldest = min((loop.answered_s for loop in answering), default=math.inf)
-            stamps[:] = [t for t in stamps if t > oldest + STAMP_EPS_S]
+            oldest = min((loop.answered_key for loop in answering), default=math.inf)
+            stamps[:] = [(key, t) for key, t in stamps if key > oldest + STAMP_EPS_S]
 
     def miss(self, names: list[str]) -> None:
         """``names`` did not answer within ``timeout_s``: count them and stop waiting for them."""

@@ -261,6 +261,14 @@ class SimNode:
             self.readers["lockstep_ack"] = self._reader("rt/lockstep/ack", "head_msgs/msg/LockstepAck",
                                                         Q.QosProfile("reliable", "transient_local", 1000))
             self._ack_cls = msgs.get("head_msgs/msg/LockstepAck")
+            # The controller's joint_command, watched for its stamps only: the bridge answers each one once the
+            # LowCmd carrying it is out, and the world waits for that before it steps (no command lands a step late).
+            self.readers["joint_command"] = self._reader("rt/joint_command", "head_msgs/msg/JointCommand", Q.RELIABLE)
+            self._command_cls = msgs.get("head_msgs/msg/JointCommand")
+            # Likewise the tracker's queries (a new goal): its first track is out before the world steps.
+            self.readers["tracker_query"] = self._reader("rt/point_tracker/query", "geometry_msgs/msg/PointStamped",
+                                                         Q.QosProfile("reliable", "volatile", 10))
+            self._query_cls = msgs.get("geometry_msgs/msg/PointStamped")
             self._ack_waitset = WaitSet(self.client.participant)
             self._ack_waitset.attach(ReadCondition(self.readers["lockstep_ack"], SampleState.NotRead
                                                    | ViewState.Any | InstanceState.Any))
@@ -382,7 +390,20 @@ class SimNode:
         self.reset_service.poll(handle)
 
     # ------------------------------------------------------------------ lockstep
+    def _poll_commands(self) -> None:
+        """The graph's own messages that an event loop answers: their stamps join the barrier."""
+        for key, topic, cls in (("joint_command", "joint_command", self._command_cls),
+                                ("tracker_query", "point_tracker/query", self._query_cls)):
+            for raw in self._take_raw(self.readers[key], 16):
+                try:
+                    m = cls.deserialize(raw)
+                except Exception as exc:  # its node drops and counts such a sample; it will not answer it
+                    self.bad_ack.warn(f"{topic}: undecodable sample ({exc})")
+                    continue
+                self.barrier.on_published(topic, m.header.stamp.sec + m.header.stamp.nanosec * 1e-9)
+
     def _poll_acks(self) -> None:
+        self._poll_commands()
         cls = self._ack_cls
         for raw in self._take_raw(self.readers["lockstep_ack"], 256):
             try:
@@ -391,7 +412,8 @@ class SimNode:
                 self.bad_ack.warn(f"lockstep/ack: undecodable sample ({exc})")
                 continue
             self.barrier.on_ack(m.loop_name, m.done_at.sec + m.done_at.nanosec * 1e-9,
-                                m.next_wake.sec + m.next_wake.nanosec * 1e-9, m.trigger_topic, m.deadline_s)
+                                m.next_wake.sec + m.next_wake.nanosec * 1e-9, m.trigger_topic, m.deadline_s,
+                                m.answered_tick)
 
     def _lockstep_wait(self, now: float, kinds: tuple[str, ...]) -> None:
         """Returns when no loop of ``kinds`` blocks the step past ``now`` (or the blocking ones timed out: missed)."""
@@ -469,6 +491,8 @@ class SimNode:
                 values += [0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0, 0, 0, 0, 0, 0, 0, 0]
         values += [0] * 40 + [0, 0, 0, 0, 0]
         values[-1] = unitree.unitree_crc(cdr.LOWSTATE_C.pack(*values))
+        # Lockstep: LowState has no stamp; the bridge answers it by its tick.
+        self.barrier.on_published("lowstate", self.sim.sim_time_s, tick=self.tick & 0xFFFFFFFF)
         self._pub["lowstate"].write(cdr.ENCAPSULATION_CDR_LE + cdr.LOWSTATE_CDR.pack(*values))
 
     def publish_clock(self) -> None:
@@ -577,6 +601,9 @@ class SimNode:
                     self._next[key] = max(self._next[key] + 1.0 / rate, now)
             if p.lockstep:
                 self._lockstep_wait(now, ("periodic",))
+                # Phase 3: what the periodic loops sent for now reaches the robot (the bridge's answers to the
+                # joint_commands stamped now) before the world steps on.
+                self._lockstep_wait(now, ("event",))
             if p.max_real_time_factor > 0:
                 ahead = (now - sim0) / p.max_real_time_factor - (time.monotonic() - wall0)
                 if ahead > 0:

@@ -53,6 +53,15 @@ def test_an_event_loop_blocks_only_on_samples_it_has_not_answered():
     assert b.published["nav_camera/image_raw"] == [], "answered stamps are forgotten"
 
 
+def test_a_topic_without_stamps_is_answered_by_its_counter():
+    b = L.Barrier()
+    b.on_ack("/g1_bridge:lowstate", 0.0, 0.0, "lowstate", 0.0, answered_tick=1)
+    b.on_published("lowstate", 0.002, tick=2)
+    assert b.blocking(0.002, ("event",)) == ["/g1_bridge:lowstate"]
+    b.on_ack("/g1_bridge:lowstate", 0.0, 0.0, "lowstate", 0.0, answered_tick=2)  # its clock may lag: the tick counts
+    assert b.blocking(0.002, ("event",)) == []
+
+
 def test_a_missed_loop_is_counted_and_dropped_until_it_answers_again():
     b = L.Barrier(expected_nodes=("whole_body_controller", "arbiter"))
     assert b.missing_nodes() == ["whole_body_controller", "arbiter"]
