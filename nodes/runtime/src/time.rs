@@ -218,7 +218,7 @@ impl Rate {
         if self.lockstep.is_some() {
             // The inputs of this instant (published before its /clock) may be in the node's readers
             // already: let a `select!` that races them against this tick take them first.
-            futures_lite_yield().await;
+            smol::future::yield_now().await;
         }
         self.next_ns = Some(next + self.period_ns);
         ok
@@ -228,21 +228,6 @@ impl Rate {
     pub fn elapsed_wall(&self) -> Duration {
         self.wall_start.elapsed()
     }
-}
-
-/// Return Pending once (waking at once), so other ready futures of a `select!` go first.
-async fn futures_lite_yield() {
-    let mut yielded = false;
-    futures::future::poll_fn(|cx| {
-        if yielded {
-            std::task::Poll::Ready(())
-        } else {
-            yielded = true;
-            cx.waker().wake_by_ref();
-            std::task::Poll::Pending
-        }
-    })
-    .await
 }
 
 #[cfg(test)]

@@ -151,6 +151,11 @@ def split_stamp(stamp_s: float) -> tuple[int, int]:
     return total_ns // 1_000_000_000, total_ns % 1_000_000_000
 
 
+def stamp_seconds(stamp) -> float:
+    """A builtin_interfaces/Time (anything with sec and nanosec) in seconds; the inverse of :func:`split_stamp`."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
 def clock(stamp_s: float) -> bytes:
     w = Writer()
     w.pack("iI", *split_stamp(stamp_s))

@@ -71,6 +71,9 @@ class Params:
     timestep_s: float = C.PHYSICS_TIMESTEP_S
     domain_id: int = -1  # −1: ROS_DOMAIN_ID
 
+    def lockstep_node_names(self) -> list[str]:
+        return [n.strip() for n in self.lockstep_nodes.split(",") if n.strip()]
+
     def validate(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode: must be one of {MODES}, got {self.mode!r}")
@@ -98,13 +101,6 @@ class Params:
             S.load(self.scenario)
         except S.ScenarioError as exc:
             raise ValueError(f"scenario: {exc}") from exc
-
-
-def _lockstep_node_names(self) -> list[str]:
-    return [n.strip() for n in self.lockstep_nodes.split(",") if n.strip()]
-
-
-Params.lockstep_node_names = _lockstep_node_names
 
 
 def _bool(text: str) -> bool:
@@ -292,6 +288,17 @@ class SimNode:
             return []
         return [data for data, info in ret if info.valid_data]
 
+    def _take_decoded(self, key: str, cls, n: int, bad: RateLimitedLog, topic: str) -> list:
+        """The samples of reader ``key`` decoded as ``cls``; an undecodable one is dropped, counted in ``bad`` and
+        named (``topic``)."""
+        out = []
+        for raw in self._take_raw(self.readers[key], n):
+            try:
+                out.append(cls.deserialize(raw))
+            except Exception as exc:  # malformed bytes: drop, count, say so
+                bad.warn(f"{topic}: undecodable sample ({exc})")
+        return out
+
     def _init_reset_service(self) -> None:
         self.reset_service = ServiceServer(self.client, "/sim/reset", "std_srvs/srv/Trigger")
 
@@ -338,13 +345,7 @@ class SimNode:
             self.lowcmd_accepted += 1
 
     def _poll_base_pose(self) -> None:
-        cls = self._pose_cls
-        for raw in self._take_raw(self.readers["base_pose"], 8):
-            try:
-                m = cls.deserialize(raw)
-            except Exception as exc:  # malformed bytes: drop, count, say so
-                self.bad_pose.warn(f"sim/base_pose_command: undecodable sample ({exc})")
-                continue
+        for m in self._take_decoded("base_pose", self._pose_cls, 8, self.bad_pose, "sim/base_pose_command"):
             p, o = m.pose.position, m.pose.orientation
             pos = np.array([p.x, p.y, p.z])
             quat = np.array([o.w, o.x, o.y, o.z])
@@ -392,28 +393,17 @@ class SimNode:
     # ------------------------------------------------------------------ lockstep
     def _poll_commands(self) -> None:
         """The graph's own messages that an event loop answers: their stamps join the barrier."""
+        # An undecodable one is dropped and counted by its node too, which will not answer it.
         for key, topic, cls in (("joint_command", "joint_command", self._command_cls),
                                 ("tracker_query", "point_tracker/query", self._query_cls)):
-            for raw in self._take_raw(self.readers[key], 16):
-                try:
-                    m = cls.deserialize(raw)
-                except Exception as exc:  # its node drops and counts such a sample; it will not answer it
-                    self.bad_ack.warn(f"{topic}: undecodable sample ({exc})")
-                    continue
-                self.barrier.on_published(topic, m.header.stamp.sec + m.header.stamp.nanosec * 1e-9)
+            for m in self._take_decoded(key, cls, 16, self.bad_ack, topic):
+                self.barrier.on_published(topic, cdr.stamp_seconds(m.header.stamp))
 
     def _poll_acks(self) -> None:
         self._poll_commands()
-        cls = self._ack_cls
-        for raw in self._take_raw(self.readers["lockstep_ack"], 256):
-            try:
-                m = cls.deserialize(raw)
-            except Exception as exc:  # malformed bytes: drop, count, say so
-                self.bad_ack.warn(f"lockstep/ack: undecodable sample ({exc})")
-                continue
-            self.barrier.on_ack(m.loop_name, m.done_at.sec + m.done_at.nanosec * 1e-9,
-                                m.next_wake.sec + m.next_wake.nanosec * 1e-9, m.trigger_topic, m.deadline_s,
-                                m.answered_tick)
+        for m in self._take_decoded("lockstep_ack", self._ack_cls, 256, self.bad_ack, "lockstep/ack"):
+            self.barrier.on_ack(m.loop_name, cdr.stamp_seconds(m.done_at), cdr.stamp_seconds(m.next_wake),
+                                m.trigger_topic, m.deadline_s, m.answered_tick)
 
     def _lockstep_wait(self, now: float, kinds: tuple[str, ...]) -> None:
         """Returns when no loop of ``kinds`` blocks the step past ``now`` (or the blocking ones timed out: missed)."""
