@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import sys
+import threading
 import time
 
 import numpy as np
@@ -24,6 +25,7 @@ STANDING_MIN_PELVIS_M = 0.6
 COLLAPSED_MAX_PELVIS_M = 0.4
 KINEMATIC_TOLERANCE = 1e-6
 TRIAL = "lab_l1_stool_low"
+STREAM_PERIOD_S = 0.01  # the harness streams LowCmd at 100 Hz (the robot's controller: 500 Hz)
 
 
 def start_sim(procs, *args: str):
@@ -54,12 +56,28 @@ class Controller:
         self.base = self.client.publisher("/sim/base_pose_command", "geometry_msgs/msg/PoseStamped", "sensor")
         self.state = self.client.subscribe("/lowstate", "unitree_hg/msg/LowState", "sensor")
         self.links = self.client.subscribe("/sim/ground_truth/links", "tf2_msgs/msg/TFMessage", "sensor")
+        self._lock = threading.Lock()
+        self._cmd = None
+        self._closed = threading.Event()
+        self._streamer: threading.Thread | None = None
 
-    def send(self, cmd, repeats: int = 5) -> None:
-        self.cmd.wait_for_subscribers(1, timeout=20)
-        for _ in range(repeats):  # best effort: a few copies; the motors keep the last command
+    def send(self, cmd) -> None:
+        """Streams `cmd` from now on, every STREAM_PERIOD_S, as the robot's own controller streams LowCmd.
+
+        A few copies once would not do: after the simulator is restarted the dead process's reader stays matched
+        until its lease runs out, so "one subscriber matched" can be the old one and single copies are lost."""
+        with self._lock:
+            self._cmd = cmd
+        if self._streamer is None:
+            self._streamer = threading.Thread(target=self._stream, name="lowcmd-stream", daemon=True)
+            self._streamer.start()
+
+    def _stream(self) -> None:
+        while not self._closed.is_set():
+            with self._lock:
+                cmd = self._cmd
             self.cmd.publish(cmd)
-            time.sleep(0.01)
+            self._closed.wait(STREAM_PERIOD_S)
 
     def pelvis(self, msg) -> tuple[float, np.ndarray, np.ndarray]:
         for tf in msg.transforms:
@@ -77,6 +95,9 @@ class Controller:
         return [(s, p[2]) for s, p, _ in map(self.pelvis, self.links.messages[start:])]
 
     def close(self):
+        self._closed.set()
+        if self._streamer is not None:
+            self._streamer.join(timeout=5)
         self.client.close()
 
 
