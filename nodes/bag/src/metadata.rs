@@ -157,7 +157,7 @@ impl BagInformation {
     }
 
     pub fn from_yaml(text: &str) -> Result<BagInformation> {
-        let f: MetadataFile = serde_yaml::from_str(text)?;
+        let f: MetadataFile = bounded_yaml::from_str(text)?;
         Ok(f.rosbag2_bagfile_information)
     }
 

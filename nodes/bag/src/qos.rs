@@ -292,7 +292,7 @@ pub fn profiles_from_yaml_string(s: &str) -> Result<Vec<QosProfile>, serde_yaml:
     if s.trim().is_empty() {
         return Ok(Vec::new());
     }
-    let v: serde_yaml::Value = serde_yaml::from_str(s)?;
+    let v: serde_yaml::Value = bounded_yaml::value_from_str(s)?;
     if v.is_null() {
         return Ok(Vec::new());
     }

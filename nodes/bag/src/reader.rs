@@ -855,7 +855,14 @@ where
     F: FnMut(&BTreeMap<u16, ChannelInfo>, MessageRef) -> Result<Flow>,
 {
     let map = map_file(path)?;
-    let buf: &[u8] = &map;
+    scan_bytes(path, &map, visit)
+}
+
+/// [`scan_file`] on bytes already in memory; `path` only names them in messages.
+pub fn scan_bytes<F>(path: &Path, buf: &[u8], visit: F) -> Result<ScanReport>
+where
+    F: FnMut(&BTreeMap<u16, ChannelInfo>, MessageRef) -> Result<Flow>,
+{
     if buf.len() < MCAP_MAGIC.len() || &buf[..MCAP_MAGIC.len()] != MCAP_MAGIC {
         bail!("{} is not an MCAP file (bad magic)", path.display());
     }

@@ -5,6 +5,11 @@
 
 use clap::{Parser, Subcommand};
 
+/// The launch-file property test measures what a parse holds (`hostile-input`).
+#[cfg(test)]
+#[global_allocator]
+static ALLOCATOR: hostile_input::MeteredAllocator = hostile_input::MeteredAllocator;
+
 mod bag;
 mod interface;
 mod kinematics;

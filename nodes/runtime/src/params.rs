@@ -491,7 +491,8 @@ impl ParamsFile {
             file: path.to_owned(),
             reason,
         };
-        let root: serde_yaml::Value = serde_yaml::from_str(text).map_err(|e| err(e.to_string()))?;
+        let root: serde_yaml::Value =
+            bounded_yaml::value_from_str(text).map_err(|e| err(e.to_string()))?;
         let mut sections = Vec::new();
         let serde_yaml::Value::Mapping(map) = root else {
             return Err(err(

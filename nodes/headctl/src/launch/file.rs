@@ -150,7 +150,7 @@ pub fn parse(
                 .unwrap_or_default(),
         })
     });
-    let parsed = serde_yaml::from_str::<FileTop>(text);
+    let parsed = bounded_yaml::from_str::<FileTop>(text);
     let scope = SCOPE
         .with(|s| s.borrow_mut().take())
         .expect("scope set above");
@@ -430,7 +430,7 @@ fn substitute_value(v: serde_yaml::Value) -> Result<serde_yaml::Value, String> {
     Ok(match v {
         Value::String(s) if s.contains("$(") => {
             let text = substitute(&s)?;
-            match serde_yaml::from_str::<Value>(&text) {
+            match bounded_yaml::value_from_str(&text) {
                 Ok(
                     v @ (Value::Bool(_) | Value::Number(_) | Value::String(_) | Value::Sequence(_)),
                 ) => v,
@@ -863,5 +863,59 @@ launch:
             err.contains("unsupported substitution '$(anon x)'"),
             "{err}"
         );
+    }
+
+    /// Issue #19: the shipped launch files with bytes flipped, pieces cut or inserted parse or fail with a
+    /// `LaunchFileError`, never panic, and hold a bounded multiple of the file.
+    #[test]
+    fn damaged_launch_files_parse_or_fail_cleanly_with_bounded_memory() {
+        use proptest::prelude::*;
+        let files = [
+            (
+                "sim.yaml",
+                include_str!("../../../../launch_configs/sim.yaml"),
+            ),
+            (
+                "g1.yaml",
+                include_str!("../../../../launch_configs/g1.yaml"),
+            ),
+            (
+                "demo.yaml",
+                include_str!("../../../../launch_configs/demo.yaml"),
+            ),
+        ];
+        // g1.yaml requires the robot's interface and the webcam's calibration.
+        let cli = BTreeMap::from([
+            ("network_interface".to_string(), "eth0".to_string()),
+            (
+                "nav_camera_info_url".to_string(),
+                "file:///calibration.yaml".to_string(),
+            ),
+        ]);
+        for (name, text) in files {
+            let path =
+                Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../launch_configs")).join(name);
+            if let Err(e) = parse(text, &path, &cli) {
+                panic!("{name} itself must parse: {e}");
+            }
+            let mut runner =
+                hostile_input::runner(&format!("launch {name}"), hostile_input::cases() / 4);
+            runner
+                .run(
+                    &hostile_input::damaged(text.as_bytes().to_vec(), 1),
+                    |bytes| {
+                        let text = String::from_utf8_lossy(&bytes);
+                        let (_, peak) = hostile_input::metered(|| parse(&text, &path, &cli));
+                        let bound = 2 * bounded_yaml::budget_bytes(text.len());
+                        prop_assert!(
+                            peak <= bound,
+                            "{} bytes held {peak} (bound {bound})",
+                            text.len()
+                        );
+                        Ok(())
+                    },
+                )
+                .unwrap_or_else(|e| panic!("{name}: {e}"));
+        }
     }
 }
