@@ -2,8 +2,8 @@
 //! encoding with bytes flipped, a length prefix inflated or the tail cut — `cdr::from_bytes` returns a
 //! value or an error, never panics, and never holds more memory than a bounded multiple of the input.
 //!
-//! Seeded and deterministic (`hostile-input`): `HEAD_PROPERTY_CASES` (default 100 000) cases for each type a
-//! node takes from the network or a bag, a twentieth of that for each other type; `HEAD_PROPERTY_SEED`.
+//! Seeded and deterministic (`hostile-input`): `HEAD_PROPERTY_CASES` cases for each type (default 100 000 in
+//! a release build) and `HEAD_PROPERTY_SEED`.
 
 use hostile_input::{cases, damaged, metered, runner, MeteredAllocator};
 use msgs::{cdr, RosMessage, TypeVisitor, ALL_TYPE_NAMES};
@@ -70,7 +70,7 @@ impl TypeVisitor for CheckDecoder {
     }
 }
 
-/// What the nodes take from the network or a bag: the full count each.
+/// What the nodes take from the network or a bag (a test of their own, so a failure names them first).
 const WIRE_TYPES: &[&str] = &[
     "unitree_hg/msg/LowState",
     "unitree_hg/msg/LowCmd",
@@ -89,10 +89,9 @@ const WIRE_TYPES: &[&str] = &[
 
 #[test]
 fn every_message_type_decodes_damaged_and_random_bytes_without_panic_or_unbounded_memory() {
-    let share = (cases() / 20).max(100);
     let mut failures = Vec::new();
     for name in ALL_TYPE_NAMES.iter().filter(|n| !WIRE_TYPES.contains(n)) {
-        if let Some(Err(e)) = msgs::visit_type(name, CheckDecoder { cases: share }) {
+        if let Some(Err(e)) = msgs::visit_type(name, CheckDecoder { cases: cases() }) {
             failures.push(e);
         }
     }

@@ -6,12 +6,20 @@ use std::cell::Cell;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
-/// Cases per target: `HEAD_PROPERTY_CASES`, default 100 000.
+/// Cases per target by default: 100 000 in an optimised build (CI runs `cargo test --release`), a twentieth
+/// of that in a debug build.
+pub const DEFAULT_CASES: u32 = if cfg!(debug_assertions) {
+    5_000
+} else {
+    100_000
+};
+
+/// Cases per target: `HEAD_PROPERTY_CASES`, else [`DEFAULT_CASES`].
 pub fn cases() -> u32 {
     std::env::var("HEAD_PROPERTY_CASES")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(100_000)
+        .unwrap_or(DEFAULT_CASES)
 }
 
 /// A deterministic runner for `target`: its seed mixes the target's name with `HEAD_PROPERTY_SEED`.

@@ -899,7 +899,7 @@ launch:
                 panic!("{name} itself must parse: {e}");
             }
             let mut runner =
-                hostile_input::runner(&format!("launch {name}"), hostile_input::cases() / 4);
+                hostile_input::runner(&format!("launch {name}"), hostile_input::cases());
             runner
                 .run(
                     &hostile_input::damaged(text.as_bytes().to_vec(), 1),
