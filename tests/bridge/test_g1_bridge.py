@@ -246,6 +246,50 @@ def test_estop_damps_at_once_and_stays_latched_until_rearmed(dds, procs):
         states.wait_for(lambda m: m.data.startswith("RAMP"), timeout=3, start=None)
 
 
+class EstopHeartbeat:
+    """The operator's estop: `{data: false}` at 5 Hz in a thread, as `headctl topic pub /estop ... -r 5` sends it."""
+
+    def __init__(self, dds):
+        self.pub = dds.publisher("estop", "std_msgs/msg/Bool", "latched")
+        self.running = True
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join(timeout=2)
+
+    def _run(self):
+        while not self._stop.is_set():
+            if self.running:
+                self.pub.publish({"data": False})
+            time.sleep(0.2)
+
+
+def test_with_the_estop_heartbeat_a_silent_operator_damps_the_bridge(dds, procs):
+    states = dds.subscribe("g1_bridge/state", "std_msgs/msg/String", "latched")
+    with FakeG1(dds) as robot, Controller(dds) as ctl, EstopHeartbeat(dds) as operator:
+        operator.running = False
+        start_bridge(procs, "estop_heartbeat_timeout_s:=1.0")
+        robot.cmds.wait_for_count(5, timeout=20)
+        time.sleep(1.2)
+        r = arm(dds)
+        assert not r.success and "estop heartbeat" in r.message, r.message
+        operator.running = True
+        active_bridge(dds, procs, robot, ctl, states)
+        # The operator's link drops: commands and state keep flowing, the estop falls silent.
+        operator.running = False
+        silent = time.monotonic()
+        msg = states.wait_for(lambda m: m.data.startswith("DAMPING"), timeout=5)
+        assert time.monotonic() - silent < 3.0
+        assert "no estop heartbeat" in msg.data, msg.data
+        robot.cmds.wait_for(is_damping, timeout=2)
+
+
 def test_no_command_for_the_timeout_damps(dds, procs):
     states = dds.subscribe("g1_bridge/state", "std_msgs/msg/String", "latched")
     with FakeG1(dds) as robot, Controller(dds) as ctl:

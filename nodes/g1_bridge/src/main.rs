@@ -93,6 +93,9 @@ fn declare(p: &mut Declarations) {
     p.double("lowstate_timeout_s", 0.1)
         .range(0.01, 5.0)
         .description("no valid rt/lowstate this long while RAMP/ACTIVE: DAMPING");
+    p.double("estop_heartbeat_timeout_s", 0.0)
+        .range(0.0, 60.0)
+        .description("while RAMP/ACTIVE, no estop message (true or false) this long: DAMPING; arming needs one this recent (0: off, the estop is latched)");
     p.double("arm_command_max_age_s", 0.5)
         .range(0.01, 10.0)
         .description("arming needs a joint_command at most this old");
@@ -187,6 +190,7 @@ fn safety_config(node: &RosNode, model: &Model) -> anyhow::Result<SafetyConfig> 
         } else {
             0
         },
+        estop_heartbeat_timeout_s: node.param("estop_heartbeat_timeout_s")?,
     };
     // Limits from the URDF or parameters that the clamps cannot use stop the node here, in one line.
     config.validate()?;
@@ -503,7 +507,7 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                 },
                 r = estop_stream.select_next_some() => {
                     let Ok((msg, _)) = r else { continue };
-                    if let Some(tr) = chain.on_estop(msg.data) { outputs.report(&tr, Some("estop")); }
+                    if let Some(tr) = chain.on_estop(now_s(), msg.data) { outputs.report(&tr, Some("estop")); }
                     send_now = true;
                 },
                 r = head_stream.select_next_some() => {

@@ -98,6 +98,10 @@ pub struct SafetyConfig {
     pub not_following_s: f64,
     /// Remote buttons that force DAMPING (bitmask of `Remote::BUTTON_*`; 0 disables).
     pub damping_buttons: u16,
+    /// Estop heartbeat: while RAMP/ACTIVE, no `estop` message for this long → DAMPING, and arming needs
+    /// one this recent, so a lost operator link (or a dead estop publisher) is noticed. 0: off (the estop
+    /// is then latched: its last message holds).
+    pub estop_heartbeat_timeout_s: f64,
 }
 
 /// A configuration the chain refuses (one line, naming the value).
@@ -192,6 +196,11 @@ impl SafetyConfig {
                 false,
             ),
             ("not_following_s", self.not_following_s, false),
+            (
+                "estop_heartbeat_timeout_s",
+                self.estop_heartbeat_timeout_s,
+                false,
+            ),
         ] {
             if !finite_f32(v) || v < 0.0 || (positive && v == 0.0) {
                 return bad(format!(
@@ -209,6 +218,8 @@ impl SafetyConfig {
 pub enum SafetyEvent {
     #[error("estop")]
     Estop,
+    #[error("no estop heartbeat for {0:.3} s (timeout {1:.3} s)")]
+    EstopSilent(f64, f64),
     #[error("no joint_command for {0:.3} s (timeout {1:.3} s)")]
     CommandTimeout(f64, f64),
     #[error("no valid rt/lowstate for {0:.3} s (timeout {1:.3} s)")]
@@ -290,6 +301,8 @@ pub struct SafetyChain {
     /// Why the chain is in DAMPING (latched).
     damping_reason: Option<SafetyEvent>,
     estop: bool,
+    /// When the latest `estop` message arrived (the heartbeat).
+    last_estop_s: Option<f64>,
     mode_machine: u8,
     measured_q: Option<Vec<f64>>,
     last_lowstate_s: Option<f64>,
@@ -337,6 +350,7 @@ impl SafetyChain {
             state: BridgeState::Passive,
             damping_reason: None,
             estop: false,
+            last_estop_s: None,
             mode_machine: 0,
             measured_q: None,
             last_lowstate_s: None,
@@ -573,8 +587,10 @@ impl SafetyChain {
         self.damp(why)
     }
 
-    pub fn on_estop(&mut self, active: bool) -> Option<Transition> {
+    /// An `estop` message at `now_s`: true damps (latched until false), either value is a heartbeat.
+    pub fn on_estop(&mut self, now_s: f64, active: bool) -> Option<Transition> {
         self.estop = active;
+        self.last_estop_s = Some(now_s);
         if active {
             self.damp(SafetyEvent::Estop)
         } else {
@@ -596,6 +612,12 @@ impl SafetyChain {
         }
         if self.estop {
             return Err(Rejection::ArmRefused("estop is active".into()));
+        }
+        if let Some(silent_s) = self.estop_silence(now_s) {
+            return Err(Rejection::ArmRefused(format!(
+                "no estop heartbeat for {silent_s:.2} s (estop_heartbeat_timeout_s {:.2}; the operator's estop must publish false)",
+                self.config.estop_heartbeat_timeout_s
+            )));
         }
         if let Some(why) = &self.last_lowstate_rejection {
             return Err(Rejection::ArmRefused(format!(
@@ -651,6 +673,19 @@ impl SafetyChain {
         ))
     }
 
+    /// With the heartbeat on, how long `estop` has been silent when that is past its timeout.
+    fn estop_silence(&self, now_s: f64) -> Option<f64> {
+        let timeout = self.config.estop_heartbeat_timeout_s;
+        if timeout <= 0.0 {
+            return None;
+        }
+        let age = self
+            .last_estop_s
+            .map(|t| now_s - t)
+            .unwrap_or(f64::INFINITY);
+        (!fresh(age, timeout)).then_some(age)
+    }
+
     fn lowstate_age(&self, now_s: f64) -> f64 {
         self.last_lowstate_s
             .map(|t| now_s - t)
@@ -670,6 +705,11 @@ impl SafetyChain {
             // `!fresh`: a NaN age is stale too.
             if self.estop {
                 transition = self.damp(SafetyEvent::Estop);
+            } else if let Some(silent_s) = self.estop_silence(now_s) {
+                transition = self.damp(SafetyEvent::EstopSilent(
+                    silent_s,
+                    self.config.estop_heartbeat_timeout_s,
+                ));
             } else if !fresh(cmd_age, self.config.command_timeout_s) {
                 transition = self.damp(SafetyEvent::CommandTimeout(
                     cmd_age,
@@ -875,6 +915,7 @@ mod tests {
             not_following_error_rad: 0.2,
             not_following_s: 1.0,
             damping_buttons: Remote::BUTTON_SELECT,
+            estop_heartbeat_timeout_s: 0.0,
         }
     }
 
@@ -978,9 +1019,55 @@ mod tests {
     }
 
     #[test]
+    fn with_the_estop_heartbeat_a_silent_estop_refuses_arming_and_damps() {
+        let mut config = config();
+        config.estop_heartbeat_timeout_s = 0.5;
+        let mut c = SafetyChain::new(config);
+        c.on_lowstate(0.0, &lowstate(0.0)).unwrap();
+        c.on_command(0.0, &command(0.5, 40.0)).unwrap();
+        // No estop message yet: arming is refused, naming the heartbeat.
+        let refused = c.arm(0.0, true).unwrap_err().to_string();
+        assert!(refused.contains("estop heartbeat"), "{refused}");
+        // The operator's estop publishes false at 5 Hz: armed, and ACTIVE while it keeps coming.
+        c.on_estop(0.0, false);
+        c.arm(0.0, true).unwrap();
+        let mut t: f64 = 0.0;
+        while t < 2.0 {
+            t += 0.02;
+            if (t * 50.0).round() as i64 % 10 == 0 {
+                c.on_estop(t, false);
+            }
+            c.on_lowstate(t, &lowstate(0.5)).unwrap();
+            c.on_command(t, &command(0.5, 40.0)).unwrap();
+            c.tick(t);
+        }
+        assert_eq!(c.state(), BridgeState::Active);
+        // The link to the operator is lost: commands and state still flow, the estop falls silent.
+        let last_estop = t;
+        while t < last_estop + 0.52 {
+            t += 0.02;
+            c.on_lowstate(t, &lowstate(0.5)).unwrap();
+            c.on_command(t, &command(0.5, 40.0)).unwrap();
+            c.tick(t);
+        }
+        assert_eq!(c.state(), BridgeState::Damping);
+        let reason = c.damping_reason().unwrap().to_string();
+        assert!(reason.starts_with("no estop heartbeat"), "{reason}");
+        // Off (0), the last estop message holds however old it is.
+        let mut c = active();
+        for k in 1..200 {
+            let t = 1.2 + 0.02 * f64::from(k);
+            c.on_lowstate(t, &lowstate(0.5)).unwrap();
+            c.on_command(t, &command(0.5, 40.0)).unwrap();
+            c.tick(t);
+        }
+        assert_eq!(c.state(), BridgeState::Active);
+    }
+
+    #[test]
     fn estop_timeout_nan_and_stale_state_all_damp_and_latch() {
         let mut c = active();
-        let t = c.on_estop(true).unwrap();
+        let t = c.on_estop(1.29, true).unwrap();
         assert_eq!(t.to, BridgeState::Damping);
         let (cmd, _) = c.tick(1.3);
         assert!(cmd
@@ -993,7 +1080,7 @@ mod tests {
         c.tick(1.31);
         assert_eq!(c.state(), BridgeState::Damping);
         assert!(c.arm(1.31, true).is_err());
-        c.on_estop(false);
+        c.on_estop(1.31, false);
         c.on_lowstate(1.31, &lowstate(0.5)).unwrap();
         assert_eq!(c.arm(1.31, true).unwrap().unwrap().to, BridgeState::Ramp);
 
@@ -1465,7 +1552,7 @@ mod tests {
                         let _ = c.arm(t, rng.below(bad_in.min(100)) != 0);
                     }
                     7 => {
-                        c.on_estop(rng.below(bad_in.min(100)) == 0);
+                        c.on_estop(t, rng.below(bad_in.min(100)) == 0);
                     }
                     _ => {}
                 }
