@@ -24,6 +24,9 @@
 # the two cameras, whole_body_controller (backend locomotion: the fetched walking policy for the legs and
 # balance, QP IK for the arms; controller_backend:=onnx with model_path and normalizer_path runs a three-point
 # policy of your own), point_tracker, reaching, navigation, arbiter. Then arm:
+#   0. start the estop heartbeat in a terminal of its own and keep it running:
+#      `headctl topic pub /estop std_msgs/msg/Bool '{data: false}' -r 5`. The bridge refuses to arm without it,
+#      and damps the robot when it falls silent for estop_heartbeat_timeout_s (the operator's PC or link lost);
 #   1. check that joint_command flows (`headctl topic hz /joint_command`),
 #   2. call the std_srvs/SetBool service g1_bridge/arm with data: true (e.g. `ros2 service call
 #      /g1_bridge/arm std_srvs/srv/SetBool "{data: true}"`): the bridge ramps to the policy's pose over ramp_s;
@@ -45,6 +48,7 @@ launch:
 - arg: {name: navigation_model_path, default: "", description: "onnx navigation: the model (contract in nodes/navigation/README.md)"}
 - arg: {name: tracker_backend, default: lk, description: "point_tracker backend: lk or onnx"}
 - arg: {name: params_file, default: "$(dirname)/params/g1.yaml", description: "parameters of the nodes"}
+- arg: {name: estop_heartbeat_timeout_s, default: "1.0", description: "g1_bridge: no estop message this long while ACTIVE damps the robot (0: off, the estop latched)"}
 - arg: {name: operator_view, default: "false", description: "also start the relay for rviz2/Foxglove (launch_configs/views/README.md)"}
 
 # The robot link. rt/lowcmd and rt/lowstate on the robot's domain 0, on network_interface only.
@@ -55,6 +59,7 @@ launch:
     param:
     - {from: $(var params_file)}
     - {name: network_interface, value: $(var network_interface)}
+    - {name: estop_heartbeat_timeout_s, value: $(var estop_heartbeat_timeout_s)}
     remap:
     - {from: localization/head_pose, to: $(var head_pose_topic)}
     output: screen
