@@ -32,9 +32,14 @@ whole_body_controller:
     # A standing robot walks again when its target moved this far: reaching's step to the furniture (body
     # standing) is often 0.1-0.15 m, and the default 0.15 m left it unwalked and the hand short.
     walk.start_distance_m: 0.1
-    # Standing with an arm on IK, the waist leans the torso to the head target (reaching's lean,
-    # stand.max_waist_pitch_rad).
-    waist_follows_head: true
+    # The waist stays the walking policy's (it does not lean the torso to the head target). Leaning it by
+    # IK with the gravity torque fed forward, the torso fell back to the waist's limit while the arm rose to
+    # a high shelf, against a forward command (a bag of lab_l2_shelf_high), and the G1 fell: 3 of the 24
+    # physics trials. Off: no fall in the 24 (see docs/locomotion.md).
+    waist_follows_head: false
+    # The arm joints the IK moves turn at most this fast: at the motors' speed the shoulder was commanded at
+    # 3 rad/s and the reaction pushed the torso back faster than the policy recovers.
+    arm_max_joint_speed_rad_s: 1.0
 
 point_tracker:
   ros__parameters:
@@ -59,8 +64,10 @@ reaching:
     # body standing (the locomotion controller): at 0.2 m the hips touched a counter's and a cabinet's body
     # (kitchen_l1_counter_back, lab_l1_cabinet_top); the stop band lets the robot end 0.08 m past its target.
     stand.body_clearance_m: 0.3
-    # The controller's waist follows the head target (waist_follows_head): a lean this far reaches table
-    # goals the upright arm misses by 0.06-0.09 m.
+    # A lean this far reaches table goals the upright arm misses by 0.06-0.09 m, with a controller whose
+    # waist follows the head target. The locomotion controller's no longer does (waist_follows_head: false
+    # above), so the planned lean is not made; the 24-trial figures of 2026-12-22 were measured with this
+    # value, and 0 (plan no lean) is not measured yet.
     stand.max_waist_pitch_rad: 0.25
 
 navigation:

@@ -118,6 +118,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rooms", nargs="*", default=["lab", "kitchen"])
     parser.add_argument("--trials", nargs="*", help="trial names (default: every trial of the rooms)")
+    parser.add_argument("--scenario-dir", type=Path,
+                        help="run the trial files of this directory instead of the 24 (held-out trials: "
+                             "tests/sim/scripts/make_scenarios.py --salt WORD --out DIR)")
     parser.add_argument("--out", type=Path, default=REPO_ROOT / "out" / "bench")
     parser.add_argument("--launch", type=Path, default=REPO_ROOT / "launch_configs" / "sim.yaml")
     parser.add_argument("--media", action="store_true", help="also record a bag, video and plot per trial")
@@ -127,16 +130,24 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.physics:
         args.launch_args = PHYSICS_LAUNCH_ARGS + list(args.launch_args)
-    names = args.trials or [n for n in scenarios.names() if scenarios.load(n).room in args.rooms]
-    unknown = [n for n in names if n not in scenarios.names()]
-    if unknown:
-        parser.error(f"unknown trials {unknown}")
+    if args.scenario_dir:
+        files = sorted(args.scenario_dir.glob("*.yaml"))
+        if not files:
+            parser.error(f"no trial files (*.yaml) in {args.scenario_dir}")
+        picked = [f for f in files if scenarios.load(str(f)).room in args.rooms
+                  and (not args.trials or f.stem in args.trials)]
+        names = [str(f) for f in picked]
+    else:
+        names = args.trials or [n for n in scenarios.names() if scenarios.load(n).room in args.rooms]
+        unknown = [n for n in names if n not in scenarios.names()]
+        if unknown:
+            parser.error(f"unknown trials {unknown}")
     args.out.mkdir(parents=True, exist_ok=True)
     results = []
     started = time.monotonic()
     for i, name in enumerate(names):
         print(f"[bench] trial {i + 1}/{len(names)}: {name}", flush=True)
-        r = run_trial(name, args.out / name, args.launch, args.launch_args, record_bag=args.media,
+        r = run_trial(name, args.out / Path(name).stem, args.launch, args.launch_args, record_bag=args.media,
                       video=args.media, plot=args.media, quiet=False)
         results.append(r)
         print(f"[bench]   {r.outcome} {r.reason}", flush=True)

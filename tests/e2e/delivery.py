@@ -343,7 +343,7 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
     try:
         say(f"{trial.name}: {trial.room} {trial.layout}, target {trial.target} "
             f"(centre z {target_spec.pos[2]:.2f} m), budget {trial.time_budget_s:.0f} s sim time")
-        launcher = group.launch(launch_file, f"scenario:={trial.name}", *launch_args)
+        launcher = group.launch(launch_file, f"scenario:={name}", *launch_args)
         gt = GroundTruth(client, trial.target, target_spec.radius_m)
         info_sub = client.subscribe("nav_camera/camera_info", "sensor_msgs/msg/CameraInfo", "sensor", keep=2)
         lockstep_status = client.subscribe("sim/lockstep", "diagnostic_msgs/msg/DiagnosticArray", "reliable", keep=2)

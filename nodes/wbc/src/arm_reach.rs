@@ -49,6 +49,11 @@ pub struct ArmCosts {
     pub frozen_cost: f64,
     pub lm_damping: f64,
     pub damping: f64,
+    /// Not a cost but a limit: the arm and waist joints the IK moves turn no faster than this (rad/s), below
+    /// the motors' own limits; `None`: the motors' limits. Raised at the motors' speed, an arm reaching up to
+    /// a high shelf pushed the torso back faster than the walking policy recovers (shoulder pitch commanded
+    /// at 3 rad/s, then the G1 fell backwards).
+    pub max_joint_speed_rad_s: Option<f64>,
 }
 
 impl Default for ArmCosts {
@@ -61,6 +66,7 @@ impl Default for ArmCosts {
             frozen_cost: 100.0,
             lm_damping: 0.5,
             damping: 1e-3,
+            max_joint_speed_rad_s: None,
         }
     }
 }
@@ -98,6 +104,17 @@ impl ArmReach {
                 model.dof_count()
             )));
         }
+        let mut velocity_limit = VelocityLimit::from_model(&model);
+        if let Some(cap) = costs.max_joint_speed_rad_s {
+            if !(cap.is_finite() && cap > 0.0) {
+                return Err(IkError::Input(format!(
+                    "max_joint_speed_rad_s must be a positive speed, not {cap}"
+                )));
+            }
+            for i in LEFT_ARM.chain(RIGHT_ARM).chain(WAIST) {
+                velocity_limit.max_velocity[i] = velocity_limit.max_velocity[i].min(cap);
+            }
+        }
         let configuration = Configuration::new_clamped(
             model.clone(),
             Base::Fixed,
@@ -108,7 +125,7 @@ impl ArmReach {
             left_hand: configuration.frame("left_hand_track")?,
             head: configuration.frame("head_track")?,
             right_hand: configuration.frame("right_hand_track")?,
-            velocity_limit: VelocityLimit::from_model(&model),
+            velocity_limit,
             total_mass_kg: model.total_mass_kg(),
             configuration,
             rest,
@@ -361,5 +378,58 @@ mod tests {
             c.gravity_torque[14]
         );
         assert_eq!(c.q[..12], rest[..12], "a leg joint moved");
+    }
+
+    #[test]
+    fn a_joint_speed_cap_slows_every_arm_joint_and_the_hand_still_arrives() {
+        // A hand raised from the side to above the shoulder (a high shelf): uncapped, some joint moves far
+        // faster than 1 rad/s; capped, no arm joint changes by more than 1 rad/s x dt in any tick.
+        let rest = HOLOSOMA_G1_29DOF.default_q;
+        let pelvis = pelvis();
+        let target = pelvis * Isometry3::translation(0.3, 0.2, 0.65);
+        let dt_s = 0.02;
+        let run = |cap: Option<f64>| {
+            let costs = ArmCosts {
+                max_joint_speed_rad_s: cap,
+                ..ArmCosts::default()
+            };
+            let mut arms = ArmReach::new(model(), rest, costs).unwrap();
+            let mut previous = rest;
+            let mut fastest = 0.0_f64;
+            for _ in 0..250 {
+                let c = arms
+                    .step(&pelvis, &rest, Some(&target), None, None, dt_s)
+                    .unwrap();
+                for i in LEFT_ARM {
+                    fastest = fastest.max((c.q[i] - previous[i]).abs() / dt_s);
+                }
+                previous = c.q;
+            }
+            let (l, _) = arms.hand_poses();
+            (
+                fastest,
+                (l.translation.vector - target.translation.vector).norm(),
+            )
+        };
+        let (free_speed, _) = run(None);
+        assert!(
+            free_speed > 2.0,
+            "uncapped, the fastest joint {free_speed:.2} rad/s"
+        );
+        let (capped_speed, error) = run(Some(1.0));
+        assert!(
+            capped_speed <= 1.0 + 1e-6,
+            "capped, {capped_speed:.3} rad/s"
+        );
+        assert!(error < 0.03, "hand {error:.3} m off after 5 s");
+        assert!(ArmReach::new(
+            model(),
+            rest,
+            ArmCosts {
+                max_joint_speed_rad_s: Some(0.0),
+                ..ArmCosts::default()
+            }
+        )
+        .is_err());
     }
 }

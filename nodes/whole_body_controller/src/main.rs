@@ -18,7 +18,7 @@ use node_runtime::{drops, qos, Declarations, DropReason, Invalid, RosNode, Throt
 use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use wbc::arm_reach::ARM_JOINTS;
+use wbc::arm_reach::{ArmCosts, ARM_JOINTS};
 use wbc::fk::UrdfBodyKinematics;
 use wbc::g1::{DEPLOYED_KD, DEPLOYED_KP, JOINT_NAMES, NUM_JOINTS};
 use wbc::kinematic_tracker::{KinematicTracker, TrackerCosts};
@@ -111,6 +111,9 @@ fn declare_locomotion(p: &mut Declarations) {
         .description("locomotion: standing, the waist turns the torso to the head target's orientation (a reach's lean)");
     p.bool("arm_gravity_compensation", c.arm_gravity_compensation)
         .description("locomotion: the arms' gravity torque as feed-forward (effort)");
+    p.double("arm_max_joint_speed_rad_s", 0.0)
+        .range(0.0, 30.0)
+        .description("locomotion: the arm and waist joints the IK moves turn no faster than this (rad/s; 0: the motors' limits)");
     p.double("walk.position_gain", f.position_gain)
         .range(0.01, 10.0)
         .description("locomotion: speed per metre of head error (1/s)");
@@ -184,7 +187,13 @@ fn locomotion_config(node: &RosNode) -> anyhow::Result<LocomotionConfig> {
             "parameter 'carry_arm_q': {n} values, want {ARM_JOINTS} finite left-arm angles or none"
         ),
     };
+    let arm_speed = d("arm_max_joint_speed_rad_s")?;
+    let arms = ArmCosts {
+        max_joint_speed_rad_s: (arm_speed > 0.0).then_some(arm_speed),
+        ..ArmCosts::default()
+    };
     Ok(LocomotionConfig {
+        arms,
         carry_arm_q,
         follower: FollowerGains {
             position_gain: d("walk.position_gain")?,

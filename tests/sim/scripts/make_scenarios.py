@@ -5,9 +5,14 @@ For each trial a generator seeded from the trial's name draws start poses (dista
 `start_distance_m`, any bearing, heading towards the target ± 20°) until one is clear of walls and furniture and
 the target is fully visible in the first navigation image (unoccluded silhouette, away from the image border).
 Deterministic: running it again writes the same files. Usage: MUJOCO_GL=egl python tests/sim/scripts/make_scenarios.py
+
+Held-out trials (the same rooms, layouts and targets from start poses nobody tuned on): `--salt WORD --out DIR`
+draws each trial's start from a generator seeded with its name and WORD, and writes them to DIR; the benchmark
+runs them with `bench_delivery.py --scenario-dir DIR`.
 """
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 import zlib
@@ -39,8 +44,9 @@ def clear(scene: M.BuiltScene, xy: np.ndarray) -> bool:
     return all(M.footprint_distance(f, xy) >= FURNITURE_CLEARANCE_M for f in scene.furniture)
 
 
-def find_start(sim: Simulator, renderer: R.Renderer, name: str, target: M.Target) -> tuple[int, S.StartPose]:
-    seed = zlib.crc32(name.encode())
+def find_start(sim: Simulator, renderer: R.Renderer, name: str, target: M.Target,
+               salt: str = "") -> tuple[int, S.StartPose]:
+    seed = zlib.crc32((name + salt).encode())
     rng = np.random.default_rng(seed)
     lo, hi = sim.scene.room.start_distance_m
     for _ in range(MAX_ATTEMPTS):
@@ -59,23 +65,30 @@ def find_start(sim: Simulator, renderer: R.Renderer, name: str, target: M.Target
     raise RuntimeError(f"{name}: no clear start pose with the target in view after {MAX_ATTEMPTS} draws")
 
 
-def main() -> int:
-    S.SCENARIO_DIR.mkdir(exist_ok=True)
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--salt", default="", help="held-out trials: mixed into every trial's seed")
+    parser.add_argument("--out", type=Path, default=S.SCENARIO_DIR, help="where the trial files go")
+    parser.add_argument("--rooms", nargs="*", default=list(ROOMS))
+    args = parser.parse_args(argv)
+    if args.salt and args.out.resolve() == S.SCENARIO_DIR.resolve():
+        parser.error("held-out trials (--salt) go to a directory of their own (--out), not over the 24")
+    args.out.mkdir(parents=True, exist_ok=True)
     written = 0
-    for room_name in ROOMS:
+    for room_name in args.rooms:
         room = M.load_room(room_name)
         for k, layout in enumerate(sorted(room.layouts), start=1):
             sim = Simulator(S.for_layout(room_name, layout), mode="kinematic")
             renderer = R.Renderer(sim.model)
             for target in sim.scene.targets:
                 name = f"{room_name}_l{k}_{target.name}"
-                seed, start = find_start(sim, renderer, name, target)
+                seed, start = find_start(sim, renderer, name, target, args.salt)
                 trial = S.Scenario(name, room_name, layout, target.name, seed, start)
-                (S.SCENARIO_DIR / f"{name}.yaml").write_text(trial.to_yaml())
+                (args.out / f"{name}.yaml").write_text(trial.to_yaml())
                 written += 1
                 print(f"{name}: start ({start.x:.2f}, {start.y:.2f}) yaw {start.yaw_deg:.1f}°")
             renderer.close()
-    print(f"wrote {written} scenarios to {S.SCENARIO_DIR}")
+    print(f"wrote {written} scenarios to {args.out}")
     return 0
 
 
