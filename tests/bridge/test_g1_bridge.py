@@ -16,6 +16,7 @@ import time
 import pytest
 
 from harness import msgs
+from harness.periodic import Periodic
 from harness.pytest_plugin import require_executable
 
 pytestmark = pytest.mark.dds
@@ -116,34 +117,21 @@ class FakeG1:
             time.sleep(self.period)
 
 
-class Controller:
+class Controller(Periodic):
     """Streams joint_command at 50 Hz in a thread."""
 
     def __init__(self, dds, q: float = 0.1, kp: float = 40.0):
+        super().__init__(period_s=0.02)
         self.pub = dds.publisher("joint_command", "head_msgs/msg/JointCommand", "reliable")
         self.q, self.kp = q, kp
         self.nan = False
-        self.running = True
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
 
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join(timeout=2)
-
-    def _run(self):
-        while not self._stop.is_set():
-            if self.running:
-                pos = [self.q] * 29
-                if self.nan:
-                    pos[3] = math.nan
-                self.pub.publish({"name": JOINTS, "position": pos, "velocity": [], "effort": [],
-                                  "kp": [self.kp] * 29, "kd": [2.0] * 29})
-            time.sleep(0.02)
+    def tick(self):
+        pos = [self.q] * 29
+        if self.nan:
+            pos[3] = math.nan
+        self.pub.publish({"name": JOINTS, "position": pos, "velocity": [], "effort": [],
+                          "kp": [self.kp] * 29, "kd": [2.0] * 29})
 
 
 def start_bridge(procs, *params: str, env=None):
@@ -246,28 +234,15 @@ def test_estop_damps_at_once_and_stays_latched_until_rearmed(dds, procs):
         states.wait_for(lambda m: m.data.startswith("RAMP"), timeout=3, start=None)
 
 
-class EstopHeartbeat:
-    """The operator's estop: `{data: false}` at 5 Hz in a thread, as `headctl topic pub /estop ... -r 5` sends it."""
+class EstopHeartbeat(Periodic):
+    """The operator's estop: `{data: false}` at 5 Hz, as `headctl topic pub /estop ... -r 5` sends it."""
 
     def __init__(self, dds):
+        super().__init__(period_s=0.2)
         self.pub = dds.publisher("estop", "std_msgs/msg/Bool", "latched")
-        self.running = True
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
 
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join(timeout=2)
-
-    def _run(self):
-        while not self._stop.is_set():
-            if self.running:
-                self.pub.publish({"data": False})
-            time.sleep(0.2)
+    def tick(self):
+        self.pub.publish({"data": False})
 
 
 def test_with_the_estop_heartbeat_a_silent_operator_damps_the_bridge(dds, procs):

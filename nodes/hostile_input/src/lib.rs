@@ -120,6 +120,31 @@ pub fn damaged(valid: Vec<u8>, length_width: usize) -> impl Strategy<Value = Vec
         .prop_map(move |d| apply(valid.clone(), &d, length_width))
 }
 
+/// A text parser as a target: `cases()` damaged copies of `valid` (bytes flipped, pieces cut or inserted,
+/// then read as UTF-8 with replacement) go through `parse`, which must not panic, and may hold at most
+/// `bound_bytes(text length)` while it runs. Panics with the first failing case, shrunk.
+pub fn check_text_parser<R>(
+    target: &str,
+    valid: &str,
+    parse: impl Fn(&str) -> R,
+    bound_bytes: impl Fn(usize) -> usize,
+) {
+    let mut runner = runner(target, cases());
+    runner
+        .run(&damaged(valid.as_bytes().to_vec(), 1), |bytes| {
+            let text = String::from_utf8_lossy(&bytes);
+            let (_, peak) = metered(|| parse(&text));
+            let bound = bound_bytes(text.len());
+            prop_assert!(
+                peak <= bound,
+                "{} bytes held {peak} (bound {bound})",
+                text.len()
+            );
+            Ok(())
+        })
+        .unwrap_or_else(|e| panic!("{target}: {e}"));
+}
+
 /// Counts the bytes the current thread holds (install with `#[global_allocator]` in a test binary).
 pub struct MeteredAllocator;
 

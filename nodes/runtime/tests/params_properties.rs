@@ -2,15 +2,11 @@
 //! pieces cut or inserted, and YAML's alias bomb, load or fail with a `ParamError`, never panic, and hold a
 //! bounded multiple of the file.
 
-use hostile_input::{cases, damaged, metered, runner, MeteredAllocator};
+use hostile_input::{check_text_parser, metered, MeteredAllocator};
 use node_runtime::params::ParamsFile;
-use proptest::prelude::*;
 
 #[global_allocator]
 static ALLOCATOR: MeteredAllocator = MeteredAllocator;
-
-/// A parameter file's text has no binary length fields; damage writes single bytes.
-const TEXT_FIELD_BYTES: usize = 1;
 
 const SIM_PARAMS: &str = include_str!("../../../launch_configs/params/sim.yaml");
 const G1_PARAMS: &str = include_str!("../../../launch_configs/params/g1.yaml");
@@ -31,23 +27,12 @@ fn damaged_parameter_files_load_or_fail_cleanly_with_bounded_memory() {
             ParamsFile::parse(name, text).is_ok(),
             "{name} itself must load"
         );
-        let mut runner = runner(&format!("params {name}"), cases());
-        runner
-            .run(
-                &damaged(text.as_bytes().to_vec(), TEXT_FIELD_BYTES),
-                |bytes| {
-                    let text = String::from_utf8_lossy(&bytes);
-                    let (_, peak) = parse_metered(&text);
-                    let bound = memory_bound_bytes(text.len());
-                    prop_assert!(
-                        peak <= bound,
-                        "{} bytes held {peak} (bound {bound})",
-                        text.len()
-                    );
-                    Ok(())
-                },
-            )
-            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        check_text_parser(
+            &format!("params {name}"),
+            text,
+            |t| ParamsFile::parse("damaged.yaml", t).is_ok(),
+            memory_bound_bytes,
+        );
     }
 }
 

@@ -869,7 +869,6 @@ launch:
     /// `LaunchFileError`, never panic, and hold a bounded multiple of the file.
     #[test]
     fn damaged_launch_files_parse_or_fail_cleanly_with_bounded_memory() {
-        use proptest::prelude::*;
         let files = [
             (
                 "sim.yaml",
@@ -898,24 +897,12 @@ launch:
             if let Err(e) = parse(text, &path, &cli) {
                 panic!("{name} itself must parse: {e}");
             }
-            let mut runner =
-                hostile_input::runner(&format!("launch {name}"), hostile_input::cases());
-            runner
-                .run(
-                    &hostile_input::damaged(text.as_bytes().to_vec(), 1),
-                    |bytes| {
-                        let text = String::from_utf8_lossy(&bytes);
-                        let (_, peak) = hostile_input::metered(|| parse(&text, &path, &cli));
-                        let bound = 2 * bounded_yaml::budget_bytes(text.len());
-                        prop_assert!(
-                            peak <= bound,
-                            "{} bytes held {peak} (bound {bound})",
-                            text.len()
-                        );
-                        Ok(())
-                    },
-                )
-                .unwrap_or_else(|e| panic!("{name}: {e}"));
+            hostile_input::check_text_parser(
+                &format!("launch {name}"),
+                text,
+                |t| parse(t, &path, &cli).is_ok(),
+                |n| 2 * bounded_yaml::budget_bytes(n),
+            );
         }
     }
 }
