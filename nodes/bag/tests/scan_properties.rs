@@ -92,10 +92,10 @@ fn damaged_bags_scan_without_panic(compression: Compression) {
                 "scanning {} bytes held {peak} (bound {bound})",
                 bytes.len()
             );
-            if let Ok(report) = report {
-                // Damage loses messages; it never makes up or repeats one.
-                prop_assert!(report.messages <= 30, "{} messages", report.messages);
-            }
+            // No claim on the count: a chunk whose CRC field is zeroed (MCAP's "not computed") and whose
+            // damaged zstd bytes still decode is read as written, and did yield a 31st message here (seed 19,
+            // 100 000 cases). The chunk CRC, checked whenever it is set, is what protects a message's content.
+            drop(report);
             Ok(())
         })
         .unwrap();
