@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import signal
 import struct
-import threading
 import time
 
 import pytest
@@ -69,10 +68,11 @@ def pack_lowstate(s) -> bytes:
     return struct.pack("<2IBB2xI4f3f3f3fh2x" + "B3x4f2hf2II4I" * 35 + "40B4II", *values)
 
 
-class FakeG1:
+class FakeG1(Periodic):
     """Publishes LowState and follows LowCmd positions of stiff motors (when `following`)."""
 
     def __init__(self, dds, rate_hz: float = 200.0):
+        super().__init__(period_s=1.0 / rate_hz)
         self.state_pub = dds.publisher("/lowstate", "unitree_hg/msg/LowState", "sensor")
         self.cmds = dds.subscribe("/lowcmd", "unitree_hg/msg/LowCmd", "reliable", keep=5000)
         self.q = [0.0] * 35
@@ -81,40 +81,27 @@ class FakeG1:
         #: When set, motor 3's q is published as this value (NaN, inf) with a valid CRC.
         self.bad_q = None
         self.silent = False
-        self.period = 1.0 / rate_hz
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self.tick = 0
+        self.lowstate_tick = 0
 
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join(timeout=2)
-
-    def _run(self):
-        while not self._stop.is_set():
-            msgs_ = self.cmds.messages
-            if msgs_ and self.following:
-                last = msgs_[-1]
-                for k in range(29):
-                    if last.motor_cmd[k].kp > 0:
-                        self.q[k] = last.motor_cmd[k].q
-            if not self.silent:
-                s = msgs.from_dict("unitree_hg/msg/LowState", {"mode_machine": MODE_MACHINE, "tick": self.tick})
-                s.imu_state.quaternion = [1.0, 0.0, 0.0, 0.0]
-                for k in range(35):
-                    s.motor_state[k].q = self.q[k]
-                if self.bad_q is not None:
-                    s.motor_state[3].q = self.bad_q
-                s.crc = reference_crc(pack_lowstate(s))
-                if self.bad_crc:
-                    s.crc ^= 0x1
-                self.state_pub.publish(s)
-                self.tick += 1
-            time.sleep(self.period)
+    def tick(self):
+        msgs_ = self.cmds.messages
+        if msgs_ and self.following:
+            last = msgs_[-1]
+            for k in range(29):
+                if last.motor_cmd[k].kp > 0:
+                    self.q[k] = last.motor_cmd[k].q
+        if not self.silent:
+            s = msgs.from_dict("unitree_hg/msg/LowState", {"mode_machine": MODE_MACHINE, "tick": self.lowstate_tick})
+            s.imu_state.quaternion = [1.0, 0.0, 0.0, 0.0]
+            for k in range(35):
+                s.motor_state[k].q = self.q[k]
+            if self.bad_q is not None:
+                s.motor_state[3].q = self.bad_q
+            s.crc = reference_crc(pack_lowstate(s))
+            if self.bad_crc:
+                s.crc ^= 0x1
+            self.state_pub.publish(s)
+            self.lowstate_tick += 1
 
 
 class Controller(Periodic):

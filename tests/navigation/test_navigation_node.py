@@ -11,7 +11,6 @@ import math
 import os
 import re
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import make_synthetic_nav_model as synth  # noqa: E402
 import navhelpers as nh  # noqa: E402
+from harness.periodic import Periodic  # noqa: E402
 from harness.pytest_plugin import require_executable  # noqa: E402
 
 pytestmark = pytest.mark.dds
@@ -42,10 +42,11 @@ def head_msg(xyz=HEAD_XYZ, yaw=HEAD_YAW):
                                                       "orientation": dict(zip("xyzw", q))}}
 
 
-class Inputs:
+class Inputs(Periodic):
     """Publishes camera_info, track, head pose (and optionally images) at 20 Hz in a thread."""
 
     def __init__(self, dds, image_rgb=None):
+        super().__init__(period_s=0.05)
         self.info = dds.publisher("nav_camera/camera_info", "sensor_msgs/msg/CameraInfo", "sensor")
         self.track = dds.publisher("point_tracker/track", "head_msgs/msg/TrackedPoint", "sensor")
         self.head = dds.publisher("localization/head_pose", "geometry_msgs/msg/PoseStamped", "sensor")
@@ -53,33 +54,21 @@ class Inputs:
         self.image_rgb = image_rgb
         self.visible = True
         self.nan_head_poses = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
 
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join(timeout=2)
-
-    def _run(self):
+    def tick(self):
         header = {"frame_id": "nav_camera_optical_frame"}
-        while not self._stop.is_set():
-            self.info.publish({"header": header, "width": WIDTH, "height": HEIGHT,
-                               "k": [F, 0.0, CX, 0.0, F, CY, 0.0, 0.0, 1.0]})
-            if self.nan_head_poses > 0:
-                self.nan_head_poses -= 1
-                self.head.publish(head_msg(xyz=[math.nan, 2.0, 0.8]))
-            else:
-                self.head.publish(head_msg())
-            if self.image_rgb is not None:
-                self.image.publish({"header": header, "width": WIDTH, "height": HEIGHT, "encoding": "rgb8",
-                                    "step": WIDTH * 3, "data": self.image_rgb.tobytes()})
-            self.track.publish({"header": header, "x": GOAL_PX[0], "y": GOAL_PX[1], "visible": self.visible,
-                                "confidence": 0.9 if self.visible else 0.0, "query_id": 1})
-            time.sleep(0.05)
+        self.info.publish({"header": header, "width": WIDTH, "height": HEIGHT,
+                           "k": [F, 0.0, CX, 0.0, F, CY, 0.0, 0.0, 1.0]})
+        if self.nan_head_poses > 0:
+            self.nan_head_poses -= 1
+            self.head.publish(head_msg(xyz=[math.nan, 2.0, 0.8]))
+        else:
+            self.head.publish(head_msg())
+        if self.image_rgb is not None:
+            self.image.publish({"header": header, "width": WIDTH, "height": HEIGHT, "encoding": "rgb8",
+                                "step": WIDTH * 3, "data": self.image_rgb.tobytes()})
+        self.track.publish({"header": header, "x": GOAL_PX[0], "y": GOAL_PX[1], "visible": self.visible,
+                            "confidence": 0.9 if self.visible else 0.0, "query_id": 1})
 
 
 def eye_world():

@@ -10,13 +10,13 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import threading
 import time
 
 import numpy as np
 import pytest
 
 from harness import procs as procs_mod
+from harness.periodic import Periodic
 from harness.pytest_plugin import require_executable
 
 pytestmark = pytest.mark.dds
@@ -61,10 +61,11 @@ def frames():
     return json.loads(out.stdout)["frames"]
 
 
-class RobotAndCamera:
+class RobotAndCamera(Periodic):
     """Publishes the robot state and the reach camera at 10 Hz in a thread."""
 
     def __init__(self, dds, head_pose, depth_m: float):
+        super().__init__(period_s=0.1)
         self.joints = dds.publisher("joint_states", "sensor_msgs/msg/JointState", "sensor")
         self.head = dds.publisher("localization/head_pose", "geometry_msgs/msg/PoseStamped", "sensor")
         self.info = dds.publisher("reach_camera/camera_info", "sensor_msgs/msg/CameraInfo", "sensor")
@@ -72,33 +73,21 @@ class RobotAndCamera:
         self.color = dds.publisher("reach_camera/color/image_raw", "sensor_msgs/msg/Image", "sensor")
         self.head_pose = head_pose
         self.depth_m = depth_m
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._color = bytes(WIDTH * HEIGHT * 3)
 
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join(timeout=2)
-
-    def _run(self):
+    def tick(self):
         header = {"frame_id": CAMERA_FRAME}
-        color = bytes(WIDTH * HEIGHT * 3)
-        while not self._stop.is_set():
-            self.joints.publish({"name": JOINTS, "position": STAND})
-            position, orientation = self.head_pose["position"], self.head_pose["orientation"]
-            self.head.publish({"header": {"frame_id": "world"}, "pose": {
-                "position": dict(zip("xyz", position)), "orientation": dict(zip("xyzw", orientation))}})
-            self.info.publish({"header": header, "width": WIDTH, "height": HEIGHT,
-                               "k": [FX, 0.0, CX, 0.0, FY, CY, 0.0, 0.0, 1.0]})
-            depth = np.full((HEIGHT, WIDTH), self.depth_m, dtype="<f4").tobytes()
-            self.depth.publish({"header": header, "width": WIDTH, "height": HEIGHT, "encoding": "32FC1",
-                                "step": WIDTH * 4, "data": depth})
-            self.color.publish({"header": header, "width": WIDTH, "height": HEIGHT, "encoding": "rgb8",
-                                "step": WIDTH * 3, "data": color})
-            time.sleep(0.1)
+        self.joints.publish({"name": JOINTS, "position": STAND})
+        position, orientation = self.head_pose["position"], self.head_pose["orientation"]
+        self.head.publish({"header": {"frame_id": "world"}, "pose": {
+            "position": dict(zip("xyz", position)), "orientation": dict(zip("xyzw", orientation))}})
+        self.info.publish({"header": header, "width": WIDTH, "height": HEIGHT,
+                           "k": [FX, 0.0, CX, 0.0, FY, CY, 0.0, 0.0, 1.0]})
+        depth = np.full((HEIGHT, WIDTH), self.depth_m, dtype="<f4").tobytes()
+        self.depth.publish({"header": header, "width": WIDTH, "height": HEIGHT, "encoding": "32FC1",
+                            "step": WIDTH * 4, "data": depth})
+        self.color.publish({"header": header, "width": WIDTH, "height": HEIGHT, "encoding": "rgb8",
+                            "step": WIDTH * 3, "data": self._color})
 
 
 def camera(frames):
