@@ -93,25 +93,22 @@ impl Lockstep {
     /// An event loop answered the sample of `trigger_topic` stamped `stamp` (its outputs for it
     /// are published).
     pub fn answered(&self, loop_name: &str, trigger_topic: &str, stamp: Time) {
-        self.send(LockstepAck {
-            loop_name: self.loop_name(loop_name),
-            done_at: stamp,
-            next_wake: Time::default(),
-            trigger_topic: trigger_topic.trim_start_matches('/').to_owned(),
-            answered_tick: 0,
-            deadline_s: self.deadline_s,
-        });
+        self.send_answer(loop_name, trigger_topic, stamp, 0);
     }
 
     /// An event loop answered the sample of `trigger_topic` numbered `tick` (a topic whose
     /// samples carry a counter and no stamp, like unitree_hg/LowState); `now` is the node's time.
     pub fn answered_tick(&self, loop_name: &str, trigger_topic: &str, tick: u32, now: Time) {
+        self.send_answer(loop_name, trigger_topic, now, tick);
+    }
+
+    fn send_answer(&self, loop_name: &str, trigger_topic: &str, done_at: Time, answered_tick: u32) {
         self.send(LockstepAck {
             loop_name: self.loop_name(loop_name),
-            done_at: now,
+            done_at,
             next_wake: Time::default(),
             trigger_topic: trigger_topic.trim_start_matches('/').to_owned(),
-            answered_tick: tick,
+            answered_tick,
             deadline_s: self.deadline_s,
         });
     }
