@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import sys
-import threading
 import time
 
 import numpy as np
@@ -12,6 +11,7 @@ import pytest
 
 from harness import msgs
 from harness.dds import Client
+from harness.periodic import Periodic
 from headsim import constants as C
 from headsim import scenario as S
 from headsim import unitree
@@ -47,6 +47,23 @@ def lowcmd(q, kp, kd, mode_machine=5, corrupt_crc=False):
     return cmd
 
 
+class LowCmdStream(Periodic):
+    """The latest command, published every STREAM_PERIOD_S, as the robot's own controller streams LowCmd.
+
+    A few copies once would not do: after the simulator is restarted the dead process's reader stays matched
+    until its lease runs out, so "one subscriber matched" can be the old one and single copies are lost."""
+
+    def __init__(self, publisher):
+        super().__init__(period_s=STREAM_PERIOD_S)
+        self.publisher = publisher
+        self.cmd = None
+
+    def tick(self):
+        cmd = self.cmd  # one reference read: the test thread may replace it meanwhile
+        if cmd is not None:
+            self.publisher.publish(cmd)
+
+
 class Controller:
     """The harness side: publishes LowCmd, reads LowState and the ground truth of the pelvis."""
 
@@ -56,28 +73,11 @@ class Controller:
         self.base = self.client.publisher("/sim/base_pose_command", "geometry_msgs/msg/PoseStamped", "sensor")
         self.state = self.client.subscribe("/lowstate", "unitree_hg/msg/LowState", "sensor")
         self.links = self.client.subscribe("/sim/ground_truth/links", "tf2_msgs/msg/TFMessage", "sensor")
-        self._lock = threading.Lock()
-        self._cmd = None
-        self._closed = threading.Event()
-        self._streamer: threading.Thread | None = None
+        self._stream = LowCmdStream(self.cmd).__enter__()
 
     def send(self, cmd) -> None:
-        """Streams `cmd` from now on, every STREAM_PERIOD_S, as the robot's own controller streams LowCmd.
-
-        A few copies once would not do: after the simulator is restarted the dead process's reader stays matched
-        until its lease runs out, so "one subscriber matched" can be the old one and single copies are lost."""
-        with self._lock:
-            self._cmd = cmd
-        if self._streamer is None:
-            self._streamer = threading.Thread(target=self._stream, name="lowcmd-stream", daemon=True)
-            self._streamer.start()
-
-    def _stream(self) -> None:
-        while not self._closed.is_set():
-            with self._lock:
-                cmd = self._cmd
-            self.cmd.publish(cmd)
-            self._closed.wait(STREAM_PERIOD_S)
+        """Streams `cmd` from now on (`LowCmdStream`)."""
+        self._stream.cmd = cmd
 
     def pelvis(self, msg) -> tuple[float, np.ndarray, np.ndarray]:
         for tf in msg.transforms:
@@ -95,9 +95,7 @@ class Controller:
         return [(s, p[2]) for s, p, _ in map(self.pelvis, self.links.messages[start:])]
 
     def close(self):
-        self._closed.set()
-        if self._streamer is not None:
-            self._streamer.join(timeout=5)
+        self._stream.__exit__(None, None, None)
         self.client.close()
 
 
