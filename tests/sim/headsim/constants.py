@@ -1,7 +1,7 @@
 """Numbers the simulator shares with the robot and with urdf/: the fact sheet's joint table, frames, cameras.
 
-Source: shared/reference/head-deploy-facts.md §1.2 (joint table, real gains and torque limits), §1.3 (startup
-pose), §1.4 (tracking sites, sensor mounts), §3 (hg message layout). All lengths in metres, angles in radians.
+Source: the original HEAD deployment (Stanford-TML/HEAD_rl_deploy: joint table, real gains and torque limits,
+startup pose, tracking sites, sensor mounts) and Unitree's unitree_hg message layout. All lengths in metres, angles in radians.
 """
 from __future__ import annotations
 
