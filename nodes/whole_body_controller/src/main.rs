@@ -228,7 +228,6 @@ fn locomotion_config(node: &RosNode) -> anyhow::Result<LocomotionConfig> {
         policy_sees_own_arms: node.param("policy_sees_own_arms")?,
         fall_damping_kd: d("fall.damping_kd")?,
         inference_threads: node.param::<i64>("inference_threads")? as usize,
-        ..Default::default()
     })
 }
 
