@@ -15,8 +15,8 @@ use nalgebra::{DVector, Isometry3, Quaternion, Translation3, UnitQuaternion, Vec
 use serde::{Deserialize, Serialize};
 
 use crate::{
-    g1, solve_to_tolerance, ComTask, Configuration, ConfigurationLimit, DampingTask, FrameTask,
-    IkStatus, Limit, PostureTask, SolveOptions, Task, VelocityLimit,
+    g1, solve_to_tolerance_with_primary, ComTask, Configuration, ConfigurationLimit, DampingTask,
+    FrameTask, IkStatus, Limit, PostureTask, SolveOptions, Task, VelocityLimit,
 };
 
 /// Quaternions whose norm is further than this from 1 are rejected rather than normalised.
@@ -303,6 +303,11 @@ pub struct OptionsJson {
     pub orientation_tolerance_rad: f64,
     pub stall_iterations: usize,
     pub stall_improvement: f64,
+    pub goal_priority_within_tolerances: f64,
+    pub secondary_weight_near_goal: f64,
+    pub line_search_halvings: usize,
+    pub restarts: usize,
+    pub restart_seed: u64,
 }
 
 impl Default for OptionsJson {
@@ -316,6 +321,11 @@ impl Default for OptionsJson {
             orientation_tolerance_rad: d.orientation_tolerance_rad,
             stall_iterations: d.stall_iterations,
             stall_improvement: d.stall_improvement,
+            goal_priority_within_tolerances: d.goal_priority_within_tolerances,
+            secondary_weight_near_goal: d.secondary_weight_near_goal,
+            line_search_halvings: d.line_search_halvings,
+            restarts: d.restarts,
+            restart_seed: d.restart_seed,
         }
     }
 }
@@ -329,6 +339,8 @@ pub struct IkOutput {
     /// Per target: position error (m) and orientation error (rad).
     pub target_residuals: Vec<[f64; 2]>,
     pub iterations: usize,
+    /// Starts tried after the first (see `SolveOptions::restarts`).
+    pub restarts: usize,
     pub solve_time_s: f64,
     pub within_limits: bool,
     pub solution: StateJson,
@@ -390,7 +402,9 @@ pub fn solve_problem(model: &Arc<Model>, problem: &ProblemJson) -> anyhow::Resul
     let damping = DampingTask {
         cost: problem.damping_cost,
     };
-    let mut tasks: Vec<&dyn Task> = holds.iter().map(|h| h as &dyn Task).collect();
+    // Held frames are primary (they keep their weight next to the goals), the rest secondary.
+    let primary: Vec<&dyn Task> = holds.iter().map(|h| h as &dyn Task).collect();
+    let mut tasks: Vec<&dyn Task> = Vec::new();
     if problem.posture_cost > 0.0 {
         tasks.push(&posture);
     }
@@ -423,8 +437,14 @@ pub fn solve_problem(model: &Arc<Model>, problem: &ProblemJson) -> anyhow::Resul
         orientation_tolerance_rad: o.orientation_tolerance_rad,
         stall_iterations: o.stall_iterations,
         stall_improvement: o.stall_improvement,
+        goal_priority_within_tolerances: o.goal_priority_within_tolerances,
+        secondary_weight_near_goal: o.secondary_weight_near_goal,
+        line_search_halvings: o.line_search_halvings,
+        restarts: o.restarts,
+        restart_seed: o.restart_seed,
     };
-    let solution = solve_to_tolerance(&start, &goals, &tasks, &limits, &options)?;
+    let solution =
+        solve_to_tolerance_with_primary(&start, &goals, &primary, &tasks, &limits, &options)?;
     let status = match solution.status {
         IkStatus::Converged => "converged",
         IkStatus::Unreachable { .. } => "unreachable",
@@ -443,6 +463,7 @@ pub fn solve_problem(model: &Arc<Model>, problem: &ProblemJson) -> anyhow::Resul
             })
             .collect(),
         iterations: solution.iterations,
+        restarts: solution.restarts,
         solve_time_s: solution.solve_time_s,
         within_limits: solution.configuration.within_limits(),
         solution: StateJson::from_configuration(&solution.configuration),

@@ -7,6 +7,7 @@
 //! returns a velocity; [`Configuration::integrate_inplace`] applies it; [`solve_to_tolerance`]
 //! iterates until the goals are met and reports [`IkStatus`].
 
+pub mod box_qp;
 pub mod cli;
 mod configuration;
 pub mod g1;
@@ -21,8 +22,9 @@ pub use limits::{
     DEFAULT_CONFIGURATION_LIMIT_GAIN,
 };
 pub use solve::{
-    solve_ik, solve_ik_with_clarabel, solve_to_tolerance, solver_statistics, IkSolution, IkStatus,
-    SolveOptions, SolverStatistics,
+    goals_out_of_reach, solve_ik, solve_ik_with_clarabel, solve_to_tolerance,
+    solve_to_tolerance_with_primary, solver_statistics, IkSolution, IkStatus, SolveOptions,
+    SolverStatistics,
 };
 pub use tasks::{
     orientation_error, ComTask, DampingTask, FrameTask, OrientationTask, PostureTask, Task,

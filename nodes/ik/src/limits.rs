@@ -15,6 +15,25 @@ pub trait Limit {
         configuration: &Configuration,
         dt_s: f64,
     ) -> Result<Inequalities, IkError>;
+
+    /// The same limit as bounds on single velocity entries, when it is one (every row bounds one
+    /// entry): tightens `lower`/`upper` (nv entries, on the step Δq) and returns true. A limit
+    /// whose rows couple entries returns false (the default) and is given as rows instead.
+    fn tighten_bounds(
+        &self,
+        _configuration: &Configuration,
+        _dt_s: f64,
+        _lower: &mut DVector<f64>,
+        _upper: &mut DVector<f64>,
+    ) -> Result<bool, IkError> {
+        Ok(false)
+    }
+}
+
+/// Narrows entry `i` of the bound pair to [lo, hi].
+fn tighten(lower: &mut DVector<f64>, upper: &mut DVector<f64>, i: usize, lo: f64, hi: f64) {
+    lower[i] = lower[i].max(lo);
+    upper[i] = upper[i].min(hi);
 }
 
 /// A narrower range for some joints than the model's (e.g. a waist allowed to lean only a little):
@@ -64,6 +83,24 @@ impl Limit for JointRangeLimit {
         }
         Ok(Some((g, h)))
     }
+
+    fn tighten_bounds(
+        &self,
+        configuration: &Configuration,
+        dt_s: f64,
+        lower: &mut DVector<f64>,
+        upper: &mut DVector<f64>,
+    ) -> Result<bool, IkError> {
+        let Some((g, h)) = self.inequalities(configuration, dt_s)? else {
+            return Ok(true);
+        };
+        let offset = configuration.nv() - configuration.q().len();
+        for (pair, &(i, _, _)) in self.ranges.iter().enumerate() {
+            debug_assert_eq!(g[(2 * pair, offset + i)], 1.0);
+            tighten(lower, upper, offset + i, -h[2 * pair + 1], h[2 * pair]);
+        }
+        Ok(true)
+    }
 }
 
 /// Joint position limits: each step may cover at most `gain` of the remaining distance to a limit,
@@ -108,6 +145,30 @@ impl Limit for ConfigurationLimit {
             h[2 * row + 1] = self.gain * (q[i] - lower[i]);
         }
         Ok(Some((g, h)))
+    }
+
+    fn tighten_bounds(
+        &self,
+        configuration: &Configuration,
+        _dt_s: f64,
+        lower: &mut DVector<f64>,
+        upper: &mut DVector<f64>,
+    ) -> Result<bool, IkError> {
+        let (q_lower, q_upper) = configuration.joint_limits();
+        let q = configuration.q();
+        let offset = configuration.nv() - q.len();
+        for i in 0..q.len() {
+            if q_lower[i].is_finite() && q_upper[i].is_finite() {
+                tighten(
+                    lower,
+                    upper,
+                    offset + i,
+                    -self.gain * (q[i] - q_lower[i]),
+                    self.gain * (q_upper[i] - q[i]),
+                );
+            }
+        }
+        Ok(true)
     }
 }
 
@@ -163,6 +224,30 @@ impl Limit for VelocityLimit {
             h[2 * row + 1] = self.max_velocity[i] * dt_s;
         }
         Ok(Some((g, h)))
+    }
+
+    fn tighten_bounds(
+        &self,
+        configuration: &Configuration,
+        dt_s: f64,
+        lower: &mut DVector<f64>,
+        upper: &mut DVector<f64>,
+    ) -> Result<bool, IkError> {
+        let n = configuration.q().len();
+        if self.max_velocity.len() != n {
+            return Err(IkError::Input(format!(
+                "velocity limit has {} entries, the model has {n} joints",
+                self.max_velocity.len()
+            )));
+        }
+        let offset = configuration.nv() - n;
+        for i in 0..n {
+            let step = self.max_velocity[i] * dt_s;
+            if step.is_finite() {
+                tighten(lower, upper, offset + i, -step, step);
+            }
+        }
+        Ok(true)
     }
 }
 

@@ -303,6 +303,30 @@ impl Task for PostureTask {
     fn gain(&self) -> f64 {
         self.gain
     }
+
+    /// The Jacobian is the identity on the joints: H gets cost² on its diagonal and
+    /// c += cost²·gain·e, without forming the n×nv Jacobian.
+    fn add_to_objective(
+        &self,
+        configuration: &Configuration,
+        hessian: &mut DMatrix<f64>,
+        linear: &mut DVector<f64>,
+    ) -> Result<(), IkError> {
+        let error = self.error(configuration)?;
+        if self.cost.len() != error.len() {
+            return Err(IkError::Input(format!(
+                "posture task has {} costs for {} joints",
+                self.cost.len(),
+                error.len()
+            )));
+        }
+        let offset = configuration.nv() - error.len();
+        for (i, (&e, &w)) in error.iter().zip(self.cost.iter()).enumerate() {
+            hessian[(offset + i, offset + i)] += w * w;
+            linear[offset + i] += w * w * self.gain * e;
+        }
+        Ok(())
+    }
 }
 
 /// Centre of mass towards a world point (3 rows, m).
