@@ -81,6 +81,61 @@ def generate(seed, lower, upper, fk_site, body_position):
     return problems
 
 
+LIMIT_SLACK_RAD = 1e-9
+# The independent check recomputes the residual from the returned joints; printing and parsing the
+# joints as JSON decimals moves the hand by far less than this.
+RECHECK_SLACK = 1e-9
+
+
+class MujocoG1:
+    """The G1 compiled by MuJoCo with the pelvis fixed at the world origin."""
+
+    def __init__(self):
+        import mujoco
+
+        self._mujoco = mujoco
+        self.model = mujoco.MjSpec.from_file(str(kc.G1_URDF)).compile()
+        self.data = mujoco.MjData(self.model)
+        self.adr = [self.model.jnt_qposadr[self.model.joint(n).id] for n in kc.G1_MOTOR_JOINT_NAMES]
+        self.lower = np.array([self.model.jnt_range[self.model.joint(n).id][0] for n in kc.G1_MOTOR_JOINT_NAMES])
+        self.upper = np.array([self.model.jnt_range[self.model.joint(n).id][1] for n in kc.G1_MOTOR_JOINT_NAMES])
+
+    def qpos(self, q29):
+        qpos = np.zeros(self.model.nq)
+        qpos[self.adr] = q29
+        return qpos
+
+    def forward(self, q29):
+        self.data.qpos[:] = self.qpos(q29)
+        self._mujoco.mj_kinematics(self.model, self.data)
+
+    def site(self, q29, frame):
+        self.forward(q29)
+        body = self.model.body(frame).id
+        w, x, y, z = self.data.xquat[body]
+        return self.data.xpos[body].copy(), np.array([x, y, z, w])
+
+    def body_position(self, q29, body):
+        self.forward(q29)
+        return self.data.xpos[self.model.body(body).id].copy()
+
+    def residuals(self, q29, target):
+        position, quat = self.site(q29, target["frame"])
+        p_err = float(np.linalg.norm(position - np.array(target["position"])))
+        o_err = 0.0
+        if "orientation" in target:
+            o_err = quaternion_angle(quat, np.array(target["orientation"]))
+        return p_err, o_err
+
+    def within(self, q29):
+        return bool(np.all(q29 >= self.lower - LIMIT_SLACK_RAD) and np.all(q29 <= self.upper + LIMIT_SLACK_RAD))
+
+
+def quaternion_angle(a_xyzw, b_xyzw):
+    dot = abs(float(np.dot(a_xyzw, b_xyzw)))
+    return 2.0 * float(np.arccos(min(1.0, dot)))
+
+
 def cli_line(problem):
     """The problem as the CLI takes it (without the generator's own labels)."""
     return {k: v for k, v in problem.items() if k != "start_kind"}

@@ -73,7 +73,12 @@ pub fn solve_box_qp(
     // Separable entries: the 1-D minimiser, clamped.
     workspace.coupled.clear();
     for i in 0..n {
-        let coupled = (0..n).any(|j| j != i && hessian[(i, j)] != 0.0);
+        // H is symmetric: its column i (contiguous) is its row i.
+        let coupled = hessian
+            .column(i)
+            .iter()
+            .enumerate()
+            .any(|(j, v)| j != i && *v != 0.0);
         if coupled {
             workspace.coupled.push(i);
         } else {
@@ -196,7 +201,7 @@ fn solve_coupled(
             if states[i] == BoundState::Free || lower[i] == upper[i] {
                 continue;
             }
-            let g = hessian.row(i).dot(&x.transpose()) + linear[i];
+            let g = hessian.column(i).dot(x) + linear[i];
             // At the lower bound the objective must not fall by moving up (g ≥ 0); at the upper
             // bound not by moving down (g ≤ 0).
             let wrong = if states[i] == BoundState::AtLower {

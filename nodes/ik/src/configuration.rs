@@ -207,6 +207,24 @@ impl Configuration {
         self.update()
     }
 
+    /// Makes this configuration `from` with `velocity` applied for `dt_s` seconds, reusing this
+    /// one's buffers (no allocation; both must share one model).
+    pub fn set_integrated(
+        &mut self,
+        from: &Configuration,
+        velocity: &DVector<f64>,
+        dt_s: f64,
+    ) -> Result<(), IkError> {
+        if !Arc::ptr_eq(&self.model, &from.model) || self.base_kind != from.base_kind {
+            return Err(IkError::Input(
+                "set_integrated needs two configurations of one model and base".into(),
+            ));
+        }
+        self.base = from.base;
+        self.q.copy_from(&from.q);
+        self.integrate_inplace(velocity, dt_s)
+    }
+
     /// A copy with `velocity` applied for `dt_s` seconds.
     pub fn integrate(&self, velocity: &DVector<f64>, dt_s: f64) -> Result<Configuration, IkError> {
         let mut next = self.clone();

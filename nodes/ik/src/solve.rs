@@ -115,22 +115,30 @@ impl Objective {
     ) -> Result<Self, IkError> {
         check_damping(damping)?;
         let nv = configuration.nv();
-        let mut hessian = DMatrix::<f64>::identity(nv, nv) * damping;
+        let mut hessian = DMatrix::<f64>::zeros(nv, nv);
         let mut linear = DVector::<f64>::zeros(nv);
-        for &(tasks, weight) in groups {
-            if weight == 1.0 {
-                for task in tasks {
-                    task.add_to_objective(configuration, &mut hessian, &mut linear)?;
-                }
-            } else if weight > 0.0 {
-                let mut group_hessian = DMatrix::<f64>::zeros(nv, nv);
-                let mut group_linear = DVector::<f64>::zeros(nv);
-                for task in tasks {
-                    task.add_to_objective(configuration, &mut group_hessian, &mut group_linear)?;
-                }
-                hessian += group_hessian * weight;
-                linear += group_linear * weight;
+        // Groups in order of decreasing weight: the sum so far is scaled by each weight ratio, so one
+        // matrix holds them all.
+        let mut ordered: Vec<&(&[&dyn Task], f64)> = groups.iter().filter(|g| g.1 > 0.0).collect();
+        ordered.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let mut scale = 1.0;
+        for (index, &&(tasks, weight)) in ordered.iter().enumerate() {
+            if index > 0 {
+                let ratio = ordered[index - 1].1 / weight;
+                hessian *= ratio;
+                linear *= ratio;
             }
+            for task in tasks {
+                task.add_to_objective(configuration, &mut hessian, &mut linear)?;
+            }
+            scale = weight;
+        }
+        if scale != 1.0 {
+            hessian *= scale;
+            linear *= scale;
+        }
+        for i in 0..nv {
+            hessian[(i, i)] += damping;
         }
         Ok(Objective { hessian, linear })
     }
@@ -759,6 +767,7 @@ impl Descent<'_> {
         let mut weight = self.secondary_weight(residuals);
         let mut merit = self.merit(&current, weight)?;
         let mut history = vec![merit];
+        let mut trial = current.clone();
         while self.iterations < o.max_iterations {
             let objective = Objective::build(
                 &current,
@@ -778,18 +787,18 @@ impl Descent<'_> {
             let mut fraction = 1.0;
             let mut accepted = None;
             for _ in 0..=o.line_search_halvings {
-                let trial = current.integrate(&velocity, o.dt_s * fraction)?;
+                trial.set_integrated(&current, &velocity, o.dt_s * fraction)?;
                 let trial_merit = self.merit(&trial, weight)?;
                 if trial_merit < merit || o.line_search_halvings == 0 {
-                    accepted = Some((trial, trial_merit));
+                    accepted = Some(trial_merit);
                     break;
                 }
                 fraction *= 0.5;
             }
-            let Some((next, next_merit)) = accepted else {
+            let Some(next_merit) = accepted else {
                 return Ok((current, AttemptEnd::Stalled));
             };
-            current = next;
+            std::mem::swap(&mut current, &mut trial);
             merit = next_merit;
             residuals = goal_residuals(&current, self.goals);
             if converged(residuals) {

@@ -446,3 +446,219 @@ fn a_joint_range_limit_keeps_a_joint_inside_a_narrower_range_than_the_model() {
         back.q()[waist_pitch]
     );
 }
+
+/// Fixed-base left-hand targets made by random configurations of the hand's chain (waist and
+/// arm), each paired with its witness.
+fn witness_targets(
+    model: &Arc<Model>,
+    start: &Configuration,
+    seed: u64,
+    count: usize,
+) -> Vec<Isometry3<f64>> {
+    let hand = start.frame(g1::LEFT_HAND_TRACK_FRAME).unwrap();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    (0..count)
+        .map(|_| {
+            let mut q = start.q().clone();
+            for dof in 12..22 {
+                let l = model.dof_joint(dof).limits.unwrap();
+                q[dof] = rng.gen_range(l.lower..=l.upper);
+            }
+            let mut witness = start.clone();
+            witness.set(*start.base(), &q).unwrap();
+            *witness.frame_pose(hand)
+        })
+        .collect()
+}
+
+#[test]
+fn a_posture_task_does_not_hold_the_goal_off_its_target() {
+    // Goal + posture (cost 1e-2) towards the start: their weighted optimum lies about a millimetre
+    // off the target, so one weighting throughout cannot meet a 0.1 mm tolerance; goals first near
+    // the goal does, with the posture still pulling in what the goal leaves free.
+    let model = g1();
+    let start = standing(&model, Base::Fixed);
+    let hand = start.frame(g1::LEFT_HAND_TRACK_FRAME).unwrap();
+    let posture = PostureTask::new(start.q().clone(), 1e-2);
+    let limit = ConfigurationLimit::default();
+    let strict = SolveOptions {
+        position_tolerance_m: 1e-4,
+        orientation_tolerance_rad: 1e-4,
+        ..SolveOptions::default()
+    };
+    let weighted = SolveOptions {
+        goal_priority_within_tolerances: 0.0,
+        ..strict.clone()
+    };
+    let (mut first, mut one_weighting) = (0, 0);
+    let targets = witness_targets(&model, &start, 21, 30);
+    for target in &targets {
+        let goal = FrameTask::new(hand, *target, 1.0, 1.0);
+        let solve = |options: &SolveOptions| {
+            solve_to_tolerance(
+                &start,
+                std::slice::from_ref(&goal),
+                &[&posture],
+                &[&limit],
+                options,
+            )
+            .unwrap()
+        };
+        let a = solve(&strict);
+        if a.status == IkStatus::Converged {
+            first += 1;
+            let (p, o) = goal.residuals(&a.configuration);
+            assert!(p <= 1e-4 && o <= 1e-4, "converged at {p} m, {o} rad");
+        }
+        one_weighting += usize::from(solve(&weighted).status == IkStatus::Converged);
+    }
+    assert!(first >= 24, "goals first: {first}/30 converged to 0.1 mm");
+    assert!(
+        one_weighting + 10 <= first,
+        "one weighting converged {one_weighting}/30 to 0.1 mm, goals first {first}/30"
+    );
+}
+
+#[test]
+fn restarts_reach_targets_a_single_start_stalls_short_of() {
+    let model = g1();
+    let start = standing(&model, Base::Fixed);
+    let hand = start.frame(g1::LEFT_HAND_TRACK_FRAME).unwrap();
+    let posture = PostureTask::new(start.q().clone(), 1e-2);
+    let limit = ConfigurationLimit::default();
+    let options = SolveOptions {
+        orientation_tolerance_rad: 1e-3,
+        ..SolveOptions::default()
+    };
+    let single = SolveOptions {
+        restarts: 0,
+        ..options.clone()
+    };
+    let (mut with, mut without, mut rescued) = (0, 0, 0);
+    for target in witness_targets(&model, &start, 7, 120) {
+        let goal = FrameTask::new(hand, target, 1.0, 1.0);
+        let solve = |o: &SolveOptions| {
+            solve_to_tolerance(
+                &start,
+                std::slice::from_ref(&goal),
+                &[&posture],
+                &[&limit],
+                o,
+            )
+            .unwrap()
+        };
+        let a = solve(&options);
+        let b = solve(&single);
+        assert!(a.iterations <= options.max_iterations);
+        assert!(a.configuration.within_limits());
+        with += usize::from(a.status == IkStatus::Converged);
+        without += usize::from(b.status == IkStatus::Converged);
+        if a.status == IkStatus::Converged && b.status != IkStatus::Converged {
+            rescued += 1;
+            assert!(a.restarts > 0);
+            assert!(
+                matches!(b.status, IkStatus::Unreachable { .. }),
+                "{:?}",
+                b.status
+            );
+        }
+    }
+    assert!(
+        rescued > 0,
+        "no target needed a restart ({without}/120 from one start)"
+    );
+    assert!(
+        with >= 118,
+        "{with}/120 reachable targets converged with restarts"
+    );
+}
+
+#[test]
+fn the_reach_bound_proves_far_goals_out_of_reach_and_skips_restarts() {
+    let model = g1();
+    let start = standing(&model, Base::Fixed);
+    let hand = start.frame(g1::LEFT_HAND_TRACK_FRAME).unwrap();
+    let shoulder = start.frame("left_shoulder_pitch_link").unwrap();
+    let shoulder_m = start.frame_pose(shoulder).translation.vector;
+    let far = FrameTask::new(
+        hand,
+        Isometry3::translation(shoulder_m.x + 1.5, shoulder_m.y, shoulder_m.z),
+        1.0,
+        0.0,
+    );
+    assert!(goals_out_of_reach(&start, std::slice::from_ref(&far), 1e-3));
+    for target in witness_targets(&model, &start, 3, 50) {
+        let near = FrameTask::new(hand, target, 1.0, 1.0);
+        assert!(!goals_out_of_reach(
+            &start,
+            std::slice::from_ref(&near),
+            1e-3
+        ));
+    }
+    let limit = ConfigurationLimit::default();
+    let solution =
+        solve_to_tolerance(&start, &[far], &[], &[&limit], &SolveOptions::default()).unwrap();
+    assert!(
+        matches!(solution.status, IkStatus::Unreachable { .. }),
+        "{:?}",
+        solution.status
+    );
+    assert_eq!(solution.restarts, 0);
+}
+
+#[test]
+fn box_limited_steps_are_the_clarabel_optimum() {
+    // Only bound-type limits: the box active set solves the step; it must be clarabel's optimum.
+    let model = g1();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(9);
+    let limit = ConfigurationLimit::default();
+    let velocity = VelocityLimit::from_model(&model);
+    let before = solver_statistics().box_qp_steps;
+    for _ in 0..40 {
+        let q = DVector::from_iterator(
+            model.dof_count(),
+            (0..model.dof_count()).map(|d| {
+                let l = model.dof_joint(d).limits.unwrap();
+                if rng.gen_bool(0.3) {
+                    l.upper - 1e-3
+                } else {
+                    rng.gen_range(l.lower..=l.upper)
+                }
+            }),
+        );
+        let configuration = Configuration::new(
+            model.clone(),
+            Base::Floating,
+            Isometry3::translation(0.0, 0.0, 0.8),
+            q,
+        )
+        .unwrap();
+        let hand = configuration.frame(g1::RIGHT_HAND_TRACK_FRAME).unwrap();
+        let target = Isometry3::translation(
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(0.0..1.5),
+        );
+        let goal = FrameTask::new(hand, target, 1.0, 0.5).with_lm_damping(0.1);
+        let posture = PostureTask::new(DVector::zeros(model.dof_count()), 0.1);
+        let tasks: Vec<&dyn Task> = vec![&goal, &posture];
+        let limits: Vec<&dyn Limit> = vec![&limit, &velocity];
+        let dt_s = 0.02;
+        let fast = solve_ik(&configuration, &tasks, &limits, dt_s, 1e-3).unwrap() * dt_s;
+        let reference =
+            solve_ik_with_clarabel(&configuration, &tasks, &limits, dt_s, 1e-3).unwrap() * dt_s;
+        for l in &limits {
+            let (g, h) = l.inequalities(&configuration, dt_s).unwrap().unwrap();
+            assert!(
+                (g * &fast - h).max() <= 1e-9,
+                "box step violates a limit row"
+            );
+        }
+        let difference = (&fast - &reference).amax();
+        assert!(
+            difference < 1e-4,
+            "box step differs from clarabel's by {difference}"
+        );
+    }
+    assert!(solver_statistics().box_qp_steps >= before + 40);
+}
