@@ -7,8 +7,9 @@ use ik::g1::{
     PELVIS_FRAME, RIGHT_FOOT_FRAME, RIGHT_HAND_TRACK_FRAME,
 };
 use ik::{
-    solve_to_tolerance, CollisionAvoidanceLimit, ComTask, Configuration, ConfigurationLimit,
-    FrameTask, JointRangeLimit, Limit, OrientationTask, PostureTask, SolveOptions, Task,
+    solve_to_tolerance_with_primary, CollisionAvoidanceLimit, ComTask, Configuration,
+    ConfigurationLimit, FrameTask, JointRangeLimit, Limit, OrientationTask, PostureTask,
+    SolveOptions, Task,
 };
 use kinematics::{Base, Model};
 use msgs::geometry_msgs::msg::{PointStamped, Pose, PoseStamped};
@@ -658,22 +659,14 @@ impl Reacher {
         let mut com = ComTask::new(start.com(), c.com_cost);
         com.cost = Vector3::new(c.com_cost, c.com_cost, 0.0);
         let posture = PostureTask::new(start.q().clone(), c.posture_cost);
-        let tasks: Vec<&dyn Task> = vec![
-            &left_foot,
-            &right_foot,
-            &pelvis,
-            &torso,
-            &com,
-            &posture,
-            &tuck,
-            &head,
-        ];
+        let body: Vec<&dyn Task> =
+            vec![&left_foot, &right_foot, &pelvis, &torso, &com, &tuck, &head];
         let configuration_limit = ConfigurationLimit::default();
         let mut limits: Vec<&dyn Limit> = vec![&configuration_limit];
         if let Some(collision) = &self.collision {
             limits.push(collision);
         }
-        self.solve_stack(start, &goals, &tasks, &limits)
+        self.solve_stack(start, &goals, &body, &[&posture], &limits)
     }
 
     /// The reaching hand's goal task (position to the goal, orientation kept as a soft
@@ -710,12 +703,15 @@ impl Reacher {
     }
 
     /// One solve of a stack with the node's stopping rule (`ik.damping`, `ik.max_iterations`,
-    /// `ik.position_tolerance_m`).
+    /// `ik.position_tolerance_m`). The body's tasks keep their weight next to the goal to the
+    /// end; the posture gives way near the goal (see `ik::SolveOptions`), so it cannot hold the
+    /// hand off the target.
     fn solve_stack(
         &self,
         start: &Configuration,
         goals: &[FrameTask],
-        tasks: &[&dyn Task],
+        body: &[&dyn Task],
+        posture: &[&dyn Task],
         limits: &[&dyn Limit],
     ) -> Result<ik::IkSolution, ik::IkError> {
         let c = &self.params.ik;
@@ -725,7 +721,7 @@ impl Reacher {
             position_tolerance_m: c.position_tolerance_m,
             ..SolveOptions::default()
         };
-        solve_to_tolerance(start, goals, tasks, limits, &options)
+        solve_to_tolerance_with_primary(start, goals, body, posture, limits, &options)
     }
 
     /// The plan of a standing body: the hand to the goal; the legs and waist held in their
@@ -783,7 +779,7 @@ impl Reacher {
                 st.max_waist_pitch_rad,
             )])
         });
-        let tasks: Vec<&dyn Task> = vec![&pelvis_height, &pelvis, &torso, &posture, &tuck, &head];
+        let body: Vec<&dyn Task> = vec![&pelvis_height, &pelvis, &torso, &tuck, &head];
         let configuration_limit = ConfigurationLimit::default();
         let mut limits: Vec<&dyn Limit> = vec![&configuration_limit];
         if let Some(lean) = &lean {
@@ -792,7 +788,7 @@ impl Reacher {
         if let Some(collision) = &self.collision {
             limits.push(collision);
         }
-        self.solve_stack(start, &goals, &tasks, &limits)
+        self.solve_stack(start, &goals, &body, &[&posture], &limits)
     }
 
     /// Where a standing body's `head_link` steps to (world, its height kept) before the hand

@@ -15,6 +15,7 @@ pub fn percentile(sorted: &[f64], p: f64) -> f64 {
 }
 
 /// `ORT_DYLIB_PATH` as `.venv/head.env` sets it, when the bench runs without that file sourced.
+#[allow(dead_code)] // each bench compiles this module on its own; the kinematic one needs no ONNX Runtime
 pub fn ensure_ort_dylib_path(ws: &Path) {
     if std::env::var_os("ORT_DYLIB_PATH").is_some() {
         return;
