@@ -457,6 +457,17 @@ fn generate(structs: &[Struct]) -> String {
             full_definition(s, &by_name)
         )
         .unwrap();
+        if s.fields.iter().any(|f| {
+            f.name == "header"
+                && f.base == "std_msgs/Header"
+                && matches!(f.container, Container::Scalar)
+        }) {
+            writeln!(
+                code,
+                "    fn header_stamp(&self) -> Option<&crate::builtin_interfaces::msg::Time> {{ Some(&self.header.stamp) }}"
+            )
+            .unwrap();
+        }
         writeln!(code, "}}\n").unwrap();
         modules
             .entry((s.package.clone(), s.kind.clone()))

@@ -45,6 +45,11 @@ pub trait RosMessage:
     /// The message definition with every nested type appended, as rosbag2 stores it in MCAP schemas.
     const DEFINITION: &'static str;
 
+    /// `header.stamp` of a message whose first-level field `header` is a `std_msgs/Header`.
+    fn header_stamp(&self) -> Option<&crate::builtin_interfaces::msg::Time> {
+        None
+    }
+
     /// The DDS type name that ROS 2 middlewares use, e.g. `geometry_msgs::msg::dds_::Pose_`.
     fn dds_type_name() -> String {
         format!("{}::{}::dds_::{}_", Self::PACKAGE, Self::KIND, Self::NAME)

@@ -138,6 +138,17 @@ fn run(
         "joint_states",
         qos::sensor(qos::SENSOR_DEFAULT_DEPTH),
     )?;
+    // In lockstep a decision tick sees every image, track and target sent before it (the
+    // simulator waits for the receipts).
+    let receipt = |topic: &str| node.lockstep_receipt(topic);
+    let (nav_image_receipt, color_receipt, depth_receipt, track_receipt) = (
+        receipt("nav_camera/image_raw")?,
+        receipt("reach_camera/color/image_raw")?,
+        receipt("reach_camera/depth/image_raw")?,
+        receipt("point_tracker/track")?,
+    );
+    let (nav_target_receipt, reach_target_receipt) =
+        (receipt("navigation/targets")?, receipt("reaching/targets")?);
     let wbc = node.create_publisher::<HandEyeTargets>("wbc/targets", qos::reliable())?;
     let status_pub = node.create_publisher::<DeliveryStatus>("arbiter/status", qos::reliable())?;
     let reaching_goal = node.create_publisher::<PointStamped>("reaching/goal", qos::reliable())?;
@@ -150,6 +161,7 @@ fn run(
     let matcher: Arc<Mutex<Option<Box<dyn Matcher>>>> = Arc::new(Mutex::new(matcher));
     let clock = node.clock().clone();
     let mut rate = node.named_rate("decide", p.rate_hz);
+    let in_lockstep = node.lockstep().is_some();
     let status_period_s = 1.0 / p.status_rate_hz;
     let mut last_status_s = f64::NEG_INFINITY;
     let mut last_diagnostics_s = f64::NEG_INFINITY;
@@ -188,12 +200,17 @@ fn run(
             let now_s = clock.now_secs();
             futures::select! {
                 r = nav_images.select_next_some() => if let Ok((m, _)) = r {
+                    nav_image_receipt.took(&m);
                     match arbiter.on_nav_image(m) { Ok(()) => nav_drops.accept(), Err(why) => nav_drops.drop_message(&why) }
                 },
                 r = colors.select_next_some() => if let Ok((m, _)) = r {
+                    color_receipt.took(&m);
+                    let now_s = color_receipt.arrival_secs(&m, now_s);
                     match arbiter.on_reach_color(m, now_s) { Ok(()) => color_drops.accept(), Err(why) => color_drops.drop_message(&why) }
                 },
                 r = depths.select_next_some() => if let Ok((m, _)) = r {
+                    depth_receipt.took(&m);
+                    let now_s = depth_receipt.arrival_secs(&m, now_s);
                     match arbiter.on_reach_depth(m, now_s) { Ok(()) => depth_drops.accept(), Err(why) => depth_drops.drop_message(&why) }
                 },
                 r = infos.select_next_some() => if let Ok((m, _)) = r {
@@ -203,13 +220,16 @@ fn run(
                     match arbiter.on_nav_camera_info(&m) { Ok(()) => nav_info_drops.accept(), Err(why) => nav_info_drops.drop_message(&why) }
                 },
                 r = tracks.select_next_some() => if let Ok((m, _)) = r {
-                    match arbiter.on_track(&m, now_s) { Ok(()) => track_drops.accept(), Err(why) => track_drops.drop_message(&why) }
+                    match arbiter.on_track(&m, track_receipt.arrival_secs(&m, now_s)) { Ok(()) => track_drops.accept(), Err(why) => track_drops.drop_message(&why) }
+                    track_receipt.took(&m);
                 },
                 r = nav_targets.select_next_some() => if let Ok((m, _)) = r {
-                    match arbiter.on_targets(Source::Navigation, &m, now_s) { Ok(()) => nav_target_drops.accept(), Err(why) => nav_target_drops.drop_message(&why) }
+                    match arbiter.on_targets(Source::Navigation, &m, nav_target_receipt.arrival_secs(&m, now_s)) { Ok(()) => nav_target_drops.accept(), Err(why) => nav_target_drops.drop_message(&why) }
+                    nav_target_receipt.took(&m);
                 },
                 r = reach_targets.select_next_some() => if let Ok((m, _)) = r {
-                    match arbiter.on_targets(Source::Reaching, &m, now_s) { Ok(()) => reach_target_drops.accept(), Err(why) => reach_target_drops.drop_message(&why) }
+                    match arbiter.on_targets(Source::Reaching, &m, reach_target_receipt.arrival_secs(&m, now_s)) { Ok(()) => reach_target_drops.accept(), Err(why) => reach_target_drops.drop_message(&why) }
+                    reach_target_receipt.took(&m);
                 },
                 r = teleop_targets.select_next_some() => if let Ok((m, _)) = r {
                     match arbiter.on_targets(Source::Teleop, &m, now_s) { Ok(()) => teleop_drops.accept(), Err(why) => teleop_drops.drop_message(&why) }
@@ -298,12 +318,24 @@ fn run(
                     if let Some(job) = arbiter.transfer_job(now_s) {
                         let matcher = matcher.clone();
                         let params = p.clone();
-                        transfers.push(smol::unblock(move || {
+                        let run = move || {
                             let started = Instant::now();
                             let mut m = matcher.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
                             let r = job.run(m.as_mut().map(|b| b.as_mut() as &mut dyn Matcher), &params);
                             (job.id, r, started.elapsed().as_secs_f64())
-                        }));
+                        };
+                        if in_lockstep {
+                            // In lockstep the match is part of this tick's work (the tick's acknowledgement
+                            // waits for it): its result lands at the tick's own sim time in every run, not
+                            // whenever a thread of a busy machine finishes.
+                            let (id, result, took_s) = run();
+                            if let Err(e) = &result {
+                                log::debug!("transfer {id}: {e}");
+                            }
+                            arbiter.on_transfer_result(id, result, took_s, now_s);
+                        } else {
+                            transfers.push(smol::unblock(run));
+                        }
                     }
                     if now_s - last_diagnostics_s >= DIAGNOSTICS_PERIOD_S {
                         last_diagnostics_s = now_s;

@@ -18,7 +18,8 @@ use msgs::unitree::Remote;
 use msgs::unitree_hg::msg::{LowCmd, LowState};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use node_runtime::ros2_client::dds::rustdds::RTPSEntity;
-use node_runtime::ros2_client::{Name, Publisher, Subscription};
+use node_runtime::ros2_client::{Name, Subscription};
+use node_runtime::Publisher;
 use node_runtime::{
     drops, qos, topic_type, Declarations, DropReason, Invalid, RosNode, Throttle, Wire,
 };
@@ -348,7 +349,7 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
             &lowstate_qos,
         )?;
         let pair = (
-            robot.create_publisher(&cmd_topic, Some(lowcmd_qos))?,
+            Publisher::plain(robot.create_publisher(&cmd_topic, Some(lowcmd_qos))?),
             robot.create_subscription(&state_topic, Some(lowstate_qos))?,
         );
         log::info!(

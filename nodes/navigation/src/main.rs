@@ -47,6 +47,16 @@ impl TickStats {
 
 type OnnxResult = (OnnxRequest, Result<(Prediction, f64), String>);
 
+/// One inference and how long it took.
+fn predict(model: &mut OnnxNavigator, request: OnnxRequest) -> OnnxResult {
+    let started = Instant::now();
+    let result = model
+        .predict(&request.rgb, request.width, request.height, request.goal_px)
+        .map(|p| (p, started.elapsed().as_secs_f64()))
+        .map_err(|e| e.to_string());
+    (request, result)
+}
+
 /// Runs the model off the node's loop, so that targets keep flowing at `rate_hz` while it infers.
 fn spawn_onnx_worker(
     mut model: OnnxNavigator,
@@ -60,12 +70,10 @@ fn spawn_onnx_worker(
         .name("onnx".into())
         .spawn(move || {
             while let Ok(request) = request_rx.recv() {
-                let started = Instant::now();
-                let result = model
-                    .predict(&request.rgb, request.width, request.height, request.goal_px)
-                    .map(|p| (p, started.elapsed().as_secs_f64()))
-                    .map_err(|e| e.to_string());
-                if result_tx.unbounded_send((request, result)).is_err() {
+                if result_tx
+                    .unbounded_send(predict(&mut model, request))
+                    .is_err()
+                {
                     break;
                 }
             }
@@ -144,6 +152,11 @@ fn run(
         node.create_checked_subscription::<Image>("reach_camera/depth/image_raw", qos::sensor(q))?;
     let (reach_infos, reach_info_drops) =
         node.create_checked_subscription::<CameraInfo>("reach_camera/camera_info", sensor())?;
+    // In lockstep a plan tick sees every image and track sent before it (the simulator waits for
+    // the receipts).
+    let image_receipt = node.lockstep_receipt("nav_camera/image_raw")?;
+    let track_receipt = node.lockstep_receipt("point_tracker/track")?;
+    let depth_receipt = node.lockstep_receipt("reach_camera/depth/image_raw")?;
     let targets = node.create_publisher::<HandEyeTargets>("navigation/targets", qos::reliable())?;
     let plans = node.create_publisher::<PathMsg>("navigation/plan", qos::reliable())?;
     let goals = node.create_publisher::<PointStamped>("navigation/goal", qos::reliable())?;
@@ -153,12 +166,17 @@ fn run(
     let diagnostics =
         node.create_publisher::<DiagnosticArray>("navigation/diagnostics", qos::reliable())?;
 
-    let (onnx_tx, onnx_rx) = match model {
+    // Free-running, the model infers on its own thread and its plan lands when it is done; in
+    // lockstep it infers inside the tick (whose acknowledgement waits for it), so the plan lands at
+    // the tick's sim time in every run, however slow the machine.
+    let in_lockstep = node.lockstep().is_some();
+    let (onnx_tx, onnx_rx, mut inline_model) = match model {
+        Some(m) if in_lockstep => (None, None, Some(m)),
         Some(m) => {
             let (tx, rx) = spawn_onnx_worker(m);
-            (Some(tx), Some(rx))
+            (Some(tx), Some(rx), None)
         }
-        None => (None, None),
+        None => (None, None, None),
     };
     let clock = node.clock().clone();
     let rate = node.named_rate("plan", params.rate_hz);
@@ -206,10 +224,11 @@ fn run(
         loop {
             futures::select! {
                 r = images.select_next_some() => if let Ok((m, _)) = r {
-                    match navigator.on_image(&m, clock.now_secs()) {
+                    match navigator.on_image(&m, image_receipt.arrival_secs(&m, clock.now_secs())) {
                         Ok(()) => image_drops.accept(),
                         Err(why) => image_drops.drop_message(&why),
                     }
+                    image_receipt.took(&m);
                 },
                 r = infos.select_next_some() => if let Ok((m, _)) = r {
                     match navigator.on_nav_camera_info(&m) {
@@ -218,10 +237,11 @@ fn run(
                     }
                 },
                 r = tracks.select_next_some() => if let Ok((m, _)) = r {
-                    match navigator.on_track(&m, clock.now_secs()) {
+                    match navigator.on_track(&m, track_receipt.arrival_secs(&m, clock.now_secs())) {
                         Ok(()) => track_drops.accept(),
                         Err(why) => track_drops.drop_message(&why),
                     }
+                    track_receipt.took(&m);
                 },
                 r = heads.select_next_some() => if let Ok((m, _)) = r {
                     match navigator.on_head_pose(&m, clock.now_secs()) {
@@ -230,10 +250,11 @@ fn run(
                     }
                 },
                 r = depths.select_next_some() => if let Ok((m, _)) = r {
-                    match navigator.on_depth(&m, clock.now_secs()) {
+                    match navigator.on_depth(&m, depth_receipt.arrival_secs(&m, clock.now_secs())) {
                         Ok(()) => depth_drops.accept(),
                         Err(why) => depth_drops.drop_message(&why),
                     }
+                    depth_receipt.took(&m);
                 },
                 r = reach_infos.select_next_some() => if let Ok((m, _)) = r {
                     match navigator.on_reach_camera_info(&m) {
@@ -281,9 +302,22 @@ fn run(
                         }
                     }
                     ticks.add(started.elapsed().as_secs_f64());
-                    if let (Some(tx), Some(request)) = (&onnx_tx, navigator.onnx_request(now_s)) {
-                        if tx.send(request).is_err() {
-                            anyhow::bail!("the onnx thread stopped");
+                    if onnx_tx.is_some() || inline_model.is_some() {
+                        if let Some(request) = navigator.onnx_request(now_s) {
+                            if let Some(tx) = &onnx_tx {
+                                if tx.send(request).is_err() {
+                                    anyhow::bail!("the onnx thread stopped");
+                                }
+                            } else if let Some(model) = inline_model.as_mut() {
+                                let (request, result) = predict(model, request);
+                                if let Err(e) = navigator.on_onnx_result(&request, result, now_s) {
+                                    throttle.log(
+                                        log::Level::Warn,
+                                        "onnx",
+                                        format_args!("onnx prediction failed (plan kept): {e}"),
+                                    );
+                                }
+                            }
                         }
                     }
                     let remembered = navigator.on_remembered_goal(now_s);

@@ -72,6 +72,9 @@ fn run(node: &mut RosNode, reacher: &mut Reacher) -> anyhow::Result<()> {
         "localization/head_pose",
         qos::sensor(qos::SENSOR_DEFAULT_DEPTH),
     )?;
+    // In lockstep a reach tick sees every image sent before it (the simulator waits for the receipts).
+    let color_receipt = node.lockstep_receipt("reach_camera/color/image_raw")?;
+    let depth_receipt = node.lockstep_receipt("reach_camera/depth/image_raw")?;
     let targets = node.create_publisher::<HandEyeTargets>("reaching/targets", qos::reliable())?;
     let diagnostics =
         node.create_publisher::<DiagnosticArray>("reaching/diagnostics", qos::reliable())?;
@@ -103,13 +106,16 @@ fn run(node: &mut RosNode, reacher: &mut Reacher) -> anyhow::Result<()> {
             futures::pin_mut!(tick);
             futures::select! {
                 r = colors.select_next_some() => if let Ok((m, _)) = r {
+                    color_receipt.took(&m);
                     match reacher.on_color_image(&m) {
                         Ok(()) => color_drops.accept(),
                         Err(why) => color_drops.drop_message(&why),
                     }
                 },
                 r = depths.select_next_some() => if let Ok((m, _)) = r {
-                    match reacher.on_depth_image(m, clock.now_secs()) {
+                    depth_receipt.took(&m);
+                    let arrived_s = depth_receipt.arrival_secs(&m, clock.now_secs());
+                    match reacher.on_depth_image(m, arrived_s) {
                         Ok(()) => depth_drops.accept(),
                         Err(why) => depth_drops.drop_message(&why),
                     }

@@ -31,6 +31,7 @@ pub mod names;
 pub mod node;
 pub mod param_services;
 pub mod params;
+pub mod publisher;
 pub mod qos;
 pub mod shutdown;
 pub mod time;
@@ -42,6 +43,7 @@ pub use lockstep::Lockstep;
 pub use logging::Throttle;
 pub use node::{InitError, InitOptions, RosNode, Wire};
 pub use params::{Declarations, ParamError};
+pub use publisher::{Publisher, Receipt};
 pub use shutdown::Shutdown;
 pub use time::{Clock, Rate};
 

@@ -7,12 +7,18 @@
 //! - periodic: a [`crate::Rate`] of a node started with `-p lockstep:=true` reports after each
 //!   tick, by itself, that the work for every time before its next deadline is done;
 //! - event: a loop that answers each sample of a topic (the point tracker's images) calls
-//!   [`Lockstep::answered`] with the stamp of the sample it has just answered.
+//!   [`Lockstep::answered`] with the stamp of the sample it has just answered; a receive loop
+//!   ([`crate::publisher::Receipt`]) is one that answers a sample by taking it in.
+//!
+//! Every acknowledgement also carries the stamped samples the node published since the previous
+//! one ([`crate::publisher::Publisher`] notes them), so the simulator waits until their receive
+//! loops have them before it steps on.
 //!
 //! With `lockstep` false (the default, and always on a real robot) nothing is published and no
 //! loop changes its behaviour.
 
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
 
 use msgs::builtin_interfaces::msg::Time;
 use msgs::head_msgs::msg::LockstepAck;
@@ -30,6 +36,8 @@ pub const LOCKSTEP_OFFSET_S: &str = "lockstep_offset_s";
 pub const MAX_OFFSET_S: f64 = 1.0;
 /// The largest `lockstep_deadline_s` accepted.
 pub const MAX_DEADLINE_S: f64 = 10.0;
+/// Published samples noted between two acknowledgements, at most.
+pub const MAX_PUBLISHED_NOTES: usize = 1024;
 /// Acknowledgements kept for a reader that matches late (a simulator drains them every step).
 pub const ACK_QUEUE_DEPTH: usize = 100;
 
@@ -49,6 +57,8 @@ pub struct Lockstep {
     offset_s: f64,
     sent: AtomicU64,
     failed: AtomicU64,
+    /// (topic, stamp) of the stamped samples published since the last acknowledgement.
+    published: Mutex<Vec<(String, Time)>>,
 }
 
 impl Lockstep {
@@ -65,6 +75,7 @@ impl Lockstep {
             offset_s,
             sent: AtomicU64::new(0),
             failed: AtomicU64::new(0),
+            published: Mutex::new(Vec::new()),
         }
     }
 
@@ -87,6 +98,7 @@ impl Lockstep {
             trigger_topic: String::new(),
             answered_tick: 0,
             deadline_s: self.deadline_s,
+            ..Default::default()
         });
     }
 
@@ -110,7 +122,26 @@ impl Lockstep {
             trigger_topic: trigger_topic.trim_start_matches('/').to_owned(),
             answered_tick,
             deadline_s: self.deadline_s,
+            ..Default::default()
         });
+    }
+
+    /// The receive loop of `topic` took in the sample stamped `stamp`.
+    pub fn received(&self, topic: &str, stamp: Time) {
+        let topic = topic.trim_start_matches('/');
+        self.send_answer(&format!("in/{topic}"), topic, stamp, 0);
+    }
+
+    /// A stamped sample went out on `topic` (as the simulator names it); reported with the next
+    /// acknowledgement.
+    pub fn record_published(&self, topic: &str, stamp: Time) {
+        if let Ok(mut published) = self.published.lock() {
+            // A node that publishes but never acknowledges keeps only the newest notes.
+            if published.len() >= MAX_PUBLISHED_NOTES {
+                published.remove(0);
+            }
+            published.push((topic.to_owned(), stamp));
+        }
     }
 
     /// Acknowledgements sent and failed so far.
@@ -121,7 +152,13 @@ impl Lockstep {
         )
     }
 
-    fn send(&self, ack: LockstepAck) {
+    fn send(&self, mut ack: LockstepAck) {
+        if let Ok(mut published) = self.published.lock() {
+            for (topic, stamp) in published.drain(..) {
+                ack.published_topics.push(topic);
+                ack.published_stamps.push(stamp);
+            }
+        }
         match self.publisher.publish(ack) {
             Ok(()) => {
                 self.sent.fetch_add(1, Ordering::Relaxed);

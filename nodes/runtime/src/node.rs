@@ -16,8 +16,8 @@ use msgs::{
 };
 use ros2_client::{
     action::{ActionClientQosPolicies, ActionServerQosPolicies},
-    ActionTypeName, Context, Name, Node, NodeName, NodeOptions, ParameterValue, Publisher,
-    QosProfile, Server, ServiceMapping, ServiceTypeName, Subscription,
+    ActionTypeName, Context, Name, Node, NodeName, NodeOptions, ParameterValue, QosProfile, Server,
+    ServiceMapping, ServiceTypeName, Subscription,
 };
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -348,7 +348,7 @@ impl RosNode {
                 .create_publisher::<LockstepAck>(lockstep::ACK_TOPIC, lockstep::ack_qos())
                 .map_err(InitError::Runtime)?;
             this.lockstep = Some(Arc::new(Lockstep::new(
-                publisher,
+                publisher.into_inner(),
                 this.fully_qualified_name(),
                 deadline_s,
                 offset_s,
@@ -450,15 +450,31 @@ impl RosNode {
         &mut self,
         topic: &str,
         qos: QosProfile,
-    ) -> anyhow::Result<Publisher<T>> {
+    ) -> anyhow::Result<crate::publisher::Publisher<T>> {
         let (resolved, name) = self.ros_name(topic)?;
         let t = self
             .node
             .create_topic(&name, topic_type::<T>(), &qos)
             .with_context(|| format!("cannot create topic {resolved}"))?;
-        self.node
+        let inner = self
+            .node
             .create_publisher(&t, Some(qos))
-            .with_context(|| format!("cannot create a publisher on {resolved}"))
+            .with_context(|| format!("cannot create a publisher on {resolved}"))?;
+        Ok(crate::publisher::Publisher::new(
+            inner,
+            &resolved,
+            self.lockstep.clone(),
+        ))
+    }
+
+    /// In lockstep, acknowledges the samples of `topic` the node takes in (see
+    /// [`crate::publisher::Receipt`]); does nothing otherwise.
+    pub fn lockstep_receipt(&self, topic: &str) -> anyhow::Result<crate::publisher::Receipt> {
+        let resolved = self.resolve_name(topic)?;
+        Ok(crate::publisher::Receipt::new(
+            &resolved,
+            self.lockstep.clone(),
+        ))
     }
 
     /// A subscription to `T` on `topic` (resolved and remapped).

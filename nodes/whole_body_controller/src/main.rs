@@ -525,6 +525,8 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
     let mut hardware_active = false;
     let (targets_sub, target_drops) =
         node.create_checked_subscription::<HandEyeTargets>("wbc/targets", qos::reliable())?;
+    // In lockstep a tick sees every target sent before it (the simulator waits for the receipt).
+    let target_receipt = node.lockstep_receipt("wbc/targets")?;
     let (joint_sub, joint_drops) = node.create_checked_subscription::<JointState>(
         "joint_states",
         qos::sensor(qos::SENSOR_DEFAULT_DEPTH),
@@ -602,9 +604,10 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
             futures::select! {
                 r = targets_s.select_next_some() => if let Ok((m, _)) = r {
                     match targets_from_msg(&m) {
-                        Ok(t) => { target_drops.accept(); pending_target = Some((t, clock_s())); }
+                        Ok(t) => { target_drops.accept(); pending_target = Some((t, target_receipt.arrival_secs(&m, clock_s()))); }
                         Err(why) => target_drops.drop_message(&why),
                     }
+                    target_receipt.took(&m);
                 },
                 r = joints_s.select_next_some() => if let Ok((m, _)) = r {
                     match joints_in_motor_order(&m) {

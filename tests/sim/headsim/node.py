@@ -402,6 +402,10 @@ class SimNode:
     def _poll_acks(self) -> None:
         self._poll_commands()
         for m in self._take_decoded("lockstep_ack", self._ack_cls, 256, self.bad_ack, "lockstep/ack"):
+            # What the acknowledging node published since its last acknowledgement: its receive loops must
+            # take those samples in before the world steps past their stamps.
+            for topic, stamp in zip(m.published_topics, m.published_stamps):
+                self.barrier.on_published(topic, cdr.stamp_seconds(stamp))
             self.barrier.on_ack(m.loop_name, cdr.stamp_seconds(m.done_at), cdr.stamp_seconds(m.next_wake),
                                 m.trigger_topic, m.deadline_s, m.answered_tick)
 
@@ -538,6 +542,8 @@ class SimNode:
         t = self.sim.sim_time_s
         cam = R.REACH_CAMERA
         rgb, depth = self.renderer.render(self.sim.data, cam)
+        self.barrier.on_published("reach_camera/color/image_raw", t)
+        self.barrier.on_published("reach_camera/depth/image_raw", t)
         self._pub["reach_color"].write(cdr.image(t, cam.frame_id, cam.height, cam.width, "rgb8", cam.width * 3,
                                                  rgb.tobytes()))
         self._pub["reach_depth"].write(cdr.image(t, cam.frame_id, cam.height, cam.width, "32FC1", cam.width * 4,

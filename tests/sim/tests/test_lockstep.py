@@ -53,6 +53,25 @@ def test_an_event_loop_blocks_only_on_samples_it_has_not_answered():
     assert b.published["nav_camera/image_raw"] == [], "answered stamps are forgotten"
 
 
+def test_a_receive_loop_holds_the_step_until_it_has_taken_in_what_a_tick_published():
+    # The arbiter's tick at 4.104 s published wbc/targets stamped 4.104 (its acknowledgement says so); the
+    # controller's receive loop must have it before the world steps on, whichever acknowledgement comes first.
+    b = L.Barrier()
+    b.on_ack("/whole_body_controller:in/wbc/targets", 4.084, 0.0, "wbc/targets", 0.0)
+    b.on_published("wbc/targets", 4.104)
+    assert b.blocking(4.104, ("event",)) == ["/whole_body_controller:in/wbc/targets"]
+    assert b.blocking(4.104, ("periodic",)) == []
+    b.on_ack("/whole_body_controller:in/wbc/targets", 4.104, 0.0, "wbc/targets", 0.0)
+    assert b.blocking(4.104) == []
+    # Taken in before the producer's acknowledgement reached the simulator: nothing left to wait for.
+    b.on_ack("/whole_body_controller:in/wbc/targets", 4.124, 0.0, "wbc/targets", 0.0)
+    b.on_published("wbc/targets", 4.124)
+    assert b.blocking(4.124) == []
+    # A topic nobody receives in lockstep is not kept.
+    b.on_published("navigation/plan", 4.124)
+    assert "navigation/plan" not in b.published
+
+
 def test_a_topic_without_stamps_is_answered_by_its_counter():
     b = L.Barrier()
     b.on_ack("/g1_bridge:lowstate", 0.0, 0.0, "lowstate", 0.0, answered_tick=1)
