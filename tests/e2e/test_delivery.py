@@ -9,7 +9,8 @@ since). Other trials still fail some runs (README.md's 24-trial table); `tests/e
 them all.
 
 Each test runs the whole graph with ``headctl launch`` and judges from the simulator's ground truth (delivery.py):
-about 20-40 s wall each on a 2-core machine.
+about 20-40 s wall each on a 2-core machine. The simulation runs in lockstep (launch_configs/sim.yaml), so a loaded
+machine gives the same run, later: no trial is retried.
 
 Run: PYTHONPATH=tests .venv/bin/python -m harness.netns -- .venv/bin/python -m pytest tests/e2e/test_delivery.py
 """
@@ -70,14 +71,6 @@ def _assert_delivered(r: delivery.TrialResult) -> None:
 def test_a_delivery_in_each_room_reaches_the_target_without_touching_furniture(room, tmp_path, ros_domain_id):
     r = delivery.run_trial(ROOM_TRIALS[room], tmp_path, SIM_LAUNCH, record_bag=False, video=False, plot=False,
                            domain_id=ros_domain_id)
-    # A miss (no furniture touched) gets one more run: on a loaded 2-core CI runner the graph ran 3x
-    # slower than real time once and kitchen_l2_counter_front, a success in every benchmark run, placed
-    # its goal at the reach image's top row and missed by a few centimetres. A collision fails at once,
-    # and the second run must succeed.
-    if r.outcome == "miss" and not r.collisions:
-        print(f"first run missed ({r.reason}; {r.wall_s:.0f} s wall): running it again")
-        r = delivery.run_trial(ROOM_TRIALS[room], tmp_path / "again", SIM_LAUNCH, record_bag=False, video=False,
-                               plot=False, domain_id=ros_domain_id)
     _assert_delivered(r)
 
 

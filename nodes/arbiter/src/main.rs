@@ -147,8 +147,11 @@ fn run(
         receipt("reach_camera/depth/image_raw")?,
         receipt("point_tracker/track")?,
     );
-    let (nav_target_receipt, reach_target_receipt) =
-        (receipt("navigation/targets")?, receipt("reaching/targets")?);
+    let (nav_target_receipt, reach_target_receipt, nav_goal_receipt) = (
+        receipt("navigation/targets")?,
+        receipt("reaching/targets")?,
+        receipt("navigation/goal")?,
+    );
     let wbc = node.create_publisher::<HandEyeTargets>("wbc/targets", qos::reliable())?;
     let status_pub = node.create_publisher::<DeliveryStatus>("arbiter/status", qos::reliable())?;
     let reaching_goal = node.create_publisher::<PointStamped>("reaching/goal", qos::reliable())?;
@@ -241,7 +244,8 @@ fn run(
                     arbiter.on_estop(m.data);
                 },
                 r = nav_goals.select_next_some() => if let Ok((m, _)) = r {
-                    match arbiter.on_navigation_goal(&m, now_s) { Ok(()) => nav_goal_drops.accept(), Err(why) => nav_goal_drops.drop_message(&why) }
+                    match arbiter.on_navigation_goal(&m, nav_goal_receipt.arrival_secs(&m, now_s)) { Ok(()) => nav_goal_drops.accept(), Err(why) => nav_goal_drops.drop_message(&why) }
+                    nav_goal_receipt.took(&m);
                 },
                 r = heads.select_next_some() => if let Ok((m, _)) = r {
                     match arbiter.on_head_pose(&m, now_s) { Ok(()) => head_drops.accept(), Err(why) => head_drops.drop_message(&why) }

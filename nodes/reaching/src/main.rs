@@ -75,6 +75,7 @@ fn run(node: &mut RosNode, reacher: &mut Reacher) -> anyhow::Result<()> {
     // In lockstep a reach tick sees every image sent before it (the simulator waits for the receipts).
     let color_receipt = node.lockstep_receipt("reach_camera/color/image_raw")?;
     let depth_receipt = node.lockstep_receipt("reach_camera/depth/image_raw")?;
+    let goal_receipt = node.lockstep_receipt("reaching/goal")?;
     let targets = node.create_publisher::<HandEyeTargets>("reaching/targets", qos::reliable())?;
     let diagnostics =
         node.create_publisher::<DiagnosticArray>("reaching/diagnostics", qos::reliable())?;
@@ -139,7 +140,10 @@ fn run(node: &mut RosNode, reacher: &mut Reacher) -> anyhow::Result<()> {
                     }
                 },
                 r = goals.select_next_some() => match r {
-                    Ok((goal, _)) => match reacher.on_goal(&goal, clock.now_secs()) {
+                    Ok((goal, _)) => match {
+                        goal_receipt.took(&goal);
+                        reacher.on_goal(&goal, goal_receipt.arrival_secs(&goal, clock.now_secs()))
+                    } {
                         Ok(outcome) => {
                             goal_drops.accept();
                             match outcome {

@@ -132,6 +132,14 @@ impl Lockstep {
         self.send_answer(&format!("in/{topic}"), topic, stamp, 0);
     }
 
+    /// Whether published samples wait to be reported.
+    pub fn has_published_notes(&self) -> bool {
+        self.published
+            .lock()
+            .map(|p| !p.is_empty())
+            .unwrap_or(false)
+    }
+
     /// A stamped sample went out on `topic` (as the simulator names it); reported with the next
     /// acknowledgement.
     pub fn record_published(&self, topic: &str, stamp: Time) {

@@ -209,6 +209,10 @@ impl Rate {
             if self.reported_next_ns != Some(next) {
                 self.reported_next_ns = Some(next);
                 lockstep.tick_done(name, Time::from_nanos(now), Time::from_nanos(next));
+            } else if lockstep.has_published_notes() {
+                // Samples published between ticks (in answer to a message): say so now, not with the
+                // next tick, so the simulator waits for their receipt before it steps past them.
+                lockstep.tick_done(name, Time::from_nanos(now), Time::from_nanos(next));
             }
         }
         let ok = self
