@@ -234,10 +234,10 @@ def secs_dict(s):
 
 def start_arbiter(procs, *extra, matcher="orb"):
     exe = require_executable("arbiter")
-    # The canned head pose stands still while navigation "walks": the standing-still rule
-    # (stalled_reach_distance_m) would start tentative transitions from the unit tests' geometry,
-    # so these scenarios switch it off; machine.rs tests it.
-    args = ["-p", "stalled_reach_distance_m:=0.0", "-p", f"transfer.matcher:={matcher}", "-p", "success_check:=commanded", "-p", f"max_head_step_m:={MAX_HEAD_STEP_M}",
+    # The canned head pose stands still while navigation "walks", as a robot that stalled would; the
+    # standing-still rule (stalled_reach_distance_m) counts from the goal on, for stalled_s (6 s), longer
+    # than a scenario navigates, so it stays on (machine.rs tests it).
+    args = ["-p", f"transfer.matcher:={matcher}", "-p", "success_check:=commanded", "-p", f"max_head_step_m:={MAX_HEAD_STEP_M}",
             "-p", "transfer_period_s:=0.3", "-p", "lost_timeout_s:=1.0", "-p", "state_timeout_s:=2.0",
             "-p", "source_timeout_s:=0.4", *extra]
     proc = procs.node(exe.name, ros_args=args)
@@ -249,9 +249,10 @@ def action_client(dds):
     """The deliver action's client, made once the arbiter runs. Made before, its endpoints are
     announced to the arbiter's participant in one burst on discovery, and about one run in eight
     the arbiter's get_result reply never reached the client although the arbiter had sent it
-    (6 of 50 runs; 0 of 40 with the client made after). The cause is not found: the runtime's own
-    action test, server made first, lost a result too until its tests ran one at a time.
-    A ROS 2 user's client (`ros2 action send_goal`) joins a running server the same way."""
+    (6 of 50 runs; 0 of 40 with the client made after). A ROS 2 user's client (`ros2 action send_goal`)
+    joins a running server the same way. On a loaded machine a get_result request written before the
+    arbiter had matched the client's writer was still lost (1 of 5 runs beside two benchmarks), so the
+    client sends it again until the result comes (harness.dds.RESULT_RESEND_S)."""
     return dds.action_client("deliver", "head_msgs/action/Deliver")
 
 

@@ -19,6 +19,7 @@ Every wait is bounded and raises :class:`TimeoutError` with what was waited for.
 from __future__ import annotations
 
 import itertools
+import math
 import os
 import random
 import threading
@@ -44,6 +45,9 @@ POLL_PERIOD_S = 0.01
 DEFAULT_TIMEOUT_S = 10.0
 #: Extra wait after a service first matches, so the server has discovered this client too, seconds.
 SERVICE_SETTLE_S = 0.5
+# An action's get_result request is sent again this often until the result comes (the server answers
+# every copy; see ServiceClient.call).
+RESULT_RESEND_S = 2.0
 #: Messages a subscription keeps by default (about 30 s of a 300 Hz stream).
 DEFAULT_KEEP = 10000
 
@@ -352,21 +356,40 @@ class ServiceClient:
         time.sleep(SERVICE_SETTLE_S)
         self._settled = True
 
-    def call(self, request: Union[IdlStruct, Mapping[str, Any], None] = None, timeout: float = DEFAULT_TIMEOUT_S):
-        """Sends the request and returns the response (an instance of the generated class)."""
+    def call(self, request: Union[IdlStruct, Mapping[str, Any], None] = None, timeout: float = DEFAULT_TIMEOUT_S,
+             resend_s: Optional[float] = None):
+        """Sends the request and returns the response (an instance of the generated class).
+
+        With ``resend_s``, for an idempotent request only (one the server may answer twice, such as an
+        action's get_result): sent again every ``resend_s`` until a reply to any of the copies comes. A
+        request written before the server's reader has matched this client's writer is lost (volatile
+        topics; discovery is slower on a loaded machine than ``wait_for_service``'s settle time), and
+        nothing else would ever send it again.
+        """
         deadline = time.monotonic() + timeout
         self.wait_for_service(timeout)
         if request is None or isinstance(request, Mapping):
             request = msgs.from_dict(self.request_type, request or {})
-        seq = next(self._seq)
-        self.writer.write(_wrap(self._req_cls, self._guid, seq, request))
+        sent: List[int] = []
+        next_send = time.monotonic()
         with self._lock:
-            while seq not in self._replies:
-                left = deadline - time.monotonic()
+            while True:
+                now = time.monotonic()
+                if now >= next_send:
+                    seq = next(self._seq)
+                    sent.append(seq)
+                    self.writer.write(_wrap(self._req_cls, self._guid, seq, request))
+                    next_send = now + resend_s if resend_s else math.inf
+                answered = next((q for q in sent if q in self._replies), None)
+                if answered is not None:
+                    reply = self._replies.pop(answered)
+                    for q in sent:
+                        self._replies.pop(q, None)
+                    return reply
+                left = deadline - now
                 if left <= 0:
                     raise TimeoutError(f"no reply from service {self.name} within {timeout} s")
-                self._lock.wait(min(left, 0.1))
-            return self._replies.pop(seq)
+                self._lock.wait(min(left, 0.1, max(next_send - now, 0.0)))
 
 
 class ServiceServer:
@@ -457,7 +480,7 @@ class ActionClient:
 
     def get_result(self, goal_id: bytes, timeout: float = DEFAULT_TIMEOUT_S):
         """Blocks until the goal ends (bounded by ``timeout``); returns the GetResult response (status, result)."""
-        return self.get_result_service.call({"goal_id": {"uuid": list(goal_id)}}, timeout)
+        return self.get_result_service.call({"goal_id": {"uuid": list(goal_id)}}, timeout, resend_s=RESULT_RESEND_S)
 
     def cancel(self, goal_id: bytes, timeout: float = DEFAULT_TIMEOUT_S):
         return self.cancel_service.call({"goal_info": {"goal_id": {"uuid": list(goal_id)}}}, timeout)

@@ -645,10 +645,17 @@ impl Arbiter {
     }
 
     /// Whether the head has stood still (within `stalled_tolerance_m` of where it stopped) for
-    /// `stalled_s` of head pose stamps: navigation stopped where it could, or holds.
+    /// `stalled_s` of head pose stamps while navigating: navigation stopped where it could, or
+    /// holds. Standing before the goal came counts for nothing: a robot given a goal where it
+    /// stands has not stalled.
     fn stalled(&self) -> bool {
+        let Some(goal) = self.goal.as_ref() else {
+            return false;
+        };
         match (self.still_since, self.head_history.back()) {
-            (Some((since, _)), Some((newest, _))) => newest - since >= self.params.stalled_s,
+            (Some((since, _)), Some((newest, _))) => {
+                newest - since.max(goal.start_s) >= self.params.stalled_s
+            }
             _ => false,
         }
     }

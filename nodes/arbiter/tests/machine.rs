@@ -614,6 +614,63 @@ fn a_placed_goal_within_reach_but_out_of_view_goes_to_reaching_as_a_world_point(
     assert_eq!(b.phase(), Phase::Navigating, "{}", b.detail());
 }
 
+/// One step of a navigating arbiter: a new navigation image with the goal tracked in it (the
+/// transfer needs the head pose at the image's stamp), fresh sensors, a transfer that places the
+/// goal 0.6 m away. Whether it sent reaching a goal.
+fn step_placing_the_goal_0_6_m_away(a: &mut Arbiter, t: f64) -> bool {
+    feed_sensors(a, t);
+    a.on_nav_image(image("rgb8", t)).unwrap();
+    let mut seen = TrackedPoint {
+        x: 20.0,
+        y: 30.0,
+        visible: true,
+        confidence: 0.9,
+        query_id: 1,
+        ..TrackedPoint::default()
+    };
+    seen.header.stamp = stamp(t);
+    a.on_track(&seen, t).unwrap();
+    transfer_ok(a, (31.5, 23.5), t);
+    a.drain_effects()
+        .iter()
+        .any(|e| matches!(e, Effect::ReachingGoal(_)))
+}
+
+#[test]
+fn standing_still_before_the_goal_came_is_not_a_stall() {
+    // The robot stood 5 s (more than stalled_s) where it was when the goal came: it has not
+    // stalled while navigating, so a goal beyond reach_distance_m keeps it navigating until it
+    // has stood stalled_s since the goal.
+    let mut a = ready(Params {
+        reach_distance_m: 0.3,
+        stalled_reach_distance_m: 0.7,
+        stalled_s: 2.0,
+        stalled_tolerance_m: 0.03,
+        ..params()
+    });
+    for k in 0..50 {
+        head_pose_at(&mut a, 1.0 + 0.1 * f64::from(k));
+    }
+    let goal_s = 6.0;
+    a.on_goal(&goal(goal_s), goal_s).unwrap();
+    let at = |k: u32| goal_s + 0.12 * f64::from(k);
+    for k in 1..=16 {
+        assert!(
+            !step_placing_the_goal_0_6_m_away(&mut a, at(k)),
+            "at {}: {}",
+            at(k),
+            a.detail()
+        );
+        assert_eq!(a.phase(), Phase::Navigating);
+    }
+    assert!(
+        step_placing_the_goal_0_6_m_away(&mut a, at(17)),
+        "{}",
+        a.detail()
+    );
+    assert_eq!(a.phase(), Phase::Transition, "{}", a.detail());
+}
+
 #[test]
 fn a_goal_just_beyond_reach_is_reached_once_the_robot_has_stood_still() {
     // Navigation stops where it can stand (a chair before the table), 0.6 m from the goal:
@@ -627,26 +684,7 @@ fn a_goal_just_beyond_reach_is_reached_once_the_robot_has_stood_still() {
         ..params()
     });
     a.on_goal(&goal(1.0), 1.0).unwrap();
-    // Each step: a new navigation image with the goal tracked in it (the transfer needs the
-    // head pose at the image's stamp), fresh sensors, a transfer that places the goal 0.6 m away.
-    let step = |a: &mut Arbiter, t: f64| {
-        feed_sensors(a, t);
-        a.on_nav_image(image("rgb8", t)).unwrap();
-        let mut seen = TrackedPoint {
-            x: 20.0,
-            y: 30.0,
-            visible: true,
-            confidence: 0.9,
-            query_id: 1,
-            ..TrackedPoint::default()
-        };
-        seen.header.stamp = stamp(t);
-        a.on_track(&seen, t).unwrap();
-        transfer_ok(a, (31.5, 23.5), t);
-        a.drain_effects()
-            .iter()
-            .any(|e| matches!(e, Effect::ReachingGoal(_)))
-    };
+    let step = step_placing_the_goal_0_6_m_away;
     let at = |k: u32| 1.0 + 0.12 * f64::from(k);
     // Still since t = 1.0, but not for 2 s yet (the last step is at t = 2.92).
     for k in 1..=16 {
