@@ -216,10 +216,10 @@ class GroundTruth:
     def __init__(self, client: Client, target_name: str, target_radius_m: float):
         # Every sample is looked at (not only the newest at each poll), so what the trial measures does not depend
         # on how often this process got the CPU.
-        self.links = client.subscribe("sim/ground_truth/links", "tf2_msgs/msg/TFMessage", "sensor", keep=2000)
-        self.targets = client.subscribe("sim/ground_truth/targets", "tf2_msgs/msg/TFMessage", "sensor", keep=4)
+        self.links = client.subscribe("sim/ground_truth/links", "tf2_msgs/msg/TFMessage", "ground_truth", keep=2000)
+        self.targets = client.subscribe("sim/ground_truth/targets", "tf2_msgs/msg/TFMessage", "ground_truth", keep=4)
         self.contacts = client.subscribe("sim/ground_truth/contacts", "diagnostic_msgs/msg/DiagnosticArray",
-                                         "sensor", keep=10000)
+                                         "ground_truth", keep=10000)
         self.target_frame = f"target/{target_name}"
         self.target_radius_m = target_radius_m
 
@@ -235,6 +235,19 @@ class GroundTruth:
             return None
         # tf2_msgs/TFMessage has no header of its own: every transform carries the sim time.
         return stamp_s(links[-1].transforms[0].header), frames_of(links[-1]), tf[self.target_frame][0]
+
+    def at_or_after(self, t_s: float, timeout_s: float):
+        """The first link sample at or after sim time ``t_s`` (sim time, frames, target), waiting for it (the world
+        runs on); the newest one when none comes within ``timeout_s`` wall seconds."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            _, samples = self.since(0)
+            for sample in samples:
+                if sample[0] >= t_s - 1e-9:
+                    return sample
+            if time.monotonic() > deadline:
+                return self.latest()
+            time.sleep(POLL_S)
 
     def since(self, count: int):
         """(number of link samples so far, [(sim time, frames, target) for each sample after number ``count``])."""
@@ -254,16 +267,19 @@ class GroundTruth:
         d = min(float(np.linalg.norm(frames[h][0] - target)) for h in HAND_FRAMES if h in frames)
         return max(0.0, d - self.target_radius_m)
 
-    def collisions_since(self, start: int) -> List[str]:
-        return sorted(self.first_contacts_since(start))
+    def collisions_since(self, start: int, until_s: float = math.inf) -> List[str]:
+        return sorted(self.first_contacts_since(start, until_s))
 
-    def first_contacts_since(self, start: int) -> Dict[str, float]:
-        """Each "link/furniture geom" pair that touched since contact report number ``start``, with the sim time
-        of its first report."""
+    def first_contacts_since(self, start: int, until_s: float = math.inf) -> Dict[str, float]:
+        """Each "link/furniture geom" pair that touched since contact report number ``start`` and up to sim time
+        ``until_s``, with the sim time of its first report."""
         first: Dict[str, float] = {}
         for r in self.contacts.received[max(0, start - (self.contacts.count - len(self.contacts.received))):]:
+            t = stamp_s(r.message.header)
+            if t > until_s + 1e-9:
+                continue
             for s in r.message.status:
-                first.setdefault(f"{s.name}/{s.hardware_id}", stamp_s(r.message.header))
+                first.setdefault(f"{s.name}/{s.hardware_id}", t)
         return first
 
 
@@ -404,7 +420,7 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
         seen_status = status.count
         wall_deadline = time.monotonic() + trial.time_budget_s * wall_factor + 30
         last_path_t = -1.0
-        min_err = math.inf
+        hand_errors: List[tuple] = []  # (sim time, hand error) of every ground-truth sample
         min_pelvis = math.inf
         seen_links = gt.links.count
         while waiter.is_alive() and time.monotonic() < wall_deadline:
@@ -412,11 +428,7 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
             now = gt.latest()
             seen_links, samples = gt.since(seen_links)
             for t, frames, target in samples:
-                err = gt.hand_error_m(frames, target)
-                if err < min_err:
-                    min_err = err
-                if result.time_to_reach_s is None and err <= trial.success_radius_m:
-                    result.time_to_reach_s = round(t - t_goal, 2)
+                hand_errors.append((t, gt.hand_error_m(frames, target)))
                 if PELVIS_FRAME in frames:
                     min_pelvis = min(min_pelvis, float(frames[PELVIS_FRAME][0][2]))
                 sent = wbc_targets.messages
@@ -442,24 +454,34 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
         # The arbiter's final status and the action result travel on different topics: the result may come
         # first. Wait (briefly) for the status that ends the delivery before the phases are recorded.
         try:
-            status.wait_for(lambda m: PHASES[m.phase] in TERMINAL_PHASES if m.phase < len(PHASES) else False,
-                            timeout=FINAL_STATUS_TIMEOUT_S, start=seen_status)
+            final_status = status.wait_for(
+                lambda m: PHASES[m.phase] in TERMINAL_PHASES if m.phase < len(PHASES) else False,
+                timeout=FINAL_STATUS_TIMEOUT_S, start=seen_status)
         except TimeoutError:
-            pass  # judged without it: the phases list then ends where the status stream did
+            final_status = None  # judged without it: the phases list then ends where the status stream did
         record_phases(seen_status)  # the phases published while the result was on its way
-        now = gt.latest()
-        result.duration_s = round(now[0] - t_goal, 2)
+        # The end is when the arbiter ended the delivery (its status's sim time), not when this process read the
+        # result: the world runs on meanwhile, by as much as the machine is loaded.
+        now = (gt.at_or_after(stamp_s(final_status.header), FINAL_STATUS_TIMEOUT_S) if final_status is not None
+               else gt.latest())
+        end_s = now[0]  # what happens after the delivery ended is not the delivery's
+        result.duration_s = round(end_s - t_goal, 2)
         result.final_hand_error_m = round(gt.hand_error_m(now[1], now[2]), 4)
-        result.min_hand_error_m = round(min(min_err, result.final_hand_error_m), 4)
-        if result.time_to_reach_s is None and result.min_hand_error_m <= trial.success_radius_m:
-            # Reached between the last poll and the action's end: the end is when we know it.
+        _, samples = gt.since(seen_links)
+        hand_errors += [(t, gt.hand_error_m(frames, target)) for t, frames, target in samples]
+        during_delivery = [(t, e) for t, e in hand_errors if t <= end_s + 1e-9]
+        result.min_hand_error_m = round(min([e for _, e in during_delivery] + [result.final_hand_error_m]), 4)
+        reached = [t for t, e in during_delivery if e <= trial.success_radius_m]
+        if reached:
+            result.time_to_reach_s = round(reached[0] - t_goal, 2)
+        elif result.final_hand_error_m <= trial.success_radius_m:
             result.time_to_reach_s = result.duration_s
         time.sleep(0.2)  # the last contact report
-        result.collisions = gt.collisions_since(contacts_start)
+        result.collisions = gt.collisions_since(contacts_start, end_s)
         if lockstep_status.messages and lockstep_status.messages[-1].status:
             report = lockstep_status.messages[-1].status[0]
             result.lockstep = {"loops": report.message, **{kv.key: kv.value for kv in report.values}}
-        result.first_contact_s = {pair: round(t - t_goal, 2) for pair, t in gt.first_contacts_since(contacts_start).items()}
+        result.first_contact_s = {pair: round(t - t_goal, 2) for pair, t in gt.first_contacts_since(contacts_start, end_s).items()}
         if tracking:
             result.tracking_error_m = round(float(np.mean([e[0] for e in tracking])), 4)
             result.tracking_error_rad = round(float(np.mean([e[1] for e in tracking])), 4)

@@ -27,7 +27,13 @@ LATCHED = QosProfile("reliable", "transient_local", 1)
 #: rmw's default for topics and services (reliable, volatile, keep last 10).
 DEFAULT = QosProfile("reliable", "volatile", 10)
 
-PRESETS = {"sensor": SENSOR, "reliable": RELIABLE, "latched": LATCHED, "default": DEFAULT}
+#: The simulator's ground truth (links, targets, contacts): reliable with 10 s of history at 30 Hz, so a judge
+#: on a loaded machine loses no sample (a best-effort one lost the sample that first reached the goal, and a
+#: trial's time to reach moved by a sample or two between runs). Best-effort readers match it as well.
+GROUND_TRUTH = QosProfile("reliable", "volatile", 300)
+
+PRESETS = {"sensor": SENSOR, "reliable": RELIABLE, "latched": LATCHED, "default": DEFAULT,
+           "ground_truth": GROUND_TRUTH}
 
 
 def resolve(qos) -> QosProfile:

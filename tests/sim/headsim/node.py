@@ -225,8 +225,8 @@ class SimNode:
             ("lowstate", "rt/lowstate", "unitree_hg/msg/LowState", state_qos),
             ("clock", "rt/clock", "rosgraph_msgs/msg/Clock", state_qos),
             ("head_pose", "rt/localization/head_pose", "geometry_msgs/msg/PoseStamped", Q.SENSOR),
-            ("gt_links", "rt/sim/ground_truth/links", "tf2_msgs/msg/TFMessage", Q.SENSOR),
-            ("gt_targets", "rt/sim/ground_truth/targets", "tf2_msgs/msg/TFMessage", Q.SENSOR),
+            ("gt_links", "rt/sim/ground_truth/links", "tf2_msgs/msg/TFMessage", Q.GROUND_TRUTH),
+            ("gt_targets", "rt/sim/ground_truth/targets", "tf2_msgs/msg/TFMessage", Q.GROUND_TRUTH),
             ("nav_image", "rt/nav_camera/image_raw", "sensor_msgs/msg/Image", Q.SENSOR),
             ("reach_color", "rt/reach_camera/color/image_raw", "sensor_msgs/msg/Image", Q.SENSOR),
             ("reach_depth", "rt/reach_camera/depth/image_raw", "sensor_msgs/msg/Image", Q.SENSOR),
@@ -241,7 +241,7 @@ class SimNode:
                                              ("reach_color", "/reach_camera/color/camera_info"),
                                              ("reach_depth", "/reach_camera/depth/camera_info"))}
         self.pub_contacts = self.client.publisher("/sim/ground_truth/contacts", "diagnostic_msgs/msg/DiagnosticArray",
-                                                  Q.SENSOR)
+                                                  Q.GROUND_TRUTH)
         self.pub_trial = self.client.publisher("/sim/trial", "std_msgs/msg/String", Q.LATCHED)
         self.bad_ack = RateLimitedLog()
         self.readers = {
