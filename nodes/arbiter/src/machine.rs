@@ -11,7 +11,7 @@ use msgs::sensor_msgs::msg::{CameraInfo, Image};
 use msgs::std_msgs::msg::Header;
 use nalgebra::{Isometry3, Point3};
 use node_runtime::drops::{check_finite, check_pose_stamped, DropReason, Invalid};
-use tracking::gate::JumpGate;
+use vision_geometry::gate::JumpGate;
 
 use crate::params::{Params, SuccessCheck};
 use crate::robot::{DepthImage, Pinhole};

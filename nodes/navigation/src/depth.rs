@@ -1,8 +1,8 @@
 //! Depth images as REP-118 defines them: `32FC1` in metres or `16UC1` in millimetres, 0 (or NaN)
 //! meaning no reading. Rows may be padded (`step`); big-endian data is accepted.
 
-use crate::camera::{PinholeCamera, Ray};
 use nalgebra::{Isometry3, Point3};
+use vision_geometry::camera::{PinholeCamera, Ray};
 
 /// Millimetres per metre (16UC1 depth).
 const MM_PER_M: f32 = 1000.0;

@@ -2,9 +2,9 @@
 //! give a ray. Rays from poses far enough apart meet near the goal (least-squares closest point); while
 //! the baseline is too short, only the bearing is known.
 
-use crate::camera::Ray;
 use nalgebra::{Matrix3, Point3, Vector3};
 use std::collections::VecDeque;
+use vision_geometry::camera::Ray;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct GoalEstimatorConfig {

@@ -1,6 +1,6 @@
 //! Navigation logic of HEAD, free of DDS.
 //!
-//! - [`camera`]: pinhole cameras (`camera_info` intrinsics) — pixel rays and projections.
+//! - Cameras and the goal's jump gate come from `vision_geometry` (shared with reaching and the arbiter).
 //! - [`goal`]: the goal's 3D position from the tracked pixel over several head poses (ray triangulation),
 //!   or from the reach camera's depth where the goal ray meets it.
 //! - [`obstacles`]: obstacles in the horizontal plane from a depth image.
@@ -15,7 +15,6 @@
 //!   which the `navigation` binary wires to DDS.
 //! - [`eval`]: the open-loop evaluation of the paper (Table 3) on a navigation dataset.
 
-pub mod camera;
 pub mod depth;
 pub mod eval;
 pub mod frames;

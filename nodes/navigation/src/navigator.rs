@@ -15,7 +15,7 @@
 //!   resumes from the frozen pose.
 
 use std::collections::VecDeque;
-use tracking::gate::JumpGate;
+use vision_geometry::gate::JumpGate;
 
 use msgs::geometry_msgs::msg::PoseStamped;
 use msgs::head_msgs::msg::{HandEyeTargets, TrackedPoint};
@@ -24,7 +24,6 @@ use nalgebra::{Isometry3, UnitQuaternion, Vector2};
 use node_runtime::drops::{check_finite, check_pose};
 use node_runtime::{DropReason, Invalid};
 
-use crate::camera::{PinholeCamera, Ray};
 use crate::depth::{camera_for, distance_along_ray, DepthImage, RayMarch};
 use crate::frames::HeadFrames;
 use crate::goal::{GoalEstimator, GoalEstimatorConfig};
@@ -32,6 +31,7 @@ use crate::obstacles::{ObstacleConfig, ObstacleMap};
 use crate::onnx_model::Prediction;
 use crate::planner::{GeometricPlanner, GoalInfo, PlanStatus, PlannerConfig};
 use crate::targets::{CarryPose, HandEye, PlanFollower};
+use vision_geometry::camera::{PinholeCamera, Ray};
 
 /// Head poses kept for matching a track or image to the pose at its stamp (s).
 const POSE_HISTORY_S: f64 = 2.0;

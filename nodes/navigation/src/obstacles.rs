@@ -7,9 +7,9 @@
 //! forgetting that floor after `memory_s` made the place it stands look unknown and sent it walking
 //! again (kitchen_l1_island_mid).
 
-use crate::camera::PinholeCamera;
 use nalgebra::{Isometry3, Point2, Point3};
 use std::collections::HashMap;
+use vision_geometry::camera::PinholeCamera;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct ObstacleConfig {

@@ -17,9 +17,9 @@ use msgs::head_msgs::msg::HandEyeTargets;
 use msgs::sensor_msgs::msg::{CameraInfo, Image, JointState};
 use msgs::std_msgs::msg::Header;
 use nalgebra::{DVector, Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use navigation::camera::PinholeCamera;
 use node_runtime::drops::{check_finite, check_pixel, check_pose};
 use node_runtime::{DropReason, Invalid};
+use vision_geometry::camera::PinholeCamera;
 
 use crate::approach::{Approach, TargetPoses, WaypointPath};
 use crate::depth::DepthImage;

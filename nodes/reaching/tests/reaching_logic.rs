@@ -9,9 +9,9 @@ use msgs::geometry_msgs::msg::{Point, PointStamped, Pose, PoseStamped};
 use msgs::sensor_msgs::msg::{CameraInfo, Image, JointState};
 use msgs::std_msgs::msg::Header;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use navigation::camera::PinholeCamera;
 use node_runtime::DropReason;
 use reaching::{float_depth_image, load_model, GoalOutcome, Hand, HandChoice, Params, Reacher};
+use vision_geometry::camera::PinholeCamera;
 
 const WIDTH: u32 = 640;
 const HEIGHT: u32 = 480;

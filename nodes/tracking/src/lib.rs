@@ -8,7 +8,6 @@
 //! consistency, template appearance check and template-matching re-detection) and
 //! [`onnx::OnnxBackend`] (a CoTracker3-online-style sliding-window network, I/O contract in README).
 
-pub mod gate;
 pub mod image;
 pub mod lk;
 pub mod metrics;
