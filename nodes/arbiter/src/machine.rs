@@ -14,13 +14,14 @@ use node_runtime::drops::{check_finite, check_pose_stamped, DropReason, Invalid}
 use vision_geometry::gate::JumpGate;
 
 use crate::params::{Params, SuccessCheck};
-use crate::robot::{DepthImage, Pinhole};
+use crate::robot::{camera_from_info, DepthImage};
 use crate::targets::{
     isometry_to_pose, pose_to_isometry, Forwarded, Mux, MuxParams, Source, Targets,
 };
 use crate::transfer::{
     transfer, transfer_by_depth, GreyImage, Matcher, RayScene, TransferError, Transferred,
 };
+use vision_geometry::camera::PinholeCamera;
 
 /// A navigation image and a track refer to the same image when their stamps agree this closely.
 pub const STAMP_MATCH_S: f64 = 1e-3;
@@ -131,8 +132,8 @@ pub struct TransferJob {
     pub reach: GreyImage,
     /// For the depth_ray backend: the reach depth, both cameras and nav-in-reach.
     pub depth: DepthImage,
-    pub nav_camera: Option<Pinhole>,
-    pub reach_camera: Pinhole,
+    pub nav_camera: Option<PinholeCamera>,
+    pub reach_camera: PinholeCamera,
     pub nav_in_reach: Isometry3<f64>,
 }
 
@@ -168,7 +169,7 @@ struct PendingTransfer {
     reach_stamp: Time,
     reach_size: (u32, u32),
     depth: DepthImage,
-    camera: Pinhole,
+    camera: PinholeCamera,
     camera_world: Isometry3<f64>,
     head_world: Isometry3<f64>,
 }
@@ -224,7 +225,7 @@ pub struct Arbiter {
     params: Params,
     camera_in_head: Isometry3<f64>,
     nav_in_reach: Isometry3<f64>,
-    nav_camera: Option<Pinhole>,
+    nav_camera: Option<PinholeCamera>,
     phase: Phase,
     detail: String,
     changed: bool,
@@ -245,7 +246,7 @@ pub struct Arbiter {
     /// Recent reach color and depth images with their arrival times (oldest first).
     reach_colors: VecDeque<(Image, f64)>,
     reach_depths: VecDeque<(Image, f64)>,
-    camera: Option<Pinhole>,
+    camera: Option<PinholeCamera>,
     newest_query_id: Option<u32>,
     next_transfer_id: u64,
     pending: Option<PendingTransfer>,
@@ -736,13 +737,13 @@ impl Arbiter {
     }
 
     pub fn on_camera_info(&mut self, msg: &CameraInfo) -> Result<(), Invalid> {
-        self.camera = Some(Pinhole::from_camera_info(msg)?);
+        self.camera = Some(camera_from_info(msg)?);
         Ok(())
     }
 
     /// nav_camera/camera_info (used by the depth_ray transfer).
     pub fn on_nav_camera_info(&mut self, msg: &CameraInfo) -> Result<(), Invalid> {
-        self.nav_camera = Some(Pinhole::from_camera_info(msg)?);
+        self.nav_camera = Some(camera_from_info(msg)?);
         Ok(())
     }
 
@@ -853,7 +854,7 @@ impl Arbiter {
                     (p.depth_min_m, p.depth_max_m),
                 )
                 .ok_or_else(|| format!("no valid depth at ({u:.1}, {v:.1})"))?;
-            let world = pending.camera_world * Point3::from(pending.camera.deproject(u, v, z));
+            let world = pending.camera_world * pending.camera.deproject(u, v, z);
             let head = pending.head_world.translation.vector;
             let horizontal = ((world.x - head.x).powi(2) + (world.y - head.y).powi(2)).sqrt();
             Ok((t, world, horizontal))
@@ -948,14 +949,9 @@ impl Arbiter {
             return;
         };
         let p = (head * self.camera_in_head).inverse() * goal_world;
-        let seen = (p.z > 0.0)
-            .then(|| camera.project(&p.coords))
-            .filter(|&(u, v)| {
-                u >= -0.5
-                    && v >= -0.5
-                    && u < f64::from(camera.width) - 0.5
-                    && v < f64::from(camera.height) - 0.5
-            })
+        let seen = camera
+            .project(&p)
+            .filter(|&(u, v)| camera.contains(u, v))
             .and_then(|(u, v)| {
                 let d = DepthImage::from_image(depth).ok()?;
                 let z = d.median_at(

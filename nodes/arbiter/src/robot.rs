@@ -7,8 +7,9 @@ use std::collections::HashMap;
 
 use anyhow::Context;
 use msgs::sensor_msgs::msg::{CameraInfo, Image, JointState};
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Point3};
 use node_runtime::drops::{DropReason, Invalid};
+use vision_geometry::camera::PinholeCamera;
 
 /// `urdf/g1_29dof.urdf` of this repository (the default of `urdf_path`).
 pub const DEFAULT_URDF: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../urdf/g1_29dof.urdf");
@@ -152,49 +153,12 @@ impl Robot {
     }
 }
 
-/// The reach camera's intrinsics (K of camera_info), in pixels.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Pinhole {
-    pub width: u32,
-    pub height: u32,
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-}
-
-impl Pinhole {
-    pub fn from_camera_info(info: &CameraInfo) -> Result<Self, Invalid> {
-        let k = &info.k;
-        node_runtime::drops::check_finite("k", k)?;
-        if k[0] <= 0.0 || k[4] <= 0.0 || info.width == 0 || info.height == 0 {
-            return Err(invalid(
-                DropReason::Other,
-                format!(
-                    "fx {} fy {} size {}x{}",
-                    k[0], k[4], info.width, info.height
-                ),
-            ));
-        }
-        Ok(Pinhole {
-            width: info.width,
-            height: info.height,
-            fx: k[0],
-            fy: k[4],
-            cx: k[2],
-            cy: k[5],
-        })
-    }
-
-    /// The pixel of a point in the optical frame (z > 0).
-    pub fn project(&self, p: &Vector3<f64>) -> (f64, f64) {
-        (self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy)
-    }
-
-    /// The point at depth `z` (along the optical axis) behind pixel (u, v), optical frame.
-    pub fn deproject(&self, u: f64, v: f64, z: f64) -> Vector3<f64> {
-        Vector3::new((u - self.cx) / self.fx * z, (v - self.cy) / self.fy * z, z)
-    }
+/// A camera's intrinsics from its camera_info (K, size); a non-finite K or a bad focal length or
+/// size is dropped with the reason.
+pub fn camera_from_info(info: &CameraInfo) -> Result<PinholeCamera, Invalid> {
+    node_runtime::drops::check_finite("k", &info.k)?;
+    PinholeCamera::from_k(&info.k, info.width, info.height)
+        .map_err(|e| invalid(DropReason::Other, e.to_string()))
 }
 
 /// A depth image in metres (32FC1, or 16UC1 millimetres as REP-118).
@@ -303,6 +267,7 @@ impl DepthImage {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector3;
 
     #[test]
     fn the_camera_is_fixed_to_the_head_and_fk_puts_the_hands_in_front() {

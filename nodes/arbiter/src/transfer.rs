@@ -14,7 +14,8 @@ use opencv::prelude::*;
 use nalgebra::{Isometry3, Point3};
 
 use crate::params::{MatcherKind, TransferParams};
-use crate::robot::{DepthImage, Pinhole};
+use crate::robot::DepthImage;
+use vision_geometry::camera::PinholeCamera;
 
 /// Why a transfer gave no pixel.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -415,8 +416,8 @@ pub fn make_matcher(params: &TransferParams) -> Result<Option<Box<dyn Matcher>>,
 /// What a depth-ray transfer needs besides the pixel.
 #[derive(Debug, Clone)]
 pub struct RayScene<'a> {
-    pub nav_camera: &'a Pinhole,
-    pub reach_camera: &'a Pinhole,
+    pub nav_camera: &'a PinholeCamera,
+    pub reach_camera: &'a PinholeCamera,
     /// The navigation camera's optical frame in the reach camera's.
     pub nav_in_reach: &'a Isometry3<f64>,
     /// Registered to the reach color image.
@@ -434,7 +435,7 @@ pub fn transfer_by_depth(
     scene: &RayScene,
     params: &TransferParams,
 ) -> Result<Transferred, TransferError> {
-    let ray = scene.nav_camera.deproject(goal.0, goal.1, 1.0);
+    let ray = scene.nav_camera.deproject(goal.0, goal.1, 1.0).coords;
     let reach_size = (scene.reach_camera.width, scene.reach_camera.height);
     let (z_min, z_max) = scene.depth_range_m;
     let step = params.ray_step_m;
@@ -444,35 +445,30 @@ pub fn transfer_by_depth(
     let mut z = z_min;
     while z <= z_max + 1.0 {
         let p = scene.nav_in_reach * Point3::from(ray * z);
-        let sample = if p.z > 0.0 {
-            let (u, v) = scene.reach_camera.project(&p.coords);
-            if u >= -0.5
-                && v >= -0.5
-                && u < f64::from(reach_size.0) - 0.5
-                && v < f64::from(reach_size.1) - 0.5
-            {
+        let sample = scene
+            .reach_camera
+            .project(&p)
+            .filter(|&(u, v)| scene.reach_camera.contains(u, v))
+            .and_then(|(u, v)| {
                 scene
                     .depth
                     .median_at(u, v, reach_size, 1, scene.depth_range_m)
                     .map(|d| p.z - d)
-            } else {
-                None
-            }
-        } else {
-            None
-        };
+            });
         if let Some(r) = sample {
             seen = true;
             if let Some((z0, r0)) = previous {
                 if r0 < 0.0 && r >= 0.0 && -r0 <= tolerance && r <= tolerance {
                     let hit = z0 + (z - z0) * (-r0) / (r - r0);
                     let p = scene.nav_in_reach * Point3::from(ray * hit);
-                    let pixel = scene.reach_camera.project(&p.coords);
-                    return Ok(Transferred {
-                        pixel,
-                        inliers: 0,
-                        matches: 0,
-                    });
+                    // Between two samples in front of the camera, so in front too.
+                    if let Some(pixel) = scene.reach_camera.project(&p) {
+                        return Ok(Transferred {
+                            pixel,
+                            inliers: 0,
+                            matches: 0,
+                        });
+                    }
                 }
             }
         }

@@ -167,15 +167,16 @@ fn grey_conversion_reads_rgb_bgr_and_mono_with_padding() {
 }
 
 mod depth_ray {
-    use arbiter::robot::{DepthImage, Pinhole};
+    use arbiter::robot::DepthImage;
     use arbiter::{transfer_by_depth, RayScene, TransferParams};
     use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+    use vision_geometry::camera::PinholeCamera;
 
     const W: u32 = 160;
     const H: u32 = 120;
 
-    fn camera(f: f64) -> Pinhole {
-        Pinhole {
+    fn camera(f: f64) -> PinholeCamera {
+        PinholeCamera {
             width: W,
             height: H,
             fx: f,
@@ -222,11 +223,11 @@ mod depth_ray {
         let goal = (90.0, 100.0);
         let t = transfer_by_depth(goal, &scene, &params).unwrap();
         // Truth: intersect the nav ray with the plane z = 0.8 of the reach frame.
-        let dir = nav_in_reach.rotation * nav.deproject(goal.0, goal.1, 1.0);
+        let dir = nav_in_reach.rotation * nav.deproject(goal.0, goal.1, 1.0).coords;
         let origin = nav_in_reach.translation.vector;
         let s = (0.8 - origin.z) / dir.z;
         let p = Point3::from(origin + dir * s);
-        let truth = reach.project(&p.coords);
+        let truth = reach.project(&p).expect("in front of the reach camera");
         let error = ((t.pixel.0 - truth.0).powi(2) + (t.pixel.1 - truth.1).powi(2)).sqrt();
         assert!(error < 0.2, "{:?} vs {truth:?}", t.pixel);
 

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
-use arbiter::robot::{DepthImage, Pinhole};
+use arbiter::robot::DepthImage;
 use arbiter::{
     make_matcher, transfer, transfer_by_depth, GreyImage, MatcherKind, RayScene, TransferParams,
 };
@@ -14,6 +14,7 @@ use clap::Parser;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
 use opencv::imgcodecs;
 use opencv::prelude::*;
+use vision_geometry::camera::PinholeCamera;
 
 #[derive(Parser)]
 #[command(about = "Goal pixel transfer accuracy on image pairs with ground truth")]
@@ -57,8 +58,8 @@ struct Pair {
     nav_in_reach: [[f64; 4]; 4],
 }
 
-fn pinhole(k: &[f64; 4], image: &GreyImage) -> Pinhole {
-    Pinhole {
+fn pinhole(k: &[f64; 4], image: &GreyImage) -> PinholeCamera {
+    PinholeCamera {
         width: image.width,
         height: image.height,
         fx: k[0],
