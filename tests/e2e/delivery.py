@@ -364,7 +364,7 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
         info_sub = client.subscribe("nav_camera/camera_info", "sensor_msgs/msg/CameraInfo", "sensor", keep=2)
         lockstep_status = client.subscribe("sim/lockstep", "diagnostic_msgs/msg/DiagnosticArray", "reliable", keep=2)
         status = client.subscribe("arbiter/status", "head_msgs/msg/DeliveryStatus", "reliable", keep=1000)
-        wbc_targets = client.subscribe("wbc/targets", "head_msgs/msg/HandEyeTargets", "reliable", keep=2)
+        wbc_targets = client.subscribe("wbc/targets", "head_msgs/msg/HandEyeTargets", "reliable", keep=500)
         tracking = []
         operator.wait_until(ARM_AT_S, STARTUP_TIMEOUT_S)
         arm_bridge(client, STARTUP_TIMEOUT_S, before_ramp=lambda: operator.hold_at(goal_at_s))
@@ -431,7 +431,8 @@ def run_trial(name: str, out_dir: Path, launch_file: Path, launch_args: List[str
                 hand_errors.append((t, gt.hand_error_m(frames, target)))
                 if PELVIS_FRAME in frames:
                     min_pelvis = min(min_pelvis, float(frames[PELVIS_FRAME][0][2]))
-                sent = wbc_targets.messages
+                # The target the controller had at the sample's sim time (not the newest one this process has read).
+                sent = [m for m in wbc_targets.messages if stamp_s(m.header) <= t + 1e-9]
                 errors = tracking_errors(sent[-1], frames) if sent else None
                 if errors is not None:
                     tracking.append(errors)

@@ -152,6 +152,8 @@ fn run(
         receipt("reaching/targets")?,
         receipt("navigation/goal")?,
     );
+    let (head_receipt, joint_receipt) =
+        (receipt("localization/head_pose")?, receipt("joint_states")?);
     let wbc = node.create_publisher::<HandEyeTargets>("wbc/targets", qos::reliable())?;
     let status_pub = node.create_publisher::<DeliveryStatus>("arbiter/status", qos::reliable())?;
     let reaching_goal = node.create_publisher::<PointStamped>("reaching/goal", qos::reliable())?;
@@ -248,12 +250,15 @@ fn run(
                     nav_goal_receipt.took(&m);
                 },
                 r = heads.select_next_some() => if let Ok((m, _)) = r {
-                    match arbiter.on_head_pose(&m, now_s) { Ok(()) => head_drops.accept(), Err(why) => head_drops.drop_message(&why) }
+                    head_receipt.took(&m);
+                    match arbiter.on_head_pose(&m, head_receipt.arrival_secs(&m, now_s)) { Ok(()) => head_drops.accept(), Err(why) => head_drops.drop_message(&why) }
                 },
                 r = joints.select_next_some() => if let Ok((m, _)) = r {
+                    joint_receipt.took(&m);
                     if m.name.len() == m.position.len() {
                         joint_drops.accept();
-                        latest_joints = Some((m, now_s));
+                        let arrived_s = joint_receipt.arrival_secs(&m, now_s);
+                        latest_joints = Some((m, arrived_s));
                     } else {
                         joint_drops.drop_message(&node_runtime::Invalid {
                             reason: node_runtime::DropReason::WrongLength,

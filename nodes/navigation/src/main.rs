@@ -157,6 +157,7 @@ fn run(
     let image_receipt = node.lockstep_receipt("nav_camera/image_raw")?;
     let track_receipt = node.lockstep_receipt("point_tracker/track")?;
     let depth_receipt = node.lockstep_receipt("reach_camera/depth/image_raw")?;
+    let head_receipt = node.lockstep_receipt("localization/head_pose")?;
     let targets = node.create_publisher::<HandEyeTargets>("navigation/targets", qos::reliable())?;
     let plans = node.create_publisher::<PathMsg>("navigation/plan", qos::reliable())?;
     let goals = node.create_publisher::<PointStamped>("navigation/goal", qos::reliable())?;
@@ -244,7 +245,8 @@ fn run(
                     track_receipt.took(&m);
                 },
                 r = heads.select_next_some() => if let Ok((m, _)) = r {
-                    match navigator.on_head_pose(&m, clock.now_secs()) {
+                    head_receipt.took(&m);
+                    match navigator.on_head_pose(&m, head_receipt.arrival_secs(&m, clock.now_secs())) {
                         Ok(()) => head_drops.accept(),
                         Err(why) => head_drops.drop_message(&why),
                     }

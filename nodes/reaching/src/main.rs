@@ -76,6 +76,8 @@ fn run(node: &mut RosNode, reacher: &mut Reacher) -> anyhow::Result<()> {
     let color_receipt = node.lockstep_receipt("reach_camera/color/image_raw")?;
     let depth_receipt = node.lockstep_receipt("reach_camera/depth/image_raw")?;
     let goal_receipt = node.lockstep_receipt("reaching/goal")?;
+    let joint_receipt = node.lockstep_receipt("joint_states")?;
+    let head_receipt = node.lockstep_receipt("localization/head_pose")?;
     let targets = node.create_publisher::<HandEyeTargets>("reaching/targets", qos::reliable())?;
     let diagnostics =
         node.create_publisher::<DiagnosticArray>("reaching/diagnostics", qos::reliable())?;
@@ -128,13 +130,15 @@ fn run(node: &mut RosNode, reacher: &mut Reacher) -> anyhow::Result<()> {
                     }
                 },
                 r = joints.select_next_some() => if let Ok((m, _)) = r {
-                    match reacher.on_joint_state(&m, clock.now_secs()) {
+                    joint_receipt.took(&m);
+                    match reacher.on_joint_state(&m, joint_receipt.arrival_secs(&m, clock.now_secs())) {
                         Ok(()) => joint_drops.accept(),
                         Err(why) => joint_drops.drop_message(&why),
                     }
                 },
                 r = heads.select_next_some() => if let Ok((m, _)) = r {
-                    match reacher.on_head_pose(&m, clock.now_secs()) {
+                    head_receipt.took(&m);
+                    match reacher.on_head_pose(&m, head_receipt.arrival_secs(&m, clock.now_secs())) {
                         Ok(()) => head_drops.accept(),
                         Err(why) => head_drops.drop_message(&why),
                     }

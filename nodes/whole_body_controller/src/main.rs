@@ -527,6 +527,10 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
         node.create_checked_subscription::<HandEyeTargets>("wbc/targets", qos::reliable())?;
     // In lockstep a tick sees every target sent before it (the simulator waits for the receipt).
     let target_receipt = node.lockstep_receipt("wbc/targets")?;
+    // ... and the robot state measured before it.
+    let joint_receipt = node.lockstep_receipt("joint_states")?;
+    let imu_receipt = node.lockstep_receipt("imu")?;
+    let head_receipt = node.lockstep_receipt("localization/head_pose")?;
     let (joint_sub, joint_drops) = node.create_checked_subscription::<JointState>(
         "joint_states",
         qos::sensor(qos::SENSOR_DEFAULT_DEPTH),
@@ -610,22 +614,26 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                     target_receipt.took(&m);
                 },
                 r = joints_s.select_next_some() => if let Ok((m, _)) = r {
+                    joint_receipt.took(&m);
                     match joints_in_motor_order(&m) {
-                        Ok((q, dq)) => { joint_drops.accept(); cache.joints = Some((q, dq, clock_s())); }
+                        Ok((q, dq)) => { joint_drops.accept(); cache.joints = Some((q, dq, joint_receipt.arrival_secs(&m, clock_s()))); }
                         Err(why) => joint_drops.drop_message(&why),
                     }
                 },
                 r = imu_s.select_next_some() => if let Ok((m, _)) = r {
+                    imu_receipt.took(&m);
+                    let arrived_s = imu_receipt.arrival_secs(&m, clock_s());
                     let o = &m.orientation;
                     match drops::check_quaternion("orientation", o, drops::QUATERNION_NORM_TOLERANCE)
                         .and_then(|_| drops::check_finite("angular_velocity", &[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z])) {
-                        Ok(()) => { imu_drops.accept(); cache.imu = Some(([o.w, o.x, o.y, o.z], [m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z], clock_s())); }
+                        Ok(()) => { imu_drops.accept(); cache.imu = Some(([o.w, o.x, o.y, o.z], [m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z], arrived_s)); }
                         Err(why) => imu_drops.drop_message(&why),
                     }
                 },
                 r = head_s.select_next_some() => if let Ok((m, _)) = r {
+                    head_receipt.took(&m);
                     match pose_to_isometry("pose", &m.pose) {
-                        Ok(p) => { head_drops.accept(); cache.head = Some((p, clock_s())); }
+                        Ok(p) => { head_drops.accept(); cache.head = Some((p, head_receipt.arrival_secs(&m, clock_s()))); }
                         Err(why) => head_drops.drop_message(&why),
                     }
                 },

@@ -496,6 +496,7 @@ class SimNode:
     def publish_head_pose(self) -> None:
         pos, q = self.sim.site_pose("head_link")
         self._pub["head_pose"].write(cdr.pose_stamped(self.sim.sim_time_s, "world", pos, [q[1], q[2], q[3], q[0]]))
+        self.barrier.on_published("localization/head_pose", self.sim.sim_time_s)
 
     def publish_ground_truth(self) -> None:
         t = self.sim.sim_time_s
