@@ -103,6 +103,19 @@ def assert_still_damping_after_the_link_returned(dds, states, robot, peer, host:
     assert states.messages[-1].data.startswith("DAMPING"), states.messages[-1].data
 
 
+def cut_and_expect_damping(dds, states, robot, peer, host: SecondHost, timeout_s: float, reason: str) -> None:
+    """Cuts the link for CUT_S: DAMPING within ``timeout_s`` (and the slack) for ``reason``; then the link returns
+    and the robot stays damped."""
+    host.link_down()
+    cut = time.monotonic()
+    msg = states.wait_for(lambda m: m.data.startswith("DAMPING"), timeout=timeout_s + 10)
+    assert time.monotonic() - cut < timeout_s + DETECTION_SLACK_S, time.monotonic() - cut
+    assert reason in msg.data, msg.data
+    robot.cmds.wait_for(is_damping, timeout=2, start=robot.cmds.count)
+    time.sleep(max(0.0, CUT_S - (time.monotonic() - cut)))
+    assert_still_damping_after_the_link_returned(dds, states, robot, peer, host)
+
+
 def test_the_link_to_the_controller_cut_mid_command_damps_until_rearmed(dds, procs, second_host):
     states = dds.subscribe("g1_bridge/state", "std_msgs/msg/String", "latched", keep=100)
     with FakeG1(dds) as robot:
@@ -113,14 +126,7 @@ def test_the_link_to_the_controller_cut_mid_command_damps_until_rearmed(dds, pro
         # The workstation's command drives the robot, over the link.
         robot.cmds.wait_for(lambda c: abs(body(c)[0].q - WORKSTATION_Q_RAD) < 1e-5 and body(c)[0].kp == WORKSTATION_KP,
                             timeout=5, start=robot.cmds.count)
-        second_host.link_down()
-        cut = time.monotonic()
-        msg = states.wait_for(lambda m: m.data.startswith("DAMPING"), timeout=COMMAND_TIMEOUT_S + 10)
-        assert time.monotonic() - cut < COMMAND_TIMEOUT_S + DETECTION_SLACK_S, time.monotonic() - cut
-        assert "joint_command" in msg.data, msg.data
-        robot.cmds.wait_for(is_damping, timeout=2, start=robot.cmds.count)
-        time.sleep(max(0.0, CUT_S - (time.monotonic() - cut)))
-        assert_still_damping_after_the_link_returned(dds, states, robot, peer, second_host)
+        cut_and_expect_damping(dds, states, robot, peer, second_host, COMMAND_TIMEOUT_S, "joint_command")
         # Armed again, the workstation's commands drive the robot once more.
         arm_until_active(dds, states)
         robot.cmds.wait_for(lambda c: abs(body(c)[0].q - WORKSTATION_Q_RAD) < 1e-5, timeout=5, start=robot.cmds.count)
@@ -134,13 +140,6 @@ def test_the_link_to_the_operator_cut_damps_on_the_missing_estop_heartbeat(dds, 
         peer = start_workstation(procs, second_host, "--estop-heartbeat")
         robot.cmds.wait_for_count(5, timeout=20)
         arm_until_active(dds, states)
-        second_host.link_down()
-        cut = time.monotonic()
-        msg = states.wait_for(lambda m: m.data.startswith("DAMPING"), timeout=ESTOP_HEARTBEAT_TIMEOUT_S + 10)
-        assert time.monotonic() - cut < ESTOP_HEARTBEAT_TIMEOUT_S + DETECTION_SLACK_S, time.monotonic() - cut
-        assert "no estop heartbeat" in msg.data, msg.data
-        robot.cmds.wait_for(is_damping, timeout=2, start=robot.cmds.count)
-        time.sleep(max(0.0, CUT_S - (time.monotonic() - cut)))
-        assert_still_damping_after_the_link_returned(dds, states, robot, peer, second_host)
+        cut_and_expect_damping(dds, states, robot, peer, second_host, ESTOP_HEARTBEAT_TIMEOUT_S, "no estop heartbeat")
         arm_until_active(dds, states)
 

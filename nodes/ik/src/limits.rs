@@ -195,12 +195,10 @@ impl VelocityLimit {
     }
 }
 
-impl Limit for VelocityLimit {
-    fn inequalities(
-        &self,
-        configuration: &Configuration,
-        dt_s: f64,
-    ) -> Result<Inequalities, IkError> {
+impl VelocityLimit {
+    /// The joint count (checked against the limit's entries) and the first joint's column in the
+    /// tangent space (after the floating base, if any).
+    fn joints_and_offset(&self, configuration: &Configuration) -> Result<(usize, usize), IkError> {
         let n = configuration.q().len();
         if self.max_velocity.len() != n {
             return Err(IkError::Input(format!(
@@ -208,7 +206,17 @@ impl Limit for VelocityLimit {
                 self.max_velocity.len()
             )));
         }
-        let offset = configuration.nv() - n;
+        Ok((n, configuration.nv() - n))
+    }
+}
+
+impl Limit for VelocityLimit {
+    fn inequalities(
+        &self,
+        configuration: &Configuration,
+        dt_s: f64,
+    ) -> Result<Inequalities, IkError> {
+        let (n, offset) = self.joints_and_offset(configuration)?;
         let limited: Vec<usize> = (0..n)
             .filter(|&i| self.max_velocity[i].is_finite())
             .collect();
@@ -233,14 +241,7 @@ impl Limit for VelocityLimit {
         lower: &mut DVector<f64>,
         upper: &mut DVector<f64>,
     ) -> Result<bool, IkError> {
-        let n = configuration.q().len();
-        if self.max_velocity.len() != n {
-            return Err(IkError::Input(format!(
-                "velocity limit has {} entries, the model has {n} joints",
-                self.max_velocity.len()
-            )));
-        }
-        let offset = configuration.nv() - n;
+        let (n, offset) = self.joints_and_offset(configuration)?;
         for i in 0..n {
             let step = self.max_velocity[i] * dt_s;
             if step.is_finite() {

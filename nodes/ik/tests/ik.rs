@@ -112,6 +112,29 @@ fn a_target_3_m_away_is_reported_unreachable_with_the_best_pose_inside_limits() 
     assert!(solution.position_residual_m < start_distance);
 }
 
+/// A floating-base configuration with each joint at its upper limit (less 1 mm) three times in ten,
+/// elsewhere in its range: limits are active in the steps from it.
+fn near_limits(model: &Arc<Model>, rng: &mut rand::rngs::StdRng) -> Configuration {
+    let q = DVector::from_iterator(
+        model.dof_count(),
+        (0..model.dof_count()).map(|d| {
+            let l = model.dof_joint(d).limits.unwrap();
+            if rng.gen_bool(0.3) {
+                l.upper - 1e-3
+            } else {
+                rng.gen_range(l.lower..=l.upper)
+            }
+        }),
+    );
+    Configuration::new(
+        model.clone(),
+        Base::Floating,
+        Isometry3::translation(0.0, 0.0, 0.8),
+        q,
+    )
+    .unwrap()
+}
+
 #[test]
 fn fast_qp_paths_give_the_clarabel_solution() {
     let model = g1();
@@ -122,24 +145,7 @@ fn fast_qp_paths_give_the_clarabel_solution() {
     let mut compared = 0;
     for _ in 0..40 {
         // Joints near their limits and far targets, so that limits are active.
-        let q = DVector::from_iterator(
-            model.dof_count(),
-            (0..model.dof_count()).map(|d| {
-                let l = model.dof_joint(d).limits.unwrap();
-                if rng.gen_bool(0.3) {
-                    l.upper - 1e-3
-                } else {
-                    rng.gen_range(l.lower..=l.upper)
-                }
-            }),
-        );
-        let configuration = Configuration::new(
-            model.clone(),
-            Base::Floating,
-            Isometry3::translation(0.0, 0.0, 0.8),
-            q,
-        )
-        .unwrap();
+        let configuration = near_limits(&model, &mut rng);
         let hand = configuration.frame(g1::LEFT_HAND_TRACK_FRAME).unwrap();
         let target = Isometry3::from_parts(
             Translation3::new(
@@ -615,24 +621,7 @@ fn box_limited_steps_are_the_clarabel_optimum() {
     let velocity = VelocityLimit::from_model(&model);
     let before = solver_statistics().box_qp_steps;
     for _ in 0..40 {
-        let q = DVector::from_iterator(
-            model.dof_count(),
-            (0..model.dof_count()).map(|d| {
-                let l = model.dof_joint(d).limits.unwrap();
-                if rng.gen_bool(0.3) {
-                    l.upper - 1e-3
-                } else {
-                    rng.gen_range(l.lower..=l.upper)
-                }
-            }),
-        );
-        let configuration = Configuration::new(
-            model.clone(),
-            Base::Floating,
-            Isometry3::translation(0.0, 0.0, 0.8),
-            q,
-        )
-        .unwrap();
+        let configuration = near_limits(&model, &mut rng);
         let hand = configuration.frame(g1::RIGHT_HAND_TRACK_FRAME).unwrap();
         let target = Isometry3::translation(
             rng.gen_range(-1.0..1.0),
