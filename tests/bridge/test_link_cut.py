@@ -40,8 +40,14 @@ LAN_ENV = {"ROS_LOCALHOST_ONLY": "0", "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
 
 @pytest.fixture
 def second_host():
-    with SecondHost() as host:
+    try:
+        host = SecondHost().__enter__()
+    except (RuntimeError, FileNotFoundError) as e:  # no veth in this kernel, no nsenter
+        pytest.skip(f"cannot make a second host here: {e}")
+    try:
         yield host
+    finally:
+        host.__exit__(None, None, None)
 
 
 def start_workstation(procs, host: SecondHost, *flags: str):

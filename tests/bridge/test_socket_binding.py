@@ -38,7 +38,10 @@ def lan():
     if not netns.inside():
         pytest.skip("needs the private network namespace (python -m harness.netns -- pytest ...)")
     run = lambda *a: subprocess.run(["ip", *a], check=True, capture_output=True, text=True)  # noqa: E731
-    run("link", "add", LAN_INTERFACE, "type", "veth", "peer", "name", LAN_PEER)
+    try:
+        run("link", "add", LAN_INTERFACE, "type", "veth", "peer", "name", LAN_PEER)
+    except subprocess.CalledProcessError as e:
+        pytest.skip(f"cannot add a veth pair here: {e.stderr.strip()}")
     run("addr", "add", f"{LAN_ADDRESS}/24", "dev", LAN_INTERFACE)
     run("addr", "add", f"{LAN_PEER_ADDRESS}/24", "dev", LAN_PEER)
     run("link", "set", LAN_INTERFACE, "up")

@@ -144,10 +144,7 @@ fn run(node: &mut RosNode, reacher: &mut Reacher) -> anyhow::Result<()> {
                     }
                 },
                 r = goals.select_next_some() => match r {
-                    Ok((goal, _)) => match {
-                        goal_receipt.took(&goal);
-                        reacher.on_goal(&goal, goal_receipt.arrival_secs(&goal, clock.now_secs()))
-                    } {
+                    Ok((goal, _)) => match goal_receipt.take(&goal, |arrived_s| reacher.on_goal(&goal, arrived_s), clock.now_secs()) {
                         Ok(outcome) => {
                             goal_drops.accept();
                             match outcome {

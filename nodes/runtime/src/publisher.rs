@@ -96,6 +96,19 @@ impl Receipt {
         }
     }
 
+    /// Hands `message` to `handle` with its arrival time (`arrival_secs`) and notes it taken in;
+    /// what `handle` returns.
+    pub fn take<T: msgs::RosMessage, R>(
+        &self,
+        message: &T,
+        handle: impl FnOnce(f64) -> R,
+        now_s: f64,
+    ) -> R {
+        let result = handle(self.arrival_secs(message, now_s));
+        self.took(message);
+        result
+    }
+
     /// `message` was taken in (handled or dropped as invalid: either way the node has seen it).
     pub fn took<T: msgs::RosMessage>(&self, message: &T) {
         if let (Some(lockstep), Some(stamp)) = (&self.lockstep, message.header_stamp()) {
