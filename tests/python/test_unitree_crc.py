@@ -213,7 +213,9 @@ def test_bridge_lowcmd_crc_is_the_reference_in_every_state(procs, dds):
     joint_states = dds.subscribe("/joint_states", "sensor_msgs/msg/JointState", "sensor")
     lowstate = dds.publisher("/lowstate", "unitree_hg/msg/LowState", "sensor")
     joint_command = dds.publisher("/joint_command", "head_msgs/msg/JointCommand", "reliable")
-    node = procs.start([bridge], name="g1_bridge")
+    # The robot here is this Python process at 100 Hz: on a busy 2-core runner it paused past the bridge's 0.1 s
+    # default once ("rt/lowstate is 0.102 s old" at arming), so the staleness limit allows its pauses.
+    node = procs.node(bridge.name, ros_args=["-p", "lowstate_timeout_s:=0.5"], name="g1_bridge")
     lowstate.wait_for_subscribers(1, timeout=15)
     v = lowstate_vectors()[1]
     sealed = {**v, "crc": reference_crc(pack_lowstate(v))}
