@@ -241,10 +241,14 @@ class GroundTruth:
         runs on); the newest one when none comes within ``timeout_s`` wall seconds."""
         deadline = time.monotonic() + timeout_s
         while True:
-            _, samples = self.since(0)
-            for sample in samples:
-                if sample[0] >= t_s - 1e-9:
-                    return sample
+            targets = self.targets.messages
+            tf = frames_of(targets[-1]) if targets else {}
+            if self.target_frame in tf:
+                # Only the stamps are read until the sample is found: frames are built for that one alone.
+                for r in self.links.received:
+                    if r.message.transforms and stamp_s(r.message.transforms[0].header) >= t_s - 1e-9:
+                        return (stamp_s(r.message.transforms[0].header), frames_of(r.message),
+                                tf[self.target_frame][0])
             if time.monotonic() > deadline:
                 return self.latest()
             time.sleep(POLL_S)
