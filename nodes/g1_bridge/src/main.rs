@@ -36,6 +36,13 @@ const LOWSTATE_QUEUE: usize = 10;
 /// LowState (joint_states and imu are out) and each joint_command (the LowCmd with it is out).
 const LOCKSTEP_LOWSTATE_TOPIC: &str = "lowstate";
 const LOCKSTEP_COMMAND_TOPIC: &str = "joint_command";
+/// In lockstep every LowCmd is numbered: `reserve[0]`, `reserve[1]` the bridge's sim time (s, ns)
+/// and `reserve[2]` its index among the LowCmds sent at that time (0, 1, ...), and the bridge notes
+/// each as published on this topic at that time, so the simulator steps only once it has read every
+/// one (the acknowledgements and the LowCmds may arrive in either order: a command landing a step late
+/// in one run and not in another made two runs differ). Never set on the robot, where lockstep is
+/// off: `reserve` stays zero.
+const LOCKSTEP_LOWCMD_TOPIC: &str = "lowcmd";
 /// LowCmds sent when the bridge stops, so damping lands even if one is lost.
 const SHUTDOWN_DAMPING_REPEATS: usize = 5;
 const SHUTDOWN_DAMPING_SPACING: Duration = Duration::from_millis(5);
@@ -427,6 +434,8 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
     let mut warned_other_writers = 0usize;
     let mut head_pose: Option<(Isometry3<f64>, msgs::builtin_interfaces::msg::Time)> = None;
     let mut lowstates = 0u64;
+    // Lockstep: the time of the last LowCmd sent and how many were sent at that time.
+    let mut lowcmd_number: (msgs::builtin_interfaces::msg::Time, u32) = Default::default();
     let own_prefix = robot_link
         .as_ref()
         .map(|(c, _): &(node_runtime::ros2_client::Context, _)| {
@@ -555,7 +564,20 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                 continue;
             }
             let t = now_s();
-            let (cmd, transition) = chain.tick(t);
+            let (mut cmd, transition) = chain.tick(t);
+            if let Some(l) = &lockstep {
+                let sent_at = node.now();
+                lowcmd_number = if sent_at == lowcmd_number.0 {
+                    (sent_at, lowcmd_number.1 + 1)
+                } else {
+                    (sent_at, 0)
+                };
+                cmd.reserve[0] = lowcmd_number.0.sec as u32;
+                cmd.reserve[1] = lowcmd_number.0.nanosec;
+                cmd.reserve[2] = lowcmd_number.1;
+                cmd.seal();
+                l.record_published(LOCKSTEP_LOWCMD_TOPIC, lowcmd_number.0.clone());
+            }
             outputs.send(cmd, &throttle);
             answer_command(command_stamp);
             if let Some(tr) = transition {

@@ -319,6 +319,13 @@ pub struct SafetyChain {
     /// The last position sent per motor and when, for the joint-speed clamp.
     last_sent_q: Option<Vec<f64>>,
     last_sent_s: f64,
+    /// What the joint-speed clamp limits from: the last position sent at an instant before the
+    /// current one. Several LowCmds at one instant (a tick and a command arriving at the same
+    /// simulated time) are alternatives, each limited from the same earlier one, so the last one sent
+    /// does not depend on which came first (measured: in lockstep, the second LowCmd of an instant
+    /// stood still at dt 0 in one run and moved in another).
+    slew_from_q: Option<Vec<f64>>,
+    slew_from_s: f64,
     not_following_since_s: Option<f64>,
     not_following: bool,
     pub counters: SafetyCounters,
@@ -363,6 +370,8 @@ impl SafetyChain {
             ramp_start_s: 0.0,
             last_sent_q: None,
             last_sent_s: 0.0,
+            slew_from_q: None,
+            slew_from_s: 0.0,
             not_following_since_s: None,
             not_following: false,
             counters: SafetyCounters::default(),
@@ -661,6 +670,8 @@ impl SafetyChain {
         }
         self.ramp_from = q.clone();
         self.ramp_start_s = now_s;
+        self.slew_from_q = Some(q.clone());
+        self.slew_from_s = now_s;
         self.last_sent_q = Some(q);
         self.last_sent_s = now_s;
         self.damping_reason = None;
@@ -773,14 +784,18 @@ impl SafetyChain {
         } else {
             1.0
         };
-        let dt = (now_s - self.last_sent_s).max(0.0);
+        if now_s > self.last_sent_s {
+            self.slew_from_q = self.last_sent_q.clone();
+            self.slew_from_s = self.last_sent_s;
+        }
+        let dt = (now_s - self.slew_from_s).max(0.0);
         let mut clamped_any = false;
         let mut out = Vec::with_capacity(n);
         for (i, (lim, &c)) in self.config.limits.iter().zip(command).enumerate().take(n) {
             let from = self.ramp_from.get(i).copied().unwrap_or(f64::NAN);
             let goal = from + alpha * (c.q - from);
             let mut q = clamp(goal, lim.lower_rad, lim.upper_rad);
-            if let Some(prev) = self.last_sent_q.as_ref().and_then(|p| p.get(i)) {
+            if let Some(prev) = self.slew_from_q.as_ref().and_then(|p| p.get(i)) {
                 let step = lim.velocity_rad_s * dt;
                 q = clamp(q, prev - step, prev + step);
             }
@@ -1016,6 +1031,26 @@ mod tests {
             assert!(cmd.motor_cmd[0].q <= 1.0);
         }
         assert!(c.counters.commands_clamped > 0);
+    }
+
+    #[test]
+    fn the_last_lowcmd_of_an_instant_does_not_depend_on_whether_a_tick_came_first() {
+        // The controller's command and the bridge's own tick at the same (simulated) time: the
+        // LowCmd sent last at that instant is the same whichever of the two came first.
+        let (mut tick_first, mut command_first) = (active(), active());
+        tick_first.tick(1.22);
+        tick_first.on_command(1.22, &command(0.9, 40.0)).unwrap();
+        let (after_tick, _) = tick_first.tick(1.22);
+        command_first.on_command(1.22, &command(0.9, 40.0)).unwrap();
+        command_first.tick(1.22);
+        let (after_command, _) = command_first.tick(1.22);
+        assert_eq!(after_tick.motor_cmd[0].q, after_command.motor_cmd[0].q);
+        // And the speed clamp still holds between instants: 10 rad/s for 0.02 s from 0.5.
+        assert!(
+            (after_tick.motor_cmd[0].q - 0.7).abs() < 1e-6,
+            "{}",
+            after_tick.motor_cmd[0].q
+        );
     }
 
     #[test]

@@ -29,6 +29,17 @@ from dataclasses import dataclass, field
 STAMP_EPS_S = 1e-6
 
 
+# Samples numbered by (time, index among those sent at that time), g1_bridge's LowCmds in lockstep: one key per
+# sample, ordered as sent. The index step is far above STAMP_EPS_S and far below a simulator step.
+NUMBERED_INDEX_STEP_S = 1e-5
+MAX_NUMBERED_INDEX = 99
+
+
+def numbered_key(time_s: float, index: int) -> float:
+    """The key of the ``index``-th sample sent at ``time_s``."""
+    return time_s + min(index, MAX_NUMBERED_INDEX) * NUMBERED_INDEX_STEP_S
+
+
 @dataclass
 class Loop:
     name: str
@@ -70,12 +81,14 @@ class Barrier:
         else:
             loop.next_wake_s = next_wake_s
 
-    def on_published(self, topic: str, stamp_s: float, tick: int = 0) -> None:
-        """The simulator published a sample stamped ``stamp_s`` on ``topic`` (``tick``: its counter, for a topic
-        whose samples carry one instead of a stamp). Only topics that event loops answer are kept."""
+    def on_published(self, topic: str, stamp_s: float, tick: int = 0, key: float | None = None) -> None:
+        """A sample stamped ``stamp_s`` was published on ``topic`` (``tick``: its counter, for a topic whose
+        samples carry one instead of a stamp; ``key``: what names it where several share a stamp, see
+        :func:`numbered_key`). Only topics that event loops answer are kept."""
         topic = topic.lstrip("/")
         if any(loop.trigger_topic == topic for loop in self.loops.values()):
-            self.published.setdefault(topic, []).append((float(tick) if tick else stamp_s, stamp_s))
+            name = key if key is not None else float(tick) if tick else stamp_s
+            self.published.setdefault(topic, []).append((name, stamp_s))
 
     def _pending(self, loop: Loop) -> list[float]:
         """Stamps of the samples of the loop's topic it has not answered yet."""

@@ -48,6 +48,9 @@ L_WAIT_SLICE_NS = 2_000_000  # lockstep: longest wait on the acknowledgement rea
 L_START_REPUBLISH_S = 0.1  # lockstep start: the outputs again this often (wall) while nodes come up
 LOCKSTEP_STATUS_PERIOD_S = 1.0  # sim seconds between /sim/lockstep reports
 NODE_NAME = "headsim"
+# Lockstep: the simulator's own receive loops (it steps only once it has read what the graph sent for the step).
+BASE_POSE_LOOP = f"/{NODE_NAME}:in/sim/base_pose_command"  # kinematic mode
+LOWCMD_LOOP = f"/{NODE_NAME}:in/lowcmd"
 
 
 @dataclass
@@ -245,12 +248,23 @@ class SimNode:
         self.pub_trial = self.client.publisher("/sim/trial", "std_msgs/msg/String", Q.LATCHED)
         self.bad_ack = RateLimitedLog()
         self.readers = {
-            "lowcmd": self._reader("rt/lowcmd", "unitree_hg/msg/LowCmd", Q.SENSOR),
-            "base_pose": self._reader("rt/sim/base_pose_command", "geometry_msgs/msg/PoseStamped", Q.SENSOR),
+            # Reliable in lockstep: the world waits for the LowCmd that carries each joint_command (below).
+            "lowcmd": self._reader("rt/lowcmd", "unitree_hg/msg/LowCmd", Q.RELIABLE if p.lockstep else Q.SENSOR),
+            # Reliable in lockstep: the world waits for each pose the controller sent (below), so none may be lost.
+            "base_pose": self._reader("rt/sim/base_pose_command", "geometry_msgs/msg/PoseStamped",
+                                      Q.RELIABLE if p.lockstep else Q.SENSOR),
             "scenario": self._reader("rt/sim/scenario", "std_msgs/msg/String", Q.RELIABLE),
         }
         self.barrier = L.Barrier(timeout_s=p.lockstep_timeout_s, expected_nodes=tuple(p.lockstep_node_names()))
+        if p.lockstep and p.mode == "kinematic":
+            # The simulator is itself a receive loop of the controller's base pose: a pose stamped t is applied
+            # at the step after t in every run, not a step later when the sample was still in flight.
+            self.barrier.loops[BASE_POSE_LOOP] = L.Loop(BASE_POSE_LOOP, trigger_topic="sim/base_pose_command")
+        if p.lockstep:
+            # Likewise of the bridge's LowCmds: each names the joint_command it carries (g1_bridge, lockstep).
+            self.barrier.loops[LOWCMD_LOOP] = L.Loop(LOWCMD_LOOP, trigger_topic="lowcmd")
         self.lockstep_waits = 0
+        self._lowcmd_notes = (-1.0, 0)  # lockstep: time and index of the last LowCmd the bridge noted
         self._clock_published_s = self.sim.sim_time_s
         self.lockstep_wait_wall_s = 0.0
         if p.lockstep:
@@ -336,6 +350,11 @@ class SimNode:
                 self.bad_lowcmd.warn("rt/lowcmd: dropped a command with non-finite values")
                 continue
             latest = body
+            if self.p.lockstep:
+                reserve = values[2 + 7 * unitree.MOTOR_SLOTS:2 + 7 * unitree.MOTOR_SLOTS + 4]
+                if reserve[0] or reserve[1] or reserve[2]:
+                    key = L.numbered_key(reserve[0] + reserve[1] * 1e-9, reserve[2])
+                    self.barrier.on_ack(LOWCMD_LOOP, key, 0.0, "lowcmd", 0.0)
         if latest is not None:
             # Columns: mode, q, dq, tau, kp, kd, reserve. A motor in mode 0 (disabled) produces no torque.
             enabled = latest[:, 0] != 0
@@ -357,6 +376,9 @@ class SimNode:
                 self.bad_pose.warn(f"sim/base_pose_command: dropped a pose in frame {m.header.frame_id!r} (need world)")
                 continue
             self.sim.set_base_pose(pos, quat)
+            if self.p.lockstep:
+                self.barrier.on_ack(BASE_POSE_LOOP, cdr.stamp_seconds(m.header.stamp), 0.0,
+                                    "sim/base_pose_command", 0.0)
 
     def _poll_scenario(self) -> None:
         cls = self._string_cls
@@ -401,11 +423,21 @@ class SimNode:
 
     def _poll_acks(self) -> None:
         self._poll_commands()
+        self._poll_lowcmd()
+        if self.p.mode == "kinematic":
+            self._poll_base_pose()
         for m in self._take_decoded("lockstep_ack", self._ack_cls, 256, self.bad_ack, "lockstep/ack"):
             # What the acknowledging node published since its last acknowledgement: its receive loops must
             # take those samples in before the world steps past their stamps.
             for topic, stamp in zip(m.published_topics, m.published_stamps):
-                self.barrier.on_published(topic, cdr.stamp_seconds(stamp))
+                t = cdr.stamp_seconds(stamp)
+                if topic == "lowcmd":
+                    # The bridge numbers its LowCmds by (time, index at that time): the n-th note of one time.
+                    index = self._lowcmd_notes[1] + 1 if self._lowcmd_notes[0] == t else 0
+                    self._lowcmd_notes = (t, index)
+                    self.barrier.on_published(topic, t, key=L.numbered_key(t, index))
+                else:
+                    self.barrier.on_published(topic, t)
             self.barrier.on_ack(m.loop_name, cdr.stamp_seconds(m.done_at), cdr.stamp_seconds(m.next_wake),
                                 m.trigger_topic, m.deadline_s, m.answered_tick)
 
@@ -438,8 +470,10 @@ class SimNode:
             self._poll_acks()
             missing = self.barrier.missing_nodes()
             if not missing:
-                log.info("lockstep: %d loops answering (%s); starting", len(self.barrier.loops),
-                         ", ".join(sorted(self.barrier.loops)))
+                graph = sorted(n for n, loop in self.barrier.loops.items() if loop.node != NODE_NAME)
+                own = sorted(n for n, loop in self.barrier.loops.items() if loop.node == NODE_NAME)
+                log.info("lockstep: %d loops answering (%s); starting (the simulator's own receive loops: %s)",
+                         len(graph), ", ".join(graph), ", ".join(own) or "none")
                 return
             if time.monotonic() - start > self.p.lockstep_startup_timeout_s:
                 log.error("lockstep: %s never acknowledged within %.0f s; running without waiting for them",

@@ -53,6 +53,22 @@ def test_an_event_loop_blocks_only_on_samples_it_has_not_answered():
     assert b.published["nav_camera/image_raw"] == [], "answered stamps are forgotten"
 
 
+def test_every_lowcmd_of_an_instant_is_waited_for_not_only_the_first():
+    # g1_bridge sent two LowCmds at 4.240 s (its tick, then its answer to the controller's command): the
+    # simulator, a receive loop of rt/lowcmd, steps only once it has read the second, which carries the command.
+    b = L.Barrier()
+    b.loops["/headsim:in/lowcmd"] = L.Loop("/headsim:in/lowcmd", trigger_topic="lowcmd")
+    for index in (0, 1):
+        b.on_published("lowcmd", 4.240, key=L.numbered_key(4.240, index))
+    b.on_ack("/headsim:in/lowcmd", L.numbered_key(4.240, 0), 0.0, "lowcmd", 0.0)
+    assert b.blocking(4.240) == ["/headsim:in/lowcmd"]
+    b.on_ack("/headsim:in/lowcmd", L.numbered_key(4.240, 1), 0.0, "lowcmd", 0.0)
+    assert b.blocking(4.240) == []
+    # The next instant's first LowCmd is a new sample, not one already answered.
+    b.on_published("lowcmd", 4.242, key=L.numbered_key(4.242, 0))
+    assert b.blocking(4.242) == ["/headsim:in/lowcmd"]
+
+
 def test_a_receive_loop_holds_the_step_until_it_has_taken_in_what_a_tick_published():
     # The arbiter's tick at 4.104 s published wbc/targets stamped 4.104 (its acknowledgement says so); the
     # controller's receive loop must have it before the world steps on, whichever acknowledgement comes first.
