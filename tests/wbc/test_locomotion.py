@@ -250,3 +250,46 @@ def test_estop_mid_walk_damps_the_bridge_at_once(walking_robot, dds):
     estop.publish({"data": True})
     wait_until(lambda: states.messages[-1].data.startswith("DAMPING"), 0.5, "bridge DAMPING within 0.5 s of estop")
     print(f"DAMPING {time.monotonic() - t0:.3f} s after estop")
+
+
+CROUCH_DROP_M = 0.2
+
+
+def test_a_low_head_target_crouches_the_g1_on_its_feet_and_it_walks_again_after_rising(walking_robot):
+    """A reach to a low goal: the head target comes down 0.2 m in place. The walking policy cannot squat;
+    the controller crouches the body on its feet (whole-body posture, gravity feed-forward), holds it, rises
+    when the target comes back up, and the policy walks again."""
+    truth, targets, states, fallen = walking_robot
+    time.sleep(4.0)
+    start_p, start_q = truth.get("head_track")
+    standing_pelvis_z = truth.get("pelvis")[0][2]
+    feet0 = [truth.get(f)[0] for f in ("left_ankle_roll_link", "right_ankle_roll_link")]
+    targets.set(head_xyz=start_p - np.array([0.0, 0.0, CROUCH_DROP_M]))
+
+    def crouched():
+        return truth.get("pelvis")[0][2] < standing_pelvis_z - 0.5 * CROUCH_DROP_M
+    wait_until(crouched, 20, f"pelvis {0.5 * CROUCH_DROP_M} m below standing",
+               status=lambda: f"pelvis at {truth.get('pelvis')[0][2]:.3f} m; {truth.controller_status()}")
+    time.sleep(3.0)
+    p, _ = truth.get("head_track")
+    low_pelvis_z = truth.get("pelvis")[0][2]
+    assert np.linalg.norm(horizontal(p) - horizontal(start_p)) < 0.1, "crouching, the head stays over the feet"
+    for f, before in zip(("left_ankle_roll_link", "right_ankle_roll_link"), feet0):
+        moved = float(np.linalg.norm(truth.get(f)[0] - before))
+        assert moved < 0.03, f"{f} moved {moved:.3f} m while crouched"
+    # Back up: the joints return to the policy's stance, and the policy takes the body again.
+    targets.set(head_xyz=start_p)
+    wait_until(lambda: truth.get("pelvis")[0][2] > standing_pelvis_z - 0.03, 20, "pelvis back at standing height",
+               status=truth.controller_status)
+    time.sleep(2.0)
+    assert "walking policy" in truth.controller_status(), truth.controller_status()
+    yaw0 = yaw_of(start_q)
+    goal = start_p + np.array([math.cos(yaw0), math.sin(yaw0), 0.0])
+    targets.set(head_xyz=goal)
+    wait_until(lambda: np.linalg.norm(horizontal(truth.get("head_track")[0]) - horizontal(goal)) < STOP_WITHIN_M,
+               30, "walked 1 m after rising", status=truth.controller_status)
+    print(f"standing pelvis {standing_pelvis_z:.3f} m, crouched {low_pelvis_z:.3f} m, max tilt "
+          f"{math.degrees(truth.max_tilt):.1f} deg")
+    assert math.degrees(truth.max_tilt) < 30.0
+    assert not any(m.data for m in fallen.messages), "the controller reported a fall"
+    assert states.messages[-1].data.startswith("ACTIVE")

@@ -70,6 +70,11 @@ pub struct StandParams {
     /// Holds `head_link` (horizontally) at the stand point: the step is decided by the
     /// clearance rule, the IK only places the arms (a cost far above the hand's).
     pub head_position_cost: f64,
+    /// A goal the standing plan misses by more than `reach_tolerance_m` is planned again with the
+    /// whole-body stack from the stand point (feet kept there, legs free to crouch): for a
+    /// controller that crouches on its feet when the head target comes down (the `locomotion`
+    /// backend's `crouch.*`). False: such a goal is unreachable.
+    pub crouch: bool,
 }
 
 impl Default for StandParams {
@@ -86,6 +91,7 @@ impl Default for StandParams {
             pelvis_height_cost: 100.0,
             head_position_cost: 100.0,
             max_waist_pitch_rad: 0.0,
+            crouch: true,
         }
     }
 }
@@ -353,6 +359,8 @@ impl Params {
         d.double("stand.max_waist_pitch_rad", st.max_waist_pitch_rad)
             .range(0.0, 0.5)
             .description("standing body: the waist may lean the torso forward this far (0: held; only with a controller whose waist follows the head target)");
+        d.bool("stand.crouch", st.crouch)
+            .description("standing body: a goal out of reach standing is planned again crouching at the stand point (feet kept, legs free), for a controller that crouches (locomotion's crouch.enabled)");
         d.double("stand.head_position_cost", st.head_position_cost)
             .range(0.0, 1e6)
             .description(
@@ -449,6 +457,7 @@ impl Params {
                 pelvis_height_cost: f("stand.pelvis_height_cost")?,
                 head_position_cost: f("stand.head_position_cost")?,
                 max_waist_pitch_rad: f("stand.max_waist_pitch_rad")?,
+                crouch: b("stand.crouch")?,
             },
             urdf_path: s("urdf_path")?,
             world_frame: s("world_frame")?,

@@ -622,8 +622,42 @@ impl Reacher {
     ) -> Result<ik::IkSolution, ik::IkError> {
         if self.params.body == Body::Standing {
             let stand = self.stand_point(start, goal_world);
-            return self.solve_standing(start, hand, goal_world, &stand);
+            let standing = self.solve_standing(start, hand, goal_world, &stand)?;
+            let miss_m = |s: &ik::IkSolution| {
+                (s.configuration
+                    .frame_pose(self.hand_frame(hand))
+                    .translation
+                    .vector
+                    - goal_world.coords)
+                    .norm()
+            };
+            if !self.params.stand.crouch || miss_m(&standing) <= self.params.reach_tolerance_m {
+                return Ok(standing);
+            }
+            // Out of reach standing: the body steps to the stand point as it would, then crouches there.
+            let head_now = start.frame_pose(self.frames.head_link).translation.vector;
+            let mut stepped = start.clone();
+            let mut base = *start.base();
+            base.translation.vector +=
+                Vector3::new(stand.x - head_now.x, stand.y - head_now.y, 0.0);
+            stepped.set(base, &start.q().clone())?;
+            let crouched = self.solve_whole_body(&stepped, hand, goal_world)?;
+            return Ok(if miss_m(&crouched) < miss_m(&standing) {
+                crouched
+            } else {
+                standing
+            });
         }
+        self.solve_whole_body(start, hand, goal_world)
+    }
+
+    /// The whole-body stack: feet kept where they are in `start`, legs free to crouch and lean.
+    fn solve_whole_body(
+        &self,
+        start: &Configuration,
+        hand: Hand,
+        goal_world: &Point3<f64>,
+    ) -> Result<ik::IkSolution, ik::IkError> {
         let c = &self.params.ik;
         let (goals, tuck) = self.hand_tasks(start, hand, goal_world);
         let foot = |frame: usize| {

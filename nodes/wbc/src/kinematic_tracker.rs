@@ -80,6 +80,8 @@ pub struct KinematicTracker {
     frames: Frames,
     posture: DVector<f64>,
     feet: [FootRest; 2],
+    /// Feet pinned in world (`pin_feet`): kept there whatever the head target does.
+    pinned_feet: Option<[Isometry3<f64>; 2]>,
     velocity_limit: VelocityLimit,
     costs: TrackerCosts,
 }
@@ -130,6 +132,7 @@ impl KinematicTracker {
             configuration,
             frames,
             posture,
+            pinned_feet: None,
             velocity_limit,
             costs,
         };
@@ -173,8 +176,37 @@ impl KinematicTracker {
         )
     }
 
+    /// Keeps both feet where they are now, in world, instead of under the head target: a body that
+    /// stands on real feet (the `locomotion` backend's crouch) bends over them, it cannot slide them.
+    pub fn pin_feet(&mut self) {
+        self.pinned_feet = Some([
+            *self.configuration.frame_pose(self.frames.left_foot),
+            *self.configuration.frame_pose(self.frames.right_foot),
+        ]);
+    }
+
+    /// Frame indices of the left and right foot (`left_ankle_roll_link`, `right_ankle_roll_link`).
+    pub fn foot_frames(&self) -> [usize; 2] {
+        [self.frames.left_foot, self.frames.right_foot]
+    }
+
+    /// The configuration the tracker holds (floating base, motor order).
+    pub fn configuration(&self) -> &Configuration {
+        &self.configuration
+    }
+
+    fn foot_goals(&self, head_target: &Isometry3<f64>) -> [Isometry3<f64>; 2] {
+        self.pinned_feet.unwrap_or_else(|| {
+            [
+                self.foot_target(&self.feet[0], head_target),
+                self.foot_target(&self.feet[1], head_target),
+            ]
+        })
+    }
+
     /// One QP step of `dt_s` towards `targets`.
     pub fn step(&mut self, targets: &SiteTargets, dt_s: f64) -> Result<(), IkError> {
+        let [left_foot_goal, right_foot_goal] = self.foot_goals(&targets.head);
         let c = &self.costs;
         let lm = c.lm_damping;
         let head = FrameTask::new(
@@ -200,13 +232,13 @@ impl KinematicTracker {
         .with_lm_damping(lm);
         let left_foot = FrameTask::new(
             self.frames.left_foot,
-            self.foot_target(&self.feet[0], &targets.head),
+            left_foot_goal,
             c.foot_position,
             c.foot_orientation,
         );
         let right_foot = FrameTask::new(
             self.frames.right_foot,
-            self.foot_target(&self.feet[1], &targets.head),
+            right_foot_goal,
             c.foot_position,
             c.foot_orientation,
         );
@@ -255,6 +287,9 @@ impl KinematicTracker {
             self.foot_rest(self.frames.left_foot),
             self.foot_rest(self.frames.right_foot),
         ];
+        if self.pinned_feet.is_some() {
+            self.pin_feet();
+        }
         Ok(())
     }
 
@@ -417,6 +452,39 @@ mod tests {
             (head - target.head.translation.vector).norm() < 0.05,
             "the head is {:.3} m from its target",
             (head - target.head.translation.vector).norm()
+        );
+        assert!(t.within_limits());
+    }
+
+    #[test]
+    fn with_pinned_feet_a_head_target_ahead_bends_the_body_over_them() {
+        // What the unpinned tracker would walk to (the head 0.3 m ahead) a pinned one leans and
+        // crouches towards, the feet and the centre of mass staying where they stood.
+        let model = model();
+        let mut t = standing(&model);
+        t.pin_feet();
+        let start = t.sites();
+        let feet_start = feet_of(&t);
+        let mut target = start;
+        target.head = Translation3::new(0.3, 0.0, -0.25) * start.head;
+        target.right_hand = Isometry3::from_parts(
+            Translation3::new(0.45, -0.2, 0.45),
+            start.right_hand.rotation,
+        );
+        for _ in 0..300 {
+            t.step(&target, 1.0 / 30.0).unwrap();
+        }
+        assert_feet_stayed(&t, &feet_start);
+        let mid = 0.5 * (feet_start[0] + feet_start[1]);
+        let com = t.configuration.com();
+        assert!(
+            (com.xy() - mid.xy()).norm() < 0.05,
+            "the centre of mass left the feet: {com:?} over {mid:?}"
+        );
+        assert!(
+            t.pelvis().translation.z < 0.7,
+            "the pelvis came down: {}",
+            t.pelvis().translation.z
         );
         assert!(t.within_limits());
     }

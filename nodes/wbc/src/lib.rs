@@ -4,6 +4,7 @@
 //! the fall detector.
 
 pub mod arm_reach;
+pub mod crouch;
 pub mod fk;
 pub mod g1;
 pub mod kinematic_tracker;

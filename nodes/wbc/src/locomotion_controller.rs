@@ -25,7 +25,9 @@
 //! The hand-over blends the two joint targets over `hand_blend_s`.
 
 use crate::arm_reach::{ArmCosts, ArmReach, ARM_JOINTS, ARM_MIRROR, LEFT_ARM, RIGHT_ARM, WAIST};
+use crate::crouch::{standing_gravity_torque, CrouchConfig, CrouchRules, Posture, Settling};
 use crate::g1::NUM_JOINTS;
+use crate::kinematic_tracker::KinematicTracker;
 use crate::locomotion::{
     Fall, FallLimits, FollowerGains, FollowerOutput, HeadFollower, LocomotionSpec, ProprioState,
     VelocityCommand,
@@ -67,6 +69,8 @@ pub struct LocomotionConfig {
     /// Damping gain of every motor once fallen (N·m·s/rad).
     pub fall_damping_kd: f64,
     pub inference_threads: usize,
+    /// Standing, a head target lower than the policy stands crouches the body (`crouch` module).
+    pub crouch: CrouchConfig,
 }
 
 impl Default for LocomotionConfig {
@@ -85,6 +89,7 @@ impl Default for LocomotionConfig {
             carry_arm_q: None,
             fall_damping_kd: 4.0,
             inference_threads: 1,
+            crouch: CrouchConfig::default(),
         }
     }
 }
@@ -93,6 +98,10 @@ impl Default for LocomotionConfig {
 pub enum Mode {
     Holding,
     Walking,
+    /// Standing on pinned feet, the whole body on the kinematic tracker (`crouch` module).
+    Crouching,
+    /// Back from a crouch to the policy's default pose; the policy takes over once there.
+    Rising,
     Fallen,
 }
 
@@ -101,9 +110,33 @@ impl Mode {
         match self {
             Mode::Holding => "holding the default pose",
             Mode::Walking => "walking policy engaged",
+            Mode::Crouching => "crouching: whole-body posture on the feet",
+            Mode::Rising => "rising to the policy's stance",
             Mode::Fallen => "fallen: damping",
         }
     }
+
+    /// The robot stands on its own (the policy, or a posture the policy hands over to and back).
+    pub fn engaged(&self) -> bool {
+        matches!(self, Mode::Walking | Mode::Crouching | Mode::Rising)
+    }
+}
+
+/// A crouch or the rise from it: the tracker that plans the posture, and the blend between the
+/// joint targets it started from and where it goes.
+struct Posed {
+    tracker: KinematicTracker,
+    /// Joint targets at the start of this phase (motor order).
+    from_q: [f64; NUM_JOINTS],
+    elapsed_s: f64,
+    /// The joint targets sent last tick.
+    last_q: [f64; NUM_JOINTS],
+}
+
+/// Minimum-jerk share of a blend `elapsed_s` into `duration_s` (0 to 1, zero velocity at both ends).
+fn min_jerk(elapsed_s: f64, duration_s: f64) -> f64 {
+    let s = (elapsed_s / duration_s).clamp(0.0, 1.0);
+    s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
 }
 
 /// What the tick reads.
@@ -151,6 +184,14 @@ pub struct LocomotionController {
     ik_arms: [bool; 2],
     /// The policy's own joint targets of the last tick.
     last_policy_targets: Option<[f64; NUM_JOINTS]>,
+    model: Arc<Model>,
+    /// `head_link` height while the policy stands (the crouch rules' reference).
+    standing_waist_z_m: Option<f64>,
+    /// Crouching or rising.
+    posed: Option<Posed>,
+    /// The joint targets of the last tick, whoever made them.
+    last_targets: Option<[f64; NUM_JOINTS]>,
+    settling: Settling,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -174,6 +215,7 @@ impl LocomotionController {
             .follower
             .validate()
             .map_err(LocomotionError::Config)?;
+        config.crouch.validate().map_err(LocomotionError::Config)?;
         for (name, v) in [
             ("engage_tolerance_rad", config.engage_tolerance_rad),
             ("fall_damping_kd", config.fall_damping_kd),
@@ -187,7 +229,7 @@ impl LocomotionController {
             }
         }
         let policy = LocomotionPolicy::load(policy_path, spec.clone(), config.inference_threads)?;
-        let arms = ArmReach::new(model, spec.default_q, config.arms.clone())?;
+        let arms = ArmReach::new(model.clone(), spec.default_q, config.arms.clone())?;
         let waist_in_head = arms.rest_offset("head_track", "head_link")?;
         Ok(LocomotionController {
             policy,
@@ -199,6 +241,11 @@ impl LocomotionController {
             policy_arms: 0.0,
             ik_arms: [false, false],
             last_policy_targets: None,
+            model,
+            standing_waist_z_m: None,
+            posed: None,
+            last_targets: None,
+            settling: Settling::default(),
         })
     }
 
@@ -220,9 +267,146 @@ impl LocomotionController {
         self.policy_arms = 0.0;
         self.ik_arms = [false, false];
         self.last_policy_targets = None;
+        self.posed = None;
+        self.last_targets = None;
+        self.settling.reset();
         self.policy.reset();
         self.follower.reset();
         self.arms.reset();
+    }
+
+    /// The policy takes the body again after a rise, from a fresh gait clock as at its first engagement.
+    fn hand_back_to_policy(&mut self) {
+        self.policy_arms = 0.0;
+        self.ik_arms = [false, false];
+        self.last_policy_targets = None;
+        self.posed = None;
+        self.settling.reset();
+        self.policy.reset();
+        self.follower.reset();
+        self.arms.reset();
+        self.mode = Mode::Walking;
+    }
+
+    fn crouch_rules(&self) -> CrouchRules<'_> {
+        CrouchRules {
+            config: &self.config.crouch,
+        }
+    }
+
+    /// One tick crouched: the tracker steps towards the three targets on pinned feet; the joints get
+    /// its pose (blended in from where the policy left them) with the standing gravity torque.
+    fn crouch_tick(
+        &mut self,
+        input: &LocomotionInput,
+        dt_s: f64,
+    ) -> Result<LocomotionOutput, LocomotionError> {
+        let standing_z = self.standing_waist_z_m.unwrap_or(f64::INFINITY);
+        let target_waist = input.target.head * self.waist_in_head;
+        let measured_waist = input.measured.head * self.waist_in_head;
+        if self.crouch_rules().next(
+            Posture::Crouch,
+            true,
+            standing_z,
+            &target_waist,
+            &measured_waist,
+        ) == Posture::Policy
+        {
+            let posed = self.posed.as_mut().expect("crouching has a posture");
+            posed.from_q = posed.last_q;
+            posed.elapsed_s = 0.0;
+            self.mode = Mode::Rising;
+            return self.rise_tick(input, dt_s);
+        }
+        let c = self.config.crouch.clone();
+        let meta = self.policy.metadata().clone();
+        let posed = self.posed.as_mut().expect("crouching has a posture");
+        posed.tracker.step(input.target, dt_s)?;
+        posed.elapsed_s += dt_s;
+        let w = min_jerk(posed.elapsed_s, c.blend_s);
+        let joints = posed.tracker.joints();
+        let gravity = standing_gravity_torque(
+            posed.tracker.configuration(),
+            posed.tracker.foot_frames(),
+            c.contact_moment_weight_m2,
+        )?;
+        let q: [f64; NUM_JOINTS] =
+            std::array::from_fn(|i| (1.0 - w) * posed.from_q[i] + w * joints[i]);
+        posed.last_q = q;
+        let motors = MotorTargets {
+            q,
+            kp: std::array::from_fn(|i| meta.kp[i] * (1.0 + w * (c.kp_scale - 1.0))),
+            kd: std::array::from_fn(|i| meta.kd[i] * (1.0 + w * (c.kd_scale - 1.0))),
+            tau: std::array::from_fn(|i| w * gravity[i]),
+        };
+        self.last_targets = Some(q);
+        Ok(LocomotionOutput {
+            motors,
+            mode: Mode::Crouching,
+            fell: None,
+            follower: None,
+            command: VelocityCommand::STAND,
+        })
+    }
+
+    /// One tick of the rise: the joints go back to the policy's default pose (minimum jerk over
+    /// `crouch.blend_s`) with the gravity torque of each pose on the way; the policy takes over once
+    /// the legs are near its default pose.
+    fn rise_tick(
+        &mut self,
+        input: &LocomotionInput,
+        dt_s: f64,
+    ) -> Result<LocomotionOutput, LocomotionError> {
+        let c = self.config.crouch.clone();
+        let meta = self.policy.metadata().clone();
+        let default_q = self.policy.spec().default_q;
+        let done = {
+            let posed = self.posed.as_mut().expect("rising has a posture");
+            posed.elapsed_s += dt_s;
+            posed.elapsed_s >= c.blend_s
+        };
+        if done && self.near_default(&input.state.joint_position_rad) {
+            self.hand_back_to_policy();
+            return Ok(self.holding_mode(Mode::Walking));
+        }
+        let posed = self.posed.as_mut().expect("rising has a posture");
+        let w = min_jerk(posed.elapsed_s, c.blend_s);
+        let q: [f64; NUM_JOINTS] =
+            std::array::from_fn(|i| (1.0 - w) * posed.from_q[i] + w * default_q[i]);
+        posed
+            .tracker
+            .reset(input.pelvis, &q)
+            .map_err(LocomotionError::Ik)?;
+        let gravity = standing_gravity_torque(
+            posed.tracker.configuration(),
+            posed.tracker.foot_frames(),
+            c.contact_moment_weight_m2,
+        )?;
+        posed.last_q = q;
+        let share = 1.0 - w;
+        let motors = MotorTargets {
+            q,
+            kp: std::array::from_fn(|i| meta.kp[i] * (1.0 + share * (c.kp_scale - 1.0))),
+            kd: std::array::from_fn(|i| meta.kd[i] * (1.0 + share * (c.kd_scale - 1.0))),
+            tau: std::array::from_fn(|i| share * gravity[i]),
+        };
+        self.last_targets = Some(q);
+        Ok(LocomotionOutput {
+            motors,
+            mode: Mode::Rising,
+            fell: None,
+            follower: None,
+            command: VelocityCommand::STAND,
+        })
+    }
+
+    /// The default pose with the policy's gains, reported as `mode` (the tick the policy takes over
+    /// after a rise: it runs from the next tick on).
+    fn holding_mode(&self, mode: Mode) -> LocomotionOutput {
+        LocomotionOutput {
+            mode,
+            ..self.holding()
+        }
     }
 
     fn hold_default(&self) -> MotorTargets {
@@ -319,8 +503,8 @@ impl LocomotionController {
                 VelocityCommand::STAND,
             ));
         }
-        // Only a robot that stands on the policy can fall; a hanging or held one is `Holding`.
-        if self.mode == Mode::Walking {
+        // Only a robot that stands on its own can fall; a hanging or held one is `Holding`.
+        if self.mode.engaged() {
             if let Some(fall) = self
                 .config
                 .fall
@@ -337,10 +521,15 @@ impl LocomotionController {
             }
         }
         if !input.hardware_active {
-            if self.mode == Mode::Walking {
+            if self.mode.engaged() {
                 self.reset();
             }
             return Ok(self.holding());
+        }
+        match self.mode {
+            Mode::Crouching => return self.crouch_tick(input, dt_s),
+            Mode::Rising => return self.rise_tick(input, dt_s),
+            _ => {}
         }
         if self.mode == Mode::Holding {
             if !self.near_default(q) {
@@ -423,6 +612,45 @@ impl LocomotionController {
                 }
             }
         }
+        // Standing still on the policy: remember its waist height, and crouch when the head target
+        // asks for a body lower than that (a reach to a low goal).
+        let target_waist = input.target.head * self.waist_in_head;
+        let measured_waist = input.measured.head * self.waist_in_head;
+        let settled = self.settling.update(
+            &self.config.crouch,
+            step.standing && !follow.travelling,
+            &measured_waist,
+            dt_s,
+        );
+        if settled {
+            self.standing_waist_z_m = Some(measured_waist.translation.z);
+        }
+        if let Some(standing_z) = self.standing_waist_z_m {
+            let next = self.crouch_rules().next(
+                Posture::Policy,
+                settled,
+                standing_z,
+                &target_waist,
+                &measured_waist,
+            );
+            if next == Posture::Crouch {
+                let mut tracker = KinematicTracker::new(
+                    self.model.clone(),
+                    input.pelvis,
+                    q,
+                    self.config.crouch.tracker.clone(),
+                )?;
+                tracker.pin_feet();
+                self.posed = Some(Posed {
+                    tracker,
+                    from_q: motors.q,
+                    elapsed_s: 0.0,
+                    last_q: motors.q,
+                });
+                self.mode = Mode::Crouching;
+            }
+        }
+        self.last_targets = Some(motors.q);
         Ok(output(
             Mode::Walking,
             motors,

@@ -141,3 +141,78 @@ fn the_policy_reads_carried_arms_where_it_commanded_them() {
         "the policy's arms are not the carry pose ({off:.3} rad apart)"
     );
 }
+
+/// One tick with the robot standing at the default pose under `pelvis`, towards `target`.
+fn tick_towards(
+    c: &mut LocomotionController,
+    pelvis: &Isometry3<f64>,
+    here: &SiteTargets,
+    target: &SiteTargets,
+) -> wbc::locomotion_controller::LocomotionOutput {
+    c.tick(
+        &LocomotionInput {
+            state: &standing_state(),
+            pelvis: *pelvis,
+            measured: here,
+            target,
+            hardware_active: true,
+        },
+        0.02,
+    )
+    .unwrap()
+}
+
+#[test]
+fn a_low_head_target_crouches_the_body_on_its_feet_and_a_high_one_hands_it_back_to_the_policy() {
+    const LEFT_KNEE: usize = 3;
+    let mut c = controller(Some(CARRY));
+    let pelvis = Isometry3::from_parts(
+        Translation3::new(0.0, 0.0, 0.76),
+        UnitQuaternion::identity(),
+    );
+    let here = SiteTargets {
+        head: pelvis * Isometry3::translation(0.0, 0.0, 0.44),
+        left_hand: pelvis * Isometry3::translation(0.18, 0.24, -0.1),
+        right_hand: pelvis * Isometry3::translation(0.18, -0.24, -0.1),
+    };
+    // Standing at the target: the policy stands (exact zero command).
+    for _ in 0..25 {
+        let out = tick_towards(&mut c, &pelvis, &here, &here);
+        assert_eq!(out.mode, Mode::Walking);
+    }
+    // The head target comes down 0.2 m in place (a reach to a low stool): the body crouches.
+    let low = SiteTargets {
+        head: Isometry3::translation(0.0, 0.0, -0.2) * here.head,
+        ..here
+    };
+    let mut crouched = None;
+    for _ in 0..150 {
+        let out = tick_towards(&mut c, &pelvis, &here, &low);
+        assert_ne!(out.mode, Mode::Fallen);
+        crouched = Some(out);
+    }
+    let crouched = crouched.unwrap();
+    assert_eq!(crouched.mode, Mode::Crouching);
+    let default_q = HOLOSOMA_G1_29DOF.default_q;
+    assert!(
+        crouched.motors.q[LEFT_KNEE] > default_q[LEFT_KNEE] + 0.2,
+        "the knees bend: {} (standing {})",
+        crouched.motors.q[LEFT_KNEE],
+        default_q[LEFT_KNEE]
+    );
+    assert!(
+        crouched.motors.tau[LEFT_KNEE] < -5.0,
+        "the bent knee carries the body: {} N·m",
+        crouched.motors.tau[LEFT_KNEE]
+    );
+    assert_eq!(crouched.command.vx_m_s, 0.0);
+    // The head target back up: the joints return to the default pose, then the policy walks again.
+    let mut modes = vec![];
+    for _ in 0..150 {
+        let out = tick_towards(&mut c, &pelvis, &here, &here);
+        if modes.last() != Some(&out.mode) {
+            modes.push(out.mode);
+        }
+    }
+    assert_eq!(modes, vec![Mode::Rising, Mode::Walking]);
+}

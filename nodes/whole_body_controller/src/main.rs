@@ -19,11 +19,12 @@ use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use wbc::arm_reach::{ArmCosts, ARM_JOINTS};
+use wbc::crouch::CrouchConfig;
 use wbc::fk::UrdfBodyKinematics;
 use wbc::g1::{DEPLOYED_KD, DEPLOYED_KP, JOINT_NAMES, NUM_JOINTS};
 use wbc::kinematic_tracker::{KinematicTracker, TrackerCosts};
 use wbc::locomotion::{FallLimits, FollowerGains, ProprioState, HOLOSOMA_G1_29DOF};
-use wbc::locomotion_controller::{LocomotionConfig, LocomotionController, LocomotionInput, Mode};
+use wbc::locomotion_controller::{LocomotionConfig, LocomotionController, LocomotionInput};
 use wbc::observation::{
     Normalizer, ObservationBuilder, ObservationConfig, RobotState, SiteTargets,
 };
@@ -168,6 +169,41 @@ fn declare_locomotion(p: &mut Declarations) {
     p.double("fall.min_pelvis_height_m", fall.min_pelvis_height_m)
         .range(0.0, 1.0)
         .description("locomotion: pelvis lower than this is a fall");
+    let cr = &c.crouch;
+    p.bool("crouch.enabled", cr.enabled).description("locomotion: standing, a head target lower than the policy stands crouches the body on its pinned feet (whole-body posture, gravity feed-forward)");
+    p.double("crouch.enter_drop_m", cr.enter_drop_m)
+        .range(0.001, 1.0)
+        .description(
+            "locomotion: crouch once the head target's waist is this far below the standing waist",
+        );
+    p.double("crouch.exit_drop_m", cr.exit_drop_m)
+        .range(0.0, 1.0)
+        .description("locomotion: rise once it is back within this of the standing height (< crouch.enter_drop_m)");
+    p.double("crouch.exit_distance_m", cr.exit_distance_m)
+        .range(0.01, 2.0)
+        .description("locomotion: rise (and walk) once the head target's waist is this far horizontally from the measured waist");
+    p.double("crouch.settle_s", cr.settle_s)
+        .range(0.01, 10.0)
+        .description("locomotion: the policy stands still this long before the body crouches");
+    p.double("crouch.settle_speed_m_s", cr.settle_speed_m_s)
+        .range(0.001, 1.0)
+        .description("locomotion: standing still means the waist moves slower than this");
+    p.double("crouch.blend_s", cr.blend_s)
+        .range(0.05, 10.0)
+        .description(
+            "locomotion: blend time into the crouch and back to the policy's default pose",
+        );
+    p.double("crouch.kp_scale", cr.kp_scale)
+        .range(0.1, 5.0)
+        .description("locomotion: crouched, the policy's stiffness times this");
+    p.double("crouch.kd_scale", cr.kd_scale)
+        .range(0.1, 5.0)
+        .description("locomotion: crouched, the policy's damping times this");
+    p.double("crouch.com_cost", cr.tracker.com)
+        .range(0.0, 100.0)
+        .description(
+            "locomotion: crouched, the tracker's cost on the centre of mass over the feet",
+        );
     p.double("fall.damping_kd", c.fall_damping_kd)
         .range(0.1, 20.0)
         .description("locomotion: damping of every motor once fallen");
@@ -228,6 +264,22 @@ fn locomotion_config(node: &RosNode) -> anyhow::Result<LocomotionConfig> {
         policy_sees_own_arms: node.param("policy_sees_own_arms")?,
         fall_damping_kd: d("fall.damping_kd")?,
         inference_threads: node.param::<i64>("inference_threads")? as usize,
+        crouch: CrouchConfig {
+            enabled: node.param("crouch.enabled")?,
+            enter_drop_m: d("crouch.enter_drop_m")?,
+            exit_drop_m: d("crouch.exit_drop_m")?,
+            exit_distance_m: d("crouch.exit_distance_m")?,
+            blend_s: d("crouch.blend_s")?,
+            settle_s: d("crouch.settle_s")?,
+            settle_speed_m_s: d("crouch.settle_speed_m_s")?,
+            kp_scale: d("crouch.kp_scale")?,
+            kd_scale: d("crouch.kd_scale")?,
+            tracker: TrackerCosts {
+                com: d("crouch.com_cost")?,
+                ..CrouchConfig::default().tracker
+            },
+            ..CrouchConfig::default()
+        },
     })
 }
 
@@ -728,7 +780,7 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                                 log::error!("fell ({fall}): damping every motor until wbc/enable");
                                 if let Some(p) = &fallen_pub { let _ = p.publish(Bool { data: true }); }
                             }
-                            if out.mode != Mode::Walking && hold_reason.is_empty() {
+                            if !out.mode.engaged() && hold_reason.is_empty() {
                                 hold_reason = out.mode.as_str().into();
                             }
                             if let Some(f) = out.follower {
@@ -736,6 +788,9 @@ fn run(node: &mut RosNode) -> anyhow::Result<()> {
                                     log::info!("{} (waist {:.2} m, {:.2} rad from its target)", if f.walking { "walking" } else { "standing" }, f.distance_m, f.yaw_error_rad);
                                     walking_logged = Some(f.walking);
                                 }
+                            }
+                            if walk_status.map(|w: (wbc::locomotion_controller::Mode, _, _)| w.0) != Some(out.mode) {
+                                log::info!("locomotion: {}", out.mode.as_str());
                             }
                             walk_status = Some((out.mode, out.command, out.follower));
                             gains = (out.motors.kp.to_vec(), out.motors.kd.to_vec());
