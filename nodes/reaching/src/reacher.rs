@@ -634,7 +634,10 @@ impl Reacher {
             if !self.params.stand.crouch || miss_m(&standing) <= self.params.reach_tolerance_m {
                 return Ok(standing);
             }
-            // Out of reach standing: the body steps to the stand point as it would, then crouches there.
+            // Out of reach standing: the body steps to the stand point as it would, then crouches there
+            // (the whole-body stack from the measured pose moved with the step, its feet kept there). From
+            // the standing solution instead (its arm out, the centre of mass held forward with it), the
+            // G1 fell at kitchen_l1_stool_low, which this plan reaches.
             let head_now = start.frame_pose(self.frames.head_link).translation.vector;
             let mut stepped = start.clone();
             let mut base = *start.base();

@@ -1101,3 +1101,46 @@ fn a_standing_body_leans_its_waist_within_the_bound_and_only_with_one() {
         "leaning brought the hand no closer"
     );
 }
+
+/// `stand.crouch`: a goal low in front (a stool's seat) that the standing stance cannot reach is planned
+/// again with the whole-body stack at the stand point: the pelvis comes down, the feet stay where the step
+/// put them, and the hand gets there. Without it the plan stays the standing one, short of the goal.
+#[test]
+fn a_standing_body_out_of_reach_crouches_at_the_stand_point_when_allowed() {
+    let solve = |crouch: bool| {
+        let mut params = Params {
+            body: reaching::Body::Standing,
+            reach_tolerance_m: 0.05, // launch_configs/params/sim.yaml
+            ..Params::default()
+        };
+        params.stand.crouch = crouch;
+        let mut s = scene_with(params);
+        s.reacher
+            .on_depth_image(float_depth_image(160, 120, |_, _| 0.0), 0.0)
+            .unwrap();
+        let head = pelvis_pose().inverse() * Point3::from(s.frame("head_link").translation.vector);
+        let goal = pelvis_pose() * Point3::new(head.x + 0.4, 0.15, -0.33);
+        let solution = s.reacher.solve(&s.robot, Hand::Left, &goal).unwrap();
+        let c = solution.configuration;
+        let miss = distance(c.frame_pose(c.frame("left_hand_track").unwrap()), &goal);
+        let drop = s.frame("pelvis").translation.z
+            - c.frame_pose(c.frame("pelvis").unwrap()).translation.z;
+        (miss, drop, s.reacher.params().reach_tolerance_m)
+    };
+    let (standing_miss, standing_drop, tolerance) = solve(false);
+    let (crouched_miss, crouched_drop, _) = solve(true);
+    eprintln!("standing: miss {standing_miss:.3} m, pelvis down {standing_drop:.3}; crouched: miss {crouched_miss:.3}, down {crouched_drop:.3}");
+    assert!(
+        standing_miss > tolerance,
+        "the goal was meant to be out of reach standing"
+    );
+    assert!(standing_drop.abs() < 0.01);
+    assert!(
+        crouched_miss <= tolerance,
+        "crouched, the hand is {crouched_miss:.3} m off"
+    );
+    assert!(
+        crouched_drop > 0.05,
+        "the pelvis came down {crouched_drop:.3} m"
+    );
+}

@@ -438,6 +438,15 @@ impl RosNode {
             .map_err(|e| anyhow!("{e}"))
     }
 
+    /// The QoS a topic really gets: `qos`, except that in lockstep best effort becomes reliable
+    /// ([`crate::qos::for_lockstep`]).
+    fn effective_qos(&self, qos: QosProfile) -> QosProfile {
+        match self.lockstep {
+            Some(_) => crate::qos::for_lockstep(qos),
+            None => qos,
+        }
+    }
+
     fn ros_name(&self, name: &str) -> anyhow::Result<(String, Name)> {
         let resolved = self.resolve_name(name)?;
         let parsed =
@@ -451,6 +460,7 @@ impl RosNode {
         topic: &str,
         qos: QosProfile,
     ) -> anyhow::Result<crate::publisher::Publisher<T>> {
+        let qos = self.effective_qos(qos);
         let (resolved, name) = self.ros_name(topic)?;
         let t = self
             .node
@@ -483,6 +493,7 @@ impl RosNode {
         topic: &str,
         qos: QosProfile,
     ) -> anyhow::Result<Subscription<T>> {
+        let qos = self.effective_qos(qos);
         let (resolved, name) = self.ros_name(topic)?;
         let t = self
             .node

@@ -38,6 +38,20 @@ pub fn latched() -> QosProfile {
     reliable().durability(Durability::TransientLocal)
 }
 
+/// In a lockstep simulation every best-effort profile becomes reliable (same history and
+/// durability): a sample lost on a loaded machine would make that run differ from the next, and
+/// the world waits for each sample anyway. The simulator does the same with its own writers and
+/// readers, and a best-effort reader (`ros2 topic echo`, a bag) still matches a reliable writer.
+/// Never used on the robot (lockstep is off there).
+pub fn for_lockstep(qos: QosProfile) -> QosProfile {
+    match qos.reliability {
+        Reliability::BestEffort => qos.reliability(Reliability::Reliable {
+            when_full: WhenFull::Wait(RELIABLE_MAX_BLOCKING),
+        }),
+        Reliability::Reliable { .. } => qos,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -54,6 +68,12 @@ mod tests {
         assert!(matches!(r.reliability, Reliability::Reliable { .. }));
         assert_eq!(r.durability, Durability::Volatile);
         assert_eq!(r.history, History::KeepLast { depth: 1 });
+
+        let upgraded = for_lockstep(sensor(3));
+        assert!(matches!(upgraded.reliability, Reliability::Reliable { .. }));
+        assert_eq!(upgraded.history, History::KeepLast { depth: 3 });
+        assert_eq!(upgraded.durability, Durability::Volatile);
+        assert_eq!(for_lockstep(latched()), latched());
 
         let l = latched();
         assert!(matches!(l.reliability, Reliability::Reliable { .. }));

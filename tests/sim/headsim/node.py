@@ -223,22 +223,25 @@ class SimNode:
         self.stop_requested = False
         # Reliable, keep last 1: serves best-effort readers (g1_bridge) and reliable ones alike.
         state_qos = Q.QosProfile("reliable", "volatile", 1)
+        # In lockstep the sensor streams are reliable too, as the nodes' are (node_runtime::qos::for_lockstep): a
+        # sample lost on a loaded machine would make that run differ from the next.
+        sensor_qos = Q.QosProfile("reliable", "volatile", Q.SENSOR.depth) if p.lockstep else Q.SENSOR
         self._pub = {}
         for key, topic, type_name, qos in (
             ("lowstate", "rt/lowstate", "unitree_hg/msg/LowState", state_qos),
             ("clock", "rt/clock", "rosgraph_msgs/msg/Clock", state_qos),
-            ("head_pose", "rt/localization/head_pose", "geometry_msgs/msg/PoseStamped", Q.SENSOR),
+            ("head_pose", "rt/localization/head_pose", "geometry_msgs/msg/PoseStamped", sensor_qos),
             ("gt_links", "rt/sim/ground_truth/links", "tf2_msgs/msg/TFMessage", Q.GROUND_TRUTH),
             ("gt_targets", "rt/sim/ground_truth/targets", "tf2_msgs/msg/TFMessage", Q.GROUND_TRUTH),
-            ("nav_image", "rt/nav_camera/image_raw", "sensor_msgs/msg/Image", Q.SENSOR),
-            ("reach_color", "rt/reach_camera/color/image_raw", "sensor_msgs/msg/Image", Q.SENSOR),
-            ("reach_depth", "rt/reach_camera/depth/image_raw", "sensor_msgs/msg/Image", Q.SENSOR),
+            ("nav_image", "rt/nav_camera/image_raw", "sensor_msgs/msg/Image", sensor_qos),
+            ("reach_color", "rt/reach_camera/color/image_raw", "sensor_msgs/msg/Image", sensor_qos),
+            ("reach_depth", "rt/reach_camera/depth/image_raw", "sensor_msgs/msg/Image", sensor_qos),
         ):
             cls = msgs.get(type_name)
             self._pub[key] = _Prepared(DataWriter(self.client.participant, self.client._topic(topic, cls),
                                                   qos=_dds_qos(qos)), cls)
         # Low-rate messages go through the harness publishers (generic serialisation is fine there).
-        self.pub_info = {name: self.client.publisher(topic, "sensor_msgs/msg/CameraInfo", Q.SENSOR)
+        self.pub_info = {name: self.client.publisher(topic, "sensor_msgs/msg/CameraInfo", sensor_qos)
                          for name, topic in (("nav", "/nav_camera/camera_info"),
                                              ("reach", "/reach_camera/camera_info"),
                                              ("reach_color", "/reach_camera/color/camera_info"),
