@@ -36,7 +36,7 @@ use crate::locomotion_policy::{LocomotionPolicy, PolicyMetadata};
 use crate::observation::SiteTargets;
 use crate::policy::PolicyError;
 use ik::kinematics::Model;
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Translation3};
 use std::path::Path;
 use std::sync::Arc;
 
@@ -131,6 +131,10 @@ struct Posed {
     elapsed_s: f64,
     /// The joint targets sent last tick.
     last_q: [f64; NUM_JOINTS],
+    /// Where the measured head stood from the head target (horizontally) when the crouch began: the
+    /// tracker's head target is moved by it. The policy stops anywhere in its stop band (0.1 m from
+    /// the target); pulled the rest of the way over pinned feet, the crouched G1 leaned sideways and fell.
+    head_offset: Translation3<f64>,
 }
 
 /// Minimum-jerk share of a blend `elapsed_s` into `duration_s` (0 to 1, zero velocity at both ends).
@@ -321,7 +325,11 @@ impl LocomotionController {
         let c = self.config.crouch.clone();
         let meta = self.policy.metadata().clone();
         let posed = self.posed.as_mut().expect("crouching has a posture");
-        posed.tracker.step(input.target, dt_s)?;
+        let target = SiteTargets {
+            head: posed.head_offset * input.target.head,
+            ..*input.target
+        };
+        posed.tracker.step(&target, dt_s)?;
         posed.elapsed_s += dt_s;
         let w = min_jerk(posed.elapsed_s, c.blend_s);
         let joints = posed.tracker.joints();
@@ -641,11 +649,14 @@ impl LocomotionController {
                     self.config.crouch.tracker.clone(),
                 )?;
                 tracker.pin_feet();
+                let offset = input.measured.head.translation.vector
+                    - input.target.head.translation.vector;
                 self.posed = Some(Posed {
                     tracker,
                     from_q: motors.q,
                     elapsed_s: 0.0,
                     last_q: motors.q,
+                    head_offset: Translation3::new(offset.x, offset.y, 0.0),
                 });
                 self.mode = Mode::Crouching;
             }

@@ -69,7 +69,7 @@ class Params:
     duration_s: float = 0.0  # sim seconds to run, 0: until SIGINT/SIGTERM
     lockstep: bool = False  # advance only when every node's loops have answered (README, "Lockstep")
     lockstep_nodes: str = ""  # comma-separated node names the start waits for (ignored when lockstep is off)
-    lockstep_timeout_s: float = 5.0  # wall seconds a loop may block before it counts as missed
+    lockstep_timeout_s: float = 30.0  # wall seconds a loop may block before it counts as missed
     lockstep_startup_timeout_s: float = 60.0  # wall seconds the start waits for lockstep_nodes
     timestep_s: float = C.PHYSICS_TIMESTEP_S
     domain_id: int = -1  # −1: ROS_DOMAIN_ID
