@@ -260,7 +260,10 @@ def test_a_low_head_target_crouches_the_g1_on_its_feet_and_it_walks_again_after_
     the controller crouches the body on its feet (whole-body posture, gravity feed-forward), holds it, rises
     when the target comes back up, and the policy walks again."""
     truth, targets, states, fallen = walking_robot
-    time.sleep(4.0)
+    # Standing on the policy, out of the gantry and settled.
+    time.sleep(5.0)
+    wait_until(lambda: "walking policy" in truth.controller_status(), 20, "the policy engaged",
+               status=truth.controller_status)
     start_p, start_q = truth.get("head_track")
     standing_pelvis_z = truth.get("pelvis")[0][2]
     feet0 = [truth.get(f)[0] for f in ("left_ankle_roll_link", "right_ankle_roll_link")]
@@ -270,9 +273,11 @@ def test_a_low_head_target_crouches_the_g1_on_its_feet_and_it_walks_again_after_
         return truth.get("pelvis")[0][2] < standing_pelvis_z - 0.5 * CROUCH_DROP_M
     wait_until(crouched, 20, f"pelvis {0.5 * CROUCH_DROP_M} m below standing",
                status=lambda: f"pelvis at {truth.get('pelvis')[0][2]:.3f} m; {truth.controller_status()}")
+    assert "crouching" in truth.controller_status(), truth.controller_status()
     time.sleep(3.0)
     p, _ = truth.get("head_track")
     low_pelvis_z = truth.get("pelvis")[0][2]
+    assert not any(m.data for m in fallen.messages), f"fell while crouching ({truth.controller_status()})"
     assert np.linalg.norm(horizontal(p) - horizontal(start_p)) < 0.1, "crouching, the head stays over the feet"
     for f, before in zip(("left_ankle_roll_link", "right_ankle_roll_link"), feet0):
         moved = float(np.linalg.norm(truth.get(f)[0] - before))

@@ -42,10 +42,21 @@ pub struct CrouchConfig {
     pub settle_speed_m_s: f64,
     /// Time to blend from the policy's joint targets to the tracker's, and back to the default pose (s).
     pub blend_s: f64,
-    /// Gains while crouched: the policy's, times these (the policy's soft ankles were trained to be
-    /// balanced by the policy, not to hold a still pose).
+    /// Gains while crouched: the policy's, times these, at most `max_kp`. The policy's gains were
+    /// trained for a body the policy balances; held by joint PD alone, every joint must out-stiffen the
+    /// gravity it carries (measured on a 0.2 m squat in physics: at ×1.5 the waist and hips yielded and
+    /// the G1 tipped back over its heels within 2 s; at ×3, capped at 200, it held with at most 10.7° of tilt).
     pub kp_scale: f64,
     pub kd_scale: f64,
+    /// Crouched, each ankle (pitch and roll) is at least this many times as stiff as half the body's
+    /// gravitational stiffness as an inverted pendulum over the feet, M·g·h/2 (h: the centre of mass
+    /// above the ankles): without a policy balancing it, joint PD alone holds the body up only if the
+    /// ankles out-stiffen gravity (measured: at the policy's ankle gains ×1.5, 86 N·m/rad against
+    /// M·g·h ≈ 190, the crouched G1 tipped over its toes within 1.5 s). Capped at `max_kp`.
+    pub ankle_stiffness_margin: f64,
+    /// The highest stiffness a crouched joint gets (N·m/rad): `g1_bridge`'s `kp_max`, which clamps
+    /// (and counts) anything above it.
+    pub max_kp: f64,
     /// Weight of the contact moments against the contact forces in the feed-forward's split of the
     /// body's weight between the feet (m²: a moment of 1 N·m costs as much as a force of 1/√w N).
     pub contact_moment_weight_m2: f64,
@@ -63,9 +74,11 @@ impl Default for CrouchConfig {
             settle_s: 0.6,
             settle_speed_m_s: 0.05,
             blend_s: 1.0,
-            kp_scale: 1.5,
-            kd_scale: 1.5,
+            kp_scale: 3.0,
+            kd_scale: 2.0,
             contact_moment_weight_m2: 100.0,
+            ankle_stiffness_margin: 1.5,
+            max_kp: 200.0,
             tracker: TrackerCosts {
                 com: 5.0,
                 ..TrackerCosts::default()
@@ -88,6 +101,8 @@ impl CrouchConfig {
                 "crouch.contact_moment_weight_m2",
                 self.contact_moment_weight_m2,
             ),
+            ("crouch.ankle_stiffness_margin", self.ankle_stiffness_margin),
+            ("crouch.max_kp", self.max_kp),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("{name} must be > 0 (got {v})"));
@@ -185,6 +200,26 @@ impl Settling {
     pub fn reset(&mut self) {
         *self = Settling::default();
     }
+}
+
+/// Motor indices of the ankles (left pitch, roll; right pitch, roll).
+pub const ANKLES: [usize; 4] = [4, 5, 10, 11];
+
+/// The stiffness each ankle needs to hold `configuration` up on its feet (N·m/rad): the body as an
+/// inverted pendulum over the ankles has gravitational stiffness M·g·h; the two ankles share it, times
+/// `margin`, at most `max_kp`.
+pub fn ankle_stiffness(
+    configuration: &Configuration,
+    feet: [usize; 2],
+    margin: f64,
+    max_kp: f64,
+) -> f64 {
+    let ankles_z = 0.5
+        * (configuration.frame_pose(feet[0]).translation.z
+            + configuration.frame_pose(feet[1]).translation.z);
+    let height_m = (configuration.com().z - ankles_z).max(0.0);
+    let mass_kg = configuration.model().total_mass_kg();
+    (margin * mass_kg * GRAVITY_M_S2 * height_m / 2.0).min(max_kp)
 }
 
 /// Joint torques (motor order) that hold `configuration` (floating base) still against gravity while
@@ -406,6 +441,22 @@ mod tests {
             rules.next(Posture::Policy, true, 0.75, &low, &waist),
             Posture::Policy
         );
+    }
+
+    #[test]
+    fn the_ankles_out_stiffen_gravity_and_stay_within_the_bridge_cap() {
+        let model = model();
+        let c = bent(&model, 0.8);
+        let f = feet(&c);
+        let kp = ankle_stiffness(&c, f, 1.5, 1e9);
+        let h = c.com().z - c.frame_pose(f[0]).translation.z;
+        let gravity_stiffness = model.total_mass_kg() * GRAVITY_M_S2 * h;
+        assert!(
+            (2.0 * kp - 1.5 * gravity_stiffness).abs() < 1e-9,
+            "{kp} per ankle against M·g·h {gravity_stiffness}"
+        );
+        assert!(2.0 * kp > gravity_stiffness);
+        assert_eq!(ankle_stiffness(&c, f, 1.5, 50.0), 50.0);
     }
 
     #[test]

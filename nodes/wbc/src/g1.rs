@@ -103,6 +103,11 @@ pub const OBSERVED_BODIES: [&str; 33] = [
 
 /// Offset of the head tracking frame from the URDF `head_link` origin, in `head_link` axes (m): the
 /// policy's head target is this point, while mocap reports `head_link`.
+/// The centre of each foot's sole in its `*_ankle_roll_link` frame (m): the centre of the URDF's foot
+/// collision box (0.18 × 0.07 × 0.03 m), halfway between the heel's contact spheres (x −0.05) and the toes'
+/// (x +0.12). A body balanced over the ankle joints instead stands 5 cm from its heels' edge.
+pub const SOLE_CENTRE_IN_ANKLE_ROLL_M: [f64; 3] = [0.035, 0.0, -0.015];
+
 pub const HEAD_LINK_TO_HEAD_TRACK_M: [f64; 3] = [0.0, 0.0, 0.444];
 
 #[cfg(test)]
@@ -127,6 +132,28 @@ mod tests {
         check(7, -1.22175, 5.58512);
         check(16, 0.33165, 6.14352);
         check(28, 0.0, 5.16618);
+    }
+
+    #[test]
+    fn the_sole_centre_is_the_centre_of_the_urdf_foot_box() {
+        let urdf =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../urdf/g1_29dof.urdf");
+        let model = ik::kinematics::Model::from_urdf_file(urdf).unwrap();
+        for foot in ["left_ankle_roll_link", "right_ankle_roll_link"] {
+            let link = &model.links()[model.link(foot).unwrap()];
+            let sole = link
+                .collisions
+                .iter()
+                .find(|c| matches!(c.shape, ik::kinematics::Shape::Box { .. }))
+                .unwrap_or_else(|| panic!("{foot} has no collision box"));
+            let centre = sole.origin.translation.vector;
+            for (k, v) in SOLE_CENTRE_IN_ANKLE_ROLL_M.iter().enumerate() {
+                assert!(
+                    (centre[k] - v).abs() < 1e-9,
+                    "{foot}: box centre {centre:?}"
+                );
+            }
+        }
     }
 
     #[test]

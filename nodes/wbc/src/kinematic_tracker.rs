@@ -178,6 +178,8 @@ impl KinematicTracker {
 
     /// Keeps both feet where they are now, in world, instead of under the head target: a body that
     /// stands on real feet (the `locomotion` backend's crouch) bends over them, it cannot slide them.
+    /// Pinned, the centre of mass is kept over the middle of the soles (`SOLE_CENTRE_IN_ANKLE_ROLL_M`),
+    /// not over the ankle joints: the crouched G1 balanced over its ankles tipped back over its heels.
     pub fn pin_feet(&mut self) {
         self.pinned_feet = Some([
             *self.configuration.frame_pose(self.frames.left_foot),
@@ -257,7 +259,16 @@ impl KinematicTracker {
             .frame_pose(self.frames.right_foot)
             .translation
             .vector;
-        let mid = 0.5 * (lf + rf);
+        let mid = match self.pinned_feet {
+            // Over the middle of the soles, which a real body balances on.
+            Some(feet) => {
+                let sole =
+                    nalgebra::Point3::from(Vector3::from(crate::g1::SOLE_CENTRE_IN_ANKLE_ROLL_M));
+                0.5 * ((feet[0] * sole).coords + (feet[1] * sole).coords)
+            }
+            // A kinematic simulation has no balance to keep: over the ankles, as it always was.
+            None => 0.5 * (lf + rf),
+        };
         let mut com = ComTask::new(Vector3::new(mid.x, mid.y, 0.0), c.com);
         com.cost.z = 0.0; // height is the head's business
         let posture = PostureTask::new(self.posture.clone(), c.posture);
@@ -462,6 +473,8 @@ mod tests {
         // crouches towards, the feet and the centre of mass staying where they stood.
         let model = model();
         let mut t = standing(&model);
+        // With the costs the locomotion backend's crouch uses (its centre-of-mass cost holds the balance).
+        t.costs = crate::crouch::CrouchConfig::default().tracker;
         t.pin_feet();
         let start = t.sites();
         let feet_start = feet_of(&t);
@@ -475,11 +488,12 @@ mod tests {
             t.step(&target, 1.0 / 30.0).unwrap();
         }
         assert_feet_stayed(&t, &feet_start);
-        let mid = 0.5 * (feet_start[0] + feet_start[1]);
+        let sole = Vector3::from(crate::g1::SOLE_CENTRE_IN_ANKLE_ROLL_M);
+        let mid = 0.5 * (feet_start[0] + feet_start[1]) + sole;
         let com = t.configuration.com();
         assert!(
-            (com.xy() - mid.xy()).norm() < 0.05,
-            "the centre of mass left the feet: {com:?} over {mid:?}"
+            (com.xy() - mid.xy()).norm() < 0.02,
+            "the centre of mass is not over the soles: {com:?} over {mid:?}"
         );
         assert!(
             t.pelvis().translation.z < 0.7,

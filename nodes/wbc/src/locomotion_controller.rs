@@ -25,7 +25,9 @@
 //! The hand-over blends the two joint targets over `hand_blend_s`.
 
 use crate::arm_reach::{ArmCosts, ArmReach, ARM_JOINTS, ARM_MIRROR, LEFT_ARM, RIGHT_ARM, WAIST};
-use crate::crouch::{standing_gravity_torque, CrouchConfig, CrouchRules, Posture, Settling};
+use crate::crouch::{
+    ankle_stiffness, standing_gravity_torque, CrouchConfig, CrouchRules, Posture, Settling, ANKLES,
+};
 use crate::g1::NUM_JOINTS;
 use crate::kinematic_tracker::KinematicTracker;
 use crate::locomotion::{
@@ -135,6 +137,37 @@ struct Posed {
     /// tracker's head target is moved by it. The policy stops anywhere in its stop band (0.1 m from
     /// the target); pulled the rest of the way over pinned feet, the crouched G1 leaned sideways and fell.
     head_offset: Translation3<f64>,
+}
+
+/// The motor command of a crouched body at blend share `w` (0: the policy's gains, no feed-forward;
+/// 1: fully crouched): gains scaled by `crouch.kp_scale`/`kd_scale` (stiffness at most `crouch.max_kp`,
+/// never below the policy's), the ankles at least `ankle_kp`
+/// (their damping raised in proportion to √kp, the damping ratio kept), the gravity torque × `w`.
+fn crouched_motors(
+    kp: &[f64; NUM_JOINTS],
+    kd: &[f64; NUM_JOINTS],
+    c: &CrouchConfig,
+    w: f64,
+    ankle_kp: f64,
+    q: [f64; NUM_JOINTS],
+    gravity: [f64; NUM_JOINTS],
+) -> MotorTargets {
+    let mut out = MotorTargets {
+        q,
+        kp: std::array::from_fn(|i| {
+            (kp[i] * (1.0 + w * (c.kp_scale - 1.0))).min(kp[i].max(c.max_kp))
+        }),
+        kd: std::array::from_fn(|i| kd[i] * (1.0 + w * (c.kd_scale - 1.0))),
+        tau: std::array::from_fn(|i| w * gravity[i]),
+    };
+    for i in ANKLES {
+        let target = out.kp[i] + w * (ankle_kp - out.kp[i]).max(0.0);
+        if target > out.kp[i] {
+            out.kd[i] *= (target / out.kp[i]).sqrt();
+            out.kp[i] = target;
+        }
+    }
+    out
 }
 
 /// Minimum-jerk share of a blend `elapsed_s` into `duration_s` (0 to 1, zero velocity at both ends).
@@ -341,12 +374,13 @@ impl LocomotionController {
         let q: [f64; NUM_JOINTS] =
             std::array::from_fn(|i| (1.0 - w) * posed.from_q[i] + w * joints[i]);
         posed.last_q = q;
-        let motors = MotorTargets {
-            q,
-            kp: std::array::from_fn(|i| meta.kp[i] * (1.0 + w * (c.kp_scale - 1.0))),
-            kd: std::array::from_fn(|i| meta.kd[i] * (1.0 + w * (c.kd_scale - 1.0))),
-            tau: std::array::from_fn(|i| w * gravity[i]),
-        };
+        let ankle_kp = ankle_stiffness(
+            posed.tracker.configuration(),
+            posed.tracker.foot_frames(),
+            c.ankle_stiffness_margin,
+            c.max_kp,
+        );
+        let motors = crouched_motors(&meta.kp, &meta.kd, &c, w, ankle_kp, q, gravity);
         self.last_targets = Some(q);
         Ok(LocomotionOutput {
             motors,
@@ -391,13 +425,13 @@ impl LocomotionController {
             c.contact_moment_weight_m2,
         )?;
         posed.last_q = q;
-        let share = 1.0 - w;
-        let motors = MotorTargets {
-            q,
-            kp: std::array::from_fn(|i| meta.kp[i] * (1.0 + share * (c.kp_scale - 1.0))),
-            kd: std::array::from_fn(|i| meta.kd[i] * (1.0 + share * (c.kd_scale - 1.0))),
-            tau: std::array::from_fn(|i| share * gravity[i]),
-        };
+        let ankle_kp = ankle_stiffness(
+            posed.tracker.configuration(),
+            posed.tracker.foot_frames(),
+            c.ankle_stiffness_margin,
+            c.max_kp,
+        );
+        let motors = crouched_motors(&meta.kp, &meta.kd, &c, 1.0 - w, ankle_kp, q, gravity);
         self.last_targets = Some(q);
         Ok(LocomotionOutput {
             motors,
@@ -649,8 +683,8 @@ impl LocomotionController {
                     self.config.crouch.tracker.clone(),
                 )?;
                 tracker.pin_feet();
-                let offset = input.measured.head.translation.vector
-                    - input.target.head.translation.vector;
+                let offset =
+                    input.measured.head.translation.vector - input.target.head.translation.vector;
                 self.posed = Some(Posed {
                     tracker,
                     from_q: motors.q,

@@ -199,6 +199,14 @@ fn declare_locomotion(p: &mut Declarations) {
     p.double("crouch.kd_scale", cr.kd_scale)
         .range(0.1, 5.0)
         .description("locomotion: crouched, the policy's damping times this");
+    p.double("crouch.ankle_stiffness_margin", cr.ankle_stiffness_margin)
+        .range(0.1, 10.0)
+        .description("locomotion: crouched, each ankle is this many times as stiff as half the body's gravitational stiffness M g h over the feet");
+    p.double("crouch.max_kp", cr.max_kp)
+        .range(1.0, 1000.0)
+        .description(
+            "locomotion: crouched, no joint stiffer than this (g1_bridge's kp_max clamps above it)",
+        );
     p.double("crouch.com_cost", cr.tracker.com)
         .range(0.0, 100.0)
         .description(
@@ -274,6 +282,8 @@ fn locomotion_config(node: &RosNode) -> anyhow::Result<LocomotionConfig> {
             settle_speed_m_s: d("crouch.settle_speed_m_s")?,
             kp_scale: d("crouch.kp_scale")?,
             kd_scale: d("crouch.kd_scale")?,
+            ankle_stiffness_margin: d("crouch.ankle_stiffness_margin")?,
+            max_kp: d("crouch.max_kp")?,
             tracker: TrackerCosts {
                 com: d("crouch.com_cost")?,
                 ..CrouchConfig::default().tracker
