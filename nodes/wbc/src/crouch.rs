@@ -271,25 +271,15 @@ pub fn standing_gravity_torque(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::g1::JOINT_NAMES;
     use ik::kinematics::{Base, Model};
     use nalgebra::Translation3;
-    use std::path::Path;
     use std::sync::Arc;
 
     const LEFT_KNEE: usize = 3;
     const RIGHT_KNEE: usize = 9;
     const LEFT_ANKLE_PITCH: usize = 4;
 
-    fn model() -> Arc<Model> {
-        let urdf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../urdf/g1_29dof.urdf");
-        Arc::new(
-            Model::from_urdf_file(urdf)
-                .unwrap()
-                .with_joint_order(&JOINT_NAMES)
-                .unwrap(),
-        )
-    }
+    use crate::g1::test_model as model;
 
     /// The G1 with its legs bent by `knee` rad (hips and ankles sharing the bend so the torso stays upright).
     fn bent(model: &Arc<Model>, knee: f64) -> Configuration {

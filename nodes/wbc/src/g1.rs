@@ -110,6 +110,18 @@ pub const SOLE_CENTRE_IN_ANKLE_ROLL_M: [f64; 3] = [0.035, 0.0, -0.015];
 
 pub const HEAD_LINK_TO_HEAD_TRACK_M: [f64; 3] = [0.0, 0.0, 0.444];
 
+/// The repository's G1 model in motor joint order (for the crate's tests).
+#[cfg(test)]
+pub(crate) fn test_model() -> std::sync::Arc<ik::kinematics::Model> {
+    let urdf = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../urdf/g1_29dof.urdf");
+    std::sync::Arc::new(
+        ik::kinematics::Model::from_urdf_file(urdf)
+            .unwrap()
+            .with_joint_order(&JOINT_NAMES)
+            .unwrap(),
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

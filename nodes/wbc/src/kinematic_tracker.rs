@@ -330,18 +330,8 @@ impl KinematicTracker {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::g1::test_model as model;
     use crate::g1::JOINT_NAMES;
-    use std::path::Path;
-
-    fn model() -> Arc<Model> {
-        let urdf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../urdf/g1_29dof.urdf");
-        Arc::new(
-            Model::from_urdf_file(urdf)
-                .unwrap()
-                .with_joint_order(&JOINT_NAMES)
-                .unwrap(),
-        )
-    }
 
     fn standing(model: &Arc<Model>) -> KinematicTracker {
         let q: Vec<f64> = ik::g1::stand_posture_motor_order().to_vec();

@@ -314,14 +314,7 @@ impl LocomotionController {
 
     /// The policy takes the body again after a rise, from a fresh gait clock as at its first engagement.
     fn hand_back_to_policy(&mut self) {
-        self.policy_arms = 0.0;
-        self.ik_arms = [false, false];
-        self.last_policy_targets = None;
-        self.posed = None;
-        self.settling.reset();
-        self.policy.reset();
-        self.follower.reset();
-        self.arms.reset();
+        self.reset();
         self.mode = Mode::Walking;
     }
 
