@@ -22,9 +22,8 @@
 #
 # What runs: g1_bridge (starts PASSIVE: zero gains; nothing moves until g1_bridge/arm is called with true),
 # the two cameras, whole_body_controller (backend locomotion: the fetched walking policy for the legs and
-# balance, QP IK for the arms, and for a goal too low to reach standing a crouch on the feet held by joint PD
-# with gravity feed-forward, measured in simulation only so far: `-p crouch.enabled:=false` on the controller and
-# `-p stand.crouch:=false` on reaching keep the robot on its walking policy throughout; controller_backend:=onnx with model_path and normalizer_path runs a three-point
+# balance, QP IK for the arms; the crouch for goals too low to reach standing, `crouch.enabled` on the controller
+# and `stand.crouch` on reaching, is off: in simulation it still falls in deep crouches; controller_backend:=onnx with model_path and normalizer_path runs a three-point
 # policy of your own), point_tracker, reaching, navigation, arbiter. Then arm:
 #   0. start the estop heartbeat in a terminal of its own and keep it running:
 #      `headctl topic pub /estop std_msgs/msg/Bool '{data: false}' -r 5`. The bridge refuses to arm without it,

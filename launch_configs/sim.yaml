@@ -44,6 +44,7 @@ launch:
 - arg: {name: lockstep_nodes, default: "g1_bridge,whole_body_controller,point_tracker,reaching,navigation,arbiter", description: "lockstep: the nodes whose first answer the simulation start waits for"}
 - arg: {name: nav_camera_rate_hz, default: "10.0", description: "simulator: navigation camera rate (rendering costs ~15 ms of CPU a frame)"}
 - arg: {name: reach_camera_rate_hz, default: "10.0", description: "simulator: reach RGB-D camera rate"}
+- arg: {name: crouch, default: "false", description: "physics with the locomotion controller and reach_body standing: a goal out of reach standing is reached crouching on the feet (whole_body_controller crouch.enabled, reaching stand.crouch); off by default, it still falls in deep crouches (README, The 24 trials in physics)"}
 - arg: {name: params_file, default: "$(dirname)/params/sim.yaml", description: "parameters of the project's nodes"}
 - arg: {name: operator_view, default: "false", description: "also start the relay for rviz2/Foxglove (launch_configs/views/README.md)"}
 
@@ -82,6 +83,7 @@ launch:
     - {name: use_sim_time, value: $(var use_sim_time)}
     - {name: lockstep, value: $(var lockstep)}
     - {name: lockstep_offset_s, value: 0.006}
+    - {name: crouch.enabled, value: $(var crouch)}
     - {name: backend, value: $(var controller_backend)}
     - {name: model_path, value: $(var model_path)}
     - {name: normalizer_path, value: $(var normalizer_path)}
@@ -110,6 +112,7 @@ launch:
     - {name: lockstep, value: $(var lockstep)}
     - {name: lockstep_offset_s, value: 0.002}
     - {name: body, value: $(var reach_body)}
+    - {name: stand.crouch, value: $(var crouch)}
     output: screen
 
 - node:

@@ -135,8 +135,9 @@ def wait_until(pred, timeout_s, what, every_s=0.05, status=lambda: ""):
     raise AssertionError(f"timed out after {timeout_s:.0f} s: {what} ({status()})")
 
 
-@pytest.fixture
-def walking_robot(dds, procs, tmp_path):
+@pytest.fixture(params=[False])
+def walking_robot(dds, procs, tmp_path, request):
+    """The robot standing on the walking policy; ``request.param``: the controller's ``crouch.enabled``."""
     if not POLICY.is_file():
         pytest.skip(f"the walking policy is not fetched ({POLICY}): run scripts/setup")
     require_executable("g1_bridge")
@@ -158,7 +159,8 @@ def walking_robot(dds, procs, tmp_path):
                 name="headsim").wait_for_output(r"running trial", timeout=START_TIMEOUT_S)
     common = ["--params-file", str(PARAMS), "-p", "use_sim_time:=true"]
     procs.node("g1_bridge", ros_args=common)
-    procs.node("whole_body_controller", ros_args=[*common, "-p", "backend:=locomotion", "-p", f"model_path:={POLICY}"])
+    procs.node("whole_body_controller", ros_args=[*common, "-p", "backend:=locomotion", "-p", f"model_path:={POLICY}",
+                                                  "-p", f"crouch.enabled:={str(request.param).lower()}"])
     wait_until(lambda: truth.get("head_track") and truth.get("left_hand_track"), 60, "ground truth")
     head_p, head_q = truth.get("head_track")
     yaw0 = yaw_of(head_q)
@@ -255,6 +257,7 @@ def test_estop_mid_walk_damps_the_bridge_at_once(walking_robot, dds):
 CROUCH_DROP_M = 0.2
 
 
+@pytest.mark.parametrize("walking_robot", [True], indirect=True)
 def test_a_low_head_target_crouches_the_g1_on_its_feet_and_it_walks_again_after_rising(walking_robot):
     """A reach to a low goal: the head target comes down 0.2 m in place. The walking policy cannot squat;
     the controller crouches the body on its feet (whole-body posture, gravity feed-forward), holds it, rises

@@ -73,7 +73,7 @@ pub struct StandParams {
     /// A goal the standing plan misses by more than `reach_tolerance_m` is planned again with the
     /// whole-body stack from the stand point (feet kept there, legs free to crouch): for a
     /// controller that crouches on its feet when the head target comes down (the `locomotion`
-    /// backend's `crouch.*`). False: such a goal is unreachable.
+    /// backend's `crouch.*`, off by default, as this is). False: such a goal is unreachable.
     pub crouch: bool,
 }
 
@@ -91,7 +91,7 @@ impl Default for StandParams {
             pelvis_height_cost: 100.0,
             head_position_cost: 100.0,
             max_waist_pitch_rad: 0.0,
-            crouch: true,
+            crouch: false,
         }
     }
 }

@@ -25,7 +25,11 @@ const WRENCH: usize = 6;
 /// When the standing body crouches and rises, and how hard it holds the pose.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CrouchConfig {
-    /// Crouch at all (false: a low reach stays what the standing policy allows).
+    /// Crouch at all (false, the default: a low reach stays what the standing policy allows). Off by
+    /// default because it is not yet safe: a 0.2 m squat in place holds (tests/wbc/test_locomotion.py),
+    /// but in the 24 physics trials the deep crouches of a reach with one arm out tipped back over the
+    /// heels (README, "The 24 trials in physics"). Joint PD with gravity feed-forward has no balance
+    /// feedback; a centre-of-mass loop on the posture made it worse (docs/locomotion.md).
     pub enabled: bool,
     /// Crouch once the head target's waist (`head_link`) is this far below where the waist stands (m).
     pub enter_drop_m: f64,
@@ -67,7 +71,7 @@ pub struct CrouchConfig {
 impl Default for CrouchConfig {
     fn default() -> Self {
         CrouchConfig {
-            enabled: true,
+            enabled: false,
             enter_drop_m: 0.06,
             exit_drop_m: 0.03,
             exit_distance_m: 0.2,
@@ -365,7 +369,10 @@ mod tests {
 
     #[test]
     fn crouch_for_a_low_target_rise_when_it_comes_back_or_moves_away() {
-        let config = CrouchConfig::default();
+        let config = CrouchConfig {
+            enabled: true,
+            ..CrouchConfig::default()
+        };
         let rules = CrouchRules { config: &config };
         let waist = pose(0.0, 0.0, 0.75);
         let low = pose(0.02, 0.0, 0.75 - config.enter_drop_m - 0.01);
@@ -424,7 +431,7 @@ mod tests {
         );
         let off = CrouchConfig {
             enabled: false,
-            ..CrouchConfig::default()
+            ..config.clone()
         };
         let rules = CrouchRules { config: &off };
         assert_eq!(

@@ -18,6 +18,13 @@ use wbc::observation::SiteTargets;
 const CARRY: [f64; ARM_JOINTS] = [0.5, 0.25, 0.0, -1.0, 0.0, 0.0, 0.0];
 
 fn controller(carry: Option<[f64; ARM_JOINTS]>) -> LocomotionController {
+    controller_with(LocomotionConfig {
+        carry_arm_q: carry,
+        ..Default::default()
+    })
+}
+
+fn controller_with(config: LocomotionConfig) -> LocomotionController {
     ensure_ort_path();
     let model = Arc::new(
         Model::from_urdf_file(workspace().join("urdf/g1_29dof.urdf"))
@@ -29,10 +36,7 @@ fn controller(carry: Option<[f64; ARM_JOINTS]>) -> LocomotionController {
         &workspace().join(".cache/g1_policy/ppo_g1_29dof.onnx"),
         HOLOSOMA_G1_29DOF,
         model,
-        LocomotionConfig {
-            carry_arm_q: carry,
-            ..Default::default()
-        },
+        config,
     )
     .unwrap()
 }
@@ -165,7 +169,14 @@ fn tick_towards(
 #[test]
 fn a_low_head_target_crouches_the_body_on_its_feet_and_a_high_one_hands_it_back_to_the_policy() {
     const LEFT_KNEE: usize = 3;
-    let mut c = controller(Some(CARRY));
+    let mut c = controller_with(LocomotionConfig {
+        carry_arm_q: Some(CARRY),
+        crouch: wbc::crouch::CrouchConfig {
+            enabled: true,
+            ..Default::default()
+        },
+        ..Default::default()
+    });
     let pelvis = Isometry3::from_parts(
         Translation3::new(0.0, 0.0, 0.76),
         UnitQuaternion::identity(),
