@@ -105,9 +105,13 @@ fn is_executable(p: &Path) -> bool {
         .unwrap_or(false)
 }
 
-/// Writes launcher messages as ros2 launch does: `[INFO] [launch]: ...` on stderr.
+/// Writes launcher messages as ros2 launch does: `[INFO] [launch]: ...` on stderr, each line in one
+/// write: stderr is unbuffered, and `writeln!` writes every piece of the format on its own, so a
+/// guardian's line (another process on the same stderr) landed inside one of these (CI:
+/// `[[WARNING] ...` followed by `INFO] ...`).
 fn say(level: &str, who: &str, msg: &str) {
-    let _ = writeln!(std::io::stderr().lock(), "[{level}] [{who}]: {msg}");
+    let line = format!("[{level}] [{who}]: {msg}\n");
+    let _ = std::io::stderr().lock().write_all(line.as_bytes());
 }
 
 pub fn run(nodes: Vec<NodeSpec>, options: Options) -> Result<i32> {
