@@ -643,7 +643,7 @@ impl Reacher {
             let mut base = *start.base();
             base.translation.vector +=
                 Vector3::new(stand.x - head_now.x, stand.y - head_now.y, 0.0);
-            stepped.set(base, &start.q().clone())?;
+            stepped.set(base, start.q())?;
             let crouched = self.solve_whole_body(&stepped, hand, goal_world)?;
             return Ok(if miss_m(&crouched) < miss_m(&standing) {
                 crouched

@@ -45,9 +45,7 @@ pub fn latched() -> QosProfile {
 /// Never used on the robot (lockstep is off there).
 pub fn for_lockstep(qos: QosProfile) -> QosProfile {
     match qos.reliability {
-        Reliability::BestEffort => qos.reliability(Reliability::Reliable {
-            when_full: WhenFull::Wait(RELIABLE_MAX_BLOCKING),
-        }),
+        Reliability::BestEffort => qos.reliability(reliable().reliability),
         Reliability::Reliable { .. } => qos,
     }
 }

@@ -170,6 +170,26 @@ fn crouched_motors(
     out
 }
 
+impl Posed {
+    /// The motor command for joint targets `q`, which the tracker holds now, at crouch share `w`
+    /// (see [`crouched_motors`]): the standing gravity torque and the ankle stiffness of that pose.
+    fn command(
+        &mut self,
+        kp: &[f64; NUM_JOINTS],
+        kd: &[f64; NUM_JOINTS],
+        c: &CrouchConfig,
+        w: f64,
+        q: [f64; NUM_JOINTS],
+    ) -> Result<MotorTargets, LocomotionError> {
+        let configuration = self.tracker.configuration();
+        let feet = self.tracker.foot_frames();
+        let gravity = standing_gravity_torque(configuration, feet, c.contact_moment_weight_m2)?;
+        let ankle_kp = ankle_stiffness(configuration, feet, c.ankle_stiffness_margin, c.max_kp);
+        self.last_q = q;
+        Ok(crouched_motors(kp, kd, c, w, ankle_kp, q, gravity))
+    }
+}
+
 /// Minimum-jerk share of a blend `elapsed_s` into `duration_s` (0 to 1, zero velocity at both ends).
 fn min_jerk(elapsed_s: f64, duration_s: f64) -> f64 {
     let s = (elapsed_s / duration_s).clamp(0.0, 1.0);
@@ -226,8 +246,6 @@ pub struct LocomotionController {
     standing_waist_z_m: Option<f64>,
     /// Crouching or rising.
     posed: Option<Posed>,
-    /// The joint targets of the last tick, whoever made them.
-    last_targets: Option<[f64; NUM_JOINTS]>,
     settling: Settling,
 }
 
@@ -281,7 +299,6 @@ impl LocomotionController {
             model,
             standing_waist_z_m: None,
             posed: None,
-            last_targets: None,
             settling: Settling::default(),
         })
     }
@@ -305,7 +322,6 @@ impl LocomotionController {
         self.ik_arms = [false, false];
         self.last_policy_targets = None;
         self.posed = None;
-        self.last_targets = None;
         self.settling.reset();
         self.policy.reset();
         self.follower.reset();
@@ -359,22 +375,9 @@ impl LocomotionController {
         posed.elapsed_s += dt_s;
         let w = min_jerk(posed.elapsed_s, c.blend_s);
         let joints = posed.tracker.joints();
-        let gravity = standing_gravity_torque(
-            posed.tracker.configuration(),
-            posed.tracker.foot_frames(),
-            c.contact_moment_weight_m2,
-        )?;
         let q: [f64; NUM_JOINTS] =
             std::array::from_fn(|i| (1.0 - w) * posed.from_q[i] + w * joints[i]);
-        posed.last_q = q;
-        let ankle_kp = ankle_stiffness(
-            posed.tracker.configuration(),
-            posed.tracker.foot_frames(),
-            c.ankle_stiffness_margin,
-            c.max_kp,
-        );
-        let motors = crouched_motors(&meta.kp, &meta.kd, &c, w, ankle_kp, q, gravity);
-        self.last_targets = Some(q);
+        let motors = posed.command(&meta.kp, &meta.kd, &c, w, q)?;
         Ok(LocomotionOutput {
             motors,
             mode: Mode::Crouching,
@@ -412,20 +415,7 @@ impl LocomotionController {
             .tracker
             .reset(input.pelvis, &q)
             .map_err(LocomotionError::Ik)?;
-        let gravity = standing_gravity_torque(
-            posed.tracker.configuration(),
-            posed.tracker.foot_frames(),
-            c.contact_moment_weight_m2,
-        )?;
-        posed.last_q = q;
-        let ankle_kp = ankle_stiffness(
-            posed.tracker.configuration(),
-            posed.tracker.foot_frames(),
-            c.ankle_stiffness_margin,
-            c.max_kp,
-        );
-        let motors = crouched_motors(&meta.kp, &meta.kd, &c, 1.0 - w, ankle_kp, q, gravity);
-        self.last_targets = Some(q);
+        let motors = posed.command(&meta.kp, &meta.kd, &c, 1.0 - w, q)?;
         Ok(LocomotionOutput {
             motors,
             mode: Mode::Rising,
@@ -688,7 +678,6 @@ impl LocomotionController {
                 self.mode = Mode::Crouching;
             }
         }
-        self.last_targets = Some(motors.q);
         Ok(output(
             Mode::Walking,
             motors,

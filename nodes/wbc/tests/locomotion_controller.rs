@@ -50,12 +50,8 @@ fn standing_state() -> ProprioState {
     }
 }
 
-/// Ticks with the head target 1 m ahead (the robot walks); the arm joint targets of the last tick.
-fn walk_ticks(
-    c: &mut LocomotionController,
-    state: &ProprioState,
-    ticks: usize,
-) -> [f64; NUM_JOINTS] {
+/// The pelvis of a G1 standing at the origin and its three tracking frames there.
+fn standing_pose() -> (Isometry3<f64>, SiteTargets) {
     let pelvis = Isometry3::from_parts(
         Translation3::new(0.0, 0.0, 0.76),
         UnitQuaternion::identity(),
@@ -65,6 +61,16 @@ fn walk_ticks(
         left_hand: pelvis * Isometry3::translation(0.18, 0.24, -0.1),
         right_hand: pelvis * Isometry3::translation(0.18, -0.24, -0.1),
     };
+    (pelvis, here)
+}
+
+/// Ticks with the head target 1 m ahead (the robot walks); the arm joint targets of the last tick.
+fn walk_ticks(
+    c: &mut LocomotionController,
+    state: &ProprioState,
+    ticks: usize,
+) -> [f64; NUM_JOINTS] {
+    let (pelvis, here) = standing_pose();
     let ahead = Isometry3::from_parts(Translation3::from(Vector3::x()), UnitQuaternion::identity());
     let target = SiteTargets {
         head: ahead * here.head,
@@ -177,15 +183,7 @@ fn a_low_head_target_crouches_the_body_on_its_feet_and_a_high_one_hands_it_back_
         },
         ..Default::default()
     });
-    let pelvis = Isometry3::from_parts(
-        Translation3::new(0.0, 0.0, 0.76),
-        UnitQuaternion::identity(),
-    );
-    let here = SiteTargets {
-        head: pelvis * Isometry3::translation(0.0, 0.0, 0.44),
-        left_hand: pelvis * Isometry3::translation(0.18, 0.24, -0.1),
-        right_hand: pelvis * Isometry3::translation(0.18, -0.24, -0.1),
-    };
+    let (pelvis, here) = standing_pose();
     // Standing at the target: the policy stands (exact zero command).
     for _ in 0..25 {
         let out = tick_towards(&mut c, &pelvis, &here, &here);

@@ -81,6 +81,11 @@ class Barrier:
         else:
             loop.next_wake_s = next_wake_s
 
+    def add_receive_loop(self, name: str, topic: str) -> None:
+        """The simulator's own receive loop ``name`` of ``topic``: waited for from the start (it acknowledges
+        itself, see headsim.node)."""
+        self.loops[name] = Loop(name, trigger_topic=topic.lstrip("/"))
+
     def on_published(self, topic: str, stamp_s: float, tick: int = 0, key: float | None = None) -> None:
         """A sample stamped ``stamp_s`` was published on ``topic`` (``tick``: its counter, for a topic whose
         samples carry one instead of a stamp; ``key``: what names it where several share a stamp, see

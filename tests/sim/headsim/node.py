@@ -251,7 +251,7 @@ class SimNode:
         self.pub_trial = self.client.publisher("/sim/trial", "std_msgs/msg/String", Q.LATCHED)
         self.bad_ack = RateLimitedLog()
         self.readers = {
-            # Reliable in lockstep: the world waits for the LowCmd that carries each joint_command (below).
+            # Reliable in lockstep: the world waits for every LowCmd the bridge numbered (below).
             "lowcmd": self._reader("rt/lowcmd", "unitree_hg/msg/LowCmd", Q.RELIABLE if p.lockstep else Q.SENSOR),
             # Reliable in lockstep: the world waits for each pose the controller sent (below), so none may be lost.
             "base_pose": self._reader("rt/sim/base_pose_command", "geometry_msgs/msg/PoseStamped",
@@ -262,10 +262,10 @@ class SimNode:
         if p.lockstep and p.mode == "kinematic":
             # The simulator is itself a receive loop of the controller's base pose: a pose stamped t is applied
             # at the step after t in every run, not a step later when the sample was still in flight.
-            self.barrier.loops[BASE_POSE_LOOP] = L.Loop(BASE_POSE_LOOP, trigger_topic="sim/base_pose_command")
+            self.barrier.add_receive_loop(BASE_POSE_LOOP, "sim/base_pose_command")
         if p.lockstep:
-            # Likewise of the bridge's LowCmds: each names the joint_command it carries (g1_bridge, lockstep).
-            self.barrier.loops[LOWCMD_LOOP] = L.Loop(LOWCMD_LOOP, trigger_topic="lowcmd")
+            # Likewise of the bridge's LowCmds, which it numbers by (sim time, index at that time) in lockstep.
+            self.barrier.add_receive_loop(LOWCMD_LOOP, "lowcmd")
         self.lockstep_waits = 0
         self._lowcmd_notes = (-1.0, 0)  # lockstep: time and index of the last LowCmd the bridge noted
         self._clock_published_s = self.sim.sim_time_s

@@ -57,7 +57,7 @@ def test_every_lowcmd_of_an_instant_is_waited_for_not_only_the_first():
     # g1_bridge sent two LowCmds at 4.240 s (its tick, then its answer to the controller's command): the
     # simulator, a receive loop of rt/lowcmd, steps only once it has read the second, which carries the command.
     b = L.Barrier()
-    b.loops["/headsim:in/lowcmd"] = L.Loop("/headsim:in/lowcmd", trigger_topic="lowcmd")
+    b.add_receive_loop("/headsim:in/lowcmd", "lowcmd")
     for index in (0, 1):
         b.on_published("lowcmd", 4.240, key=L.numbered_key(4.240, index))
     b.on_ack("/headsim:in/lowcmd", L.numbered_key(4.240, 0), 0.0, "lowcmd", 0.0)
